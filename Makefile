@@ -1,0 +1,45 @@
+# Every user-facing target depends on `install`, so each works from a fresh clone with no step before it.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# torch is pinned in the same pip command as everything that needs it: an unpinned torch pulls a
+# multi-GB CUDA build. nuscenes-devkit (a test oracle) pins numpy<2, hence --no-deps.
+TORCH := torch==2.13.0
+DEVKIT := nuscenes-devkit==1.2.0
+
+DATASET ?= synthetic
+DATAROOT ?= data/synthetic
+VERSION ?= v1.0-trainval
+OUT ?= data/shards/$(DATASET)
+PYTEST_ARGS ?=
+
+.PHONY: install test demo preprocess synth clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml setup.py
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]' $(TORCH)
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps $(DEVKIT)
+	touch $(STAMP)
+
+test: install
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+synth: install
+	$(BIN)/superflow-pipeline synth --out data/synthetic
+
+demo: install
+	$(BIN)/superflow-pipeline demo --workdir data/demo
+
+preprocess: install
+ifeq ($(DATASET),synthetic)
+	$(BIN)/superflow-pipeline synth --out $(DATAROOT) --skip-existing
+	$(BIN)/superflow-pipeline run --dataset nuscenes --dataroot $(DATAROOT) --version v1.0-trainval --out $(OUT)
+else
+	$(BIN)/superflow-pipeline run --dataset $(DATASET) --dataroot $(DATAROOT) --version $(VERSION) --out $(OUT)
+endif
+
+clean:
+	rm -rf $(VENV) data/demo

@@ -1,0 +1,1 @@
+"""The offline preprocessing pipeline: raw datasets in, versioned Zarr/Parquet shards out."""

@@ -1,0 +1,33 @@
+"""Errors of the preprocessing pipeline: bad datasets, bad calibration, failed stages."""
+
+from __future__ import annotations
+
+from superflow.schemas.errors import SuperFlowError
+
+
+class DatasetError(SuperFlowError):
+    """A dataset on disk is malformed: a missing table, file or record."""
+
+
+class MissingTableError(DatasetError):
+    """A required table (for example nuScenes `sample_data.json`) is absent or unreadable."""
+
+
+class MissingRecordError(DatasetError):
+    """A token refers to a record that its table does not hold (for example a missing ego pose)."""
+
+
+class DataFileError(DatasetError):
+    """A data file (point cloud, label file, image) is missing, truncated or corrupt."""
+
+
+class PathOutsideDatarootError(DatasetError):
+    """A table row points to a file outside the dataroot."""
+
+
+class CalibrationError(DatasetError):
+    """A calibration or pose is invalid (for example a rotation that is not a unit quaternion)."""
+
+
+class StageError(SuperFlowError):
+    """A pipeline stage failed or the stage graph is malformed (cycle, duplicate output)."""

@@ -1,0 +1,75 @@
+"""The typed records a dataset adapter yields. Nothing downstream of an adapter knows a dataset's layout.
+
+Conventions (see also `superflow.pipeline.geometry`):
+- Rigid transforms are named `target_from_source`, 4x4 float64, composed with `@`.
+- Points are (N, C) arrays. Times are integer microseconds (`*_us`) or float seconds (`*_s`).
+- Paths are absolute and have been checked to lie inside the dataroot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One camera image belonging to a keyframe.
+
+    `cam_from_lidar` maps points in the keyframe's LiDAR frame (at the LiDAR timestamp) into this
+    camera's frame at the camera's own timestamp: camera <- ego(cam time) <- global <- ego(lidar time)
+    <- lidar. `intrinsics` is the 3x3 pinhole matrix K, so pixel = K @ p_cam / p_cam[2].
+    """
+
+    channel: str
+    sample_data_token: str
+    image_path: Path
+    width: int
+    height: int
+    timestamp_us: int
+    intrinsics: np.ndarray  # (3, 3) float64
+    cam_from_lidar: np.ndarray  # (4, 4) float64
+
+
+@dataclass(frozen=True)
+class SweepFrame:
+    """A LiDAR sweep before the keyframe, with the transform that motion-compensates it.
+
+    `lidar_from_sweep` maps points in the sweep's LiDAR frame (at the sweep's timestamp) into the
+    keyframe's LiDAR frame (at the keyframe's timestamp). `time_lag_s` = keyframe time - sweep time >= 0.
+    """
+
+    sample_data_token: str
+    path: Path
+    timestamp_us: int
+    time_lag_s: float
+    lidar_from_sweep: np.ndarray  # (4, 4) float64
+
+
+@dataclass(frozen=True)
+class KeyframeRecord:
+    """Everything known about one annotated keyframe, without loading any array.
+
+    `lidarseg_path` is None where the dataset has no point labels for the keyframe. `sweeps` are the
+    previous non-key sweeps, nearest first, as many as were asked for and exist in the scene.
+    `prev_sample_token`/`next_sample_token` are the adjacent keyframes of the same scene ("" at the
+    scene's ends), with their timestamps (0 when absent).
+    """
+
+    dataset: str
+    scene_token: str
+    scene_name: str
+    sample_token: str
+    lidar_token: str
+    timestamp_us: int
+    lidar_path: Path
+    lidarseg_path: Path | None
+    global_from_lidar: np.ndarray  # (4, 4) float64, at the keyframe's LiDAR timestamp
+    cameras: tuple[CameraFrame, ...]
+    sweeps: tuple[SweepFrame, ...]
+    prev_sample_token: str
+    next_sample_token: str
+    prev_timestamp_us: int
+    next_timestamp_us: int

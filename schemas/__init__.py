@@ -1,0 +1,1 @@
+"""The shard contract: the only thing `superflow.pipeline` and `superflow.trainer` share."""
