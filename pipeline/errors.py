@@ -31,3 +31,11 @@ class CalibrationError(DatasetError):
 
 class StageError(SuperFlowError):
     """A pipeline stage failed or the stage graph is malformed (cycle, duplicate output)."""
+
+
+class SuperpixelError(StageError):
+    """A superpixel backend got an invalid image or config, or built an invalid result."""
+
+
+class ModelContractError(SuperpixelError):
+    """An ONNX model or its text-embedding file does not match the superpixel backend's contract."""
