@@ -39,3 +39,12 @@ class SuperpixelError(StageError):
 
 class ModelContractError(SuperpixelError):
     """An ONNX model or its text-embedding file does not match the superpixel backend's contract."""
+
+
+class FeatureError(SuperFlowError):
+    """The features stage got malformed input: an image, feature map or segment map of the wrong shape or
+    dtype, an unknown teacher option, or an ONNX model whose inputs and outputs are not the expected ones."""
+
+
+class CheckpointError(FeatureError):
+    """A teacher checkpoint is missing or unreadable, or its keys or shapes do not match the architecture."""
