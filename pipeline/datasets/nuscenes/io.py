@@ -1,0 +1,142 @@
+"""Loaders for the nuScenes data files: LiDAR `.pcd.bin`, lidarseg `.bin`, camera JPEGs.
+
+Every loader checks what it reads and raises `DataFileError` naming the file, so one bad file in a
+dataset of a million is found by name rather than by a reshape error deep in a worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from superflow.pipeline.errors import DataFileError, PathOutsideDatarootError
+
+logger = logging.getLogger(__name__)
+
+POINT_DIMS = 5  # x, y, z, intensity, ring
+POINT_BYTES = POINT_DIMS * np.dtype(np.float32).itemsize
+
+
+def resolve_in_dataroot(dataroot: Path, filename: str, *, table: str, token: str) -> Path:
+    """The absolute path of a table row's `filename`, checked to lie inside the dataroot.
+
+    The check is lexical (`os.path.normpath`), not `Path.resolve()`: real nuScenes installs often
+    symlink `samples/` or `sweeps/` to another disk, which is legitimate, while a `..` or an absolute
+    filename in a table row is not.
+
+    Raises:
+        PathOutsideDatarootError: the filename is absolute or climbs out of the dataroot.
+    """
+    root = os.path.normpath(os.path.abspath(dataroot))
+    if not isinstance(filename, str) or not filename or os.path.isabs(filename):
+        raise PathOutsideDatarootError(
+            f"{table} {token}: filename {filename!r} must be a non-empty path relative to the dataroot {root}"
+        )
+    path = os.path.normpath(os.path.join(root, filename))
+    if os.path.commonpath([root, path]) != root:
+        raise PathOutsideDatarootError(
+            f"{table} {token}: filename {filename!r} resolves to {path}, outside the dataroot {root}; "
+            "the table row is corrupt"
+        )
+    return Path(path)
+
+
+def read_points(path: Path | str) -> np.ndarray:
+    """Read a nuScenes LiDAR file.
+
+    Args:
+        path: a `.pcd.bin` file of little-endian float32 records [x, y, z, intensity, ring].
+
+    Returns:
+        (N, 5) float32 points in the sensor frame at the sweep's timestamp, metres.
+
+    Raises:
+        DataFileError: the file is missing, empty, truncated (size not a multiple of 20 bytes) or
+            holds non-finite values.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError as e:
+        raise DataFileError(f"LiDAR file {path} cannot be read ({e}); is the dataset fully extracted?") from e
+    if size == 0 or size % POINT_BYTES != 0:
+        raise DataFileError(
+            f"LiDAR file {path} has {size} bytes, not a positive multiple of {POINT_BYTES} "
+            f"({POINT_DIMS} float32 per point); it is empty or truncated, re-extract it"
+        )
+    points = np.fromfile(path, dtype="<f4").reshape(-1, POINT_DIMS)
+    if not np.all(np.isfinite(points)):
+        raise DataFileError(f"LiDAR file {path} holds NaN or infinite values; it is corrupt, re-extract it")
+    return points.astype(np.float32, copy=False)
+
+
+def read_lidarseg(path: Path | str, n_points: int) -> np.ndarray:
+    """Read a nuScenes-lidarseg label file.
+
+    Args:
+        path: `<lidar_sd_token>_lidarseg.bin`, one uint8 raw category index per point.
+        n_points: the point count of the LiDAR file the labels belong to.
+
+    Returns:
+        (n_points,) uint8 raw indices (the `index` field of category.json).
+
+    Raises:
+        DataFileError: the file is missing or its length differs from n_points.
+    """
+    path = Path(path)
+    try:
+        labels = np.fromfile(path, dtype=np.uint8)
+    except OSError as e:
+        raise DataFileError(f"lidarseg file {path} cannot be read ({e}); is nuScenes-lidarseg extracted?") from e
+    if labels.shape[0] != n_points:
+        raise DataFileError(
+            f"lidarseg file {path} holds {labels.shape[0]} labels but its point cloud has {n_points} points; "
+            "the label file belongs to another sweep or is truncated"
+        )
+    return labels
+
+
+def _read_image_bytes(path: Path) -> np.ndarray:
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise DataFileError(f"image {path} cannot be read ({e}); is the dataset fully extracted?") from e
+    if len(data) == 0:
+        raise DataFileError(f"image {path} is empty; re-extract it")
+    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
+        # cv2 decodes a truncated JPEG without error (it fills the rest grey), so check the end marker.
+        raise DataFileError(f"JPEG {path} has no end-of-image marker; it is truncated, re-extract it")
+    return np.frombuffer(data, dtype=np.uint8)
+
+
+def read_image(path: Path | str, *, width: int | None = None, height: int | None = None) -> np.ndarray:
+    """Decode a camera image with cv2.
+
+    Args:
+        path: a JPEG (or any format cv2 reads).
+        width, height: when given, the size the image must have (from the sample_data row).
+
+    Returns:
+        (H, W, 3) uint8 image in RGB channel order (cv2's BGR is converted here, once).
+
+    Raises:
+        DataFileError: the file is missing, empty, truncated, undecodable or of the wrong size.
+    """
+    path = Path(path)
+    image = cv2.imdecode(_read_image_bytes(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise DataFileError(f"image {path} cannot be decoded; it is corrupt, re-extract it")
+    h, w = image.shape[:2]
+    if (width is not None and w != width) or (height is not None and h != height):
+        raise DataFileError(f"image {path} is {w}x{h} but its table row says {width}x{height}")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def check_image(path: Path | str, *, width: int | None = None, height: int | None = None) -> tuple[int, int]:
+    """Decode an image fully and return its (width, height); raise DataFileError as `read_image` does."""
+    image = read_image(path, width=width, height=height)
+    return int(image.shape[1]), int(image.shape[0])
