@@ -1,0 +1,318 @@
+"""Three-layer configuration: frozen dataclasses with defaults in code, one optional YAML file, and
+`key=value` overrides (dotted keys reach into nested dataclasses).
+
+Rules, checked when the config is resolved rather than when a value is first used:
+- an unknown key (in the YAML file or an override) raises `ConfigError` naming it and listing the
+  valid keys at that level;
+- a value of the wrong type raises `ConfigError` naming the key, the expected type and the value;
+- override values are strings parsed by the field's type: `int`, `float`, `bool` (true/false, yes/no,
+  on/off, 1/0), `str`, `pathlib.Path`, `Literal[...]`, `Optional[X]` (`null`, `none` or `~` give
+  None), and `tuple[...]`/`list[...]` written `[a, b]` or `a,b` (no quoting: items cannot hold commas).
+
+This module is deliberately self-contained (standard library, PyYAML and `superflow.schemas.errors`
+only) so the trainer, which must not import the pipeline, can carry a copy.
+
+Example::
+
+    cfg = resolve_config(PipelineConfig, "prep.yaml", ["superpixels.n_segments=150", "limit=8"])
+    save_resolved_config(cfg, out_dir / "config.yaml")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union
+
+import yaml
+
+from superflow.schemas.errors import ConfigError
+
+T = TypeVar("T")
+
+_TRUE = frozenset({"true", "yes", "on", "1"})
+_FALSE = frozenset({"false", "no", "off", "0"})
+_NONE = frozenset({"null", "none", "~"})
+
+
+def resolve_config(cls: type[T], yaml_path: str | Path | None = None, overrides: Sequence[str] = ()) -> T:
+    """Build `cls` from its defaults, then the YAML file (if any), then `key=value` overrides in order.
+
+    Raises ConfigError for an unreadable file, unknown keys, wrong types and unparsable overrides.
+    """
+    _require_dataclass_type(cls, "resolve_config")
+    data: dict[str, Any] = {}
+    if yaml_path is not None:
+        data = _load_yaml(Path(yaml_path))
+    for override in overrides:
+        key, text = _split_override(override)
+        _set_override(cls, data, key, text)
+    return config_from_dict(cls, data)
+
+
+def config_from_dict(cls: type[T], data: Mapping[str, Any], *, prefix: str = "") -> T:
+    """Build `cls` from a (nested) mapping such as a parsed YAML file; missing keys keep their defaults.
+
+    `prefix` is the dotted path of `cls` inside an outer config, used only in error messages.
+    """
+    _require_dataclass_type(cls, "config_from_dict")
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{_where(prefix)} must be a mapping of keys to values, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = [k for k in data if k not in fields]
+    if unknown:
+        raise ConfigError(f"unknown config key {_dotted(prefix, str(unknown[0]))!r}; valid keys here: {_list(fields)}")
+    kwargs: dict[str, Any] = {}
+    for name, field in fields.items():
+        key = _dotted(prefix, name)
+        if name in data:
+            kwargs[name] = _coerce(data[name], hints[name], key)
+        elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"config key {key!r} is required and has no default; set it in the YAML file or as {key}=...")
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"invalid config {_where(prefix)}: {exc}") from exc
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain nested dict of `cfg` (tuples become lists, Paths strings), ready for YAML or JSON."""
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        raise ConfigError(f"config_to_dict expects a dataclass instance, got {type(cfg).__name__}")
+    return {f.name: _plain(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+
+
+def save_resolved_config(cfg: Any, path: str | Path) -> Path:
+    """Write `cfg` as YAML to `path` atomically (temporary file, then rename); returns the path.
+
+    Reading the file back with `resolve_config(type(cfg), path)` gives an equal config.
+    """
+    path = Path(path)
+    text = yaml.safe_dump(config_to_dict(cfg), sort_keys=False, default_flow_style=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def config_keys(cls: type) -> tuple[str, ...]:
+    """Every dotted leaf key of the config class `cls`, in declaration order (for help texts)."""
+    _require_dataclass_type(cls, "config_keys")
+    hints = typing.get_type_hints(cls)
+    keys: list[str] = []
+    for f in dataclasses.fields(cls):
+        if _is_dataclass_type(hints[f.name]):
+            keys.extend(f"{f.name}.{sub}" for sub in config_keys(hints[f.name]))
+        else:
+            keys.append(f.name)
+    return tuple(keys)
+
+
+# --- YAML file and overrides -------------------------------------------------------------------
+
+
+def _load_yaml(path: Path) -> dict[str, Any]:
+    try:
+        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from exc
+    if loaded is None:
+        return {}
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"config file {path} must hold a mapping of keys to values, got {type(loaded).__name__}")
+    return loaded
+
+
+def _split_override(override: str) -> tuple[str, str]:
+    key, sep, text = override.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"override {override!r} is not of the form key=value (for example limit=8)")
+    return key, text.strip()
+
+
+def _set_override(cls: type, data: dict[str, Any], key: str, text: str) -> None:
+    """Parse `text` by the type of the field at dotted `key` and store it in the nested `data`."""
+    parts = key.split(".")
+    node, node_cls = data, cls
+    for depth, part in enumerate(parts):
+        hints = typing.get_type_hints(node_cls)
+        names = [f.name for f in dataclasses.fields(node_cls) if f.init]
+        here = ".".join(parts[: depth + 1])
+        if part not in names:
+            raise ConfigError(f"unknown config key {here!r}; valid keys here: {_list(names)}")
+        hint = hints[part]
+        if depth == len(parts) - 1:
+            if _is_dataclass_type(hint):
+                raise ConfigError(f"config key {here!r} is a section; set its fields instead: {_list(config_keys(hint))}")
+            node[part] = _parse_text(text, hint, here)
+            return
+        if not _is_dataclass_type(hint):
+            raise ConfigError(f"config key {here!r} is a value, not a section, so {key!r} does not exist")
+        child = node.get(part)
+        if not isinstance(child, dict):
+            child = {}
+            node[part] = child
+        node, node_cls = child, hint
+
+
+def _parse_text(text: str, hint: Any, key: str) -> Any:
+    """Turn the override string `text` into a value of type `hint` (then checked by `_coerce`)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if _is_optional(hint):
+        if text.lower() in _NONE:
+            return None
+        return _parse_text(text, _strip_none(hint), key)
+    if hint is bool:
+        lowered = text.lower()
+        if lowered in _TRUE or lowered in _FALSE:
+            return lowered in _TRUE
+        raise ConfigError(f"config key {key!r} expects a bool (true/false), got {text!r}")
+    if hint is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise ConfigError(f"config key {key!r} expects an int, got {text!r}") from None
+    if hint is float:
+        try:
+            return float(text)
+        except ValueError:
+            raise ConfigError(f"config key {key!r} expects a float, got {text!r}") from None
+    if hint is str or hint is Path:
+        return text
+    if origin is Literal:
+        for choice in args:
+            if str(choice) == text:
+                return choice
+        raise ConfigError(f"config key {key!r} must be one of {_list(args)}, got {text!r}")
+    if origin in (tuple, list):
+        items = _split_items(text)
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            return [_parse_text(item, arg, f"{key}[{i}]") for i, (item, arg) in enumerate(zip(items, args))] + items[len(args):]
+        item_hint = args[0] if args else str
+        return [_parse_text(item, item_hint, f"{key}[{i}]") for i, item in enumerate(items)]
+    raise ConfigError(f"config key {key!r} has a type ({hint!r}) that overrides cannot set; set it in the YAML file")
+
+
+def _split_items(text: str) -> list[str]:
+    inner = text[1:-1] if text.startswith("[") and text.endswith("]") else text
+    return [item.strip() for item in inner.split(",")] if inner.strip() else []
+
+
+# --- type checking -----------------------------------------------------------------------------
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+    """Check `value` against `hint`, converting only where lossless (int to float, list to tuple)."""
+    if hint is Any:
+        return value
+    if _is_optional(hint):
+        return None if value is None else _coerce(value, _strip_none(hint), key)
+    if _is_dataclass_type(hint):
+        if isinstance(value, hint):
+            return value
+        return config_from_dict(hint, value, prefix=key)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+    elif hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif hint is str:
+        if isinstance(value, str):
+            return value
+    elif hint is Path:
+        if isinstance(value, (str, Path)):
+            return Path(value)
+    elif origin is Literal:
+        if value in args:
+            return value
+        raise ConfigError(f"config key {key!r} must be one of {_list(args)}, got {value!r}")
+    elif origin in (tuple, list):
+        if isinstance(value, (list, tuple)):
+            return _coerce_sequence(value, origin, args, key)
+    elif origin is dict:
+        if isinstance(value, Mapping):
+            key_hint, value_hint = args or (str, Any)
+            return {_coerce(k, key_hint, f"{key}.<key>"): _coerce(v, value_hint, f"{key}.{k}") for k, v in value.items()}
+    else:
+        raise ConfigError(f"config key {key!r} has an unsupported type {hint!r}; use int, float, bool, str, Path, Literal, Optional, tuple, list or dict")
+    raise ConfigError(f"config key {key!r} expects {_type_name(hint)}, got {value!r} ({type(value).__name__})")
+
+
+def _coerce_sequence(value: Sequence[Any], origin: Any, args: tuple[Any, ...], key: str) -> Any:
+    if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
+        if len(value) != len(args):
+            raise ConfigError(f"config key {key!r} expects {len(args)} items ({_type_name(origin[args])}), got {len(value)}: {list(value)!r}")
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    item_hint = args[0] if args else Any
+    items = [_coerce(v, item_hint, f"{key}[{i}]") for i, v in enumerate(value)]
+    return tuple(items) if origin is tuple else items
+
+
+def _is_optional(hint: Any) -> bool:
+    return typing.get_origin(hint) in (Union, types.UnionType) and type(None) in typing.get_args(hint)
+
+
+def _strip_none(hint: Any) -> Any:
+    rest = [a for a in typing.get_args(hint) if a is not type(None)]
+    if len(rest) != 1:
+        raise ConfigError(f"unions other than Optional[X] are not supported in configs: {hint!r}")
+    return rest[0]
+
+
+def _is_dataclass_type(hint: Any) -> bool:
+    return isinstance(hint, type) and dataclasses.is_dataclass(hint)
+
+
+def _require_dataclass_type(cls: Any, who: str) -> None:
+    if not _is_dataclass_type(cls):
+        raise ConfigError(f"{who} expects a dataclass type, got {cls!r}")
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return config_to_dict(value)
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _type_name(hint: Any) -> str:
+    return hint.__name__ if isinstance(hint, type) else str(hint).replace("typing.", "")
+
+
+def _dotted(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _where(prefix: str) -> str:
+    return f"section {prefix!r}" if prefix else "the config"
+
+
+def _list(names: Any) -> str:
+    return ", ".join(str(n) for n in names)
