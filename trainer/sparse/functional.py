@@ -1,0 +1,119 @@
+"""Sparse convolutions as gather -> matmul -> scatter-add over a kernel map.
+
+Weights are ``(K, C_in, C_out)`` with ``K = k**3`` flattened like a dense ``(k, k, k)`` kernel
+(`hashing.kernel_offsets`). To compare with dense torch ops: a ``conv3d`` weight ``(C_out, C_in, k, k,
+k)`` is ``w.flatten(2).permute(2, 1, 0)`` here, a ``conv_transpose3d`` weight ``(C_in, C_out, 2, 2, 2)``
+is ``w.flatten(2).permute(2, 0, 1)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import Tensor
+
+from superflow.trainer.errors import TrainerError
+from superflow.trainer.sparse import kernel_map as km
+from superflow.trainer.sparse.tensor import SparseTensor
+
+
+def apply_kernel_map(features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
+    """``out[o] = sum_k sum_{(i, o) in map_k} features[i] @ weight[k]``.
+
+    Args:
+        features: (N_in, C_in) float.
+        weight: (K, C_in, C_out) float, same dtype as ``features``.
+        kmap: the kernel map onto ``kmap.num_out`` rows.
+    Returns:
+        (num_out, C_out) float; differentiable w.r.t. ``features`` and ``weight``.
+    """
+    if weight.dim() != 3 or weight.shape[1] != features.shape[1]:
+        raise TrainerError(
+            f"weight must be (K, C_in={features.shape[1]}, C_out); got {tuple(weight.shape)}"
+        )
+    if kmap.identity is not None:
+        out = features @ weight[kmap.identity]
+    else:
+        out = features.new_zeros((kmap.num_out, weight.shape[2]))
+    for k, in_idx, out_idx in kmap.pairs:
+        # In place on a fresh buffer is autograd-safe: matmul's backward never reads its output.
+        out.index_add_(0, out_idx, features.index_select(0, in_idx) @ weight[k])
+    return out
+
+
+def _check_kernel(weight: Tensor, kernel_size: int) -> None:
+    if weight.dim() != 3 or weight.shape[0] != kernel_size**3:
+        raise TrainerError(
+            f"a kernel of size {kernel_size} needs a ({kernel_size**3}, C_in, C_out) weight; got "
+            f"{tuple(weight.shape)}"
+        )
+
+
+def submanifold_conv3d(x: SparseTensor, weight: Tensor, kernel_size: int = 3) -> SparseTensor:
+    """Stride-1 conv evaluated only at the active sites (output coords = input coords).
+
+    Args:
+        x: (N, C_in) sparse tensor.
+        weight: (kernel_size**3, C_in, C_out).
+        kernel_size: odd cubic kernel edge (1, 3, 5, ...).
+    Returns:
+        (N, C_out) on ``x``'s coordinates, stride and cache.
+    """
+    _check_kernel(weight, kernel_size)
+    kmap = km.submanifold_map(x.coords, kernel_size, x.cache)
+    return x.replace_features(apply_kernel_map(x.features, weight, kmap))
+
+
+def downsample_conv3d(x: SparseTensor, weight: Tensor) -> SparseTensor:
+    """Kernel-2 stride-2 conv onto ``unique(floor(coords / 2))``.
+
+    Args:
+        x: (N, C_in) sparse tensor at stride s.
+        weight: (8, C_in, C_out).
+    Returns:
+        (M, C_out) at stride 2 s, rows sorted by (batch, x, y, z).
+    """
+    _check_kernel(weight, 2)
+    down = km.downsample(x.coords, x.cache)
+    feats = apply_kernel_map(x.features, weight, down.kernel_map)
+    return SparseTensor(feats, down.coords, x.stride * 2, down.cache)
+
+
+def upsample_conv3d(x: SparseTensor, weight: Tensor, target: SparseTensor) -> SparseTensor:
+    """Kernel-2 stride-2 transposed conv back onto the finer coordinates of ``target``.
+
+    Args:
+        x: (M, C_in) sparse tensor at stride 2 s.
+        weight: (8, C_in, C_out).
+        target: a tensor at stride s whose coordinates (usually the skip connection's) receive the
+            output; only its coordinates, stride and cache are used.
+    Returns:
+        (N_target, C_out) aligned row for row with ``target``.
+    """
+    _check_kernel(weight, 2)
+    if x.stride != 2 * target.stride:
+        raise TrainerError(
+            f"upsampling goes from stride {x.stride} to {x.stride // 2}, but the target has stride "
+            f"{target.stride}; pass the skip tensor of the matching level"
+        )
+    kmap = km.upsample_map(x.coords, target.coords, target.cache)
+    return target.replace_features(apply_kernel_map(x.features, weight, kmap))
+
+
+def sparse_cat(tensors: list[SparseTensor]) -> SparseTensor:
+    """Concatenate features of tensors that share one coordinate set (UNet skip connections).
+
+    Returns:
+        (N, sum C_i) on the first tensor's coordinates.
+    """
+    if not tensors:
+        raise TrainerError("sparse_cat needs at least one tensor")
+    first = tensors[0]
+    for other in tensors[1:]:
+        same = other.coords is first.coords or (
+            other.coords.shape == first.coords.shape and torch.equal(other.coords, first.coords)
+        )
+        if not same or other.stride != first.stride:
+            raise TrainerError("sparse_cat needs tensors on identical coordinates and stride")
+    return dataclasses.replace(first, features=torch.cat([t.features for t in tensors], dim=1))

@@ -1,0 +1,106 @@
+"""Pack (batch, x, y, z) into one int64 key and look keys up with a sorted table.
+
+Layout of a key (most significant first): 15 bits batch, 16 bits x, 16 bits y, 16 bits z, each
+spatial field biased by 2**15 so that negative coordinates stay non-negative. Sorting keys therefore
+sorts voxels lexicographically by (batch, x, y, z), and adding a small offset vector to a coordinate
+is adding one constant to its key, as long as no field leaves its 16 bits: hence the margin
+`MARGIN` kept free at both ends of the spatial range.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import torch
+from torch import Tensor
+
+from superflow.trainer.errors import TrainerError
+
+_FIELD_BITS = 16
+_BIAS = 1 << (_FIELD_BITS - 1)
+MARGIN = 64
+"""Largest kernel offset (in voxels) a key may be shifted by; coordinates keep this far from the edges."""
+MAX_BATCH = 1 << 15
+SPATIAL_MIN = -_BIAS + MARGIN
+SPATIAL_MAX = _BIAS - MARGIN  # exclusive
+
+
+def check_coords(coords: Tensor) -> None:
+    """Raise TrainerError unless every (batch, x, y, z) row fits the key layout.
+
+    Args:
+        coords: (N, 4) int64.
+    """
+    if coords.numel() == 0:
+        return
+    lo = coords.min(dim=0).values.tolist()
+    hi = coords.max(dim=0).values.tolist()
+    if lo[0] < 0 or hi[0] >= MAX_BATCH:
+        raise TrainerError(f"batch index must be in [0, {MAX_BATCH}); got [{lo[0]}, {hi[0]}]")
+    if min(lo[1:]) < SPATIAL_MIN or max(hi[1:]) >= SPATIAL_MAX:
+        raise TrainerError(
+            f"voxel coordinates must lie in [{SPATIAL_MIN}, {SPATIAL_MAX}); got min {lo[1:]} max "
+            f"{hi[1:]}. Crop the point cloud or use a coarser voxel size."
+        )
+
+
+def encode(coords: Tensor) -> Tensor:
+    """One int64 key per row.
+
+    Args:
+        coords: (N, 4) int64 (batch, x, y, z), already checked with `check_coords`.
+    Returns:
+        (N,) int64 keys, ordered like the rows' lexicographic order.
+    """
+    c = coords.long()
+    key = c[:, 0] << (3 * _FIELD_BITS)
+    key = key | ((c[:, 1] + _BIAS) << (2 * _FIELD_BITS))
+    key = key | ((c[:, 2] + _BIAS) << _FIELD_BITS)
+    return key | (c[:, 3] + _BIAS)
+
+
+def encode_offsets(offsets: Tensor) -> Tensor:
+    """Key increments of spatial offset vectors.
+
+    Args:
+        offsets: (K, 3) int64 (dx, dy, dz) with ``|d| <= MARGIN``.
+    Returns:
+        (K,) int64 such that ``encode(c + (0, d)) == encode(c) + encode_offsets(d)``.
+    """
+    o = offsets.long()
+    return (o[:, 0] << (2 * _FIELD_BITS)) + (o[:, 1] << _FIELD_BITS) + o[:, 2]
+
+
+def kernel_offsets(kernel_size: int, device: torch.device | None = None) -> Tensor:
+    """All offsets of a cubic kernel, centred for odd sizes and ``0..k-1`` for even sizes.
+
+    The order matches the flattening of a dense ``(k, k, k)`` kernel, i.e. index
+    ``(i * k + j) * k + l`` holds offset ``(i, j, l) - k // 2`` (odd) or ``(i, j, l)`` (even).
+
+    Returns:
+        (k**3, 3) int64.
+    """
+    if kernel_size < 1 or kernel_size > 2 * MARGIN:
+        raise TrainerError(f"kernel_size must be in [1, {2 * MARGIN}], got {kernel_size}")
+    shift = kernel_size // 2 if kernel_size % 2 == 1 else 0
+    grid = list(itertools.product(range(kernel_size), repeat=3))
+    return torch.tensor(grid, dtype=torch.int64, device=device) - shift
+
+
+def lookup(table_keys: Tensor, query_keys: Tensor) -> tuple[Tensor, Tensor]:
+    """Find each query in a key table.
+
+    Args:
+        table_keys: (M,) int64 unique keys, any order.
+        query_keys: (...,) int64.
+    Returns:
+        ``(index, found)``: ``index`` (...,) int64 row of the table holding the query (meaningless
+        where not found), ``found`` (...,) bool.
+    """
+    if table_keys.numel() == 0:
+        empty = torch.zeros_like(query_keys)
+        return empty, torch.zeros_like(query_keys, dtype=torch.bool)
+    sorted_keys, perm = torch.sort(table_keys)
+    pos = torch.searchsorted(sorted_keys, query_keys).clamp_(max=sorted_keys.numel() - 1)
+    found = sorted_keys[pos] == query_keys
+    return perm[pos], found

@@ -1,0 +1,155 @@
+"""Kernel maps: for each kernel offset, which input row feeds which output row.
+
+A kernel map is a list of ``(k, in_idx, out_idx)`` triples, ``k`` indexing the flattened kernel (see
+`hashing.kernel_offsets`), ``in_idx``/``out_idx`` (P_k,) int64 rows. A convolution is then, per
+triple, ``out[out_idx] += in[in_idx] @ W[k]``. Maps are built with whole-tensor operations (hash,
+sort, searchsorted), never with a Python loop over voxels, and cached on the coordinates'
+`KernelMapCache`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from superflow.trainer.errors import TrainerError
+from superflow.trainer.sparse import hashing
+from superflow.trainer.sparse.tensor import KernelMapCache
+
+
+@dataclass(frozen=True)
+class KernelMap:
+    """Input->output row pairs per kernel offset.
+
+    Attributes:
+        pairs: ``(k, in_idx, out_idx)`` for each kernel offset with at least one pair.
+        num_out: number of output rows.
+        identity: kernel index whose map is the identity (the centre of a submanifold kernel), kept
+            out of ``pairs`` because it is a plain matmul; None when there is none.
+    """
+
+    pairs: tuple[tuple[int, Tensor, Tensor], ...]
+    num_out: int
+    identity: int | None = None
+
+    def swapped(self, num_out: int) -> KernelMap:
+        """The transposed map (inputs and outputs exchanged), with ``num_out`` output rows."""
+        return KernelMap(tuple((k, o, i) for k, i, o in self.pairs), num_out, self.identity)
+
+
+@dataclass(frozen=True)
+class Downsampled:
+    """Coarse coordinates of a stride-2 conv and the map from the fine rows to them."""
+
+    coords: Tensor  # (M, 4) int64, sorted by key
+    kernel_map: KernelMap
+    cache: KernelMapCache
+
+
+def _split_pairs(kernel_index: Tensor, in_idx: Tensor, out_idx: Tensor, volume: int) -> tuple:
+    """Group pairs by kernel index; returns ``((k, in_idx_k, out_idx_k), ...)`` for non-empty k."""
+    order = torch.argsort(kernel_index, stable=True)
+    counts = torch.bincount(kernel_index, minlength=volume).tolist()
+    ins = torch.split(in_idx[order], counts)
+    outs = torch.split(out_idx[order], counts)
+    return tuple((k, ins[k], outs[k]) for k in range(volume) if counts[k] > 0)
+
+
+def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> KernelMap:
+    """Map of a stride-1 conv whose output sites are its input sites.
+
+    Output row ``i`` at coordinate ``c`` receives input row ``j`` at ``c + d_k`` through ``W[k]``,
+    which is what a dense ``conv3d`` (cross-correlation, padding ``k // 2``) computes at ``c``.
+
+    Args:
+        coords: (N, 4) int64 unique rows.
+        kernel_size: odd edge length of the cubic kernel.
+    """
+    if kernel_size % 2 != 1:
+        raise TrainerError(f"a submanifold conv needs an odd kernel size, got {kernel_size}")
+    cached = cache.get(("sub", kernel_size))
+    if cached is not None:
+        return cached
+    hashing.check_coords(coords)
+    keys = hashing.encode(coords)
+    _check_unique(keys)
+    offsets = hashing.kernel_offsets(kernel_size, device=coords.device)
+    centre = offsets.shape[0] // 2
+    others = torch.cat([torch.arange(centre), torch.arange(centre + 1, offsets.shape[0])]).to(coords.device)
+    # (K-1, N) queries: all neighbour keys at once, one searchsorted for the whole kernel.
+    queries = keys.unsqueeze(0) + hashing.encode_offsets(offsets[others]).unsqueeze(1)
+    rows, found = hashing.lookup(keys, queries)
+    k_pos, out_idx = found.nonzero(as_tuple=True)
+    in_idx = rows[k_pos, out_idx]
+    pairs = _split_pairs(others[k_pos], in_idx, out_idx, offsets.shape[0])
+    return cache.put(("sub", kernel_size), KernelMap(pairs, coords.shape[0], identity=centre))
+
+
+def downsample(coords: Tensor, cache: KernelMapCache) -> Downsampled:
+    """Coarse sites ``unique(floor(c / 2))`` and the kernel-2 stride-2 map onto them.
+
+    Fine row at ``c`` feeds coarse site ``o = floor(c / 2)`` through ``W[k]`` with ``k`` the flattened
+    parity ``c - 2 o`` in {0, 1}^3, which is dense ``conv3d(kernel_size=2, stride=2)`` on a grid
+    whose origin is even.
+
+    Args:
+        coords: (N, 4) int64 unique rows.
+    """
+    cached = cache.get(("down",))
+    if cached is not None:
+        return cached
+    hashing.check_coords(coords)
+    spatial = coords[:, 1:]
+    parent_xyz = torch.div(spatial, 2, rounding_mode="floor")
+    parent = torch.cat([coords[:, :1], parent_xyz], dim=1)
+    unique_keys, inverse = torch.unique(hashing.encode(parent), return_inverse=True)
+    coarse = torch.empty((unique_keys.numel(), 4), dtype=torch.int64, device=coords.device)
+    coarse[inverse] = parent  # duplicates write the same row
+    parity = spatial - 2 * parent_xyz
+    kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
+    rows = torch.arange(coords.shape[0], device=coords.device)
+    kmap = KernelMap(_split_pairs(kernel_index, rows, inverse, 8), unique_keys.numel())
+    return cache.put(("down",), Downsampled(coarse, kmap, KernelMapCache()))
+
+
+def upsample_map(coarse: Tensor, fine: Tensor, fine_cache: KernelMapCache) -> KernelMap:
+    """Map of a kernel-2 stride-2 transposed conv from ``coarse`` sites onto given ``fine`` sites.
+
+    Fine row at ``c`` receives the coarse row at ``floor(c / 2)`` through ``W[parity(c)]``, which is
+    dense ``conv_transpose3d(kernel_size=2, stride=2)`` read at ``c``. A fine site whose parent is not
+    active gets nothing (zero output).
+
+    Args:
+        coarse: (M, 4) int64 unique rows (the input of the transposed conv).
+        fine: (N, 4) int64 unique rows (the output sites).
+        fine_cache: the cache of ``fine``; when it holds the downsampling that produced ``coarse``,
+            the map is that one transposed and nothing is searched.
+    """
+    down = fine_cache.get(("down",))
+    if down is not None and down.coords is coarse:
+        return down.kernel_map.swapped(fine.shape[0])
+    hashing.check_coords(coarse)
+    hashing.check_coords(fine)
+    parent_xyz = torch.div(fine[:, 1:], 2, rounding_mode="floor")
+    parent = torch.cat([fine[:, :1], parent_xyz], dim=1)
+    coarse_keys = hashing.encode(coarse)
+    _check_unique(coarse_keys)
+    rows, found = hashing.lookup(coarse_keys, hashing.encode(parent))
+    parity = fine[:, 1:] - 2 * parent_xyz
+    kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
+    out_idx = found.nonzero(as_tuple=True)[0]
+    return KernelMap(_split_pairs(kernel_index[out_idx], rows[out_idx], out_idx, 8), fine.shape[0])
+
+
+def _check_unique(keys: Tensor) -> None:
+    """Raise when two rows share a coordinate (the conv would silently double-count them)."""
+    if keys.numel() < 2:
+        return
+    sorted_keys = torch.sort(keys).values
+    if bool((sorted_keys[1:] == sorted_keys[:-1]).any()):
+        raise TrainerError(
+            "SparseTensor coordinates contain duplicate rows; voxelise (superflow.trainer.sparse."
+            "voxelize) so each (batch, x, y, z) appears once"
+        )
