@@ -1,0 +1,87 @@
+"""Stage `sweeps`: the dense cloud of Section 4.2 (Eq. 3) with its superpoints.
+
+The dense cloud is the keyframe cloud followed by its K previous sweeps (nearest first), each
+motion-compensated into the keyframe's LiDAR frame with `lidar_from_sweep` (the paper's Gamma_{s->t}).
+Its first N points are the keyframe cloud itself, unchanged, so a trainer can slice the sparse cloud
+out of the dense one. Superpoint ids come from the keyframe's superpixels: every dense point is projected
+into the keyframe's cameras and takes the id of the largest-area instance it lands in (the same rule
+as `unify`), so moving objects smear a little, as in the paper.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from superflow.pipeline.geometry import transform_points
+from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
+from superflow.pipeline.stages.unify import SuperpixelTable, assign_superpoints
+from superflow.pipeline.superpixels.result import SuperpixelResult
+
+
+@dataclass(frozen=True)
+class SweepCloud:
+    """One previous sweep: its raw cloud and how to bring it into the keyframe's LiDAR frame.
+
+    Attributes:
+        points: (Ns, 5) float32 (x, y, z, intensity, ring) in the sweep's own LiDAR frame.
+        lidar_from_sweep: (4, 4) float64, sweep LiDAR frame -> keyframe LiDAR frame.
+        time_lag_s: keyframe time - sweep time, seconds (>= 0).
+    """
+
+    points: np.ndarray
+    lidar_from_sweep: np.ndarray
+    time_lag_s: float
+
+
+@dataclass(frozen=True)
+class DenseCloud:
+    """The keyframe plus its motion-compensated sweeps.
+
+    Attributes:
+        xyz: (M, 3) float32, keyframe LiDAR frame, metres.
+        intensity: (M,) float32.
+        time_lag_s: (M,) float32, 0 for the keyframe's own points.
+        superpoint: (M,) int32 unified superpixel id, -1 where no keyframe camera sees the point.
+    """
+
+    xyz: np.ndarray
+    intensity: np.ndarray
+    time_lag_s: np.ndarray
+    superpoint: np.ndarray
+
+
+def dense_cloud(
+    keyframe: np.ndarray,
+    sweeps: Sequence[SweepCloud],
+    cameras: Sequence[CameraGeometry],
+    results: Sequence[SuperpixelResult],
+    table: SuperpixelTable,
+) -> DenseCloud:
+    """Aggregate the sweeps into the keyframe frame and give every point its superpoint.
+
+    Args:
+        keyframe: (N, 5) float32 keyframe cloud in its LiDAR frame.
+        sweeps: the previous sweeps to add, nearest first.
+        cameras: the keyframe's cameras (projection of the dense cloud uses the keyframe's images).
+        results: the keyframe's per-camera superpixels.
+        table: the keyframe's unified superpixel table.
+    """
+    xyz = [keyframe[:, :3].astype(np.float64)]
+    intensity = [keyframe[:, 3]]
+    lags = [np.zeros(keyframe.shape[0], dtype=np.float32)]
+    for sweep in sweeps:
+        xyz.append(transform_points(sweep.lidar_from_sweep, sweep.points[:, :3]))
+        intensity.append(sweep.points[:, 3])
+        lags.append(np.full(sweep.points.shape[0], sweep.time_lag_s, dtype=np.float32))
+    all_xyz = np.concatenate(xyz, axis=0)
+    pairs = point_pixel_pairs(all_xyz, cameras)
+    superpoint = assign_superpoints(all_xyz.shape[0], pairs, results, table)
+    return DenseCloud(
+        xyz=all_xyz.astype(np.float32),
+        intensity=np.concatenate(intensity).astype(np.float32),
+        time_lag_s=np.concatenate(lags),
+        superpoint=superpoint,
+    )

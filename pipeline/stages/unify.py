@@ -1,0 +1,143 @@
+"""Stage `unify`: one superpixel id space per sample, and a superpoint id per point.
+
+Paper Section 4.1 (view consistency alignment). Two id spaces, by backend:
+
+- class-agnostic (SLIC): ids stay per image, offset per camera: camera c's segment s gets the sample
+  id `offsets[c] + s`, where `offsets` is the running sum of the cameras' segment counts.
+- semantic (ONNX class or text-prompt backends): the sample id of a pixel is its class, so every view
+  shares one id space of `num_classes` ids (e.g. 17 = 16 classes + background). A point seen by two or
+  more cameras whose classes disagree takes the class of the largest-area instance among the
+  instances it lands in.
+
+The rule for a point seen by several cameras is the same for both: it takes the superpixel of the
+largest-area instance (segment) it lands in; ties go to the first camera in the sample's order. A point
+that no camera sees gets -1. Ids are int32 in storage and int64 in the trainer: no wraparound at any
+batch size.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from superflow.pipeline.errors import StageError
+from superflow.pipeline.stages.project import PixelPairs, pixel_of
+from superflow.pipeline.superpixels.result import SuperpixelResult
+
+
+@dataclass(frozen=True)
+class SuperpixelTable:
+    """The sample's superpixels in its unified id space (row m describes id m).
+
+    Attributes:
+        camera: (M,) int16 camera index, or -1 where the id is shared by all views (semantic).
+        class_id: (M,) int16 class, or -1 for class-agnostic backends.
+        pixel_count: (M,) int32 pixels of the id over all images.
+        image_offsets: (V+1,) int64, for class-agnostic backends the id offset of each camera (the ids
+            of camera c are offsets[c] .. offsets[c+1]-1); all zeros for semantic backends.
+        semantic: whether ids are classes shared by all views.
+    """
+
+    camera: np.ndarray
+    class_id: np.ndarray
+    pixel_count: np.ndarray
+    image_offsets: np.ndarray
+    semantic: bool
+
+    def __len__(self) -> int:
+        return int(self.camera.shape[0])
+
+
+def superpixel_table(results: Sequence[SuperpixelResult], *, semantic: bool, num_classes: int = 0) -> SuperpixelTable:
+    """Build the sample's unified superpixel table from its per-camera results.
+
+    Args:
+        results: one result per camera, in the sample's camera order.
+        semantic: True for class-carrying backends; then `num_classes` ids are used.
+        num_classes: size of the semantic id space (ignored for class-agnostic backends).
+
+    Raises:
+        StageError: a semantic table is asked of results without classes, or a class exceeds the space.
+    """
+    if not semantic:
+        counts = [int(r.instance_area.shape[0]) for r in results]
+        offsets = np.zeros(len(results) + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum(counts)
+        camera = np.repeat(np.arange(len(results), dtype=np.int16), counts)
+        areas = np.concatenate([r.instance_area for r in results]) if results else np.zeros(0, np.int64)
+        return SuperpixelTable(camera, np.full(camera.shape, -1, np.int16), areas.astype(np.int32), offsets, False)
+    pixel_count = np.zeros(num_classes, dtype=np.int64)
+    for c, r in enumerate(results):
+        if r.class_map is None:
+            raise StageError(f"camera {c}: a semantic superpixel table needs class maps; the backend gave none")
+        hist = np.bincount(r.class_map.ravel().astype(np.int64), minlength=num_classes)
+        if hist.shape[0] > num_classes:
+            raise StageError(f"camera {c}: class {hist.shape[0] - 1} is outside the {num_classes}-class id space")
+        pixel_count += hist
+    return SuperpixelTable(
+        camera=np.full(num_classes, -1, np.int16),
+        class_id=np.arange(num_classes, dtype=np.int16),
+        pixel_count=pixel_count.astype(np.int32),
+        image_offsets=np.zeros(len(results) + 1, dtype=np.int64),
+        semantic=True,
+    )
+
+
+def image_id_map(result: SuperpixelResult, table: SuperpixelTable, camera: int) -> np.ndarray:
+    """The (H, W) int32 map of one image's pixels in the sample's unified id space."""
+    if table.semantic:
+        if result.class_map is None:
+            raise StageError(f"camera {camera}: semantic ids need a class map")
+        return result.class_map.astype(np.int32)
+    return (result.segments.astype(np.int64) + table.image_offsets[camera]).astype(np.int32)
+
+
+def assign_superpoints(
+    num_points: int, pairs: PixelPairs, results: Sequence[SuperpixelResult], table: SuperpixelTable
+) -> np.ndarray:
+    """The superpoint id of every point: the id of the largest-area instance it lands in, or -1.
+
+    Args:
+        num_points: N, the size of the projected cloud.
+        pairs: its point-to-pixel pairs (a point may appear once per camera that sees it).
+        results: the per-camera superpixels, in the sample's camera order.
+        table: the sample's unified table.
+
+    Returns:
+        (N,) int32 superpoint ids in 0..M-1, -1 where no camera sees the point.
+    """
+    out = np.full(num_points, -1, dtype=np.int32)
+    if len(pairs) == 0:
+        return out
+    rows, cols = pixel_of(pairs.uv)
+    segment = np.empty(len(pairs), dtype=np.int64)
+    area = np.empty(len(pairs), dtype=np.int64)
+    sample_id = np.empty(len(pairs), dtype=np.int64)
+    for c, result in enumerate(results):
+        sel = np.flatnonzero(pairs.camera == c)
+        if sel.size == 0:
+            continue
+        seg = result.segments[rows[sel], cols[sel]].astype(np.int64)
+        segment[sel] = seg
+        area[sel] = result.instance_area[seg]
+        if table.semantic:
+            sample_id[sel] = result.segment_class[seg] if result.segment_class is not None else -1
+        else:
+            sample_id[sel] = seg + table.image_offsets[c]
+    # The winner per point: largest instance area, then the first camera. A stable sort on
+    # (point, -area) with pairs already in camera order keeps the first camera among equals.
+    order = np.lexsort((-area, pairs.point_index))
+    points_sorted = pairs.point_index[order]
+    first = np.ones(order.shape[0], dtype=bool)
+    first[1:] = points_sorted[1:] != points_sorted[:-1]
+    winners = order[first]
+    out[pairs.point_index[winners]] = sample_id[winners].astype(np.int32)
+    return out
+
+
+def point_counts(superpoints: np.ndarray, num_superpixels: int) -> np.ndarray:
+    """(M,) int32 number of points per superpoint id (points with -1 are not counted)."""
+    valid = superpoints[superpoints >= 0].astype(np.int64)
+    return np.bincount(valid, minlength=num_superpixels).astype(np.int32)
