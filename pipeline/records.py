@@ -53,7 +53,9 @@ class KeyframeRecord:
     """Everything known about one annotated keyframe, without loading any array.
 
     `lidarseg_path` is None where the dataset has no point labels for the keyframe. `sweeps` are the
-    previous non-key sweeps, nearest first, as many as were asked for and exist in the scene.
+    previous LiDAR sweeps, nearest first, as many as were asked for and exist in the scene; they follow
+    the `prev` links as the devkit's `from_file_multisweep` does, so a previous keyframe's own LiDAR
+    counts as a sweep once the chain reaches it.
     `prev_sample_token`/`next_sample_token` are the adjacent keyframes of the same scene ("" at the
     scene's ends), with their timestamps (0 when absent).
     """
