@@ -48,7 +48,10 @@ def test_rotation_matches_pyquaternion_and_round_trips() -> None:
         np.testing.assert_allclose(back, q if q[0] >= 0 else -q, atol=1e-14)
 
 
-@pytest.mark.parametrize("q", [[1.0, 0.0, 0.0, 1e-2], [1.0 + 2e-6, 0, 0, 0], [0.9, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0], [np.nan, 0, 0, 1]])
+NOT_UNIT = [[1.0, 0.0, 0.0, 1e-2], [1.0 + 2e-6, 0, 0, 0], [0.9, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0], [np.nan, 0, 0, 1]]
+
+
+@pytest.mark.parametrize("q", NOT_UNIT)
 def test_rotation_rejects_non_unit_quaternions(q: list[float]) -> None:
     with pytest.raises(CalibrationError):
         rotation_from_quaternion(q)

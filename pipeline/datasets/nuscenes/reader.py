@@ -172,7 +172,9 @@ class NuScenesReader:
         except CalibrationError as e:
             raise CalibrationError(f"{table} {token} (used by {referrer}): {e}") from e
         except (KeyError, TypeError, ValueError) as e:
-            raise CalibrationError(f"{table} {token} (used by {referrer}) has no valid rotation/translation: {e}") from e
+            raise CalibrationError(
+                f"{table} {token} (used by {referrer}) has no valid rotation/translation: {e}"
+            ) from e
         return transform_from(rotation, translation)
 
     def _global_from_sensor(self, sd: Record) -> np.ndarray:

@@ -89,15 +89,16 @@ def test_projection_matches_devkit_chain(world: World, nusc: NuScenes) -> None:
     for token in _sample_tokens(nusc):
         record = reader.keyframe(token)
         points = read_points(record.lidar_path)[:, :3]
-        assert {c.channel for c in record.cameras} == {
-            ch for ch, sd in nusc.get("sample", token)["data"].items() if nusc.get("sample_data", sd)["sensor_modality"] == "camera"
-        }
+        data = nusc.get("sample", token)["data"]
+        cameras = {ch for ch, sd in data.items() if nusc.get("sample_data", sd)["sensor_modality"] == "camera"}
+        assert {c.channel for c in record.cameras} == cameras
         for cam in record.cameras:
             uv, depth, mask = project_to_image(cam.cam_from_lidar, cam.intrinsics, points, cam.width, cam.height)
             uv_ref, depth_ref, mask_ref = _devkit_chain_float64(nusc, record.lidar_token, cam.sample_data_token)
-            np.testing.assert_array_equal(mask, mask_ref, err_msg=f"{world.name} {token} {cam.channel}: kept points differ")
+            where = f"{world.name} {token} {cam.channel}"
+            np.testing.assert_array_equal(mask, mask_ref, err_msg=f"{where}: kept points differ")
             err = np.abs(uv[mask] - uv_ref[mask_ref]).max(initial=0.0)
-            assert err < 1e-3, f"{world.name} {token} {cam.channel}: max pixel error {err:.2e}"
+            assert err < 1e-3, f"{where}: max pixel error {err:.2e}"
             np.testing.assert_allclose(depth, depth_ref, atol=1e-6)
             n_compared += int(mask.sum())
     assert n_compared > 0, f"no point of {world.name} landed in any camera; the comparison tested nothing"

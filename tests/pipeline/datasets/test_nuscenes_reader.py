@@ -123,6 +123,7 @@ def test_labels16_table_matches_the_shared_tsv() -> None:
 
 def test_labels16_maps_by_name_not_by_index() -> None:
     # A release that numbers categories differently still maps each name to its class.
-    cats = [{"name": "vehicle.car", "index": 0}, {"name": "noise", "index": 17}, {"name": "static.vegetation", "index": 3}]
+    cats = [{"name": "vehicle.car", "index": 0}, {"name": "noise", "index": 17},
+            {"name": "static.vegetation", "index": 3}]
     lut = labels16_lut(cats)
     assert (lut[0], lut[17], lut[3]) == (4, 0, 16)
