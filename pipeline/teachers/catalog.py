@@ -1,0 +1,119 @@
+"""The teachers by name: one plain dict of factories, and `build_teacher` that looks a name up in it.
+
+Every real teacher needs its released weights (`checkpoint`): nothing is downloaded, and a real
+architecture is never run with random weights. The only random-init teacher is "demo", whose name says so.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.teachers.base import Teacher, TorchTeacher
+from superflow.pipeline.teachers.checkpoints import load_teacher_weights
+from superflow.pipeline.teachers.demo import DEMO_FEATURE_DIM, DEMO_STRIDE, DEMO_TEACHER_NAME, DemoCNN
+from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher
+from superflow.pipeline.teachers.resnet import ResNet, ResNetConfig
+from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer
+from superflow.schemas.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """Which teacher to build and how.
+
+    Attributes:
+        name: a key of TEACHERS.
+        checkpoint: the weights file (.pth) for dinov2_* and resnet50, the .onnx file for "onnx"; unused
+            by "demo".
+        input_size: (H, W) of the network input; a multiple of the teacher's stride (14 for DINOv2).
+        resnet_out_layer: which ResNet stage gives the features ("layer1".."layer4").
+        device: torch device of the torch teachers ("cpu", "cuda", "cuda:1").
+    """
+
+    name: str = "dinov2_vitb14"
+    checkpoint: str | None = None
+    input_size: tuple[int, int] = (224, 448)
+    resnet_out_layer: str = "layer4"
+    device: str = "cpu"
+
+
+def _require_checkpoint(config: TeacherConfig) -> str:
+    if not config.checkpoint:
+        raise CheckpointError(
+            f"teacher {config.name!r} needs checkpoint=<path to its released weights> (nothing is downloaded); "
+            f"use name='demo' for a labelled random-init run"
+        )
+    return config.checkpoint
+
+
+def _build_dinov2(config: TeacherConfig) -> Teacher:
+    vit_config = VIT_CONFIGS[config.name]
+    module = DinoVisionTransformer(vit_config)
+    load_teacher_weights(module, _require_checkpoint(config))
+    return TorchTeacher(
+        name=config.name,
+        module=module,
+        feature_dim=vit_config.embed_dim,
+        stride=vit_config.patch_size,
+        input_size=tuple(config.input_size),
+        device=config.device,
+    )
+
+
+def _build_resnet50(config: TeacherConfig) -> Teacher:
+    resnet_config = ResNetConfig(out_layer=config.resnet_out_layer)
+    module = ResNet(resnet_config)
+    # fc.* is the ImageNet classifier (torchvision) or the MoCo projection MLP: not part of the teacher.
+    load_teacher_weights(module, _require_checkpoint(config), drop_prefixes=("fc.",))
+    suffix = "" if resnet_config.out_layer == "layer4" else f".{resnet_config.out_layer}"
+    return TorchTeacher(
+        name=f"resnet50{suffix}",
+        module=module,
+        feature_dim=resnet_config.feature_dim,
+        stride=resnet_config.stride,
+        input_size=tuple(config.input_size),
+        device=config.device,
+    )
+
+
+def _build_onnx(config: TeacherConfig) -> Teacher:
+    return OnnxTeacher(_require_checkpoint(config), input_size=tuple(config.input_size))
+
+
+def _build_demo(config: TeacherConfig) -> Teacher:
+    logger.warning("building the random-init demo teacher: its features carry no learned knowledge")
+    return TorchTeacher(
+        name=DEMO_TEACHER_NAME,
+        module=DemoCNN(),
+        feature_dim=DEMO_FEATURE_DIM,
+        stride=DEMO_STRIDE,
+        input_size=tuple(config.input_size),
+        device=config.device,
+    )
+
+
+TeacherFactory = Callable[[TeacherConfig], Teacher]
+
+TEACHERS: dict[str, TeacherFactory] = {
+    "dinov2_vits14": _build_dinov2,
+    "dinov2_vitb14": _build_dinov2,
+    "dinov2_vitl14": _build_dinov2,
+    "resnet50": _build_resnet50,
+    "onnx": _build_onnx,
+    "demo": _build_demo,
+}
+
+
+def build_teacher(config: TeacherConfig) -> Teacher:
+    """Build the teacher `config.name` (see TeacherConfig); an unknown name raises ConfigError."""
+    factory = TEACHERS.get(config.name)
+    if factory is None:
+        raise ConfigError(f"unknown teacher {config.name!r}; known teachers: {sorted(TEACHERS)}")
+    teacher = factory(config)
+    logger.info("teacher %s: E=%d stride=%d input=%s", teacher.name, teacher.feature_dim, teacher.stride, teacher.input_size)
+    return teacher
