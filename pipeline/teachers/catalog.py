@@ -52,9 +52,10 @@ def _require_checkpoint(config: TeacherConfig) -> str:
 
 
 def _build_dinov2(config: TeacherConfig) -> Teacher:
+    checkpoint = _require_checkpoint(config)  # before building: ViT-L takes seconds to allocate
     vit_config = VIT_CONFIGS[config.name]
     module = DinoVisionTransformer(vit_config)
-    load_teacher_weights(module, _require_checkpoint(config))
+    load_teacher_weights(module, checkpoint)
     return TorchTeacher(
         name=config.name,
         module=module,
@@ -66,10 +67,11 @@ def _build_dinov2(config: TeacherConfig) -> Teacher:
 
 
 def _build_resnet50(config: TeacherConfig) -> Teacher:
+    checkpoint = _require_checkpoint(config)
     resnet_config = ResNetConfig(out_layer=config.resnet_out_layer)
     module = ResNet(resnet_config)
     # fc.* is the ImageNet classifier (torchvision) or the MoCo projection MLP: not part of the teacher.
-    load_teacher_weights(module, _require_checkpoint(config), drop_prefixes=("fc.",))
+    load_teacher_weights(module, checkpoint, drop_prefixes=("fc.",))
     suffix = "" if resnet_config.out_layer == "layer4" else f".{resnet_config.out_layer}"
     return TorchTeacher(
         name=f"resnet50{suffix}",
