@@ -1,1 +1,78 @@
-"""The shard contract: the only thing `superflow.pipeline` and `superflow.trainer` share."""
+"""The shard contract: the only thing `superflow.pipeline` and `superflow.trainer` share.
+
+Declarations live in `shards` (the Zarr training shards) and `index_tables` (frames and manifest
+Parquet tables), all listed in `catalog.ALL_SPECS`; `tables` and `groups` write and read them with
+validation on both sides. `docs/SHARDS.md` is generated from these declarations by `document`.
+"""
+
+from superflow.schemas.atomic import atomic_path, stale_temporaries
+from superflow.schemas.catalog import ALL_SPECS, spec_by_id
+from superflow.schemas.constants import (
+    CAMERA_CHANNELS,
+    CLASS_NAMES,
+    IGNORE_LABEL,
+    NUM_CAMERAS,
+    NUM_CLASSES,
+    class_id,
+)
+from superflow.schemas.errors import (
+    ArtifactNotFoundError,
+    ConfigError,
+    SchemaError,
+    SchemaVersionError,
+    SuperFlowError,
+)
+from superflow.schemas.groups import group_dims, open_group, sample_slice, write_group
+from superflow.schemas.index_tables import FRAMES, MANIFEST, QUARANTINED_PREFIX, STATUS_OK
+from superflow.schemas.shards import SHARD, SHARD_DIR, shard_relpath
+from superflow.schemas.spec import (
+    ArraySpec,
+    ArtifactSpec,
+    AttrSpec,
+    ColumnSpec,
+    DimSpec,
+    GroupSpec,
+    SubgroupSpec,
+    TableSpec,
+)
+from superflow.schemas.tables import check_table_file, read_table, write_table
+
+__all__ = [
+    "ALL_SPECS",
+    "CAMERA_CHANNELS",
+    "CLASS_NAMES",
+    "FRAMES",
+    "IGNORE_LABEL",
+    "MANIFEST",
+    "NUM_CAMERAS",
+    "NUM_CLASSES",
+    "QUARANTINED_PREFIX",
+    "SHARD",
+    "SHARD_DIR",
+    "STATUS_OK",
+    "ArraySpec",
+    "ArtifactNotFoundError",
+    "ArtifactSpec",
+    "AttrSpec",
+    "ColumnSpec",
+    "ConfigError",
+    "DimSpec",
+    "GroupSpec",
+    "SchemaError",
+    "SchemaVersionError",
+    "SubgroupSpec",
+    "SuperFlowError",
+    "TableSpec",
+    "atomic_path",
+    "check_table_file",
+    "class_id",
+    "group_dims",
+    "open_group",
+    "read_table",
+    "sample_slice",
+    "shard_relpath",
+    "spec_by_id",
+    "stale_temporaries",
+    "write_group",
+    "write_table",
+]

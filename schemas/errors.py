@@ -22,3 +22,7 @@ class SchemaError(SuperFlowError):
 
 class SchemaVersionError(SchemaError):
     """An artifact was written with another schema id or version than this code reads."""
+
+
+class ArtifactNotFoundError(SuperFlowError, FileNotFoundError):
+    """An artifact a reader needs does not exist (its stage has not run, or its write was interrupted)."""

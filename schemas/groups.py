@@ -1,0 +1,170 @@
+"""Write and open Zarr v3 groups that match a `GroupSpec`, validated on both sides.
+
+Layout on disk: one group, one sub-group per `SubgroupSpec`, one array per `ArraySpec`. Each array is
+Zstd-compressed in chunks of about `CHUNK_BYTES` rows and stored with zarr v3 sharding as a single shard
+file, so a training shard is a few dozen files rather than thousands of chunk files; the pipeline caps
+shard sizes, which keeps one shard file per array small enough to write in one go.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+import zarr.codecs
+import zarr.errors
+
+from superflow.schemas.atomic import atomic_path
+from superflow.schemas.errors import ArtifactNotFoundError, SchemaError
+from superflow.schemas.group_checks import (
+    check_attrs,
+    check_dtype,
+    check_members,
+    check_offsets,
+    check_values,
+    resolve_dims,
+)
+from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, ArraySpec, GroupSpec, check_identity
+
+logger = logging.getLogger(__name__)
+
+CHUNK_BYTES = 1 << 20  # ~1 MiB uncompressed: small enough that reading one sample decodes little extra
+ZSTD_LEVEL = 3
+OPEN_MODES = ("r", "r+")
+
+
+def write_group(
+    path: str | os.PathLike[str],
+    spec: GroupSpec,
+    arrays: Mapping[str, np.ndarray],
+    attrs: Mapping[str, Any],
+) -> Path:
+    """Validate and atomically write a Zarr v3 group of `spec`.
+
+    `arrays` maps "subgroup/name" to numpy arrays of exactly the declared dtype; `attrs` holds every
+    declared attribute (the schema id and version are added here, never passed). All checks, value
+    checks included, run before anything touches the disk. Returns the final path.
+    """
+    path = Path(path)
+    where = str(path)
+    reserved = {ZARR_ID_ATTR, ZARR_VERSION_ATTR} & set(attrs)
+    if reserved:
+        raise SchemaError(f"{where}: attributes {sorted(reserved)} are set by write_group, not by callers")
+    check_members(set(arrays), spec, where)
+    for key, arr in spec.arrays():
+        if not isinstance(arrays[key], np.ndarray):
+            raise SchemaError(f"{where}: array {key} must be a numpy array, got {type(arrays[key]).__name__}")
+        check_dtype(key, arr, arrays[key].dtype, where)
+    shapes = {key: arrays[key].shape for key, _ in spec.arrays()}
+    dims = resolve_dims(spec, shapes, where)
+    check_offsets(spec, {p: arrays[p] for p in spec.offsets_paths()}, shapes, where)
+    clean_attrs = _jsonable(attrs)
+    check_attrs(clean_attrs, spec, dims, where)
+    check_values(spec, arrays, where)
+    group_attrs = {ZARR_ID_ATTR: spec.id, ZARR_VERSION_ATTR: spec.version, **clean_attrs}
+    with atomic_path(path) as tmp:
+        _write_tree(tmp, spec, arrays, group_attrs)
+    logger.info("wrote %s (%s v%d, dims %s)", path, spec.id, spec.version, dims)
+    return path
+
+
+def open_group(path: str | os.PathLike[str], spec: GroupSpec, *, mode: str = "r") -> zarr.Group:
+    """Open a Zarr group of `spec` after checking id, version, members, dtypes, dims, offsets and attrs.
+
+    Only metadata and the small offsets arrays are read. `mode` is "r" or "r+" ("r+" allows edits in
+    place, which are not atomic: prefer rewriting the group).
+    """
+    if mode not in OPEN_MODES:
+        raise ValueError(f"mode must be one of {OPEN_MODES}, got {mode!r}")
+    path = Path(path)
+    where = str(path)
+    if not path.is_dir():
+        raise ArtifactNotFoundError(f"{where}: no such Zarr group ({spec.id}); {spec.rerun_hint()}")
+    try:
+        group = zarr.open_group(path, mode=mode, zarr_format=3)
+    except (zarr.errors.GroupNotFoundError, FileNotFoundError) as exc:
+        raise SchemaError(f"{where}: not a Zarr v3 group ({exc}); {spec.rerun_hint()}") from exc
+    attrs = group.attrs.asdict()
+    check_identity(attrs.get(ZARR_ID_ATTR), attrs.get(ZARR_VERSION_ATTR), spec, where)
+    found = dict(group.members(max_depth=None))
+    declared_groups = {sub.name for sub in spec.subgroups}
+    stray = sorted(k for k, v in found.items() if isinstance(v, zarr.Group) and k not in declared_groups)
+    if stray:
+        raise SchemaError(f"{where}: undeclared sub-group(s) {stray}; add them to the {spec.id} spec first")
+    check_members({k for k, v in found.items() if isinstance(v, zarr.Array)}, spec, where)
+    for key, arr in spec.arrays():
+        check_dtype(key, arr, found[key].dtype, where)
+    shapes = {key: tuple(found[key].shape) for key, _ in spec.arrays()}
+    dims = resolve_dims(spec, shapes, where)
+    check_offsets(spec, {p: found[p][...] for p in spec.offsets_paths()}, shapes, where)
+    check_attrs(attrs, spec, dims, where)
+    return group
+
+
+def group_dims(group: zarr.Group, spec: GroupSpec) -> dict[str, int]:
+    """The sizes of `spec`'s symbolic dims in an opened group, e.g. {"S": 40, "N": 1_200_000, ...}."""
+    return resolve_dims(spec, {key: tuple(group[key].shape) for key, _ in spec.arrays()}, str(group.store))
+
+
+def sample_slice(offsets: np.ndarray, index: int) -> slice:
+    """The rows sample `index` owns in the arrays that `offsets` (int64, (S+1,)) indexes."""
+    if not 0 <= index < len(offsets) - 1:
+        raise IndexError(f"sample index {index} outside 0..{len(offsets) - 2}")
+    return slice(int(offsets[index]), int(offsets[index + 1]))
+
+
+def chunk_layout(shape: tuple[int, ...], itemsize: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(chunks, shards) for an array: ~CHUNK_BYTES chunks along axis 0, one shard spanning them all."""
+    # A chunk cannot have a zero-sized axis; a one-row chunk of an empty array simply stores nothing.
+    safe = tuple(max(1, s) for s in shape)
+    row_bytes = itemsize * math.prod(safe[1:])
+    rows = max(1, min(safe[0], CHUNK_BYTES // row_bytes))
+    chunks = (rows, *safe[1:])
+    # The shard shape must be a multiple of the chunk shape, so round the length up.
+    shards = (math.ceil(safe[0] / rows) * rows, *safe[1:])
+    return chunks, shards
+
+
+def _write_tree(
+    root_path: Path, spec: GroupSpec, arrays: Mapping[str, np.ndarray], attrs: dict[str, Any]
+) -> None:
+    root = zarr.open_group(root_path, mode="w", zarr_format=3, attributes=attrs)
+    for sub in spec.subgroups:
+        group = root.create_group(sub.name, attributes={"description": sub.description})
+        for arr in sub.arrays:
+            _write_array(group, arr, arrays[f"{sub.name}/{arr.name}"])
+
+
+def _write_array(group: zarr.Group, arr: ArraySpec, data: np.ndarray) -> None:
+    chunks, shards = chunk_layout(data.shape, data.itemsize)
+    attributes = {"description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets}
+    target = group.create_array(
+        arr.name,
+        shape=data.shape,
+        dtype=data.dtype,
+        chunks=chunks,
+        shards=shards,
+        compressors=zarr.codecs.ZstdCodec(level=ZSTD_LEVEL),
+        dimension_names=tuple(d if isinstance(d, str) else None for d in arr.shape),
+        attributes=attributes,
+    )
+    if data.size:
+        target[...] = data
+
+
+def _jsonable(attrs: Mapping[str, Any]) -> dict[str, Any]:
+    """Tuples become lists and numpy scalars Python scalars, so attributes round-trip through JSON."""
+    out: dict[str, Any] = {}
+    for key, value in attrs.items():
+        if isinstance(value, tuple | list):
+            value = [v.item() if isinstance(v, np.generic) else v for v in value]
+        elif isinstance(value, np.generic):
+            value = value.item()
+        out[key] = value
+    return out

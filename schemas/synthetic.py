@@ -1,0 +1,124 @@
+"""Random data that satisfies a spec: for round-trip tests here and for trainer tests without a pipeline.
+
+Everything is derived from the declaration (offsets from per-sample counts, sample-local indices below
+their sample's row count, values inside `value_range`), so a new spec gets test data for free.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from superflow.schemas.errors import SchemaError
+from superflow.schemas.spec import ArraySpec, AttrSpec, GroupSpec, TableSpec, parse_dim
+
+_INT_SPAN = 1000  # keep random ints small so the data stays readable in a failing test
+
+
+def random_group_data(
+    spec: GroupSpec,
+    rng: np.random.Generator,
+    *,
+    samples: int = 3,
+    max_rows: int = 20,
+    fixed_dims: Mapping[str, int] | None = None,
+    attrs: Mapping[str, Any] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """(arrays, attrs) for `write_group`: `samples` samples, 1..max_rows rows per sample per offsets.
+
+    Dims that no offsets array splits (such as E) get `fixed_dims[name]` or 8. `attrs` overrides the
+    generated attribute values (which are placeholders such as "dataset-0").
+    """
+    fixed = {"S": samples, **(fixed_dims or {})}
+    counts: dict[str, np.ndarray] = {}
+    for _, arr in spec.arrays():
+        if arr.offsets:
+            name, _ = parse_dim(arr.shape[0])
+            if name is not None and name not in counts:
+                counts[name] = rng.integers(1, max_rows + 1, size=samples)
+    dims = {name: int(c.sum()) for name, c in counts.items()}
+    for dim in spec.dims:
+        dims.setdefault(dim.name, fixed.get(dim.name, 8))
+    arrays: dict[str, np.ndarray] = {}
+    by_path = dict(spec.arrays())
+    for path, arr in spec.arrays():
+        if path in spec.offsets_paths():
+            rows_dim = _rows_dim(spec, path)
+            arrays[path] = np.concatenate([[0], np.cumsum(counts[rows_dim])]).astype(np.int64)
+    for path, arr in spec.arrays():
+        if path in arrays:
+            continue
+        shape = tuple(_size(d, dims) for d in arr.shape)
+        if arr.indexes:
+            own = np.diff(arrays[arr.offsets])
+            limit = np.repeat(np.diff(arrays[arr.indexes]), own)
+            arrays[path] = np.floor(rng.random(shape) * limit).astype(arr.dtype)
+        else:
+            arrays[path] = _random_values(by_path[path], shape, rng)
+    out_attrs = {a.name: _attr_value(a, dims) for a in spec.attrs}
+    out_attrs.update(attrs or {})
+    return arrays, out_attrs
+
+
+def _rows_dim(spec: GroupSpec, offsets_path: str) -> str:
+    for _, arr in spec.arrays():
+        if arr.offsets == offsets_path:
+            name, _ = parse_dim(arr.shape[0])
+            if name is not None:
+                return name
+    raise SchemaError(f"offsets array {offsets_path} indexes no array with a symbolic first dim")
+
+
+def _size(dim: int | str, dims: Mapping[str, int]) -> int:
+    name, plus = parse_dim(dim)
+    return plus if name is None else dims[name] + plus
+
+
+def _random_values(arr: ArraySpec, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    dtype = np.dtype(arr.dtype)
+    low, high = arr.value_range if arr.value_range is not None else (None, None)
+    if dtype.kind == "f":
+        lo = 0.0 if low is None or not np.isfinite(low) else float(low)
+        hi = lo + 100.0 if high is None or not np.isfinite(high) else float(high)
+        return rng.uniform(lo, hi, size=shape).astype(dtype)
+    info = np.iinfo(dtype)
+    lo = int(info.min if low is None else low)
+    lo = max(lo, -_INT_SPAN)
+    hi = min(int(info.max if high is None else high), lo + _INT_SPAN)
+    return rng.integers(lo, hi, size=shape, endpoint=True).astype(dtype)
+
+
+def _attr_value(attr: AttrSpec, dims: Mapping[str, int]) -> Any:
+    if attr.kind == "int":
+        return dims[attr.dim] if attr.dim else 1
+    if attr.kind == "str_list":
+        n = dims[attr.dim] if attr.dim else (attr.length or 2)
+        return [f"{attr.name}-{i}" for i in range(n)]
+    return f"{attr.name}-0"
+
+
+def random_table_data(spec: TableSpec, rng: np.random.Generator, *, rows: int = 5) -> dict[str, Any]:
+    """A column mapping for `write_table`: `rows` rows; nullable columns get a null in every other row."""
+    data: dict[str, Any] = {}
+    for col in spec.columns:
+        t = col.type
+        if pa.types.is_string(t):
+            if col.choices:
+                picks = rng.integers(0, len(col.choices), size=rows)
+                values = [col.choices[k].replace("*", "reason") for k in picks]
+            else:
+                values = [f"{col.name}-{i}" for i in range(rows)]
+            data[col.name] = [None if col.nullable and i % 2 else v for i, v in enumerate(values)]
+        elif pa.types.is_fixed_size_list(t):
+            item = np.dtype(t.value_type.to_pandas_dtype())
+            data[col.name] = rng.standard_normal((rows, t.list_size)).astype(item)
+        elif pa.types.is_integer(t):
+            data[col.name] = rng.integers(-_INT_SPAN, _INT_SPAN, size=rows).astype(t.to_pandas_dtype())
+        elif pa.types.is_floating(t):
+            data[col.name] = rng.standard_normal(rows).astype(t.to_pandas_dtype())
+        else:
+            raise SchemaError(f"random_table_data: no generator for column {col.name!r} of type {t}")
+    return data

@@ -1,0 +1,156 @@
+"""write_group and open_group refuse data that breaks the SHARD declaration, naming the array."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zarr
+
+from superflow.schemas import SHARD, SchemaError, SchemaVersionError, open_group, write_group
+
+
+def _refused(tmp_path: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any], pattern: str) -> None:
+    path = tmp_path / "shard.zarr"
+    with pytest.raises(SchemaError, match=pattern) as err:
+        write_group(path, SHARD, arrays, attrs)
+    assert not isinstance(err.value, SchemaVersionError)
+    assert not path.exists()
+
+
+def test_wrong_dtype(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    arrays["points/xyz"] = arrays["points/xyz"].astype(np.float64)
+    _refused(tmp_path, arrays, attrs, r"points/xyz has dtype float64, declared float32")
+
+
+def test_wrong_rank(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    arrays["points/intensity"] = arrays["points/intensity"][:, None]
+    _refused(tmp_path, arrays, attrs, r"points/intensity has rank 2 .* declared rank 1 \(N,\)")
+
+
+def test_inconsistent_symbolic_dim(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    n = len(arrays["points/label"])
+    arrays["points/label"] = arrays["points/label"][:-1]
+    _refused(tmp_path, arrays, attrs, rf"points/label axis 0 gives N={n - 1}, but points/xyz gives N={n}")
+
+
+def test_wrong_literal_dim(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    arrays["calib/intrinsics"] = arrays["calib/intrinsics"][:, :5]
+    _refused(tmp_path, arrays, attrs, r"calib/intrinsics axis 1 has size 5, declared 6")
+
+
+def test_offsets_not_ending_at_the_array_length(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    arrays["points/offsets"] = arrays["points/offsets"].copy()
+    arrays["points/offsets"][-1] -= 1
+    _refused(tmp_path, arrays, attrs, r"offsets array points/offsets ends at \d+ but array points/xyz has \d+ rows")
+
+
+def test_offsets_decreasing_or_not_starting_at_zero(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    good = arrays["dense/offsets"].copy()
+    arrays["dense/offsets"] = np.array([0, good[2], good[1], good[3]], dtype=np.int64)
+    _refused(tmp_path, arrays, attrs, r"offsets array dense/offsets decreases at sample 1")
+    arrays["dense/offsets"] = good + 1
+    _refused(tmp_path, arrays, attrs, r"offsets array dense/offsets must start at 0")
+
+
+def test_feature_offsets_must_copy_superpixel_offsets(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    offsets = arrays["superpixels/offsets"].copy()
+    offsets[1] += 1 if offsets[2] > offsets[1] + 1 else -1
+    arrays["features/offsets"] = offsets
+    _refused(tmp_path, arrays, attrs, r"offsets array features/offsets must equal superpixels/offsets")
+
+
+def test_missing_and_undeclared_arrays(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    _refused(tmp_path, {k: v for k, v in arrays.items() if k != "pairs/uv"}, attrs, r"missing array\(s\) \['pairs/uv'\]")
+    extra = {**arrays, "points/rgb": np.zeros((3,), np.uint8)}
+    _refused(tmp_path, extra, attrs, r"undeclared array\(s\) \['points/rgb'\]")
+
+
+def test_values_out_of_range_and_bad_local_indices(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    label = arrays["points/label"].copy()
+    label[0] = 17
+    _refused(tmp_path, {**arrays, "points/label": label}, attrs, r"points/label holds values in \[\d+, 17\], allowed \[0, 16\]")
+    # A point index equal to the sample's own point count is one past its last point.
+    point_index = arrays["pairs/point_index"].copy()
+    first_pair_of_sample_1 = arrays["pairs/offsets"][1]
+    points_in_sample_1 = int(np.diff(arrays["points/offsets"])[1])
+    point_index[first_pair_of_sample_1] = points_in_sample_1
+    _refused(tmp_path, {**arrays, "pairs/point_index": point_index}, attrs, r"pairs/point_index\[\d+\] = \d+ in sample 1")
+    superpoint = arrays["dense/superpoint"].copy()
+    superpoint[-1] = -2
+    _refused(tmp_path, {**arrays, "dense/superpoint": superpoint}, attrs, r"dense/superpoint holds values in \[-2")
+
+
+def test_attribute_checks(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    _refused(tmp_path, arrays, {k: v for k, v in attrs.items() if k != "teacher"}, r"missing attribute 'teacher'")
+    _refused(tmp_path, arrays, {**attrs, "sample_tokens": ["a", "b"]}, r"'sample_tokens' gives 2 for S, the arrays give 3")
+    _refused(tmp_path, arrays, {**attrs, "feature_dim": 16}, r"'feature_dim' gives 16 for E, the arrays give 8")
+    _refused(tmp_path, arrays, {**attrs, "num_sweeps": "ten"}, r"'num_sweeps' must be int")
+    _refused(tmp_path, arrays, {**attrs, "camera_channels": ["CAM_FRONT"]}, r"'camera_channels' has 1 entries")
+    _refused(tmp_path, arrays, {**attrs, "schema_version": 9}, r"set by write_group")
+
+
+def test_non_numpy_input_is_refused(tmp_path: Path, shard_data) -> None:
+    arrays, attrs = shard_data
+    arrays["calib/timestamp_us"] = arrays["calib/timestamp_us"].tolist()
+    _refused(tmp_path, arrays, attrs, r"calib/timestamp_us must be a numpy array")
+
+
+def _written(tmp_path: Path, shard_data) -> tuple[Path, zarr.Group]:
+    arrays, attrs = shard_data
+    path = tmp_path / "shard.zarr"
+    write_group(path, SHARD, arrays, attrs)
+    return path, zarr.open_group(path, mode="r+")
+
+
+def test_open_refuses_a_corrupted_offsets_array(tmp_path: Path, shard_data) -> None:
+    path, group = _written(tmp_path, shard_data)
+    offsets = group["pairs/offsets"][:]
+    offsets[-1] += 5
+    group["pairs/offsets"][:] = offsets
+    with pytest.raises(SchemaError, match=r"offsets array pairs/offsets ends at \d+ but array pairs/point_index"):
+        open_group(path, SHARD)
+
+
+def test_open_refuses_wrong_dtype_missing_and_extra_members(tmp_path: Path, shard_data) -> None:
+    path, group = _written(tmp_path, shard_data)
+    n = group["points/ring"].shape[0]
+    del group["points/ring"]
+    with pytest.raises(SchemaError, match=r"missing array\(s\) \['points/ring'\]"):
+        open_group(path, SHARD)
+    group["points"].create_array("ring", shape=(n,), dtype="int32")
+    with pytest.raises(SchemaError, match=r"points/ring has dtype int32, declared uint8"):
+        open_group(path, SHARD)
+    del group["points/ring"]
+    group["points"].create_array("ring", shape=(n,), dtype="uint8")
+    open_group(path, SHARD)  # repaired
+    group.create_group("scratch")
+    with pytest.raises(SchemaError, match=r"undeclared sub-group\(s\) \['scratch'\]"):
+        open_group(path, SHARD)
+
+
+def test_open_refuses_a_broken_attribute_and_bad_mode(tmp_path: Path, shard_data) -> None:
+    path, group = _written(tmp_path, shard_data)
+    group.attrs["sample_tokens"] = ["only-one"]
+    with pytest.raises(SchemaError, match=r"'sample_tokens' gives 1 for S"):
+        open_group(path, SHARD)
+    with pytest.raises(ValueError, match="mode"):
+        open_group(path, SHARD, mode="w")
+
+
+def test_open_refuses_a_directory_that_is_not_a_zarr_group(tmp_path: Path) -> None:
+    (tmp_path / "shard.zarr").mkdir()
+    with pytest.raises(SchemaError, match="not a Zarr v3 group"):
+        open_group(tmp_path / "shard.zarr", SHARD)
