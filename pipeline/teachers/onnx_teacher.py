@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,16 +35,22 @@ def export_onnx(teacher: TorchTeacher, path: str | Path, *, opset: int = 17) -> 
     path = Path(path)
     module = copy.deepcopy(teacher.module).cpu().eval()
     dummy = torch.zeros(1, 3, *teacher.input_size)
-    torch.onnx.export(
-        module,
-        (dummy,),
-        str(path),
-        input_names=[INPUT_NAME],
-        output_names=[OUTPUT_NAME],
-        dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
-        opset_version=opset,
-        dynamo=False,
-    )
+    with warnings.catch_warnings():
+        # The TorchScript exporter (dynamo=False) is deprecated upstream but is the one that handles our
+        # plain conv/attention graphs without extra dependencies; its notice is not actionable here.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        # Shapes become constants when traced: intended, the file is exported for one input size.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        torch.onnx.export(
+            module,
+            (dummy,),
+            str(path),
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
+            opset_version=opset,
+            dynamo=False,
+        )
     model = onnx.load(str(path))
     for key, value in ((META_NAME, teacher.name), (META_INPUT_SIZE, "{},{}".format(*teacher.input_size))):
         entry = model.metadata_props.add()

@@ -153,7 +153,9 @@ class DinoVisionTransformer(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         patch = self.config.patch_size
-        height, width = images.shape[-2:]
+        # Python ints: under ONNX tracing the shape would be a tensor, and the resampled position
+        # embeddings are a constant of the (fixed) input size anyway.
+        height, width = int(images.shape[-2]), int(images.shape[-1])
         if height % patch or width % patch:
             raise FeatureError(f"ViT input {height}x{width} is not a multiple of the patch size {patch}")
         rows, cols = height // patch, width // patch
