@@ -33,7 +33,9 @@ def settled(name: str, seed: int = 0) -> torch.nn.Module:
     return net.eval()
 
 
-@pytest.mark.parametrize(("name", "width"), [("minkunet18", 96), ("minkunet34", 96), ("minkunet50", 384), ("minkunet101", 384)])
+@pytest.mark.parametrize(
+    ("name", "width"), [("minkunet18", 96), ("minkunet34", 96), ("minkunet50", 384), ("minkunet101", 384)]
+)
 def test_output_shapes(name: str, width: int) -> None:
     net = build_backbone(name, in_channels=4)
     x = scene(1)
@@ -48,7 +50,7 @@ def test_stage_depths_follow_minkowski_engine_examples() -> None:
     assert BACKBONES["minkunet34"].planes == (32, 64, 128, 256, 256, 128, 96, 96)
     net = build_backbone("minkunet34", in_channels=4)
     assert [len(stage) for stage in net.encoder] + [len(stage) for stage in net.decoder] == [2, 3, 4, 6, 2, 2, 2, 2]
-    # Counted by hand from the layout (kernel volume x C_in x C_out per conv, 2 C per BatchNorm), no head.
+    # Pinned from this layout (no head) as a regression guard on the stage widths.
     assert sum(p.numel() for p in net.parameters()) == 37_858_112
 
 
