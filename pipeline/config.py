@@ -204,7 +204,9 @@ def _parse_text(text: str, hint: Any, key: str) -> Any:
     if origin in (tuple, list):
         items = _split_items(text)
         if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
-            return [_parse_text(item, arg, f"{key}[{i}]") for i, (item, arg) in enumerate(zip(items, args))] + items[len(args):]
+            if len(items) != len(args):
+                raise ConfigError(f"config key {key!r} expects {len(args)} items ({_type_name(hint)}), got {len(items)}: {text!r}")
+            return [_parse_text(item, arg, f"{key}[{i}]") for i, (item, arg) in enumerate(zip(items, args))]
         item_hint = args[0] if args else str
         return [_parse_text(item, item_hint, f"{key}[{i}]") for i, item in enumerate(items)]
     raise ConfigError(f"config key {key!r} has a type ({hint!r}) that overrides cannot set; set it in the YAML file")

@@ -1,0 +1,106 @@
+"""Pickle-free storage of a stage's outputs: a tree of dicts, lists and tuples whose leaves are numpy
+arrays or JSON scalars, written as one `.npz` archive.
+
+The archive holds `__tree__.npy` (the tree as UTF-8 JSON in a uint8 array, with each array replaced by
+a reference) and one `<n>.npy` member per array, so `numpy.load(path)` can open it too. Members carry a
+fixed timestamp, so equal outputs give byte-identical files: a resumed run can be compared with an
+uninterrupted one byte for byte. Object arrays are refused because reading them needs pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from superflow.pipeline.errors import DataFileError, StageError
+
+TREE_MEMBER = "__tree__.npy"
+_ARRAY_TAG = "__ndarray__"
+_SCALAR_TAG = "__npscalar__"
+_TUPLE_TAG = "__tuple__"
+_TAGS = frozenset({_ARRAY_TAG, _SCALAR_TAG, _TUPLE_TAG})
+_FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip can hold; any constant would do
+
+
+def encode_tree(tree: Any) -> tuple[bytes, list[np.ndarray]]:
+    """Split `tree` into its JSON skeleton and its arrays (in the order they are referenced)."""
+    arrays: list[np.ndarray] = []
+
+    def walk(node: Any, where: str) -> Any:
+        if isinstance(node, np.ndarray):
+            if node.dtype.hasobject:
+                raise StageError(f"output {where} is an object array, which cannot be stored without pickle; use a numeric or string dtype")
+            arrays.append(node)
+            return {_ARRAY_TAG: len(arrays) - 1}
+        if isinstance(node, np.generic):
+            arrays.append(np.asarray(node))
+            return {_SCALAR_TAG: len(arrays) - 1}
+        if isinstance(node, dict):
+            bad = [k for k in node if not isinstance(k, str) or k in _TAGS]
+            if bad:
+                raise StageError(f"output {where} has a key {bad[0]!r}; dict keys must be str and not one of {sorted(_TAGS)}")
+            return {k: walk(v, f"{where}.{k}") for k, v in node.items()}
+        if isinstance(node, tuple):
+            return {_TUPLE_TAG: [walk(v, f"{where}[{i}]") for i, v in enumerate(node)]}
+        if isinstance(node, list):
+            return [walk(v, f"{where}[{i}]") for i, v in enumerate(node)]
+        if node is None or isinstance(node, (bool, int, float, str)):
+            return node
+        raise StageError(f"output {where} is a {type(node).__name__}; store dicts, lists, tuples, numpy arrays and JSON scalars only")
+
+    skeleton = walk(tree, "outputs")
+    return json.dumps(skeleton, separators=(",", ":")).encode("utf-8"), arrays
+
+
+def decode_tree(skeleton: bytes, arrays: list[np.ndarray]) -> Any:
+    """Inverse of `encode_tree`."""
+
+    def walk(node: Any) -> Any:
+        if isinstance(node, dict):
+            if len(node) == 1 and _ARRAY_TAG in node:
+                return arrays[node[_ARRAY_TAG]]
+            if len(node) == 1 and _SCALAR_TAG in node:
+                return arrays[node[_SCALAR_TAG]][()]
+            if len(node) == 1 and _TUPLE_TAG in node:
+                return tuple(walk(v) for v in node[_TUPLE_TAG])
+            return {k: walk(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [walk(v) for v in node]
+        return node
+
+    return walk(json.loads(skeleton.decode("utf-8")))
+
+
+def write_tree(handle: Any, tree: Any, *, compress: bool = False) -> None:
+    """Write `tree` as an npz archive to the open binary file `handle`."""
+    skeleton, arrays = encode_tree(tree)
+    members = [(TREE_MEMBER, np.frombuffer(skeleton, dtype=np.uint8))]
+    members += [(f"{i}.npy", a) for i, a in enumerate(arrays)]
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(handle, mode="w", compression=method, allowZip64=True) as archive:
+        for name, array in members:
+            info = zipfile.ZipInfo(name, date_time=_FIXED_TIME)
+            info.compress_type = method
+            with archive.open(info, mode="w", force_zip64=True) as member:
+                np.lib.format.write_array(member, array, allow_pickle=False)
+
+
+def read_tree(path: Path) -> Any:
+    """Read an archive written by `write_tree`. Raises DataFileError when it is truncated or corrupt."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            skeleton = _read_member(archive, TREE_MEMBER).tobytes()
+            count = len(archive.namelist()) - 1
+            arrays = [_read_member(archive, f"{i}.npy") for i in range(count)]
+    except (OSError, zipfile.BadZipFile, KeyError, ValueError) as exc:
+        raise DataFileError(f"stage output {path} is unreadable ({exc}); delete it and re-run to recompute it") from exc
+    return decode_tree(skeleton, arrays)
+
+
+def _read_member(archive: zipfile.ZipFile, name: str) -> np.ndarray:
+    with archive.open(name) as member:
+        return np.lib.format.read_array(member, allow_pickle=False)

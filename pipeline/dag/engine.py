@@ -1,0 +1,122 @@
+"""`run_pipeline`: plan, execute on dask, summarise, write the manifest. The one entry point a CLI calls.
+
+Example::
+
+    graph = build_graph([decode, superpixels, project], external_inputs=("dataset",))
+    units = make_units(scenes, max_samples=40)
+    summary = run_pipeline(graph, units, config=cfg, out_dir=out,
+                           externals={"dataset": ExternalInput(load=adapter.load_unit)},
+                           options=RunOptions(stage="project", limit=8))
+    sys.exit(0 if summary.ok else 1)
+
+A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
+running it again. Two runs must not write to the same `out_dir` at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+from superflow.pipeline.dag.executor import check_scheduler, execute_plan
+from superflow.pipeline.dag.graph import StageGraph
+from superflow.pipeline.dag.manifest import MANIFEST_FILE, current_sidecars, manifest_table, write_manifest
+from superflow.pipeline.dag.plan import ACTION_RUN, ExternalInput, Plan, make_plan
+from superflow.pipeline.dag.stage import STATUS_QUARANTINED
+from superflow.pipeline.dag.store import ArtifactStore, Sidecar
+from superflow.pipeline.dag.summary import RunSummary, summarize
+from superflow.pipeline.dag.units import WorkUnit, limit_units
+from superflow.pipeline.errors import StageError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run (never what to compute: that is the config, and it is what fingerprints cover).
+
+    Optional[...] rather than `X | None` so the config layer can embed this class on Python 3.10 too.
+    """
+
+    scheduler: str = "processes"  # processes | threads | sync | tcp://HOST:PORT
+    workers: int = 2  # local worker processes or threads (ignored for a distributed scheduler)
+    stage: Optional[str] = None  # only this stage (plus what it needs that is missing or stale)
+    from_stage: Optional[str] = None  # this stage and everything downstream of it
+    to_stage: Optional[str] = None  # this stage and everything upstream of it
+    limit: Optional[int] = None  # only the first N samples, in unit order
+    force: bool = False  # recompute the selected stages even where up to date
+    strict: bool = False  # stop at the first quarantined sample instead of recording it
+    progress: bool = True  # a tqdm bar per stage
+    compress: bool = False  # deflate stored outputs
+
+
+def run_pipeline(
+    graph: StageGraph,
+    units: Sequence[WorkUnit],
+    *,
+    config: Any,
+    out_dir: str | Path,
+    externals: Mapping[str, ExternalInput] | None = None,
+    options: RunOptions = RunOptions(),
+) -> RunSummary:
+    """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
+
+    `config` is the resolved run config (a dataclass or a mapping); each stage sees the values at its
+    `config_keys`. Raises StageError for a malformed selection, a crashing stage, or (with
+    `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
+    Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
+    """
+    started = time.time()
+    check_scheduler(options.scheduler)
+    externals = dict(externals or {})
+    store = ArtifactStore(Path(out_dir), compress=options.compress)
+    units = limit_units(units, options.limit)
+    selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
+    plan = make_plan(graph, units, config=config, store=store, externals=externals, selection=selection, force=options.force)
+    if options.strict:
+        _refuse_recorded_quarantines(plan)
+    for name in selection.needed:
+        store.remove_temporaries(name)
+    reports = execute_plan(
+        plan,
+        store=store,
+        externals=externals,
+        scheduler=options.scheduler,
+        workers=options.workers,
+        strict=options.strict,
+        progress=options.progress,
+    )
+    summary = summarize(plan, reports, _selection_sidecars(plan, store), wall_s=time.time() - started)
+    table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints))
+    write_manifest(table, store.root / MANIFEST_FILE)
+    logger.info("run finished\n%s", summary.format())
+    if not summary.ok:
+        logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined), store.root / MANIFEST_FILE)
+    return summary
+
+
+def _selection_sidecars(plan: Plan, store: ArtifactStore) -> dict[tuple[str, str], Sidecar]:
+    sidecars: dict[tuple[str, str], Sidecar] = {}
+    for task in plan.tasks:
+        sidecar = store.read_sidecar(task.stage, task.unit.unit_id) if task.action == ACTION_RUN else task.sidecar
+        if sidecar is None or sidecar.fingerprint != task.fingerprint:
+            raise StageError(f"{task.stage}/{task.unit.unit_id} should be up to date after the run but is not; is another run writing to {store.root}?")
+        sidecars[(task.stage, task.unit.unit_id)] = sidecar
+    return sidecars
+
+
+def _refuse_recorded_quarantines(plan: Plan) -> None:
+    """A strict run stops at the first quarantine, including one recorded by an earlier run."""
+    for task in plan.tasks:
+        if task.sidecar is None:
+            continue
+        for token, state in task.sidecar.samples.items():
+            if state.status == STATUS_QUARANTINED:
+                raise StageError(
+                    f"strict run stopped: stage {task.stage!r} quarantined sample {token!r} of unit {task.unit.unit_id!r} "
+                    f"in an earlier run: {state.reason}; re-run with force to retry it"
+                )

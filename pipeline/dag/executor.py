@@ -1,0 +1,188 @@
+"""Runs a plan's tasks on dask: one delayed task per (stage, unit), depending on the upstream
+(stage, unit) tasks that also run.
+
+Schedulers: "processes" (default: a local pool of worker processes, each limited to one BLAS/OpenMP
+thread so that `workers` processes use `workers` cores), "threads", "sync" (one thread, in order:
+for debugging and tests), or the address of a running dask distributed scheduler ("tcp://HOST:PORT"),
+which gets the same graph. Tasks return `TaskReport`s; outputs go to disk, never through dask.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import dask
+from dask.callbacks import Callback
+from tqdm.auto import tqdm
+
+from superflow.pipeline.dag.fingerprint import canonical
+from superflow.pipeline.dag.plan import ExternalInput, Plan, PlannedTask
+from superflow.pipeline.dag.store import ArtifactStore
+from superflow.pipeline.dag.task import TaskReport, TaskSpec, execute_task
+from superflow.pipeline.errors import StageError
+from superflow.schemas.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+LOCAL_SCHEDULERS = {"processes": "processes", "threads": "threads", "sync": "synchronous"}
+REMOTE_PREFIXES = ("tcp://", "tls://", "inproc://", "ws://", "wss://")
+# Inherited by the worker processes the local pool spawns. Distributed workers started by a nanny
+# get the same limits from dask's own `distributed.nanny.pre-spawn-environ` defaults.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+
+def check_scheduler(scheduler: str) -> None:
+    """ConfigError unless `scheduler` is a local scheduler name or a distributed scheduler address."""
+    if scheduler not in LOCAL_SCHEDULERS and not scheduler.startswith(REMOTE_PREFIXES):
+        raise ConfigError(f"unknown scheduler {scheduler!r}; use one of {', '.join(LOCAL_SCHEDULERS)} or a dask scheduler address such as tcp://HOST:8786")
+
+
+def execute_plan(
+    plan: Plan,
+    *,
+    store: ArtifactStore,
+    externals: Mapping[str, ExternalInput],
+    scheduler: str = "processes",
+    workers: int = 2,
+    strict: bool = False,
+    progress: bool = True,
+) -> list[TaskReport]:
+    """Run every task of `plan` whose action is "run"; returns their reports in completion order.
+
+    Raises StageError from the first failing task (a crash, or any quarantine when `strict`); tasks
+    already finished keep their outputs and sidecars.
+    """
+    check_scheduler(scheduler)
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    to_run = plan.to_run()
+    if not to_run:
+        return []
+    in_process = scheduler in ("threads", "sync")
+    delayeds = _dask_graph(plan, to_run, store=store, externals=externals, strict=strict, single_thread=not in_process)
+    bars = _Progress(to_run, enabled=progress)
+    try:
+        if scheduler in LOCAL_SCHEDULERS:
+            return _run_local(delayeds, LOCAL_SCHEDULERS[scheduler], workers, bars)
+        return _run_distributed(delayeds, scheduler, bars)
+    finally:
+        bars.close()
+
+
+def _dask_graph(
+    plan: Plan,
+    to_run: Sequence[PlannedTask],
+    *,
+    store: ArtifactStore,
+    externals: Mapping[str, ExternalInput],
+    strict: bool,
+    single_thread: bool,
+) -> list[Any]:
+    graph = plan.graph
+    nodes: dict[tuple[str, str], Any] = {}
+    run_fn = dask.delayed(execute_task, pure=False, traverse=False)
+    for task in to_run:  # the plan lists stages in run order, so upstream nodes exist already
+        stage = graph.stage(task.stage)
+        upstream = graph.upstream(task.stage)
+        spec = TaskSpec(
+            stage=stage,
+            unit=task.unit,
+            fingerprint=task.fingerprint,
+            input_fingerprints=task.input_fingerprints,
+            producers={up: plan.fingerprints[(up, task.unit.unit_id)] for up in upstream},
+            artifact_producers={name: graph.producers[name] for name in stage.inputs if name in graph.producers},
+            externals={name: externals[name] for name in stage.inputs if name in graph.external_inputs},
+            config=plan.config_slices[task.stage],
+            config_canonical=canonical(plan.config_slices[task.stage]),
+            store=store,
+            strict=strict,
+            single_thread=single_thread,
+        )
+        deps = [nodes[(up, task.unit.unit_id)] for up in upstream if (up, task.unit.unit_id) in nodes]
+        nodes[(task.stage, task.unit.unit_id)] = run_fn(spec, *deps, dask_key_name=f"{task.stage}/{task.unit.unit_id}")
+    return list(nodes.values())
+
+
+def _run_local(delayeds: list[Any], scheduler: str, workers: int, bars: _Progress) -> list[TaskReport]:
+    reports: list[TaskReport] = []
+
+    def posttask(key: Any, result: Any, dsk: Any, state: Any, worker_id: Any) -> None:
+        if isinstance(result, TaskReport):
+            reports.append(result)
+            bars.update(result)
+
+    # chunksize=1: tasks are coarse (a whole unit), so batching them would only starve workers.
+    with _single_thread_environment(enabled=scheduler == "processes"), Callback(posttask=posttask):
+        dask.compute(*delayeds, scheduler=scheduler, num_workers=workers, optimize_graph=False, chunksize=1)
+    return reports
+
+
+def _run_distributed(delayeds: list[Any], address: str, bars: _Progress) -> list[TaskReport]:
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(address, set_as_default=False, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise StageError(f"cannot reach the dask scheduler at {address} ({exc}); start it or use scheduler=processes") from exc
+    reports: list[TaskReport] = []
+    try:
+        futures = client.compute(delayeds, optimize_graph=False)
+        for future in as_completed(futures):
+            if future.status != "finished":
+                error = future.exception()
+                client.cancel(futures)
+                raise error if isinstance(error, BaseException) else StageError(f"task {future.key} ended as {future.status}")
+            report = future.result()
+            reports.append(report)
+            bars.update(report)
+    finally:
+        client.close()
+    return reports
+
+
+@contextmanager
+def _single_thread_environment(*, enabled: bool) -> Iterator[None]:
+    """Set the thread-count variables while the pool spawns its workers, then restore the driver's."""
+    if not enabled:
+        yield
+        return
+    saved = {name: os.environ.get(name) for name in _THREAD_VARS}
+    os.environ.update({name: "1" for name in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class _Progress:
+    """One tqdm bar per stage, counting samples, so the rate it shows is samples per second."""
+
+    def __init__(self, tasks: Sequence[PlannedTask], *, enabled: bool) -> None:
+        totals: dict[str, int] = {}
+        for task in tasks:
+            totals[task.stage] = totals.get(task.stage, 0) + len(task.unit.samples)
+        self._bars = {
+            stage: tqdm(total=total, desc=stage, unit="sample", position=i, leave=True, disable=not enabled, dynamic_ncols=True)
+            for i, (stage, total) in enumerate(totals.items())
+        }
+        self._quarantined = dict.fromkeys(totals, 0)
+
+    def update(self, report: TaskReport) -> None:
+        bar = self._bars.get(report.stage)
+        if bar is not None:
+            bar.update(report.samples + report.skipped)
+            if report.quarantined:
+                self._quarantined[report.stage] += report.quarantined
+                bar.set_postfix(quarantined=self._quarantined[report.stage], refresh=False)
+
+    def close(self) -> None:
+        for bar in self._bars.values():
+            bar.close()

@@ -1,0 +1,137 @@
+"""The plan: for every selected (stage, unit), its fingerprint and whether it must run.
+
+Planning reads only sidecars, never data, and decides everything before a task is submitted, so the
+dask graph holds exactly the work to do. Fingerprints are computed for every stage of the graph (not
+only the selected ones) so that the manifest can tell current outputs from stale ones.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from superflow.pipeline.dag.fingerprint import canonical, config_slice, stage_fingerprint, unit_fingerprint
+from superflow.pipeline.dag.graph import Selection, StageGraph
+from superflow.pipeline.dag.store import ArtifactStore, Sidecar
+from superflow.pipeline.dag.units import WorkUnit
+from superflow.pipeline.errors import StageError
+
+logger = logging.getLogger(__name__)
+
+ACTION_RUN = "run"
+ACTION_DONE = "done"  # up to date on disk
+
+
+@dataclass(frozen=True)
+class ExternalInput:
+    """An input that no stage produces (for example "dataset"), loaded per unit on the worker.
+
+    `load(unit)` returns the value a stage sees in `ctx.inputs`; it may raise a SuperFlowError (such as
+    DataFileError), which quarantines the unit. `fingerprint(unit)` must change whenever what `load`
+    returns would; the default hashes the unit's sample tokens and `salt` (say, the dataset version).
+    Both callables travel to worker processes, so they must be picklable (module-level functions or
+    bound methods of picklable objects).
+    """
+
+    load: Callable[[WorkUnit], Any]
+    fingerprint: Callable[[WorkUnit], str] | None = None
+    salt: str = ""
+
+    def fingerprint_of(self, unit: WorkUnit) -> str:
+        return self.fingerprint(unit) if self.fingerprint is not None else unit_fingerprint(unit, self.salt)
+
+
+@dataclass(frozen=True)
+class PlannedTask:
+    """One (stage, unit): its fingerprint, its inputs' fingerprints and what the run does with it."""
+
+    stage: str
+    unit: WorkUnit
+    fingerprint: str
+    input_fingerprints: Mapping[str, str]
+    action: str
+    sidecar: Sidecar | None = None  # the up-to-date sidecar when action is "done"
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """Everything a run will do, in run order (stage by stage, units in the order given)."""
+
+    graph: StageGraph
+    selection: Selection
+    units: tuple[WorkUnit, ...]
+    tasks: tuple[PlannedTask, ...]  # the selection's needed stages x units
+    fingerprints: Mapping[tuple[str, str], str]  # (stage, unit id) -> fingerprint, for every stage
+    config_slices: Mapping[str, dict[str, Any]]  # stage -> its config slice
+
+    def to_run(self) -> tuple[PlannedTask, ...]:
+        return tuple(t for t in self.tasks if t.action == ACTION_RUN)
+
+
+def make_plan(
+    graph: StageGraph,
+    units: Sequence[WorkUnit],
+    *,
+    config: Any,
+    store: ArtifactStore,
+    externals: Mapping[str, ExternalInput],
+    selection: Selection,
+    force: bool = False,
+) -> Plan:
+    """Fingerprint every (stage, unit) and decide which of the selected ones must run.
+
+    A target runs when forced, or when its sidecar is missing or has another fingerprint. A stage
+    upstream of the targets runs only when it is missing or stale and a task that runs reads it.
+    """
+    missing = sorted(graph.external_inputs - set(externals))
+    if missing:
+        raise StageError(f"external inputs {missing} are declared in the graph but not given to the run")
+    if len({u.unit_id for u in units}) != len(units):
+        raise StageError("two work units share an id; build units with make_units, which keeps ids unique")
+    slices = {s.name: config_slice(config, s.config_keys, stage=s.name) for s in graph.stages}
+    fingerprints, inputs_of = _fingerprints(graph, units, slices, externals)
+    actions: dict[tuple[str, str], tuple[str, Sidecar | None]] = {}
+    for name in reversed(selection.needed):
+        consumers = [c for c in graph.downstream(name) if c in selection.needed]
+        for unit in units:
+            key = (name, unit.unit_id)
+            if name in selection.targets and force:
+                actions[key] = (ACTION_RUN, None)
+                continue
+            sidecar = store.done(name, unit.unit_id, fingerprints[key])
+            wanted = name in selection.targets or any(actions[(c, unit.unit_id)][0] == ACTION_RUN for c in consumers)
+            actions[key] = (ACTION_DONE, sidecar) if sidecar is not None or not wanted else (ACTION_RUN, None)
+    tasks = []
+    for name in selection.needed:
+        for unit in units:
+            key = (name, unit.unit_id)
+            action, sidecar = actions[key]
+            if action == ACTION_DONE and sidecar is None:
+                continue  # stale, but nothing selected needs it: neither run nor report it
+            tasks.append(PlannedTask(name, unit, fingerprints[key], inputs_of[key], action, sidecar))
+    plan = Plan(graph, selection, tuple(units), tuple(tasks), fingerprints, slices)
+    logger.info("plan: %d of %d selected (stage, unit) tasks to run", len(plan.to_run()), len(tasks))
+    return plan
+
+
+def _fingerprints(
+    graph: StageGraph, units: Sequence[WorkUnit], slices: Mapping[str, dict[str, Any]], externals: Mapping[str, ExternalInput]
+) -> tuple[dict[tuple[str, str], str], dict[tuple[str, str], dict[str, str]]]:
+    fingerprints: dict[tuple[str, str], str] = {}
+    inputs_of: dict[tuple[str, str], dict[str, str]] = {}
+    for unit in units:
+        external_fps = {name: externals[name].fingerprint_of(unit) for name in graph.external_inputs}
+        for stage in graph.stages:
+            key = (stage.name, unit.unit_id)
+            inputs = {
+                name: external_fps[name] if name in external_fps else fingerprints[(graph.producers[name], unit.unit_id)]
+                for name in stage.inputs
+            }
+            inputs_of[key] = inputs
+            fingerprints[key] = stage_fingerprint(
+                name=stage.name, version=stage.version, config_slice=canonical(slices[stage.name]), input_fingerprints=inputs, unit=unit
+            )
+    return fingerprints, inputs_of
+
