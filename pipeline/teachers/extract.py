@@ -22,6 +22,7 @@ def sample_pooled_features(
     num_segments: int,
     *,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    align_corners: bool = False,
 ) -> PooledFeatures:
     """Run the teacher on all of a sample's images in one batch and pool over the shared id space.
 
@@ -31,6 +32,7 @@ def sample_pooled_features(
         segments: V segment maps, each (H_v, W_v) with ids in [0, num_segments) or -1; ids index one
             space across the views (semantic classes, or per-camera SLIC ids already offset).
         num_segments: M.
+        align_corners: the upsampling convention of the head (see pooling.bilinear_axis_weights).
 
     Returns:
         PooledFeatures: (M, E) float32 A_S F and (M,) int64 pixel counts (over all views).
@@ -44,4 +46,5 @@ def sample_pooled_features(
             )
     batch = torch.stack([teacher.preprocess(image) for image in images_rgb])
     feature_maps = teacher(batch)
-    return pooled_features_views(list(zip(feature_maps, segments)), num_segments, chunk_rows=chunk_rows)
+    views = list(zip(feature_maps, segments))
+    return pooled_features_views(views, num_segments, chunk_rows=chunk_rows, align_corners=align_corners)

@@ -43,18 +43,25 @@ class PooledFeatures:
     counts: torch.Tensor
 
 
-def bilinear_axis_weights(n_out: int, n_in: int, device: torch.device | str = "cpu") -> tuple[torch.Tensor, ...]:
-    """One axis of torch's bilinear resize (align_corners=False, output size given) as 2 taps per output.
+def bilinear_axis_weights(
+    n_out: int, n_in: int, device: torch.device | str = "cpu", *, align_corners: bool = False
+) -> tuple[torch.Tensor, ...]:
+    """One axis of torch's bilinear resize (output size given) as 2 taps per output index.
 
-    Output index t samples source position s = (t + 0.5) * n_in / n_out - 0.5, clamped below at 0
-    (torch's rule); taps floor(s) and floor(s) + 1 (clamped to n_in - 1) get weights 1 - frac and frac.
+    align_corners=False (default): output t samples source s = (t + 0.5) * n_in / n_out - 0.5, clamped
+    below at 0 (torch's rule); grid and image share their outer edges. align_corners=True (SLidR's
+    upsampling): s = t * (n_in - 1) / (n_out - 1); the corner cells' centres sit on the corner pixels.
+    Taps floor(s) and floor(s) + 1 (clamped to n_in - 1) get weights 1 - frac and frac.
 
     Returns:
         (low, high, w_low, w_high): (n_out,) int64 source indices and (n_out,) float64 weights, w_low +
         w_high = 1.
     """
-    source = (torch.arange(n_out, dtype=torch.float64, device=device) + 0.5) * (n_in / n_out) - 0.5
-    source = source.clamp(min=0.0)
+    steps = torch.arange(n_out, dtype=torch.float64, device=device)
+    if align_corners:
+        source = steps * ((n_in - 1) / (n_out - 1)) if n_out > 1 else torch.zeros_like(steps)
+    else:
+        source = ((steps + 0.5) * (n_in / n_out) - 0.5).clamp(min=0.0)
     low = source.floor().long().clamp(max=n_in - 1)
     high = (low + 1).clamp(max=n_in - 1)
     w_high = source - low.double()
@@ -85,6 +92,7 @@ def superpixel_weights(
     *,
     device: torch.device | str = "cpu",
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    align_corners: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Sum of U's rows over each superpixel: |S| * A_S, for a feature grid upsampled to the segment map.
 
@@ -101,8 +109,8 @@ def superpixel_weights(
     height, width = seg.shape
     rows_in, cols_in = grid
     cells = rows_in * cols_in
-    y_lo, y_hi, wy_lo, wy_hi = bilinear_axis_weights(height, rows_in, device)
-    x_lo, x_hi, wx_lo, wx_hi = bilinear_axis_weights(width, cols_in, device)
+    y_lo, y_hi, wy_lo, wy_hi = bilinear_axis_weights(height, rows_in, device, align_corners=align_corners)
+    x_lo, x_hi, wx_lo, wx_hi = bilinear_axis_weights(width, cols_in, device, align_corners=align_corners)
     table = torch.zeros(num_segments * cells, dtype=torch.float64, device=device)
     counts = torch.zeros(num_segments, dtype=torch.int64, device=device)
     for start in range(0, height, max(1, chunk_rows)):
@@ -133,6 +141,7 @@ def pooled_features_views(
     num_segments: int,
     *,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    align_corners: bool = False,
 ) -> PooledFeatures:
     """Pool several views that share one id space: superpixel s averages all its pixels in all views.
 
@@ -144,6 +153,8 @@ def pooled_features_views(
         views: (feature_map (E, h_v, w_v), segments (H_v, W_v)) pairs; E equal across views, grids and
             image sizes may differ. Computation runs on the first feature map's device.
         num_segments: M.
+        align_corners: the upsampling convention (see bilinear_axis_weights). False, the default,
+            puts each cell's value at its patch's centre.
 
     Returns:
         PooledFeatures with (M, E) float32 features and (M,) int64 counts, on that device.
@@ -160,7 +171,7 @@ def pooled_features_views(
     for feature_map, (_, segments) in zip(maps, views):
         dim, rows, cols = feature_map.shape
         weights, view_counts = superpixel_weights(
-            segments, (rows, cols), num_segments, device=device, chunk_rows=chunk_rows
+            segments, (rows, cols), num_segments, device=device, chunk_rows=chunk_rows, align_corners=align_corners
         )
         # float64: a superpixel's weights sum up to 10^6 pixel contributions; keep the mean exact to ~1e-12.
         sums += weights @ feature_map.to(device).reshape(dim, rows * cols).double().T
@@ -175,10 +186,13 @@ def pooled_features(
     num_segments: int,
     *,
     chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    align_corners: bool = False,
 ) -> PooledFeatures:
     """Pool one (E, h, w) feature map over the superpixels of one (H, W) segment map (see the module doc).
 
     Equals: F.interpolate(feature_map, (H, W), "bilinear", align_corners=False), then the mean over each
     superpixel's pixels; a superpixel absent from the map gets count 0 and a zero vector.
     """
-    return pooled_features_views([(feature_map, segments)], num_segments, chunk_rows=chunk_rows)
+    return pooled_features_views(
+        [(feature_map, segments)], num_segments, chunk_rows=chunk_rows, align_corners=align_corners
+    )

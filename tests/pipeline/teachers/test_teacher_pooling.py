@@ -19,13 +19,13 @@ from superflow.pipeline.teachers import (
 )
 
 
-def _naive_head_pooling(views, head_w, head_b, num_segments):  # type: ignore[no-untyped-def]
+def _naive_head_pooling(views, head_w, head_b, num_segments, align_corners=False):  # type: ignore[no-untyped-def]
     """The paper's order: 1x1 conv head, bilinear upsample to the image, mean over each superpixel."""
     sums = torch.zeros(num_segments, head_w.shape[0], dtype=torch.float64)
     counts = torch.zeros(num_segments, dtype=torch.int64)
     for feature_map, segments in views:
         projected = F.conv2d(feature_map[None], head_w[:, :, None, None], head_b)
-        up = F.interpolate(projected, size=segments.shape, mode="bilinear", align_corners=False)[0]
+        up = F.interpolate(projected, size=segments.shape, mode="bilinear", align_corners=align_corners)[0]
         for s in range(num_segments):
             mask = segments == s
             sums[s] += up[:, mask].double().sum(dim=1)
@@ -40,24 +40,27 @@ def _random_view(seed: int, dim: int, grid: tuple[int, int], size: tuple[int, in
     return feature_map, segments
 
 
-def test_axis_weights_are_torch_bilinear() -> None:
-    for n_out, n_in in ((23, 4), (5, 9), (7, 7), (900, 16)):
-        low, high, w_low, w_high = bilinear_axis_weights(n_out, n_in)
+@pytest.mark.parametrize("align_corners", [False, True])
+def test_axis_weights_are_torch_bilinear(align_corners: bool) -> None:
+    for n_out, n_in in ((23, 4), (5, 9), (7, 7), (900, 16), (1, 3), (4, 1)):
+        low, high, w_low, w_high = bilinear_axis_weights(n_out, n_in, align_corners=align_corners)
         dense = torch.zeros(n_out, n_in, dtype=torch.float64)
         dense[torch.arange(n_out), low] += w_low
         dense[torch.arange(n_out), high] += w_high
         eye = torch.eye(n_in, dtype=torch.float64)[None]  # upsample the identity along one axis
-        expected = F.interpolate(eye, size=n_out, mode="linear", align_corners=False)[0].T
+        expected = F.interpolate(eye, size=n_out, mode="linear", align_corners=align_corners)[0].T
         torch.testing.assert_close(dense, expected, atol=1e-12, rtol=0)
 
 
-def test_linearity_identity_with_head_and_absent_segment() -> None:
+@pytest.mark.parametrize("align_corners", [False, True])
+def test_linearity_identity_with_head_and_absent_segment(align_corners: bool) -> None:
     num_segments, dim, classes = 7, 6, 4
     feature_map, segments = _random_view(41, dim, (5, 7), (37, 53), ids=num_segments - 1)  # id 6 never drawn
     generator = torch.Generator().manual_seed(42)
     head_w, head_b = torch.randn(classes, dim, generator=generator), torch.randn(classes, generator=generator)
-    pooled = pooled_features(feature_map, segments.numpy().astype(np.int32), num_segments)
-    expected, counts = _naive_head_pooling([(feature_map, segments)], head_w, head_b, num_segments)
+    seg_int32 = segments.numpy().astype(np.int32)
+    pooled = pooled_features(feature_map, seg_int32, num_segments, align_corners=align_corners)
+    expected, counts = _naive_head_pooling([(feature_map, segments)], head_w, head_b, num_segments, align_corners)
     torch.testing.assert_close(pooled.counts, counts)
     assert int(pooled.counts[6]) == 0 and not pooled.features[6].any()
     present = counts > 0
