@@ -1,0 +1,67 @@
+"""Generate a synthetic world in the nuScenes v1.0 layout (tables, samples, sweeps, lidarseg, maps)
+plus `superflow_gt/` ground truth; `generate_world` is the one entry point."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass
+
+from superflow.pipeline.synth import tables as tb
+from superflow.pipeline.synth.config import SynthConfig
+from superflow.pipeline.synth.ground_truth import gt_root
+from superflow.pipeline.synth.rig import BEAM_ELEVATIONS_DEG, build_rig, camera_ray_grid, lidar_ray_grid
+from superflow.pipeline.synth.scene_writer import RigRays, SceneSummary, write_scene
+from superflow.pipeline.synth.tokens import write_json_atomic
+
+logger = logging.getLogger(__name__)
+
+GENERATOR_VERSION = 1
+
+
+@dataclass(frozen=True)
+class WorldSummary:
+    """What `generate_world` wrote: the dataroot, the version folder name and per-scene summaries."""
+
+    dataroot: str
+    version: str
+    scenes: tuple[SceneSummary, ...]
+    seconds: float
+
+
+def generate_world(config: SynthConfig) -> WorldSummary:
+    """Write `config.scenes` scenes under `config.out`; the result loads with
+    `NuScenes(config.version, config.out)`. Same config -> byte-identical files."""
+    start = time.perf_counter()
+    rig = build_rig(width=config.image_width, height=config.image_height, azimuth_steps=config.azimuth_steps,
+                    max_range_m=config.lidar_max_range_m)
+    rays = RigRays(lidar=lidar_ray_grid(rig.lidar), cameras=tuple(camera_ray_grid(c) for c in rig.cameras))
+    tables = tb.empty_tables()
+    tables["category"] = tb.category_records(config.seed)
+    tables["attribute"] = tb.attribute_records(config.seed)
+    tables["visibility"] = tb.visibility_records()
+    tables["sensor"] = tb.sensor_records(config.seed, rig)
+    summaries, tracks = [], []
+    for index in range(config.scenes):
+        summary, scene_tracks = write_scene(config, rig, rays, index, tables)
+        summaries.append(summary)
+        tracks.append(scene_tracks)
+    (config.out / "lidarseg" / config.version).mkdir(parents=True, exist_ok=True)
+    for name, records in tables.items():
+        write_json_atomic(config.out / config.version / f"{name}.json", records)
+    root = gt_root(config.out, config.version)
+    write_json_atomic(root / "tracks.json", {"scenes": tracks})
+    settings = {k: (str(v) if k == "out" else v) for k, v in dataclasses.asdict(config).items() if k != "skip_existing"}
+    write_json_atomic(root / "meta.json", {
+        "generator": "superflow.pipeline.synth", "generator_version": GENERATOR_VERSION, "config": settings,
+        "lidar": {"beam_elevations_deg": [round(float(e), 4) for e in BEAM_ELEVATIONS_DEG],
+                  "ring_order": "ring 0 is the lowest beam", "point_order": "azimuth column, then ring"},
+        "conventions": {"raw_class": "nuScenes-lidarseg raw index 0..31, 0 = sky / no hit",
+                        "instance": "object_id of tracks.json, 0 = ground or sky",
+                        "depth": "uint16 camera z in metres * 256, 0 = no hit",
+                        "pixel": "pixel (v, u) covers [u, u+1) x [v, v+1); rays go through pixel centres"},
+    })
+    seconds = time.perf_counter() - start
+    logger.info("synthetic world %s/%s: %d scenes in %.1f s", config.out, config.version, config.scenes, seconds)
+    return WorldSummary(str(config.out), config.version, tuple(summaries), seconds)

@@ -1,0 +1,175 @@
+"""Sensor simulation: camera images with per-pixel ground truth, and LiDAR sweeps with point labels.
+
+Both sensors ray-cast the same primitives and ground raster (see `raycast`), so a LiDAR point and the
+pixel it projects to agree on the class unless something occludes one sensor and not the other.
+Appearance is class-dependent: base colour per class or instance, a procedural texture (noise,
+windows, foliage, stripes, paving tiles, lane paint), Lambertian shading under a fixed sun and haze.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from superflow.pipeline.synth import shapes
+from superflow.pipeline.synth.categories import RAW_INDEX
+from superflow.pipeline.synth.culling import camera_rects, lidar_rects
+from superflow.pipeline.synth.layout import GroundLayout
+from superflow.pipeline.synth.raycast import GROUND, MISS, PrimitiveArrays, RayHits, cast
+from superflow.pipeline.synth.rig import CameraModel, LidarModel
+from superflow.pipeline.synth.transforms import invert_transform
+
+CAMERA_MAX_DEPTH_M = 200.0
+_BAND_PIXELS = 1 << 18
+_SUN = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])
+_SKY_HORIZON, _SKY_ZENITH = np.array([0.78, 0.82, 0.9]), np.array([0.3, 0.45, 0.78])
+_NOISE = cv2.GaussianBlur(np.random.default_rng(20240521).random((256, 256)).astype(np.float32), (0, 0), 2.0)
+_NOISE = (_NOISE - _NOISE.min()) / (_NOISE.max() - _NOISE.min())
+
+_GROUND_ALBEDO = np.zeros((32, 3), dtype=np.float32)
+_GROUND_ALBEDO[RAW_INDEX["flat.driveable_surface"]] = (0.2, 0.2, 0.22)
+_GROUND_ALBEDO[RAW_INDEX["flat.sidewalk"]] = (0.55, 0.53, 0.5)
+_GROUND_ALBEDO[RAW_INDEX["flat.terrain"]] = (0.3, 0.42, 0.16)
+_GROUND_ALBEDO[RAW_INDEX["flat.other"]] = (0.58, 0.45, 0.33)
+_PAINT = np.array([0.85, 0.85, 0.8], dtype=np.float32)
+
+# LiDAR reflectivity per raw class (fraction of 255); retro-reflective paint and cones are bright.
+_REFLECTIVITY = np.full(32, 0.25, dtype=np.float32)
+for _name, _value in (("flat.driveable_surface", 0.08), ("flat.sidewalk", 0.2), ("flat.terrain", 0.15),
+                      ("flat.other", 0.18), ("static.manmade", 0.3), ("static.vegetation", 0.12),
+                      ("movable_object.trafficcone", 0.7), ("movable_object.barrier", 0.5), ("vehicle.car", 0.35)):
+    _REFLECTIVITY[RAW_INDEX[_name]] = _value
+
+
+@dataclass(frozen=True)
+class CameraRender:
+    """One rendered image (H, W, 3) uint8 RGB with ground truth: raw class (H, W) uint8 (0 = sky),
+    object id (H, W) uint16 (0 = ground or sky) and camera depth z (H, W) float32 metres (0 = sky)."""
+
+    rgb: np.ndarray
+    raw_class: np.ndarray
+    instance: np.ndarray
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
+class LidarSweep:
+    """Returns of one sweep in the LiDAR frame: points (N, 5) float32 (x, y, z, intensity 0..255, ring),
+    raw class (N,) uint8 and object id (N,) uint16, ordered by azimuth column then ring."""
+
+    points: np.ndarray
+    raw_class: np.ndarray
+    instance: np.ndarray
+
+
+def _labels(hits: RayHits, prims: PrimitiveArrays, layout: GroundLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw class, object id and lane-paint flag per ray."""
+    prim = hits.prim
+    safe = np.maximum(prim, 0)
+    ground_class, paint = layout.lookup(hits.local[..., 0].astype(np.float64), hits.local[..., 1].astype(np.float64))
+    raw = np.where(prim >= 0, prims.raw_class[safe], np.where(prim == GROUND, ground_class, 0)).astype(np.uint8)
+    instance = np.where(prim >= 0, prims.instance[safe], 0).astype(np.uint16)
+    return raw, instance, paint & (prim == GROUND)
+
+
+def _tile(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return _NOISE[np.floor(v).astype(np.int64) & 255, np.floor(u).astype(np.int64) & 255]
+
+
+def _texture(hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray) -> np.ndarray:
+    """Multiplicative texture factor per ray from the texture kind and the hit point."""
+    local, normal = hits.local.astype(np.float64), hits.local_normal
+    kind = np.where(hits.prim >= 0, prims.texture[np.maximum(hits.prim, 0)], -1)
+    # Planar texture coordinates on the face: horizontal then vertical for walls, x, y for roofs and ground.
+    wall_x = np.abs(normal[..., 0]) > np.abs(normal[..., 1])
+    horizontal = np.where(wall_x, local[..., 1], local[..., 0])
+    up = np.abs(normal[..., 2]) > 0.7
+    u = np.where(up, local[..., 0], horizontal)
+    v = np.where(up, local[..., 1], local[..., 2])
+    factor = np.ones(raw.shape, dtype=np.float64)
+    n4 = _tile(u * 4.0, v * 4.0)
+    factor = np.where(kind == shapes.NOISE, 0.85 + 0.3 * n4, factor)
+    factor = np.where(kind == shapes.FOLIAGE, 0.55 + 0.9 * _tile(u * 7.0, v * 7.0), factor)
+    window = (np.mod(horizontal / 3.2, 1.0) > 0.25) & (np.mod(horizontal / 3.2, 1.0) < 0.75) & \
+             (np.mod(local[..., 2] / 3.3, 1.0) > 0.3) & (np.mod(local[..., 2] / 3.3, 1.0) < 0.8) & ~up
+    factor = np.where(kind == shapes.WINDOWS, np.where(window, 0.3, 0.9 + 0.2 * n4), factor)
+    factor = np.where(kind == shapes.STRIPES, np.where(np.mod(horizontal / 0.6, 1.0) < 0.5, 1.0, 0.4), factor)
+    ground = hits.prim == GROUND
+    gx, gy = local[..., 0], local[..., 1]
+    n3 = _tile(gx * 3.0, gy * 3.0)
+    ground_factor = {
+        "flat.driveable_surface": 0.85 + 0.3 * n3,
+        "flat.sidewalk": np.where((np.mod(gx / 1.5, 1.0) < 0.06) | (np.mod(gy / 1.5, 1.0) < 0.06), 0.7, 0.9 + 0.2 * n3),
+        "flat.terrain": 0.6 + 0.8 * _tile(gx * 1.5, gy * 1.5),
+        "flat.other": 0.8 + 0.4 * n3,
+    }
+    for name, value in ground_factor.items():
+        factor = np.where(ground & (raw == RAW_INDEX[name]), value, factor)
+    return factor
+
+
+def _shade(dirs: np.ndarray, hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray, paint: np.ndarray,
+           distance: np.ndarray) -> np.ndarray:
+    """Linear RGB (rows, cols, 3) in [0, 1]."""
+    albedo = np.where((hits.prim >= 0)[..., None], prims.albedo[np.maximum(hits.prim, 0)], _GROUND_ALBEDO[raw])
+    albedo = np.where(paint[..., None], _PAINT, albedo)
+    lambert = 0.35 + 0.65 * np.clip(hits.normal @ _SUN, 0.0, 1.0)
+    colour = albedo * (_texture(hits, prims, raw) * lambert)[..., None]
+    elevation = np.clip(dirs[..., 2] / np.linalg.norm(dirs, axis=-1), 0.0, 1.0)[..., None]
+    sky = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * np.sqrt(elevation)
+    haze = (1.0 - np.exp(-np.where(np.isfinite(distance), distance, 0.0) / 400.0))[..., None]
+    colour = colour * (1.0 - haze) + sky * haze
+    return np.where((hits.prim == MISS)[..., None], sky, colour)
+
+
+def render_camera(camera: CameraModel, rays_cam: np.ndarray, global_from_camera: np.ndarray, prims: PrimitiveArrays,
+                  layout: GroundLayout) -> CameraRender:
+    """Ray-cast one image through pixel centres. `rays_cam` is `rig.camera_ray_grid(camera)`."""
+    height, width = camera.height, camera.width
+    cam_from_global = invert_transform(global_from_camera)
+    rects = camera_rects(prims.corners, cam_from_global, camera.intrinsics, width, height, CAMERA_MAX_DEPTH_M)
+    rgb = np.zeros((height, width, 3), dtype=np.uint8)
+    raw_class = np.zeros((height, width), dtype=np.uint8)
+    instance = np.zeros((height, width), dtype=np.uint16)
+    depth = np.zeros((height, width), dtype=np.float32)
+    origin = global_from_camera[:3, 3]
+    band = max(1, _BAND_PIXELS // width)
+    for row0 in range(0, height, band):
+        row1 = min(height, row0 + band)
+        dirs = rays_cam[row0:row1] @ global_from_camera[:3, :3].T
+        band_rects = [(i, max(r0, row0) - row0, min(r1, row1) - row0, c0, c1) for i, r0, r1, c0, c1 in rects
+                      if r0 < row1 and r1 > row0]
+        # Rays have camera z = 1, so the ray parameter is the depth and the depth cap is exact.
+        hits = cast(origin, dirs, prims, band_rects, CAMERA_MAX_DEPTH_M)
+        raw, inst, paint = _labels(hits, prims, layout)
+        distance = hits.t * np.linalg.norm(dirs, axis=-1)
+        linear = _shade(dirs, hits, prims, raw, paint, distance)
+        rgb[row0:row1] = np.clip(255.0 * np.power(np.clip(linear, 0.0, 1.0), 1.0 / 2.2) + 0.5, 0, 255).astype(np.uint8)
+        raw_class[row0:row1], instance[row0:row1] = raw, inst
+        depth[row0:row1] = np.where(np.isfinite(hits.t), hits.t, 0.0)
+    return CameraRender(rgb=rgb, raw_class=raw_class, instance=instance, depth=depth)
+
+
+def simulate_sweep(lidar: LidarModel, rays_lidar: np.ndarray, global_from_lidar: np.ndarray, prims: PrimitiveArrays,
+                   layout: GroundLayout, rng: np.random.Generator, range_noise_m: float) -> LidarSweep:
+    """Ray-cast one sweep from the pose at its timestamp. `rays_lidar` is `rig.lidar_ray_grid(lidar)`
+    (unit vectors, so the ray parameter is the range). Rays without a return within range are dropped."""
+    rings, steps = rays_lidar.shape[:2]
+    dirs = rays_lidar @ global_from_lidar[:3, :3].T
+    rects = lidar_rects(prims.corners, invert_transform(global_from_lidar), rings, steps, lidar.max_range_m)
+    hits = cast(global_from_lidar[:3, 3], dirs, prims, rects, lidar.max_range_m)
+    raw, inst, paint = _labels(hits, prims, layout)
+    # Firing order: azimuth column by column, the 32 rings within a column.
+    t, raw, inst, paint = (a.T for a in (hits.t, raw, inst, paint))
+    normal, dirs_t, local_rays = hits.normal.transpose(1, 0, 2), dirs.transpose(1, 0, 2), rays_lidar.transpose(1, 0, 2)
+    keep = np.isfinite(t) & (t > 0.5)
+    ring = np.broadcast_to(np.arange(rings, dtype=np.float32)[None, :], t.shape)[keep]
+    ranges = t[keep] + rng.normal(0.0, range_noise_m, int(keep.sum()))
+    xyz = local_rays[keep] * ranges[:, None]
+    incidence = np.abs(np.einsum("ij,ij->i", normal[keep].astype(np.float64), dirs_t[keep]))
+    reflect = np.where(paint[keep], 0.8, _REFLECTIVITY[raw[keep]])
+    intensity = np.clip(np.round(255.0 * reflect * (0.3 + 0.7 * incidence) + rng.normal(0.0, 2.0, len(ranges))), 0, 255)
+    points = np.concatenate([xyz, intensity[:, None], ring[:, None]], axis=1).astype(np.float32)
+    return LidarSweep(points=points, raw_class=raw[keep], instance=inst[keep])
