@@ -179,7 +179,8 @@ def _table_columns(spec: TableSpec) -> str:
         where = " / ".join(x for x in (col.unit, col.frame) if x)
         meaning = col.description + (f" (one of {', '.join(col.choices)})" if col.choices else "")
         nullable = "yes" if col.nullable else "no"
-        rows.append(f"| `{col.name}` | {_cell(str(col.type))} | {nullable} | {_cell(where)} | {_cell(meaning)} |")
+        cells = (f"`{col.name}`", _cell(str(col.type)), nullable, _cell(where), _cell(meaning))
+        rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 
 
@@ -188,7 +189,7 @@ def _group_body(spec: GroupSpec) -> str:
     out += [f"| {d.name} | {d.description} |" for d in spec.dims]
     for sub in spec.subgroups:
         out += ["", f"### `{sub.name}/`", "", sub.description, ""]
-        out += ["| array | dtype | shape | unit / frame | offsets | values | meaning |", "|---|---|---|---|---|---|---|"]
+        out += ["| array | dtype | shape | unit / frame | offsets | values | meaning |", "|---" * 7 + "|"]
         for arr in sub.arrays:
             where = " / ".join(x for x in (arr.unit, arr.frame) if x)
             values = _value_range(arr)

@@ -53,7 +53,9 @@ def resolve_dims(
                 continue
             value = size - plus
             if value < 0:
-                raise SchemaError(f"{where}: array {path} axis {axis} has size {size} < {plus}, declared {dim}")
+                raise SchemaError(
+                    f"{where}: array {path} axis {axis} has size {size} < {plus}, declared {dim}"
+                )
             if name in sizes and sizes[name] != value:
                 raise SchemaError(
                     f"{where}: array {path} axis {axis} gives {name}={value}, "
@@ -113,7 +115,8 @@ def check_attrs(attrs: Mapping[str, Any], spec: GroupSpec, dims: Mapping[str, in
             got = len(value) if attr.kind == "str_list" else value
             if got != dims[attr.dim]:
                 raise SchemaError(
-                    f"{where}: attribute {attr.name!r} gives {got} for {attr.dim}, the arrays give {dims[attr.dim]}"
+                    f"{where}: attribute {attr.name!r} gives {got} for {attr.dim}, "
+                    f"the arrays give {dims[attr.dim]}"
                 )
 
 

@@ -143,7 +143,10 @@ def _write_tree(
 
 def _write_array(group: zarr.Group, arr: ArraySpec, data: np.ndarray) -> None:
     chunks, shards = chunk_layout(data.shape, data.itemsize)
-    attributes = {"description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets}
+    # Each array describes itself, so a bare zarr reader sees meaning, unit and frame too.
+    attributes = {
+        "description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets
+    }
     target = group.create_array(
         arr.name,
         shape=data.shape,

@@ -38,7 +38,9 @@ POINTS = SubgroupSpec(
     "points",
     "The keyframe LiDAR sweep of every sample (the sparse cloud the trainer learns on).",
     (
-        ArraySpec("xyz", "float32", ("N", 3), "point coordinates", unit="m", frame=_LIDAR, offsets="points/offsets"),
+        ArraySpec(
+            "xyz", "float32", ("N", 3), "point coordinates", unit="m", frame=_LIDAR, offsets="points/offsets"
+        ),
         ArraySpec(
             "intensity", "float32", ("N",), "reflectance as the sensor reports it (nuScenes: 0..255)",
             offsets="points/offsets",
@@ -69,9 +71,12 @@ DENSE = SubgroupSpec(
             "xyz", "float32", ("D", 3), "point coordinates, sweeps motion-compensated into the keyframe",
             unit="m", frame=_LIDAR, offsets="dense/offsets",
         ),
-        ArraySpec("intensity", "float32", ("D",), "reflectance as the sensor reports it", offsets="dense/offsets"),
         ArraySpec(
-            "time_lag_s", "float32", ("D",), "keyframe time minus the point's sweep time (0 for keyframe points)",
+            "intensity", "float32", ("D",), "reflectance as the sensor reports it", offsets="dense/offsets"
+        ),
+        ArraySpec(
+            "time_lag_s", "float32", ("D",),
+            "keyframe time minus the point's sweep time (0 for keyframe points)",
             unit="s", offsets="dense/offsets", value_range=(0.0, float("inf")),
         ),
         ArraySpec(
@@ -199,6 +204,8 @@ SHARD = GroupSpec(
         AttrSpec("superpixel_backend", "str", "superpixel backend name, e.g. slic"),
         AttrSpec("teacher", "str", "frozen image teacher, e.g. dinov2_vitb14 or demo-random-init"),
         AttrSpec("feature_dim", "int", "E, the teacher feature dimension", dim="E"),
-        AttrSpec("config_fingerprint", "str", "fingerprint of the config slice and inputs that built the shard"),
+        AttrSpec(
+            "config_fingerprint", "str", "fingerprint of the config slice and inputs that built the shard"
+        ),
     ),
 )

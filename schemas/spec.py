@@ -96,7 +96,10 @@ class ArraySpec:
     value_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        np.dtype(self.dtype)  # a typo in a dtype fails at import, not at the first write
+        try:
+            np.dtype(self.dtype)  # a typo in a dtype fails at import, not at the first write
+        except TypeError as exc:
+            raise SchemaError(f"array {self.name!r}: unknown dtype {self.dtype!r}") from exc
         for dim in self.shape:
             parse_dim(dim)
 

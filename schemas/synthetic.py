@@ -6,13 +6,20 @@ their sample's row count, values inside `value_range`), so a new spec gets test 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
+from superflow.schemas.constants import CAMERA_CHANNELS, CLASS_NAMES
 from superflow.schemas.errors import SchemaError
+from superflow.schemas.groups import write_group
+from superflow.schemas.index_tables import FRAMES, MANIFEST, STATUS_OK
+from superflow.schemas.shards import SHARD, shard_relpath
+from superflow.schemas.tables import write_table
 from superflow.schemas.spec import ArraySpec, AttrSpec, GroupSpec, TableSpec, parse_dim
 
 _INT_SPAN = 1000  # keep random ints small so the data stays readable in a failing test
@@ -122,3 +129,84 @@ def random_table_data(spec: TableSpec, rng: np.random.Generator, *, rows: int = 
         else:
             raise SchemaError(f"random_table_data: no generator for column {col.name!r} of type {t}")
     return data
+
+
+def write_synthetic_output(
+    root: str | os.PathLike[str],
+    rng: np.random.Generator,
+    *,
+    shards: int = 1,
+    samples_per_shard: int = 3,
+    feature_dim: int = 8,
+) -> dict[str, Any]:
+    """Write a small, mutually consistent output directory: shards, frames.parquet and manifest.parquet.
+
+    Frames agree with the shards (shard path, index, counts, pose, neighbours, teacher); values inside
+    the arrays are random. Returns {"shards": [arrays of shard 0, ...], "frames": frame columns}.
+    """
+    root = Path(root)
+    written: list[dict[str, np.ndarray]] = []
+    frames: dict[str, list[Any]] = {c.name: [] for c in FRAMES.columns}
+    for index in range(shards):
+        tokens = [f"sample-{index:05d}-{i:03d}" for i in range(samples_per_shard)]
+        arrays, attrs = random_group_data(
+            SHARD,
+            rng,
+            samples=samples_per_shard,
+            fixed_dims={"E": feature_dim},
+            attrs={
+                "dataset": "synthetic",
+                "sample_tokens": tokens,
+                "camera_channels": list(CAMERA_CHANNELS),
+                "class_names": list(CLASS_NAMES),
+                "superpixel_backend": "slic",
+                "teacher": "demo-random-init",
+            },
+        )
+        # Keyframes 0.5 s apart, as in nuScenes.
+        start_us = 1_600_000_000_000_000 + index * 3_600_000_000
+        arrays["calib/timestamp_us"] = start_us + 500_000 * np.arange(samples_per_shard, dtype=np.int64)
+        write_group(root / shard_relpath(index), SHARD, arrays, attrs)
+        written.append(arrays)
+        _append_frames(frames, arrays, attrs, shard_relpath(index))
+    write_table(root / FRAMES.path, FRAMES, frames)
+    manifest = {
+        "sample_token": frames["sample_token"],
+        "stage": ["write"] * len(frames["sample_token"]),
+        "fingerprint": ["0" * 16] * len(frames["sample_token"]),
+        "status": [STATUS_OK] * len(frames["sample_token"]),
+        "reason": [None] * len(frames["sample_token"]),
+        "shard": frames["shard"],
+    }
+    write_table(root / MANIFEST.path, MANIFEST, manifest)
+    return {"shards": written, "frames": frames}
+
+
+def _append_frames(
+    frames: dict[str, list[Any]], arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any], shard: str
+) -> None:
+    tokens = list(attrs["sample_tokens"])
+    counts = {
+        "num_points": np.diff(arrays["points/offsets"]),
+        "num_dense_points": np.diff(arrays["dense/offsets"]),
+        "num_superpixels": np.diff(arrays["superpixels/offsets"]),
+    }
+    for i, token in enumerate(tokens):
+        row = {
+            "sample_token": token,
+            "scene_token": f"scene-of-{shard}",
+            "scene_name": f"scene-{len(frames['sample_token']):04d}",
+            "dataset": attrs["dataset"],
+            "timestamp_us": int(arrays["calib/timestamp_us"][i]),
+            "shard": shard,
+            "index_in_shard": i,
+            "prev_sample_token": tokens[i - 1] if i > 0 else None,
+            "next_sample_token": tokens[i + 1] if i + 1 < len(tokens) else None,
+            **{name: int(c[i]) for name, c in counts.items()},
+            "global_from_lidar": arrays["calib/global_from_lidar"][i].ravel().tolist(),
+            "superpixel_backend": attrs["superpixel_backend"],
+            "teacher": attrs["teacher"],
+            "status": STATUS_OK,
+        }
+        for name, value in row.items():
+            frames[name].append(value)

@@ -75,10 +75,9 @@ def read_table(
     path: str | os.PathLike[str], spec: TableSpec, *, columns: Sequence[str] | None = None
 ) -> pa.Table:
     """Open a Parquet file of `spec`, check it, and return it (all columns, or `columns` in that order)."""
+    for name in columns or ():
+        spec.column(name)
     check_table_file(path, spec)
-    if columns is not None:
-        for name in columns:
-            spec.column(name)
     table = pq.read_table(path, columns=list(columns) if columns is not None else None)
     for name in table.column_names:
         _check_values(table[name], spec.column(name), str(path))
@@ -156,9 +155,32 @@ def _column_to_arrow(col: ColumnSpec, values: Any, where: str) -> pa.Array:
         if isinstance(values, pa.Array):
             return values
     try:
-        return pa.array(values, type=col.type)
-    except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, ValueError) as exc:
+        inferred = pa.array(values)
+        if pa.types.is_null(inferred.type):  # all None: let the null check report it if not nullable
+            return pa.array(values, type=col.type)
+        got, want = _kind(inferred.type), _kind(col.type)
+        # pyarrow would truncate 1.5 to 1 or parse "7" as 7 when converting directly; refuse kind changes.
+        if got != want and (got, want) != ("int", "float"):
+            raise SchemaError(
+                f"{where}: column {col.name!r} is declared {col.type} but got {inferred.type} values"
+            )
+        return inferred.cast(col.type)  # a safe cast: overflow and wrong list lengths raise
+    except (pa.ArrowInvalid, pa.ArrowTypeError, pa.ArrowNotImplementedError, TypeError, ValueError) as exc:
         raise SchemaError(f"{where}: column {col.name!r} cannot be stored as {col.type}: {exc}") from exc
+
+
+def _kind(t: pa.DataType) -> str:
+    """A coarse kind used to tell a safe widening cast (int64 -> int32 in range) from a lossy one."""
+    for kind, test in (
+        ("int", pa.types.is_integer),
+        ("float", pa.types.is_floating),
+        ("bool", pa.types.is_boolean),
+        ("str", pa.types.is_string),
+        ("list", lambda x: pa.types.is_list(x) or pa.types.is_fixed_size_list(x)),
+    ):
+        if test(t):
+            return kind
+    return str(t)
 
 
 def _numpy_column(col: ColumnSpec, values: np.ndarray, where: str) -> np.ndarray | pa.Array:
@@ -169,7 +191,8 @@ def _numpy_column(col: ColumnSpec, values: np.ndarray, where: str) -> np.ndarray
         rows = values.reshape(len(values), -1) if values.ndim >= 2 else values
         if rows.ndim != 2 or rows.shape[1] != size or rows.dtype != item:
             raise SchemaError(
-                f"{where}: column {col.name!r} needs (R, {size}) {item} values, got {values.shape} {values.dtype}"
+                f"{where}: column {col.name!r} needs (R, {size}) {item} values, "
+                f"got {values.shape} {values.dtype}"
             )
         return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(rows).ravel()), size)
     if pa.types.is_integer(col.type) or pa.types.is_floating(col.type) or pa.types.is_boolean(col.type):

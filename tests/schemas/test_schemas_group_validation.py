@@ -49,7 +49,10 @@ def test_offsets_not_ending_at_the_array_length(tmp_path: Path, shard_data) -> N
     arrays, attrs = shard_data
     arrays["points/offsets"] = arrays["points/offsets"].copy()
     arrays["points/offsets"][-1] -= 1
-    _refused(tmp_path, arrays, attrs, r"offsets array points/offsets ends at \d+ but array points/xyz has \d+ rows")
+    _refused(
+        tmp_path, arrays, attrs,
+        r"offsets array points/offsets ends at \d+ but array points/xyz has \d+ rows",
+    )
 
 
 def test_offsets_decreasing_or_not_starting_at_zero(tmp_path: Path, shard_data) -> None:
@@ -71,7 +74,10 @@ def test_feature_offsets_must_copy_superpixel_offsets(tmp_path: Path, shard_data
 
 def test_missing_and_undeclared_arrays(tmp_path: Path, shard_data) -> None:
     arrays, attrs = shard_data
-    _refused(tmp_path, {k: v for k, v in arrays.items() if k != "pairs/uv"}, attrs, r"missing array\(s\) \['pairs/uv'\]")
+    _refused(
+        tmp_path, {k: v for k, v in arrays.items() if k != "pairs/uv"}, attrs,
+        r"missing array\(s\) \['pairs/uv'\]",
+    )
     extra = {**arrays, "points/rgb": np.zeros((3,), np.uint8)}
     _refused(tmp_path, extra, attrs, r"undeclared array\(s\) \['points/rgb'\]")
 
@@ -80,25 +86,46 @@ def test_values_out_of_range_and_bad_local_indices(tmp_path: Path, shard_data) -
     arrays, attrs = shard_data
     label = arrays["points/label"].copy()
     label[0] = 17
-    _refused(tmp_path, {**arrays, "points/label": label}, attrs, r"points/label holds values in \[\d+, 17\], allowed \[0, 16\]")
+    _refused(
+        tmp_path, {**arrays, "points/label": label}, attrs,
+        r"points/label holds values in \[\d+, 17\], allowed \[0, 16\]",
+    )
     # A point index equal to the sample's own point count is one past its last point.
     point_index = arrays["pairs/point_index"].copy()
     first_pair_of_sample_1 = arrays["pairs/offsets"][1]
     points_in_sample_1 = int(np.diff(arrays["points/offsets"])[1])
     point_index[first_pair_of_sample_1] = points_in_sample_1
-    _refused(tmp_path, {**arrays, "pairs/point_index": point_index}, attrs, r"pairs/point_index\[\d+\] = \d+ in sample 1")
+    _refused(
+        tmp_path, {**arrays, "pairs/point_index": point_index}, attrs,
+        r"pairs/point_index\[\d+\] = \d+ in sample 1",
+    )
     superpoint = arrays["dense/superpoint"].copy()
     superpoint[-1] = -2
-    _refused(tmp_path, {**arrays, "dense/superpoint": superpoint}, attrs, r"dense/superpoint holds values in \[-2")
+    _refused(
+        tmp_path, {**arrays, "dense/superpoint": superpoint}, attrs,
+        r"dense/superpoint holds values in \[-2",
+    )
 
 
 def test_attribute_checks(tmp_path: Path, shard_data) -> None:
     arrays, attrs = shard_data
-    _refused(tmp_path, arrays, {k: v for k, v in attrs.items() if k != "teacher"}, r"missing attribute 'teacher'")
-    _refused(tmp_path, arrays, {**attrs, "sample_tokens": ["a", "b"]}, r"'sample_tokens' gives 2 for S, the arrays give 3")
-    _refused(tmp_path, arrays, {**attrs, "feature_dim": 16}, r"'feature_dim' gives 16 for E, the arrays give 8")
+    _refused(
+        tmp_path, arrays, {k: v for k, v in attrs.items() if k != "teacher"},
+        r"missing attribute 'teacher'",
+    )
+    _refused(
+        tmp_path, arrays, {**attrs, "sample_tokens": ["a", "b"]},
+        r"'sample_tokens' gives 2 for S, the arrays give 3",
+    )
+    _refused(
+        tmp_path, arrays, {**attrs, "feature_dim": 16},
+        r"'feature_dim' gives 16 for E, the arrays give 8",
+    )
     _refused(tmp_path, arrays, {**attrs, "num_sweeps": "ten"}, r"'num_sweeps' must be int")
-    _refused(tmp_path, arrays, {**attrs, "camera_channels": ["CAM_FRONT"]}, r"'camera_channels' has 1 entries")
+    _refused(
+        tmp_path, arrays, {**attrs, "camera_channels": ["CAM_FRONT"]},
+        r"'camera_channels' has 1 entries",
+    )
     _refused(tmp_path, arrays, {**attrs, "schema_version": 9}, r"set by write_group")
 
 
@@ -120,7 +147,8 @@ def test_open_refuses_a_corrupted_offsets_array(tmp_path: Path, shard_data) -> N
     offsets = group["pairs/offsets"][:]
     offsets[-1] += 5
     group["pairs/offsets"][:] = offsets
-    with pytest.raises(SchemaError, match=r"offsets array pairs/offsets ends at \d+ but array pairs/point_index"):
+    pattern = r"offsets array pairs/offsets ends at \d+ but array pairs/point_index"
+    with pytest.raises(SchemaError, match=pattern):
         open_group(path, SHARD)
 
 

@@ -26,7 +26,9 @@ from superflow.schemas.synthetic import random_group_data, random_table_data
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS, ids=lambda s: s.id)
-def test_every_spec_round_trips(spec: TableSpec | GroupSpec, tmp_path: Path, rng: np.random.Generator) -> None:
+def test_every_spec_round_trips(
+    spec: TableSpec | GroupSpec, tmp_path: Path, rng: np.random.Generator
+) -> None:
     path = tmp_path / spec.path.format(index=7)
     if isinstance(spec, TableSpec):
         data = random_table_data(spec, rng, rows=6)

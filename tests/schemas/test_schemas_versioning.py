@@ -41,7 +41,8 @@ def test_table_of_a_newer_version_is_refused(tmp_path: Path, rng: np.random.Gene
 def test_table_of_another_id_is_refused(tmp_path: Path, rng: np.random.Generator) -> None:
     path = tmp_path / "frames.parquet"
     write_table(path, dataclasses.replace(FRAMES, id="superflow.other"), random_table_data(FRAMES, rng))
-    with pytest.raises(SchemaVersionError, match=r"found schema superflow.other v1, this code expects superflow.frames v1"):
+    pattern = r"found schema superflow.other v1, this code expects superflow.frames v1"
+    with pytest.raises(SchemaVersionError, match=pattern):
         check_table_file(path, FRAMES)
 
 
@@ -71,7 +72,8 @@ def test_group_of_another_id_is_refused(tmp_path: Path, shard_data) -> None:
     write_group(path, SHARD, arrays, attrs)
     group = zarr.open_group(path, mode="r+")
     group.attrs["schema_id"] = "superflow.features"
-    with pytest.raises(SchemaVersionError, match="found schema superflow.features v1.*expects superflow.shard v1"):
+    pattern = "found schema superflow.features v1.*expects superflow.shard v1"
+    with pytest.raises(SchemaVersionError, match=pattern):
         open_group(path, SHARD)
 
 
