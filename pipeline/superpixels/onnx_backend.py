@@ -1,0 +1,211 @@
+"""Semantic superpixels from a segmentation model exported to ONNX, run with onnxruntime.
+
+Model contract (checked when the model is loaded; a mismatch raises ModelContractError naming the
+file and what to change):
+
+Input, exactly one:
+    ``image``: float32 (B, 3, H, W), RGB, values ``(pixel / 255 - mean) / std`` with the ImageNet
+    mean (0.485, 0.456, 0.406) and std (0.229, 0.224, 0.225) (configurable). B may be fixed or
+    dynamic; H and W may be fixed (we resize every image to them) or dynamic (we resize to
+    `OnnxConfig.input_size`, or feed the native size when that is None). Resizing is ours.
+
+Outputs, by name, exactly one of:
+    (a) ``logits``: float (B, K, h, w) per-pixel class scores, K classes;
+    (b) ``embeddings``: float (B, D, h, w) per-pixel embeddings, scored by cosine similarity against
+        the (K, D) float array in `OnnxConfig.text_embeddings` (a ``.npy`` of text-prompt embeddings,
+        one row per class: the language-guided semantic superpixels of SuperFlow Section 4.1);
+    and optionally
+    (c) ``instances``: integer (B, h', w') instance ids (any values, any resolution).
+No other outputs. h, w may be lower than the input size: the score maps are bilinearly upsampled to
+the image size before the argmax; instance ids are upsampled by nearest neighbour.
+
+Result per image: class_map (H, W) int16 = argmax class; segments = instances, where an instance is
+an 8-connected component of one class (cv2.connectedComponents) or, with (c), one (instance id,
+class) pair; instance_area and segment_class per segment.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+from onnxruntime.capi.onnxruntime_pybind11_state import Fail, InvalidArgument, InvalidGraph, InvalidProtobuf
+
+from superflow.pipeline.errors import ModelContractError, SuperpixelError
+from superflow.pipeline.superpixels.onnx_contract import ModelContract, inspect_model, load_text_embeddings
+from superflow.pipeline.superpixels.result import SuperpixelResult, check_image
+from superflow.pipeline.superpixels.semantic import cosine_scores, semantic_result
+
+logger = logging.getLogger(__name__)
+
+# Fastest first; CPU is always last so a machine without a GPU still runs.
+_PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class OnnxConfig:
+    """Where the model is and how to run it.
+
+    Attributes:
+        model_path: the ``.onnx`` file.
+        text_embeddings: ``.npy`` (K, D) float text-prompt embeddings; required for an
+            ``embeddings`` model, rejected for a ``logits`` model.
+        providers: onnxruntime execution providers in order of preference, or None for the fastest
+            available among TensorRT, CUDA, CPU.
+        input_size: (H, W) fed to a model whose spatial size is dynamic; None feeds each image at its
+            native size. Ignored (with a check) when the model's size is fixed.
+        batch_size: images per forward pass (capped by a fixed batch dimension in the model).
+        mean, std: per-channel RGB normalisation of pixel / 255.
+        threads: onnxruntime intra-op threads (0 lets onnxruntime choose).
+    """
+
+    model_path: str
+    text_embeddings: str | None = None
+    providers: tuple[str, ...] | None = None
+    input_size: tuple[int, int] | None = None
+    batch_size: int = 6
+    mean: tuple[float, float, float] = IMAGENET_MEAN
+    std: tuple[float, float, float] = IMAGENET_STD
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1 or self.threads < 0:
+            raise SuperpixelError(f"batch_size must be >= 1 and threads >= 0, got {self}")
+        if self.input_size is not None and (len(self.input_size) != 2 or min(self.input_size) < 1):
+            raise SuperpixelError(f"input_size must be (H, W) with positive sides, got {self.input_size}")
+        if len(self.mean) != 3 or len(self.std) != 3 or min(self.std) <= 0:
+            raise SuperpixelError(f"mean and std need 3 values each, std > 0; got {self.mean}, {self.std}")
+
+
+def resolve_providers(requested: tuple[str, ...] | None) -> list[str]:
+    """Execution providers to use: the requested ones (all must be available) or the fastest ones."""
+    available = ort.get_available_providers()
+    if requested is None:
+        return [name for name in _PREFERRED_PROVIDERS if name in available]
+    missing = [name for name in requested if name not in available]
+    if missing or not requested:
+        raise SuperpixelError(f"onnxruntime providers {missing or list(requested)} are not available; known: {available}")
+    return list(requested)
+
+
+def prepare_batch(images_rgb: Sequence[np.ndarray], size: tuple[int, int], config: OnnxConfig) -> np.ndarray:
+    """Resize and normalise images into the model's input.
+
+    Args:
+        images_rgb: B images, (H, W, 3) uint8 RGB (sizes may differ).
+        size: (h, w) model input size.
+        config: normalisation.
+
+    Returns:
+        (B, 3, h, w) float32, contiguous.
+    """
+    h, w = size
+    scale = np.float32(1.0 / 255.0)
+    mean = np.asarray(config.mean, dtype=np.float32)
+    inv_std = 1.0 / np.asarray(config.std, dtype=np.float32)
+    batch = np.empty((len(images_rgb), 3, h, w), dtype=np.float32)
+    for i, image in enumerate(images_rgb):
+        if image.shape[:2] != (h, w):
+            shrink = h * w < image.shape[0] * image.shape[1]
+            image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        batch[i] = ((image.astype(np.float32) * scale - mean) * inv_std).transpose(2, 0, 1)
+    return batch
+
+
+class OnnxBackend:
+    """`SuperpixelBackend` running an ONNX segmentation model (contract in the module docstring).
+
+    Pickling keeps only the config; the session is rebuilt on load, so the backend can be sent to
+    worker processes.
+    """
+
+    name = "onnx"
+    semantic = True
+
+    def __init__(self, config: OnnxConfig) -> None:
+        self.config = config
+        path = Path(config.model_path)
+        if not path.is_file():
+            raise ModelContractError(f"ONNX model {path} does not exist; set superpixels.onnx.model_path")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = config.threads
+        try:
+            self._session = ort.InferenceSession(str(path), options, providers=resolve_providers(config.providers))
+        except (Fail, InvalidArgument, InvalidGraph, InvalidProtobuf) as error:
+            raise ModelContractError(f"onnxruntime cannot load {path}: {error}") from error
+        self._text = load_text_embeddings(config.text_embeddings) if config.text_embeddings else None
+        self.contract: ModelContract = inspect_model(self._session, path, self._text)
+        if self.contract.input_size is not None and config.input_size not in (None, self.contract.input_size):
+            raise ModelContractError(
+                f"{path} takes a fixed input of {self.contract.input_size} but input_size={config.input_size}; "
+                "drop input_size or export the model with a dynamic size"
+            )
+        logger.info("superpixel model %s on %s: %s", path, self._session.get_providers(), self.contract)
+
+    def __reduce__(self) -> tuple[type, tuple[OnnxConfig]]:
+        return (OnnxBackend, (self.config,))
+
+    @property
+    def providers(self) -> list[str]:
+        """Execution providers the session actually uses."""
+        return list(self._session.get_providers())
+
+    def __call__(self, image_rgb: np.ndarray) -> SuperpixelResult:
+        return self.batch([image_rgb])[0]
+
+    def batch(self, images_rgb: Sequence[np.ndarray]) -> list[SuperpixelResult]:
+        """Results for several images (for example a sample's six cameras), batched per input size."""
+        for image in images_rgb:
+            check_image(image)
+        size_of = [self._input_size(image) for image in images_rgb]
+        limit = self.config.batch_size if self.contract.batch is None else min(self.config.batch_size, self.contract.batch)
+        results: list[SuperpixelResult | None] = [None] * len(images_rgb)
+        for size in dict.fromkeys(size_of):
+            members = [i for i, s in enumerate(size_of) if s == size]
+            for start in range(0, len(members), limit):
+                chunk = members[start : start + limit]
+                if self.contract.batch is not None and len(chunk) != self.contract.batch:
+                    # A fixed batch dimension larger than what is left: pad with copies, drop later.
+                    chunk = chunk + [chunk[-1]] * (self.contract.batch - len(chunk))
+                for index, result in zip(chunk, self._run([images_rgb[i] for i in chunk], size)):
+                    results[index] = result
+        return [result for result in results if result is not None]
+
+    def _input_size(self, image: np.ndarray) -> tuple[int, int]:
+        if self.contract.input_size is not None:
+            return self.contract.input_size
+        if self.config.input_size is not None:
+            return (int(self.config.input_size[0]), int(self.config.input_size[1]))
+        return (int(image.shape[0]), int(image.shape[1]))
+
+    def _run(self, images: list[np.ndarray], size: tuple[int, int]) -> list[SuperpixelResult]:
+        feed = {self.contract.input_name: prepare_batch(images, size, self.config)}
+        outputs = dict(zip(self.contract.output_names, self._session.run(list(self.contract.output_names), feed)))
+        scores_all = outputs[self.contract.kind]
+        instances_all = outputs.get("instances")
+        self._check_outputs(scores_all, instances_all, len(images))
+        results = []
+        for i, image in enumerate(images):
+            scores = scores_all[i] if self._text is None else cosine_scores(scores_all[i], self._text)
+            instances = None if instances_all is None else instances_all[i]
+            results.append(semantic_result(scores, image.shape[0], image.shape[1], instances))
+        return results
+
+    def _check_outputs(self, scores: np.ndarray, instances: np.ndarray | None, batch: int) -> None:
+        """Dynamic dimensions can only be checked once the model has run."""
+        path = self.config.model_path
+        if scores.ndim != 4 or scores.shape[0] != batch:
+            raise ModelContractError(f"{path}: {self.contract.kind} came back {scores.shape}, expected ({batch}, C, h, w)")
+        if self._text is not None and scores.shape[1] != self._text.shape[1]:
+            raise ModelContractError(
+                f"{path}: embeddings have D={scores.shape[1]} but {self.config.text_embeddings} has D={self._text.shape[1]}"
+            )
+        if instances is not None and (instances.ndim != 3 or instances.shape[0] != batch):
+            raise ModelContractError(f"{path}: instances came back {instances.shape}, expected ({batch}, h, w)")

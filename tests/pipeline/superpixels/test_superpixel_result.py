@@ -1,0 +1,74 @@
+"""The result type, id relabelling and the backend registry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.superpixels import (
+    BACKENDS,
+    FastSlicBackend,
+    SlicBackend,
+    SuperpixelBackend,
+    SuperpixelConfig,
+    SuperpixelResult,
+    make_backend,
+    result_from_labels,
+)
+from superflow.pipeline.superpixels.result import check_image, relabel_contiguous
+
+
+def test_relabel_keeps_sorted_order_for_small_and_huge_ids() -> None:
+    labels = np.array([[5, 5, -2], [9, 5, -2]])
+    relabelled, n = relabel_contiguous(labels)
+    assert n == 3 and relabelled.dtype == np.int32
+    np.testing.assert_array_equal(relabelled, [[1, 1, 0], [2, 1, 0]])
+    huge = np.array([[10**12, 3], [3, -(10**12)]])  # too sparse for a lookup table: np.unique path
+    relabelled, n = relabel_contiguous(huge)
+    np.testing.assert_array_equal(relabelled, [[2, 1], [1, 0]])
+    assert n == 3
+
+
+def test_result_from_labels_counts_areas_and_classes() -> None:
+    labels = np.array([[7, 7, 3], [7, 3, 3], [1, 1, 1]])
+    classes = np.array([[2, 2, 0], [2, 0, 0], [5, 5, 5]])
+    result = result_from_labels(labels, classes)
+    np.testing.assert_array_equal(result.segments, [[2, 2, 1], [2, 1, 1], [0, 0, 0]])
+    np.testing.assert_array_equal(result.instance_area, [3, 3, 3])
+    assert result.instance_area.dtype == np.int64 and result.segments.dtype == np.int32
+    np.testing.assert_array_equal(result.segment_class, [5, 0, 2])
+    assert result.class_map.dtype == np.int16 and result.segment_class.dtype == np.int16
+    np.testing.assert_array_equal(result.segment_class[result.segments], result.class_map)
+    assert result.n_segments == 3 and result.semantic
+
+
+def test_result_rejects_gaps_wrong_dtypes_and_half_semantics() -> None:
+    segments = np.array([[0, 2]], dtype=np.int32)
+    with pytest.raises(SuperpixelError, match="contiguous"):
+        SuperpixelResult(segments=segments, instance_area=np.array([1, 0, 1], dtype=np.int64))
+    with pytest.raises(SuperpixelError, match="int32"):
+        SuperpixelResult(segments=segments.astype(np.int64), instance_area=np.ones(3, np.int64))
+    ok = np.array([[0, 1]], dtype=np.int32)
+    with pytest.raises(SuperpixelError, match="both"):
+        SuperpixelResult(segments=ok, instance_area=np.ones(2, np.int64), class_map=np.zeros((1, 2), np.int16))
+
+
+def test_check_image_wants_uint8_rgb() -> None:
+    check_image(np.zeros((2, 3, 3), np.uint8))
+    with pytest.raises(SuperpixelError, match="uint8"):
+        check_image(np.zeros((2, 3, 3), np.float32))
+    with pytest.raises(SuperpixelError, match=r"\(H, W, 3\)"):
+        check_image(np.zeros((2, 3), np.uint8))
+
+
+def test_registry_builds_backends_and_names_the_known_ones() -> None:
+    assert isinstance(make_backend(SuperpixelConfig(backend="slic")), SlicBackend)
+    backend = make_backend(SuperpixelConfig())
+    assert isinstance(backend, FastSlicBackend) and isinstance(backend, SuperpixelBackend)
+    assert backend.name == "slic_fast" and not backend.semantic
+    with pytest.raises(SuperpixelError, match=r"known: \['onnx', 'slic', 'slic_fast'\]"):
+        make_backend(SuperpixelConfig(backend="seem"))
+    with pytest.raises(SuperpixelError, match="model_path"):
+        make_backend(SuperpixelConfig(backend="onnx"))
+    assert sorted(BACKENDS) == ["onnx", "slic", "slic_fast"]
