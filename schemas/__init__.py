@@ -35,7 +35,7 @@ from superflow.schemas.spec import (
     SubgroupSpec,
     TableSpec,
 )
-from superflow.schemas.tables import check_table_file, read_table, write_table
+from superflow.schemas.tables import check_table_file, read_table, read_tables, write_table
 
 __all__ = [
     "ALL_SPECS",
@@ -69,6 +69,7 @@ __all__ = [
     "group_dims",
     "open_group",
     "read_table",
+    "read_tables",
     "sample_slice",
     "shard_relpath",
     "spec_by_id",

@@ -228,7 +228,9 @@ def _recipe() -> str:
         "With plain pyarrow, zarr and dask (no SuperFlow code needed):\n\n"
         f"```python\n{RAW_RECIPE}```\n\n"
         "With `superflow.schemas`, which validates on open:\n\n"
-        f"```python\n{CHECKED_RECIPE}```\n"
+        f"```python\n{CHECKED_RECIPE}```\n\n"
+        "For tests, `superflow.schemas.synthetic.write_synthetic_output(root, rng)` writes a small\n"
+        "output directory (shards, frames, manifest) that satisfies every declaration above.\n"
     )
 
 

@@ -84,6 +84,17 @@ def read_table(
     return table
 
 
+def read_tables(paths: Sequence[str | os.PathLike[str]], spec: TableSpec) -> pa.Table:
+    """Read several files of one spec (for example per-worker manifests) as one table, checking each.
+
+    A file of another schema id or version is an error, never silently dropped or cast.
+    """
+    tables = [read_table(p, spec) for p in paths]
+    if not tables:
+        return spec.arrow_schema().empty_table()
+    return pa.concat_tables(tables)
+
+
 def validate_table(table: pa.Table, spec: TableSpec, where: str) -> None:
     """Raise SchemaError (naming the column) if `table` has missing/extra columns, wrong types or nulls."""
     _check_fields(table.schema, spec, where)

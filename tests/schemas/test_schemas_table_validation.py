@@ -119,3 +119,21 @@ def test_read_checks_types_and_nulls_of_files_written_elsewhere(
         read_table(path, MANIFEST)
     with pytest.raises(SchemaError, match=r"has no column 'nope'"):
         read_table(path, MANIFEST, columns=["nope"])
+
+
+def test_read_tables_merges_per_worker_files_and_refuses_a_stale_one(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    import dataclasses
+
+    from superflow.schemas import SchemaVersionError, read_tables
+
+    paths = [tmp_path / f"manifest-{w}.parquet" for w in range(3)]
+    for w, path in enumerate(paths):
+        write_table(path, MANIFEST, random_table_data(MANIFEST, rng, rows=w + 1))
+    merged = read_tables(paths, MANIFEST)
+    assert merged.num_rows == 6 and merged.schema.metadata[b"superflow.schema_id"] == b"superflow.manifest"
+    assert read_tables([], MANIFEST).num_rows == 0
+    write_table(paths[1], dataclasses.replace(MANIFEST, version=0), random_table_data(MANIFEST, rng))
+    with pytest.raises(SchemaVersionError, match="manifest-1.parquet: found schema superflow.manifest v0"):
+        read_tables(paths, MANIFEST)
