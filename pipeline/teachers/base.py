@@ -127,7 +127,8 @@ class TorchTeacher:
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) float32 normalised -> (B, E, h, w) float32 on `device`."""
         check_images(images, self.input_size, self.name)
-        with torch.inference_mode():
+        # no_grad rather than inference_mode: inference tensors refuse later in-place use by callers.
+        with torch.no_grad():
             features = self.module(images.to(self.device))
         expected = (images.shape[0], self.feature_dim, *self.grid_size)
         if tuple(features.shape) != expected:

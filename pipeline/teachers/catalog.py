@@ -117,5 +117,7 @@ def build_teacher(config: TeacherConfig) -> Teacher:
     if factory is None:
         raise ConfigError(f"unknown teacher {config.name!r}; known teachers: {sorted(TEACHERS)}")
     teacher = factory(config)
-    logger.info("teacher %s: E=%d stride=%d input=%s", teacher.name, teacher.feature_dim, teacher.stride, teacher.input_size)
+    logger.info(
+        "teacher %s: E=%d stride=%d input=%s", teacher.name, teacher.feature_dim, teacher.stride, teacher.input_size
+    )
     return teacher

@@ -91,9 +91,12 @@ class OnnxTeacher:
         meta = self._session.get_modelmeta().custom_metadata_map
         self._input_size = input_size or _input_size_from(meta, inputs[0].shape, path)
         self._name = name or meta.get(META_NAME) or f"onnx:{path.stem}"
-        probe = self._run(np.zeros((1, 3, *self._input_size), np.float32))
+        try:
+            probe = self._run(np.zeros((1, 3, *self._input_size), np.float32))
+        except Exception as error:  # onnxruntime's errors are untyped
+            raise FeatureError(f"{path} does not run on a (1, 3, {self._input_size}) input: {error}") from error
         self._feature_dim, self._stride = _dim_and_stride(probe.shape, self._input_size, path)
-        logger.info("ONNX teacher %s: E=%d stride=%d input=%s", self._name, self._feature_dim, self._stride, self._input_size)
+        logger.info("ONNX teacher %s: E=%d stride=%d", self._name, self._feature_dim, self._stride)
 
     @property
     def name(self) -> str:

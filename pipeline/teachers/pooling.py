@@ -75,6 +75,7 @@ def _as_segments(segments: SegmentMap, num_segments: int) -> torch.Tensor:
         raise FeatureError(f"segments must be an (H, W) id map, got shape {tuple(tensor.shape)}")
     if tensor.dtype.is_floating_point or tensor.dtype in (torch.bool, torch.complex64, torch.complex128):
         raise FeatureError(f"segments must hold integer ids, got {tensor.dtype}")
+    tensor = tensor.long()  # before min/max: torch has no reductions for uint16/uint32 (16-bit PNG id maps)
     if tensor.numel():
         low, high = int(tensor.min()), int(tensor.max())
         if low < -1 or high >= num_segments:
@@ -82,7 +83,7 @@ def _as_segments(segments: SegmentMap, num_segments: int) -> torch.Tensor:
                 f"segment ids must lie in [0, {num_segments}) or be -1 (ignored); found range [{low}, {high}]. "
                 "Pass the id space's num_segments (for per-camera ids, the offset total)"
             )
-    return tensor.long()
+    return tensor
 
 
 def superpixel_weights(

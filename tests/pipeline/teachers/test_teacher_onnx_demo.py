@@ -96,7 +96,8 @@ def test_preprocess_resizes_and_normalises_with_imagenet_statistics() -> None:
     image[..., 0] = 255  # pure red
     tensor = imagenet_preprocess(image, (28, 56))
     assert tensor.shape == (3, 28, 56) and tensor.dtype == torch.float32
-    expected = [(1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0], -IMAGENET_MEAN[1] / IMAGENET_STD[1], -IMAGENET_MEAN[2] / IMAGENET_STD[2]]
+    red = (1.0, 0.0, 0.0)
+    expected = [(value - mean) / std for value, mean, std in zip(red, IMAGENET_MEAN, IMAGENET_STD)]
     torch.testing.assert_close(tensor.mean(dim=(1, 2)), torch.tensor(expected), atol=1e-5, rtol=0)
     with pytest.raises(FeatureError, match="uint8"):
         imagenet_preprocess(image.astype(np.float32), (28, 56))

@@ -33,7 +33,9 @@ def _naive_head_pooling(views, head_w, head_b, num_segments, align_corners=False
     return sums / counts.clamp(min=1)[:, None], counts
 
 
-def _random_view(seed: int, dim: int, grid: tuple[int, int], size: tuple[int, int], ids: int):  # type: ignore[no-untyped-def]
+def _random_view(
+    seed: int, dim: int, grid: tuple[int, int], size: tuple[int, int], ids: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     generator = torch.Generator().manual_seed(seed)
     feature_map = torch.randn(dim, *grid, generator=generator)
     segments = torch.randint(-1, ids, size, generator=generator)
@@ -87,7 +89,8 @@ def test_multiview_pools_one_id_space_weighted_by_pixels() -> None:
     torch.testing.assert_close(pooled.counts, counts)
     torch.testing.assert_close(pooled.features.double(), expected, atol=1e-5, rtol=0)
     # Not the mean of per-view means: view b (fewer pixels) weighs less.
-    per_view_mean = (pooled_features(*view_a, num_segments).features + pooled_features(*view_b, num_segments).features) / 2
+    mean_a = pooled_features(*view_a, num_segments).features
+    per_view_mean = (mean_a + pooled_features(*view_b, num_segments).features) / 2
     assert not torch.allclose(per_view_mean[0], pooled.features[0], atol=1e-3)
 
 
@@ -98,6 +101,15 @@ def test_weight_rows_sum_to_counts_and_chunking_does_not_matter() -> None:
     other, _ = superpixel_weights(segments, (4, 3), 6, chunk_rows=1000)
     torch.testing.assert_close(weights, other, atol=1e-12, rtol=0)
     assert int(counts.sum()) == int((segments >= 0).sum())
+
+
+def test_unsigned_id_maps_are_accepted() -> None:
+    feature_map, segments = _random_view(48, 2, (2, 3), (9, 13), ids=5)
+    segments = segments.clamp(min=0)
+    reference = pooled_features(feature_map, segments, 5)
+    for dtype in (np.uint8, np.uint16, np.uint32):  # 8- and 16-bit PNG id maps decode to these
+        pooled = pooled_features(feature_map, segments.numpy().astype(dtype), 5)
+        torch.testing.assert_close(pooled.features, reference.features, atol=0, rtol=0)
 
 
 @pytest.mark.parametrize(

@@ -46,7 +46,9 @@ def _small(out_layer: str = "layer4") -> ResNet:
     return randomise(ResNet(ResNetConfig(layers=(1, 1, 1, 1), out_layer=out_layer)), seed=11)
 
 
-@pytest.mark.parametrize(("layer", "shape"), [("layer4", (2048, 2, 4)), ("layer3", (1024, 4, 8)), ("layer1", (256, 16, 32))])
+@pytest.mark.parametrize(
+    ("layer", "shape"), [("layer4", (2048, 2, 4)), ("layer3", (1024, 4, 8)), ("layer1", (256, 16, 32))]
+)
 def test_resnet_output_stride_and_dim(layer: str, shape: tuple[int, int, int]) -> None:
     config = ResNetConfig(layers=(1, 1, 1, 1), out_layer=layer)
     with torch.no_grad():
@@ -70,7 +72,8 @@ def _moco_file(model: ResNet, path: Path) -> Path:
     state["module.encoder_q.fc.2.weight"] = torch.zeros(128, 2048)
     state["module.queue"] = torch.zeros(128, 16)
     state["module.queue_ptr"] = torch.zeros(1, dtype=torch.long)
-    torch.save({"epoch": 800, "arch": "resnet50", "state_dict": state, "optimizer": {"param_groups": [{"lr": 0.03}]}}, path)
+    optimizer = {"param_groups": [{"lr": 0.03}]}
+    torch.save({"epoch": 800, "arch": "resnet50", "state_dict": state, "optimizer": optimizer}, path)
     return path
 
 
