@@ -11,6 +11,7 @@ import pytest
 
 from superflow.pipeline.datasets.nuscenes import (
     CLASS_NAMES_16,
+    check_image,
     NuScenesReader,
     labels16_lut,
     multisweep_points,
@@ -127,3 +128,19 @@ def test_labels16_maps_by_name_not_by_index() -> None:
             {"name": "static.vegetation", "index": 3}]
     lut = labels16_lut(cats)
     assert (lut[0], lut[17], lut[3]) == (4, 0, 16)
+
+
+def test_tiny_world_records_are_consistent(tiny_world) -> None:
+    reader = NuScenesReader(tiny_world.dataroot, tiny_world.version, n_sweeps=2)
+    records = list(reader.keyframes())
+    assert len(records) == sum(len(s.sample_tokens) for s in reader.scenes()) > 1
+    for prev, cur in zip(records, records[1:]):
+        if prev.scene_token == cur.scene_token:
+            assert (prev.next_sample_token, cur.prev_sample_token) == (cur.sample_token, prev.sample_token)
+            assert prev.next_timestamp_us == cur.timestamp_us > prev.timestamp_us
+    for record in records:
+        assert record.lidarseg_path is not None and record.lidar_path.is_file()
+        assert [s.time_lag_s for s in record.sweeps] == sorted(s.time_lag_s for s in record.sweeps)
+        for cam in record.cameras:
+            assert check_image(cam.image_path, width=cam.width, height=cam.height) == (cam.width, cam.height)
+            np.testing.assert_allclose(cam.cam_from_lidar[:3, :3] @ cam.cam_from_lidar[:3, :3].T, np.eye(3), atol=1e-12)
