@@ -131,7 +131,7 @@ def _run_distributed(delayeds: list[Any], address: str, bars: _Progress) -> list
     reports: list[TaskReport] = []
     try:
         futures = client.compute(delayeds, optimize_graph=False)
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             if future.status != "finished":
                 error = future.exception()
                 client.cancel(futures)
