@@ -10,7 +10,10 @@ Example::
     sys.exit(0 if summary.ok else 1)
 
 A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
-running it again. Two runs must not write to the same `out_dir` at once.
+running it again. Two runs must not write to the same `out_dir` at once. The default "processes"
+scheduler spawns worker processes, which re-import the main module: a script calling `run_pipeline`
+must do so under `if __name__ == "__main__":`, and stage functions must be importable module-level
+functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
 """
 
 from __future__ import annotations
@@ -90,8 +93,9 @@ def run_pipeline(
         strict=options.strict,
         progress=options.progress,
     )
-    summary = summarize(plan, reports, _selection_sidecars(plan, store), wall_s=time.time() - started)
-    table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints))
+    sidecars = _selection_sidecars(plan, store)
+    summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)
+    table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
     logger.info("run finished\n%s", summary.format())
     if not summary.ok:

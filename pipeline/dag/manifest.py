@@ -48,13 +48,22 @@ def manifest_table(sidecars: Sequence[Sidecar]) -> pa.Table:
 
 
 def current_sidecars(
-    store: ArtifactStore, stages: Sequence[str], units: Sequence[WorkUnit], fingerprints: Mapping[tuple[str, str], str]
+    store: ArtifactStore,
+    stages: Sequence[str],
+    units: Sequence[WorkUnit],
+    fingerprints: Mapping[tuple[str, str], str],
+    known: Mapping[tuple[str, str], Sidecar] | None = None,
 ) -> list[Sidecar]:
-    """The sidecars on disk that match `fingerprints`, unit by unit, stages in the order given."""
+    """The sidecars on disk that match `fingerprints`, unit by unit, stages in the order given.
+
+    `known` are sidecars already read (by stage and unit id), which are not read again.
+    """
+    known = known or {}
     found: list[Sidecar] = []
     for unit in units:
         for stage in stages:
-            sidecar = store.read_sidecar(stage, unit.unit_id)
+            key = (stage, unit.unit_id)
+            sidecar = known[key] if key in known else store.read_sidecar(stage, unit.unit_id)
             if sidecar is not None and sidecar.fingerprint == fingerprints.get((stage, unit.unit_id)):
                 found.append(sidecar)
     return found

@@ -93,8 +93,11 @@ def execute_task(spec: TaskSpec, *upstream_reports: object) -> TaskReport:
     if spec.strict and quarantined:
         token, reason = next(iter(quarantined.items()))
         raise StageError(f"strict run stopped: stage {spec.stage.name!r} quarantined sample {token!r} of unit {spec.unit.unit_id!r}: {reason}")
-    if outputs is not None and spec.stage.outputs:
-        spec.store.write_outputs(spec.stage.name, spec.unit.unit_id, outputs)
+    has_data = outputs is not None and bool(spec.stage.outputs)
+    if has_data:
+        spec.store.write_outputs(spec.stage.name, spec.unit.unit_id, outputs)  # type: ignore[arg-type]
+    else:
+        spec.store.data_path(spec.stage.name, spec.unit.unit_id).unlink(missing_ok=True)  # an earlier run's, now stale
     finished = time.time()
     spec.store.write_sidecar(
         Sidecar(
@@ -103,7 +106,7 @@ def execute_task(spec: TaskSpec, *upstream_reports: object) -> TaskReport:
             version=spec.stage.version,
             fingerprint=spec.fingerprint,
             samples=_states(spec.unit, blocked, quarantined),
-            has_data=outputs is not None and bool(spec.stage.outputs),
+            has_data=has_data,
             inputs=dict(spec.input_fingerprints),
             config=spec.config_canonical,
             started_at=started,

@@ -11,9 +11,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from dag_toy_stages import DATASET, DOUBLE, TOTAL, DoubleConfig, ToyConfig, TotalConfig, sample_value, toy_graph, toy_units
+from superflow.pipeline.config import resolve_config
 from superflow.pipeline.dag import (
     MANIFEST_FILE,
     ArtifactStore,
+    ExternalInput,
     RunOptions,
     RunSummary,
     Stage,
@@ -164,6 +166,7 @@ def test_quarantined_sample_is_recorded_and_skipped_downstream(tmp_path: Path) -
 
 
 def test_superflow_error_quarantines_the_whole_unit_only(tmp_path: Path) -> None:
+    run(tmp_path)  # outputs of a good earlier run must not linger once the unit fails
     summary = run(tmp_path, ToyConfig(double=DoubleConfig(fail_units=("sc1-000",))))
     assert {q.sample_token for q in summary.quarantined} == {"s5", "s6"}
     assert summary.quarantined[0].reason == "DataFileError: unit sc1-000 is unreadable"
@@ -228,3 +231,16 @@ def test_progress_bars_show_samples_per_second(tmp_path: Path, capsys: pytest.Ca
     run_pipeline(toy_graph(), UNITS[:2], config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET}, options=RunOptions(scheduler="sync"))
     err = capsys.readouterr().err
     assert "double" in err and "sample/s" in err
+
+
+def test_run_options_resolve_through_the_config_layer() -> None:
+    options = resolve_config(RunOptions, None, ["scheduler=tcp://10.0.0.1:8786", "stage=total", "limit=4", "force=true", "workers=1"])
+    assert options == RunOptions(scheduler="tcp://10.0.0.1:8786", stage="total", limit=4, force=True, workers=1)
+
+
+def test_changed_external_fingerprint_makes_everything_stale(tmp_path: Path) -> None:
+    run(tmp_path)
+    before = finished_at(tmp_path)
+    new_dataset = ExternalInput(load=DATASET.load, salt="toy-v2")
+    run_pipeline(toy_graph(), UNITS, config=ToyConfig(), out_dir=tmp_path, externals={"dataset": new_dataset}, options=RunOptions(scheduler="sync", progress=False))
+    assert rerun_tasks(before, finished_at(tmp_path)) == set(before)
