@@ -17,9 +17,9 @@ from superflow.pipeline.superpixels.result import SuperpixelResult, relabel_cont
 
 logger = logging.getLogger(__name__)
 
-# OpenCV resizes at most 512 channels at once; 256 keeps the (H, W, chunk) float32 buffer at ~1.5 GB
-# for 1600x900 in the worst case and ~100 MB for the usual 17 classes.
-_CHANNEL_CHUNK = 256
+# OpenCV 5's Python binding wraps at most 128 channels per image; 128 also bounds the (H, W, chunk)
+# float32 buffer at ~740 MB for 1600x900 (about 100 MB for the usual 17 classes).
+_CHANNEL_CHUNK = 128
 _MAX_CLASSES = int(np.iinfo(np.int16).max)
 _EPS = 1e-12
 
