@@ -1,0 +1,115 @@
+"""`run_preprocess`: the whole pipeline for one dataset, from raw files to validated shards.
+
+Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
+
+    OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
+    OUT/config.yaml                                                          the resolved config
+    OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
+
+The work folder is what makes a run resumable: kill it at any moment, run it again, and only
+unfinished (stage, unit) pairs are recomputed.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from superflow.pipeline.config import save_resolved_config
+from superflow.pipeline.dag import ArtifactStore, ExternalInput, RunOptions, RunSummary, make_units, run_pipeline
+from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
+from superflow.pipeline.dag.units import WorkUnit, limit_units
+from superflow.pipeline.graph import pipeline_graph
+from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.sources import DatasetSource, ShardPaths
+from superflow.schemas import FRAMES, MANIFEST, QUARANTINED_PREFIX, shard_relpath, write_table
+
+logger = logging.getLogger(__name__)
+
+WORK_DIR = "work"
+
+
+@dataclass(frozen=True)
+class PreprocessResult:
+    """What a run did: the engine's summary and where the training contract was written."""
+
+    summary: RunSummary
+    out: Path
+    frames_written: bool
+
+
+def plan_units(config: PipelineConfig) -> tuple[WorkUnit, ...]:
+    """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
+    source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
+    scenes = source.reader().scenes()
+    if config.dataset.scenes:
+        wanted = set(config.dataset.scenes)
+        scenes = tuple(s for s in scenes if s.name in wanted)
+    return make_units(((s.name, s.sample_tokens) for s in scenes), max_samples=config.units.max_samples)
+
+
+def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions()) -> PreprocessResult:
+    """Bring every selected stage up to date, then write frames.parquet and manifest.parquet."""
+    out = Path(out).absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    save_resolved_config(config, out / "config.yaml")
+    units = plan_units(config)
+    source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
+    shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(units)))
+    externals = {
+        "dataset": ExternalInput(load=source.load, salt=source.salt()),
+        "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
+    }
+    summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
+                           externals=externals, options=options)
+    selected = limit_units(units, options.limit)
+    frames_written = write_frames(config, out, selected, dict(shards.paths))
+    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+
+
+def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], shard_of: dict[str, str]) -> bool:
+    """Merge the units' frame rows (and a row per quarantined sample) into frames.parquet and the
+    engine's per-stage records into manifest.parquet. Returns False when `write` has not run yet."""
+    store = ArtifactStore(out / WORK_DIR)
+    engine_manifest = read_manifest(out / WORK_DIR / MANIFEST_FILE).to_pylist()
+    reasons: dict[str, str] = {}
+    for row in engine_manifest:
+        if row["status"] == "quarantined" and row["sample_token"] not in reasons:
+            reasons[row["sample_token"]] = f"{row['stage']}: {row['reason']}"
+    rows: list[dict[str, Any]] = []
+    for unit in units:
+        if not store.data_path("write", unit.unit_id).is_file():
+            logger.info("stage write has not run for unit %s: frames.parquet not written", unit.unit_id)
+            return False
+        by_token = {r["sample_token"]: r for r in store.read_outputs("write", unit.unit_id)["frames"]}
+        for token in unit.samples:
+            rows.append(by_token[token] if token in by_token else _quarantined_row(config, unit, token, reasons))
+    columns = {c.name: [r[c.name] for r in rows] for c in FRAMES.columns}
+    columns["global_from_lidar"] = np.asarray(columns["global_from_lidar"], dtype=np.float64).reshape(len(rows), 16)
+    write_table(out / "frames.parquet", FRAMES, columns)
+    manifest = {
+        "sample_token": [r["sample_token"] for r in engine_manifest],
+        "stage": [r["stage"] for r in engine_manifest],
+        "fingerprint": [r["fingerprint"] for r in engine_manifest],
+        "status": ["ok" if r["status"] == "ok" else "quarantined" for r in engine_manifest],
+        "reason": [r["reason"] if r["status"] != "ok" else None for r in engine_manifest],
+        "shard": [shard_of.get(r["unit"]) if r["stage"] == "write" else None for r in engine_manifest],
+    }
+    write_table(out / "manifest.parquet", MANIFEST, manifest)
+    return True
+
+
+def _quarantined_row(config: PipelineConfig, unit: WorkUnit, token: str, reasons: dict[str, str]) -> dict[str, Any]:
+    reason = reasons.get(token, "skipped: an upstream stage quarantined it")
+    return {
+        "sample_token": token, "scene_token": "", "scene_name": unit.scene,
+        "dataset": f"{config.dataset.name}/{config.dataset.version}", "timestamp_us": 0,
+        "shard": "", "index_in_shard": -1, "prev_sample_token": None, "next_sample_token": None,
+        "num_points": 0, "num_dense_points": 0, "num_superpixels": 0,
+        "global_from_lidar": np.eye(4).reshape(16).tolist(), "superpixel_backend": config.superpixels.backend,
+        "teacher": "", "status": QUARANTINED_PREFIX + reason.replace("\n", " "),
+    }

@@ -1,0 +1,80 @@
+"""The pipeline's configuration: frozen dataclasses with defaults; YAML and `key=value` on top.
+
+`superflow-pipeline run ... key=value` overrides any dotted key below, e.g.
+`superpixels.backend=slic calibrate.dt_s=1.0 sweeps.num_sweeps=4 features.teacher.name=demo`.
+Each stage's fingerprint covers only its own slice (see `superflow.pipeline.graph`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from superflow.pipeline.superpixels import SuperpixelConfig
+from superflow.pipeline.teachers.catalog import TeacherConfig
+from superflow.schemas.constants import CAMERA_CHANNELS
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Which dataset to read.
+
+    Attributes:
+        name: the adapter ("nuscenes"; the synthetic world is written in the nuScenes format).
+        dataroot: the dataset's root folder.
+        version: the table folder, e.g. v1.0-trainval, v1.0-mini.
+        scenes: only these scene names (empty: all).
+        cameras: camera channels, in shard order.
+    """
+
+    name: str = "nuscenes"
+    dataroot: str = "data/synthetic"
+    version: str = "v1.0-trainval"
+    scenes: tuple[str, ...] = ()
+    cameras: tuple[str, ...] = CAMERA_CHANNELS
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    """dt_s: the temporal span of the triplet (t - dt, t, t + dt), seconds; keyframes come every 0.5 s."""
+
+    dt_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class SweepsConfig:
+    """num_sweeps: previous sweeps aggregated into the dense cloud (the paper's ablation: 2 is best)."""
+
+    num_sweeps: int = 2
+
+
+@dataclass(frozen=True)
+class FeaturesConfig:
+    """The frozen 2D teacher run once per image; its features are pooled per superpixel.
+
+    Attributes:
+        teacher: which teacher (default: the labelled random-init demo teacher, since no weights can
+            be downloaded; point `teacher.name`/`teacher.checkpoint` at DINOv2 or ResNet-50 files).
+        align_corners: the bilinear-upsampling convention of the 2D head (False = patch centres).
+    """
+
+    teacher: TeacherConfig = TeacherConfig(name="demo", input_size=(224, 448))
+    align_corners: bool = False
+
+
+@dataclass(frozen=True)
+class UnitsConfig:
+    """max_samples: keyframes per work unit (a time-ordered chunk of one scene) and per shard."""
+
+    max_samples: int = 40
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything a pipeline run computes from (how it runs, e.g. the scheduler, is not here)."""
+
+    dataset: DatasetConfig = DatasetConfig()
+    calibrate: CalibrateConfig = CalibrateConfig()
+    superpixels: SuperpixelConfig = SuperpixelConfig()
+    sweeps: SweepsConfig = SweepsConfig()
+    features: FeaturesConfig = FeaturesConfig()
+    units: UnitsConfig = field(default_factory=UnitsConfig)

@@ -1,0 +1,190 @@
+"""The engine-facing side of every stage: `run_<stage>(ctx) -> StageResult`.
+
+Each wrapper unpacks the unit's inputs, calls its stage's pure core per sample, and packs the result
+into `{sample_token: {...arrays...}}` for the engine to store. Per-sample failures of our own error
+types quarantine that sample with the reason; anything else is a bug and stops the run.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from typing import Any
+
+import numpy as np
+
+from superflow.pipeline.dag import StageContext, StageResult
+from superflow.pipeline.datasets.nuscenes import read_image, read_lidarseg, read_points
+from superflow.pipeline.sources import UnitRecords
+from superflow.pipeline.stages.calibrate import calibrate, temporal_neighbours
+from superflow.pipeline.stages.codec import (
+    calibration_from_dict,
+    calibration_to_dict,
+    pairs_from_dict,
+    pairs_to_dict,
+    results_from_dict,
+    results_to_dict,
+    table_from_dict,
+    table_to_dict,
+)
+from superflow.pipeline.stages.features import pool_sample_features
+from superflow.pipeline.stages.project import point_pixel_pairs
+from superflow.pipeline.stages.sweeps import SweepCloud, dense_cloud
+from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
+from superflow.pipeline.superpixels import SuperpixelConfig, make_backend
+from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
+from superflow.schemas.errors import SuperFlowError
+
+logger = logging.getLogger(__name__)
+
+
+def run_calibrate(ctx: StageContext) -> StageResult:
+    """`calibration`: per sample its geometry arrays, timestamp and temporal neighbour tokens."""
+    unit: UnitRecords = ctx.inputs["dataset"]
+    quarantined = {t: f"calibrate: {unit.errors[t]}" for t in ctx.samples if t in unit.errors}
+    tokens = [t for t in ctx.samples if t not in quarantined]
+    times = np.array([unit.records[t].timestamp_us for t in tokens], dtype=np.int64)
+    prev, nxt = temporal_neighbours(times, float(ctx.config["calibrate.dt_s"]))
+    out: dict[str, Any] = {}
+    for i, token in enumerate(tokens):
+        try:
+            entry: dict[str, Any] = calibration_to_dict(calibrate(unit.records[token], ctx.config["dataset.cameras"]))
+        except SuperFlowError as err:
+            quarantined[token] = f"calibrate: {err}"
+            continue
+        entry["timestamp_us"] = times[i : i + 1]
+        entry["prev"] = tokens[prev[i]] if prev[i] >= 0 else ""
+        entry["next"] = tokens[nxt[i]] if nxt[i] >= 0 else ""
+        out[token] = entry
+    return StageResult(outputs={"calibration": out}, quarantined=quarantined)
+
+
+@functools.lru_cache(maxsize=2)
+def _backend(config: SuperpixelConfig) -> Any:
+    return make_backend(config)
+
+
+def run_superpixels(ctx: StageContext) -> StageResult:
+    """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes."""
+    unit: UnitRecords = ctx.inputs["dataset"]
+    backend = _backend(ctx.config["superpixels"])
+    channels = tuple(ctx.config["dataset.cameras"])
+    out: dict[str, Any] = {}
+    quarantined: dict[str, str] = {}
+    for token in ctx.samples:
+        record = unit.records.get(token)
+        if record is None:
+            quarantined[token] = f"superpixels: {unit.errors.get(token, 'no record')}"
+            continue
+        by_channel = {c.channel: c for c in record.cameras}
+        try:
+            images = [read_image(by_channel[c].image_path, width=by_channel[c].width, height=by_channel[c].height)
+                      for c in channels]
+            results = backend.batch(images)
+        except SuperFlowError as err:
+            quarantined[token] = f"superpixels: {err}"
+            continue
+        out[token] = results_to_dict(results)
+    return StageResult(outputs={"superpixels": out}, quarantined=quarantined)
+
+
+def run_project(ctx: StageContext) -> StageResult:
+    """`points` (keyframe cloud and 16-class labels) and `pairs` (point-to-pixel pairs)."""
+    unit: UnitRecords = ctx.inputs["dataset"]
+    calibration = ctx.inputs["calibration"]
+    points: dict[str, Any] = {}
+    pairs: dict[str, Any] = {}
+    quarantined: dict[str, str] = {}
+    for token in ctx.samples:
+        record = unit.records[token]
+        try:
+            cloud = read_points(record.lidar_path)
+            if record.lidarseg_path is not None:
+                label = unit.reader.labels16(read_lidarseg(record.lidarseg_path, cloud.shape[0]))
+            else:
+                label = np.zeros(cloud.shape[0], dtype=np.uint8)
+        except SuperFlowError as err:
+            quarantined[token] = f"project: {err}"
+            continue
+        cameras = calibration_from_dict(calibration[token]).cameras()
+        points[token] = {
+            "xyz": np.ascontiguousarray(cloud[:, :3]),
+            "intensity": np.ascontiguousarray(cloud[:, 3]),
+            "ring": cloud[:, 4].astype(np.uint8),
+            "label": label.astype(np.uint8),
+        }
+        pairs[token] = pairs_to_dict(point_pixel_pairs(cloud[:, :3], cameras))
+    return StageResult(outputs={"points": points, "pairs": pairs}, quarantined=quarantined)
+
+
+def _num_classes(config: SuperpixelConfig) -> int:
+    return int(getattr(_backend(config), "num_classes", 0) or 0)
+
+
+def run_unify(ctx: StageContext) -> StageResult:
+    """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point."""
+    config: SuperpixelConfig = ctx.config["superpixels"]
+    semantic = bool(_backend(config).semantic)
+    out: dict[str, Any] = {}
+    for token in ctx.samples:
+        results = results_from_dict(ctx.inputs["superpixels"][token])
+        table = superpixel_table(results, semantic=semantic, num_classes=_num_classes(config) if semantic else 0)
+        n = int(ctx.inputs["points"][token]["xyz"].shape[0])
+        superpoint = assign_superpoints(n, pairs_from_dict(ctx.inputs["pairs"][token]), results, table)
+        entry = table_to_dict(table)
+        entry["superpoint"] = superpoint
+        entry["point_count"] = point_counts(superpoint, len(table))
+        out[token] = entry
+    return StageResult(outputs={"superpoints": out})
+
+
+def run_sweeps(ctx: StageContext) -> StageResult:
+    """`dense`: keyframe + K previous sweeps in the keyframe frame, with superpoints."""
+    unit: UnitRecords = ctx.inputs["dataset"]
+    k = int(ctx.config["sweeps.num_sweeps"])
+    out: dict[str, Any] = {}
+    quarantined: dict[str, str] = {}
+    for token in ctx.samples:
+        record = unit.records[token]
+        cal = calibration_from_dict(ctx.inputs["calibration"][token])
+        key = ctx.inputs["points"][token]
+        keyframe = np.column_stack([key["xyz"], key["intensity"], key["ring"].astype(np.float32)]).astype(np.float32)
+        try:
+            sweeps = [SweepCloud(read_points(s.path), s.lidar_from_sweep, s.time_lag_s) for s in record.sweeps[:k]]
+        except SuperFlowError as err:
+            quarantined[token] = f"sweeps: {err}"
+            continue
+        results = results_from_dict(ctx.inputs["superpixels"][token])
+        table = table_from_dict(ctx.inputs["superpoints"][token])
+        dense = dense_cloud(keyframe, sweeps, cal.cameras(), results, table)
+        out[token] = {"xyz": dense.xyz, "intensity": dense.intensity, "time_lag_s": dense.time_lag_s,
+                      "superpoint": dense.superpoint, "num_sweeps": np.array([len(sweeps)], dtype=np.int32)}
+    return StageResult(outputs={"dense": out}, quarantined=quarantined)
+
+
+@functools.lru_cache(maxsize=1)
+def _teacher(config: TeacherConfig) -> Any:
+    return build_teacher(config)
+
+
+def run_features(ctx: StageContext) -> StageResult:
+    """`features`: per sample the teacher features pooled over each unified superpixel."""
+    unit: UnitRecords = ctx.inputs["dataset"]
+    features = ctx.config["features"]
+    teacher = _teacher(features.teacher)
+    channels = tuple(ctx.config["dataset.cameras"])
+    out: dict[str, Any] = {}
+    quarantined: dict[str, str] = {}
+    for token in ctx.samples:
+        by_channel = {c.channel: c for c in unit.records[token].cameras}
+        try:
+            images = [read_image(by_channel[c].image_path) for c in channels]
+        except SuperFlowError as err:
+            quarantined[token] = f"features: {err}"
+            continue
+        results = results_from_dict(ctx.inputs["superpixels"][token])
+        table = table_from_dict(ctx.inputs["superpoints"][token])
+        pooled = pool_sample_features(teacher, images, results, table, align_corners=features.align_corners)
+        out[token] = {"pooled": pooled.astype(np.float16)}
+    meta = {"teacher": teacher.name, "feature_dim": int(teacher.feature_dim)}
+    return StageResult(outputs={"features": {"meta": meta, "samples": out}}, quarantined=quarantined)
