@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 
 from superflow.pipeline.dag.stage import Stage
 from superflow.pipeline.errors import StageError
@@ -34,7 +33,7 @@ class StageGraph:
 
     stages: tuple[Stage, ...]
     external_inputs: frozenset[str]
-    producers: Mapping[str, str]  # artifact name -> name of the stage that outputs it
+    producers: Mapping[str, str]  # artifact name -> name of the stage that outputs it (do not mutate)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -125,7 +124,7 @@ def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (
                 known = sorted(producers) + sorted(externals)
                 raise StageError(f"stage {stage.name!r} reads {name!r}, which no stage outputs and is not an external input; known artifacts: {', '.join(known) or '(none)'}")
     ordered = _topological_order(stages, producers)
-    return StageGraph(stages=ordered, external_inputs=externals, producers=MappingProxyType(dict(producers)))
+    return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers))
 
 
 def _topological_order(stages: Sequence[Stage], producers: Mapping[str, str]) -> tuple[Stage, ...]:
