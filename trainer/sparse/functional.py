@@ -9,13 +9,63 @@ is ``w.flatten(2).permute(2, 0, 1)``.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import torch
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.sparse import kernel_map as km
 from superflow.trainer.sparse.tensor import SparseTensor
+
+
+class _KernelMapConv(torch.autograd.Function):
+    """Gather -> matmul -> scatter-add per kernel offset, with a hand-written backward.
+
+    Autograd through the same ops would keep every offset's gathered input alive until the backward
+    (about ``neighbours x N x C_in`` floats per conv) and build one full-size zero gradient per
+    offset; this backward re-gathers from the saved features instead and accumulates into a single
+    buffer. Measured on 30k LiDAR voxels (32 ch, 1 thread) it is as fast as plain autograd.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
+        ctx.kmap = kmap
+        ctx.save_for_backward(features, weight)
+        # Under autocast the matmuls may return a lower precision than the inputs; the output buffer
+        # takes the products' dtype, whatever it is.
+        out = features @ weight[kmap.identity] if kmap.identity is not None else None
+        for k, in_idx, out_idx in kmap.pairs:
+            product = features.index_select(0, in_idx) @ weight[k]
+            if out is None:
+                out = product.new_zeros((kmap.num_out, product.shape[1]))
+            out.index_add_(0, out_idx, product.to(out.dtype))
+        if out is None:  # no pair at all (e.g. no active voxel)
+            out = (features[:0] @ weight[0]).new_zeros((kmap.num_out, weight.shape[2]))
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx: Any, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:
+        features, weight = ctx.saved_tensors
+        kmap: km.KernelMap = ctx.kmap
+        # Compute in the output's dtype (fp16/bf16 under AMP), accumulate in the inputs' dtype.
+        w = weight.to(grad_out.dtype)
+        grad_features = torch.zeros_like(features) if ctx.needs_input_grad[0] else None
+        grad_weight = torch.zeros_like(weight) if ctx.needs_input_grad[1] else None
+        if kmap.identity is not None:
+            if grad_features is not None:
+                grad_features += grad_out @ w[kmap.identity].T
+            if grad_weight is not None:
+                grad_weight[kmap.identity] = features.to(grad_out.dtype).T @ grad_out
+        for k, in_idx, out_idx in kmap.pairs:
+            g = grad_out.index_select(0, out_idx)
+            if grad_features is not None:
+                grad_features.index_add_(0, in_idx, (g @ w[k].T).to(grad_features.dtype))
+            if grad_weight is not None:
+                grad_weight[k] = features.index_select(0, in_idx).to(g.dtype).T @ g
+        return grad_features, grad_weight, None
 
 
 def apply_kernel_map(features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
@@ -23,23 +73,18 @@ def apply_kernel_map(features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Te
 
     Args:
         features: (N_in, C_in) float.
-        weight: (K, C_in, C_out) float, same dtype as ``features``.
+        weight: (K, C_in, C_out) float, same dtype and device as ``features``.
         kmap: the kernel map onto ``kmap.num_out`` rows.
     Returns:
-        (num_out, C_out) float; differentiable w.r.t. ``features`` and ``weight``.
+        (num_out, C_out) float; differentiable (once) w.r.t. ``features`` and ``weight``.
     """
     if weight.dim() != 3 or weight.shape[1] != features.shape[1]:
         raise TrainerError(
             f"weight must be (K, C_in={features.shape[1]}, C_out); got {tuple(weight.shape)}"
         )
-    if kmap.identity is not None:
-        out = features @ weight[kmap.identity]
-    else:
-        out = features.new_zeros((kmap.num_out, weight.shape[2]))
-    for k, in_idx, out_idx in kmap.pairs:
-        # In place on a fresh buffer is autograd-safe: matmul's backward never reads its output.
-        out.index_add_(0, out_idx, features.index_select(0, in_idx) @ weight[k])
-    return out
+    if weight.dtype != features.dtype and not torch.is_autocast_enabled(features.device.type):
+        raise TrainerError(f"weight is {weight.dtype} but features are {features.dtype}; cast one of them")
+    return _KernelMapConv.apply(features, weight, kmap)
 
 
 def _check_kernel(weight: Tensor, kernel_size: int) -> None:

@@ -1,8 +1,8 @@
 """Kernel maps: for each kernel offset, which input row feeds which output row.
 
-A kernel map is a list of ``(k, in_idx, out_idx)`` triples, ``k`` indexing the flattened kernel (see
-`hashing.kernel_offsets`), ``in_idx``/``out_idx`` (P_k,) int64 rows. A convolution is then, per
-triple, ``out[out_idx] += in[in_idx] @ W[k]``. Maps are built with whole-tensor operations (hash,
+A kernel map holds, per kernel offset ``k`` (indexing the flattened kernel, see
+`hashing.kernel_offsets`), the input rows ``in_idx`` and output rows ``out_idx`` it connects. A
+convolution is then, per offset, ``out[out_idx] += in[in_idx] @ W[k]``. Maps are built with whole-tensor operations (hash,
 sort, searchsorted), never with a Python loop over voxels, and cached on the coordinates'
 `KernelMapCache`.
 """
@@ -21,22 +21,34 @@ from superflow.trainer.sparse.tensor import KernelMapCache
 
 @dataclass(frozen=True)
 class KernelMap:
-    """Input->output row pairs per kernel offset.
+    """Input->output row pairs grouped by kernel offset.
 
     Attributes:
-        pairs: ``(k, in_idx, out_idx)`` for each kernel offset with at least one pair.
+        kernel_ids: kernel index of each non-empty group, increasing.
+        counts: number of pairs in each group.
+        in_idx: (P,) int64 input rows, group after group.
+        out_idx: (P,) int64 output rows, aligned with ``in_idx``.
         num_out: number of output rows.
         identity: kernel index whose map is the identity (the centre of a submanifold kernel), kept
-            out of ``pairs`` because it is a plain matmul; None when there is none.
+            out of the groups because it is a plain matmul; None when there is none.
     """
 
-    pairs: tuple[tuple[int, Tensor, Tensor], ...]
+    kernel_ids: tuple[int, ...]
+    counts: tuple[int, ...]
+    in_idx: Tensor
+    out_idx: Tensor
     num_out: int
     identity: int | None = None
 
+    @property
+    def pairs(self) -> tuple[tuple[int, Tensor, Tensor], ...]:
+        """``(k, in_idx_k, out_idx_k)`` per non-empty kernel offset (views, no copy)."""
+        ins, outs = torch.split(self.in_idx, self.counts), torch.split(self.out_idx, self.counts)
+        return tuple(zip(self.kernel_ids, ins, outs))
+
     def swapped(self, num_out: int) -> KernelMap:
         """The transposed map (inputs and outputs exchanged), with ``num_out`` output rows."""
-        return KernelMap(tuple((k, o, i) for k, i, o in self.pairs), num_out, self.identity)
+        return KernelMap(self.kernel_ids, self.counts, self.out_idx, self.in_idx, num_out, self.identity)
 
 
 @dataclass(frozen=True)
@@ -48,13 +60,14 @@ class Downsampled:
     cache: KernelMapCache
 
 
-def _split_pairs(kernel_index: Tensor, in_idx: Tensor, out_idx: Tensor, volume: int) -> tuple:
-    """Group pairs by kernel index; returns ``((k, in_idx_k, out_idx_k), ...)`` for non-empty k."""
+def _grouped(
+    kernel_index: Tensor, in_idx: Tensor, out_idx: Tensor, volume: int, num_out: int, identity: int | None = None
+) -> KernelMap:
+    """Sort pairs by kernel index into a `KernelMap`."""
     order = torch.argsort(kernel_index, stable=True)
     counts = torch.bincount(kernel_index, minlength=volume).tolist()
-    ins = torch.split(in_idx[order], counts)
-    outs = torch.split(out_idx[order], counts)
-    return tuple((k, ins[k], outs[k]) for k in range(volume) if counts[k] > 0)
+    ids = tuple(k for k in range(volume) if counts[k] > 0)
+    return KernelMap(ids, tuple(counts[k] for k in ids), in_idx[order], out_idx[order], num_out, identity)
 
 
 def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> KernelMap:
@@ -83,8 +96,8 @@ def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> 
     rows, found = hashing.lookup(keys, queries)
     k_pos, out_idx = found.nonzero(as_tuple=True)
     in_idx = rows[k_pos, out_idx]
-    pairs = _split_pairs(others[k_pos], in_idx, out_idx, offsets.shape[0])
-    return cache.put(("sub", kernel_size), KernelMap(pairs, coords.shape[0], identity=centre))
+    kmap = _grouped(others[k_pos], in_idx, out_idx, offsets.shape[0], coords.shape[0], identity=centre)
+    return cache.put(("sub", kernel_size), kmap)
 
 
 def downsample(coords: Tensor, cache: KernelMapCache) -> Downsampled:
@@ -110,7 +123,7 @@ def downsample(coords: Tensor, cache: KernelMapCache) -> Downsampled:
     parity = spatial - 2 * parent_xyz
     kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
     rows = torch.arange(coords.shape[0], device=coords.device)
-    kmap = KernelMap(_split_pairs(kernel_index, rows, inverse, 8), unique_keys.numel())
+    kmap = _grouped(kernel_index, rows, inverse, 8, unique_keys.numel())
     return cache.put(("down",), Downsampled(coarse, kmap, KernelMapCache()))
 
 
@@ -140,7 +153,7 @@ def upsample_map(coarse: Tensor, fine: Tensor, fine_cache: KernelMapCache) -> Ke
     parity = fine[:, 1:] - 2 * parent_xyz
     kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
     out_idx = found.nonzero(as_tuple=True)[0]
-    return KernelMap(_split_pairs(kernel_index[out_idx], rows[out_idx], out_idx, 8), fine.shape[0])
+    return _grouped(kernel_index[out_idx], rows[out_idx], out_idx, 8, fine.shape[0])
 
 
 def _check_unique(keys: Tensor) -> None:

@@ -174,3 +174,18 @@ def test_sparse_cat_needs_identical_coordinates() -> None:
     assert sparse_cat([a, a]).num_channels == 4
     with pytest.raises(TrainerError):
         sparse_cat([a, b])
+
+
+def test_autocast_bfloat16_runs_forward_and_backward_close_to_float32() -> None:
+    gen = torch.Generator().manual_seed(5)
+    coords = random_sites(gen, GRID, batch=1, density=0.4)
+    feats = torch.randn((coords.shape[0], 8), generator=gen)
+    weight = torch.randn((27, 8, 8), generator=gen, requires_grad=True)
+    reference = submanifold_conv3d(SparseTensor(feats, coords), weight).features
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = submanifold_conv3d(SparseTensor(feats, coords), weight).features
+    assert low.dtype == torch.bfloat16
+    low.float().sum().backward()
+    assert weight.grad is not None and weight.grad.dtype == torch.float32
+    relative = (low.float() - reference).norm() / reference.norm()
+    assert relative.item() < 2e-2
