@@ -99,3 +99,10 @@ def test_bad_configs_and_images_raise() -> None:
         FastSlicConfig(downscale=0)
     with pytest.raises(SuperpixelError, match="uint8"):
         slic_fast(np.zeros((10, 10, 3), dtype=np.float64))
+
+
+def test_uniform_image_needs_no_refinement() -> None:
+    image = np.full((240, 320, 3), 128, dtype=np.uint8)
+    result = slic_fast(image, FastSlicConfig(slic=SlicConfig(n_segments=20), downscale=6))
+    _assert_valid(result, (240, 320))
+    assert 10 <= result.n_segments <= 30  # a plain grid of compact cells
