@@ -1,0 +1,107 @@
+"""The `run`, `inspect` and `validate` commands of `superflow-pipeline` (thin: parse, build the
+config, call one library function). Registered on the group in `superflow.pipeline.cli`."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import click
+
+from superflow.schemas.errors import SuperFlowError
+
+logger = logging.getLogger(__name__)
+
+
+@click.command("run")
+@click.option("--dataset", default="nuscenes", show_default=True, help="Dataset adapter (nuscenes; the synthetic world uses it too).")
+@click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False), help="Dataset root folder.")
+@click.option("--version", "version", default="v1.0-trainval", show_default=True, help="Table folder, e.g. v1.0-mini.")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder for shards.")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="Optional YAML config file.")
+@click.option("--stage", help="Run this stage and whatever it needs that is missing or stale.")
+@click.option("--from-stage", help="Run this stage and everything downstream of it.")
+@click.option("--to-stage", help="Run this stage and everything upstream of it.")
+@click.option("--limit", type=click.IntRange(min=1), help="Only the first N keyframes.")
+@click.option("--force", is_flag=True, help="Recompute the selected stages even where up to date.")
+@click.option("--strict", is_flag=True, help="Stop at the first bad sample instead of quarantining it.")
+@click.option("--scheduler", default="processes", show_default=True,
+              help="processes | threads | sync | tcp://HOST:PORT (an existing dask distributed cluster).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Local worker processes.")
+@click.option("--no-progress", is_flag=True, help="No progress bars.")
+@click.argument("overrides", nargs=-1)
+def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str | None, stage: str | None,
+        from_stage: str | None, to_stage: str | None, limit: int | None, force: bool, strict: bool,
+        scheduler: str, workers: int, no_progress: bool, overrides: tuple[str, ...]) -> None:
+    """Preprocess a dataset into training shards. OVERRIDES are key=value config settings."""
+    from superflow.pipeline.config import resolve_config
+    from superflow.pipeline.dag import RunOptions
+    from superflow.pipeline.run import run_preprocess
+    from superflow.pipeline.settings import PipelineConfig
+
+    try:
+        base = (f"dataset.name={dataset}", f"dataset.dataroot={dataroot}", f"dataset.version={version}")
+        config = resolve_config(PipelineConfig, config_file, base + tuple(overrides))
+        options = RunOptions(scheduler=scheduler, workers=workers, stage=stage, from_stage=from_stage,
+                             to_stage=to_stage, limit=limit, force=force, strict=strict, progress=not no_progress)
+        result = run_preprocess(config, out, options)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(result.summary.format())
+    if not result.summary.ok:
+        click.echo(f"{len(result.summary.quarantined)} sample(s) quarantined; see {result.out / 'manifest.parquet'}", err=True)
+        sys.exit(1)
+
+
+@click.command("inspect")
+@click.argument("out", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--sample", help="Sample token to show (default: the first good one).")
+@click.option("--png", "png_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Also write a PNG of the sample (superpixels over the six images, points by superpoint).")
+def inspect_command(out: Path, sample: str | None, png_dir: Path | None) -> None:
+    """Summarise a shard folder and show one sample."""
+    from superflow.pipeline.inspect import describe_output
+
+    try:
+        click.echo(describe_output(out, sample=sample, png_dir=png_dir))
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+
+
+@click.command("validate")
+@click.argument("out", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def validate_command(out: Path) -> None:
+    """Check every artifact of a shard folder against its schema and against each other."""
+    from superflow.pipeline.validate import validate_output
+
+    try:
+        report = validate_output(out)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(report.format())
+    if not report.ok:
+        sys.exit(1)
+
+
+@click.command("demo")
+@click.option("--workdir", default="data/demo", show_default=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Where the world and the shards go (reused by later runs).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Local worker processes.")
+def demo_command(workdir: Path, workers: int) -> None:
+    """Generate the default synthetic world, read it back, preprocess it and validate the shards."""
+    from superflow.pipeline.demo import run_pipeline_demo
+    from superflow.pipeline.inspect import describe_output
+    from superflow.pipeline.validate import validate_output
+
+    try:
+        world_text, result = run_pipeline_demo(workdir, workers=workers)
+        click.echo(world_text)
+        click.echo(result.summary.format())
+        report = validate_output(result.out)
+        click.echo(report.format())
+        click.echo(describe_output(result.out))
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    if not (result.summary.ok and report.ok):
+        sys.exit(1)

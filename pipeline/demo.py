@@ -1,0 +1,66 @@
+"""The pipeline half of `make demo`: generate the default synthetic world, read it back through our
+nuScenes adapter, preprocess it into shards and validate them."""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from superflow.pipeline.dag import RunOptions
+from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
+from superflow.pipeline.run import PreprocessResult, run_preprocess
+from superflow.pipeline.settings import DatasetConfig, PipelineConfig
+from superflow.pipeline.synth import SynthConfig, generate_world
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DemoPaths:
+    """Where the demo writes: the world (a nuScenes dataroot) and the shards."""
+
+    world: Path
+    shards: Path
+
+    @staticmethod
+    def under(workdir: Path) -> DemoPaths:
+        return DemoPaths(world=workdir / "world", shards=workdir / "shards")
+
+
+def describe_dataset(dataroot: Path, version: str, *, max_keyframes: int = 3) -> str:
+    """A short summary of a nuScenes-format dataset, read through our adapter (not the devkit)."""
+    reader = NuScenesReader(dataroot, version, n_sweeps=2)
+    scenes = reader.scenes()
+    lines = [f"dataset {dataroot} ({version}): {len(scenes)} scene(s), "
+             f"{sum(len(s.sample_tokens) for s in scenes)} keyframes"]
+    labels: Counter[int] = Counter()
+    for i, record in enumerate(reader.keyframes()):
+        if i >= max_keyframes:
+            break
+        cloud = read_points(record.lidar_path)
+        if record.lidarseg_path is not None:
+            labels.update(reader.labels16(read_lidarseg(record.lidarseg_path, cloud.shape[0])).tolist())
+        cams = ", ".join(f"{c.channel} {c.width}x{c.height} dt={(c.timestamp_us - record.timestamp_us) / 1e3:+.0f}ms"
+                         for c in record.cameras)
+        lines.append(f"  {record.scene_name} t={record.timestamp_us} {cloud.shape[0]} points, "
+                     f"{len(record.sweeps)} sweeps (lags {[round(s.time_lag_s, 3) for s in record.sweeps]} s)")
+        lines.append(f"    cameras: {cams}")
+    total = max(1, sum(labels.values()))
+    top = ", ".join(f"{CLASS_NAMES_16[k]} {v / total:.0%}" for k, v in labels.most_common(8))
+    lines.append(f"  labels of the first keyframes: {top}")
+    return "\n".join(lines)
+
+
+def run_pipeline_demo(workdir: Path, *, synth: SynthConfig | None = None, workers: int = 2,
+                      progress: bool = True) -> tuple[str, PreprocessResult]:
+    """Generate (or reuse) the default world under `workdir`, summarise it, and preprocess it."""
+    paths = DemoPaths.under(Path(workdir))
+    config = synth or SynthConfig(out=paths.world, skip_existing=True)
+    summary = generate_world(config)
+    logger.info("world ready in %.1f s", summary.seconds)
+    text = describe_dataset(paths.world, config.version)
+    pipeline_config = PipelineConfig(dataset=DatasetConfig(dataroot=str(paths.world), version=config.version))
+    result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress))
+    return text, result
