@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from superflow.schemas.errors import ConfigError
+from superflow.trainer.errors import TrainerError
 from superflow.trainer.models.blocks import BLOCKS, make_layer
 from superflow.trainer.sparse import (
     DownsampleConv3d,
@@ -90,7 +91,7 @@ class MinkUNet(nn.Module):
     def forward(self, x: SparseTensor) -> SparseTensor:
         """(N, in_channels) voxels at stride 1 -> (N, out_channels) on the same rows and coordinates."""
         if x.stride != 1:
-            raise ConfigError(f"MinkUNet expects a stride-1 input tensor, got stride {x.stride}")
+            raise TrainerError(f"MinkUNet expects a stride-1 input tensor, got stride {x.stride}")
         out = _run(self.stem, x)
         skips = [out]
         for down, layer in zip(self.down, self.encoder):

@@ -19,7 +19,7 @@ from superflow.trainer.sparse import hashing
 from superflow.trainer.sparse.tensor import KernelMapCache
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KernelMap:
     """Input->output row pairs grouped by kernel offset.
 
@@ -51,7 +51,7 @@ class KernelMap:
         return KernelMap(self.kernel_ids, self.counts, self.out_idx, self.in_idx, num_out, self.identity)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Downsampled:
     """Coarse coordinates of a stride-2 conv and the map from the fine rows to them."""
 

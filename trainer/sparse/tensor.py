@@ -37,7 +37,7 @@ class KernelMapCache:
         return len(self._maps)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SparseTensor:
     """Active voxels of a batch of 3D grids.
 
@@ -47,12 +47,14 @@ class SparseTensor:
             widened to int64. Rows must be unique (voxelisation guarantees it).
         stride: the grid spacing in units of the finest grid (1, 2, 4, ...).
         cache: kernel maps of these coordinates, shared with tensors on the same coordinates.
+
+    Equality is identity (``eq=False``): comparing tensors element-wise has no single truth value.
     """
 
     features: Tensor
     coords: Tensor
     stride: int = 1
-    cache: KernelMapCache = field(default_factory=KernelMapCache, compare=False, repr=False)
+    cache: KernelMapCache = field(default_factory=KernelMapCache, repr=False)
 
     def __post_init__(self) -> None:
         if self.features.dim() != 2 or not self.features.is_floating_point():

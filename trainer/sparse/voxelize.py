@@ -1,7 +1,9 @@
 """Voxelisation of batched points into a `SparseTensor` (cubic or cylindrical grid).
 
 Frames: points are (N, 3) float ``(x, y, z)`` in metres in the LiDAR (sensor) frame; the cylindrical
-grid is centred on the sensor, so it must not be fed points already moved to a global frame.
+grid is centred on the sensor, so it must not be fed points already moved to a global frame. Its
+azimuth axis is not wrapped: cells at -180 and +179 degrees are not kernel neighbours (as in the
+peers' cylindrical voxelisation).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ class VoxelSpec:
         return cls("cylindrical", (rho, phi_deg, z))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Voxelized:
     """Result of `voxelize`.
 
