@@ -35,7 +35,7 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
         from_stage: str | None, to_stage: str | None, limit: int | None, force: bool, strict: bool,
         scheduler: str, workers: int, no_progress: bool, overrides: tuple[str, ...]) -> None:
     """Preprocess a dataset into training shards. OVERRIDES are key=value config settings."""
-    from superflow.pipeline.config import resolve_config
+    from superflow.schemas.config import resolve_config
     from superflow.pipeline.dag import RunOptions
     from superflow.pipeline.run import run_preprocess
     from superflow.pipeline.settings import PipelineConfig

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.config import save_resolved_config
+from superflow.schemas.config import save_resolved_config
 from superflow.pipeline.dag import ArtifactStore, ExternalInput, RunOptions, RunSummary, make_units, run_pipeline
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
 from superflow.pipeline.dag.units import WorkUnit, limit_units

@@ -9,8 +9,9 @@ Rules, checked when the config is resolved rather than when a value is first use
   on/off, 1/0), `str`, `pathlib.Path`, `Literal[...]`, `Optional[X]` (`null`, `none` or `~` give
   None), and `tuple[...]`/`list[...]` written `[a, b]` or `a,b` (no quoting: items cannot hold commas).
 
-This module is deliberately self-contained (standard library, PyYAML and `superflow.schemas.errors`
-only) so the trainer, which must not import the pipeline, can carry a copy.
+It lives in `schemas` because the resolved config saved beside every output is part of the declared
+contract, and because both halves need it: the pipeline and the trainer import `schemas`, never each
+other.
 
 Example::
 
@@ -72,7 +73,7 @@ def config_from_dict(cls: type[T], data: Mapping[str, Any], *, prefix: str = "")
     for name, field in fields.items():
         key = _dotted(prefix, name)
         if name in data:
-            kwargs[name] = _coerce(data[name], hints[name], key)
+            kwargs[name] = _coerce(_over_field_default(field, data[name]), hints[name], key)
         elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
             raise ConfigError(f"config key {key!r} is required and has no default; set it in the YAML file or as {key}=...")
     try:
@@ -81,6 +82,33 @@ def config_from_dict(cls: type[T], data: Mapping[str, Any], *, prefix: str = "")
         raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"invalid config {_where(prefix)}: {exc}") from exc
+
+
+def _over_field_default(field: dataclasses.Field[Any], value: Any) -> Any:
+    """A partial mapping for a nested dataclass field, laid over that field's own default instance.
+
+    Why: `features.teacher.input_size=...` must keep `FeaturesConfig.teacher`'s default name ("demo"),
+    not fall back to `TeacherConfig`'s class default; only the keys given may change.
+    """
+    if field.default is not dataclasses.MISSING:
+        default = field.default
+    elif field.default_factory is not dataclasses.MISSING:
+        default = field.default_factory()
+    else:
+        return value
+    if not isinstance(value, Mapping) or not dataclasses.is_dataclass(default) or isinstance(default, type):
+        return value
+    return _deep_merge(config_to_dict(default), value)
+
+
+def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
 
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:

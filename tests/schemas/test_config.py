@@ -8,7 +8,7 @@ from typing import Literal, Optional
 
 import pytest
 
-from superflow.pipeline.config import (
+from superflow.schemas.config import (
     config_from_dict,
     config_keys,
     config_to_dict,

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from dag_toy_stages import DATASET, DOUBLE, TOTAL, DoubleConfig, ToyConfig, TotalConfig, sample_value, toy_graph, toy_units
-from superflow.pipeline.config import resolve_config
+from superflow.schemas.config import resolve_config
 from superflow.pipeline.dag import (
     MANIFEST_FILE,
     ArtifactStore,
