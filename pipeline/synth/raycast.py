@@ -59,55 +59,56 @@ def box_corners(world_from_local: np.ndarray, half_extent: np.ndarray) -> np.nda
 
 
 def _intersect(kind: int, origin: np.ndarray, dirs: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Entry parameter (R,) of rays origin + t*dirs (local frame, dirs (R, 3)) into one primitive; inf if missed."""
+    """Entry parameter (R,) of rays origin + t*dirs into one primitive, in its frame; inf where missed.
+    `dirs` is (3, R), one row per axis: numpy reduces over a length-3 last axis slowly, rows are fast."""
+    dx, dy, dz = dirs
+    ox, oy, oz = (float(v) for v in origin)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if kind == BOX:
-            inv = 1.0 / dirs
-            t1 = (-half - origin) * inv
-            t2 = (half - origin) * inv
-            t_near = np.minimum(t1, t2).max(axis=1)
-            t_far = np.maximum(t1, t2).min(axis=1)
-            hit = (t_near <= t_far) & (t_near > _EPS)
-            return np.where(hit, t_near, np.inf)
+            t_near = np.full(dx.shape, -np.inf)
+            t_far = np.full(dx.shape, np.inf)
+            for d, o, h in ((dx, ox, half[0]), (dy, oy, half[1]), (dz, oz, half[2])):
+                inv = 1.0 / d
+                t1, t2 = (-h - o) * inv, (h - o) * inv
+                np.maximum(t_near, np.minimum(t1, t2), out=t_near)
+                np.minimum(t_far, np.maximum(t1, t2), out=t_far)
+            return np.where((t_near <= t_far) & (t_near > _EPS), t_near, np.inf)
         if kind == ELLIPSOID:
-            o, d = origin / half, dirs / half
-            a = np.einsum("ij,ij->i", d, d)
-            b = d @ o
-            c = float(o @ o) - 1.0
-            disc = b * b - a * c
+            ex, ey, ez = dx / half[0], dy / half[1], dz / half[2]
+            px, py, pz = ox / half[0], oy / half[1], oz / half[2]
+            a = ex * ex + ey * ey + ez * ez
+            b = ex * px + ey * py + ez * pz
+            disc = b * b - a * (px * px + py * py + pz * pz - 1.0)
             t = (-b - np.sqrt(disc)) / a
             return np.where((disc >= 0.0) & (t > _EPS), t, np.inf)
         if kind == CYLINDER:
             r, hz = half[0], half[2]
-            a = dirs[:, 0] ** 2 + dirs[:, 1] ** 2
-            b = dirs[:, 0] * origin[0] + dirs[:, 1] * origin[1]
-            c = origin[0] ** 2 + origin[1] ** 2 - r * r
-            disc = b * b - a * c
+            a = dx * dx + dy * dy
+            b = dx * ox + dy * oy
+            disc = b * b - a * (ox * ox + oy * oy - r * r)
             t_side = (-b - np.sqrt(disc)) / a
-            z_side = origin[2] + t_side * dirs[:, 2]
+            z_side = oz + t_side * dz
             t_side = np.where((disc >= 0.0) & (t_side > _EPS) & (np.abs(z_side) <= hz), t_side, np.inf)
-            cap = hz if origin[2] > 0.0 else -hz
-            t_cap = (cap - origin[2]) / dirs[:, 2]
-            x, y = origin[0] + t_cap * dirs[:, 0], origin[1] + t_cap * dirs[:, 1]
+            t_cap = ((hz if oz > 0.0 else -hz) - oz) / dz
+            x, y = ox + t_cap * dx, oy + t_cap * dy
             t_cap = np.where((t_cap > _EPS) & (x * x + y * y <= r * r), t_cap, np.inf)
             return np.minimum(t_side, t_cap)
     raise ValueError(f"unknown primitive kind {kind}; expected BOX, CYLINDER or ELLIPSOID")
 
 
-def _local_normals(kind: int, points: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Outward unit normals (R, 3) at hit points (R, 3) on one primitive, in its frame."""
-    if kind == BOX:
-        axis = np.abs(points / half).argmax(axis=1)
-        normal = np.zeros_like(points)
-        rows = np.arange(len(points))
-        normal[rows, axis] = np.sign(points[rows, axis])
-        return normal
-    if kind == ELLIPSOID:
-        normal = points / (half * half)
-    else:
-        cap = np.abs(points[:, 2]) >= half[2] * (1.0 - 1e-6)
-        normal = np.where(cap[:, None], np.array([0.0, 0.0, 1.0]) * np.sign(points[:, 2:3]),
-                          points * np.array([1.0, 1.0, 0.0]))
+def _local_normals(kind: np.ndarray, points: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Outward unit normals (R, 3) at hit points (R, 3) on primitives of kinds (R,) with half extents
+    (R, 3), all in each primitive's own frame."""
+    normal = np.zeros_like(points)
+    rows = np.flatnonzero(kind == BOX)
+    axis = np.abs(points[rows] / half[rows]).argmax(axis=1)
+    normal[rows, axis] = np.sign(points[rows, axis])
+    rows = np.flatnonzero(kind == ELLIPSOID)
+    normal[rows] = points[rows] / (half[rows] * half[rows])
+    rows = np.flatnonzero(kind == CYLINDER)
+    cap = np.abs(points[rows, 2]) >= half[rows, 2] * (1.0 - 1e-6)
+    normal[rows] = np.where(cap[:, None], np.array([0.0, 0.0, 1.0]) * np.sign(points[rows, 2:3]),
+                            points[rows] * np.array([1.0, 1.0, 0.0]))
     return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
 
 
@@ -122,7 +123,7 @@ def cast(origin: np.ndarray, dirs: np.ndarray, prims: PrimitiveArrays, rects: li
     best_p = np.where(np.isfinite(best_t), GROUND, MISS).astype(np.int32)
     for index, r0, r1, c0, c1 in rects:
         rotation = prims.world_from_local[index, :3, :3]
-        local_dirs = dirs[r0:r1, c0:c1].reshape(-1, 3) @ rotation
+        local_dirs = rotation.T @ dirs[r0:r1, c0:c1].reshape(-1, 3).T
         local_origin = rotation.T @ (origin - prims.world_from_local[index, :3, 3])
         t = _intersect(int(prims.kind[index]), local_origin, local_dirs, prims.half_extent[index]).reshape(r1 - r0, c1 - c0)
         view_t, view_p = best_t[r0:r1, c0:c1], best_p[r0:r1, c0:c1]
@@ -147,14 +148,12 @@ def _surface(origin: np.ndarray, dirs: np.ndarray, prims: PrimitiveArrays, best_
     local_normal[ground, 2] = 1.0
     local[ground] = origin + flat_t[ground, None] * flat_d[ground]
     hit = np.flatnonzero(flat_p >= 0)
-    order = hit[np.argsort(flat_p[hit], kind="stable")]
-    winners, starts = np.unique(flat_p[order], return_index=True)
-    for index, rays in zip(winners, np.split(order, starts[1:])):
-        pose = prims.world_from_local[index]
-        rotation = pose[:3, :3]
-        points = (origin - pose[:3, 3]) @ rotation + flat_t[rays, None] * (flat_d[rays] @ rotation)
-        local[rays] = points
-        local_normal[rays] = _local_normals(int(prims.kind[index]), points, prims.half_extent[index])
-        normal[rays] = local_normal[rays] @ rotation.T
+    index = flat_p[hit]
+    rotation = prims.world_from_local[index, :3, :3]
+    world = origin + flat_t[hit, None] * flat_d[hit]
+    points = np.einsum("nji,nj->ni", rotation, world - prims.world_from_local[index, :3, 3])
+    normals = _local_normals(prims.kind[index], points, prims.half_extent[index])
+    local[hit], local_normal[hit] = points, normals
+    normal[hit] = np.einsum("nij,nj->ni", rotation, normals)
     shape = best_t.shape + (3,)
     return normal.reshape(shape), local.reshape(shape), local_normal.reshape(shape)

@@ -23,8 +23,11 @@ from superflow.pipeline.synth.transforms import invert_transform
 
 CAMERA_MAX_DEPTH_M = 200.0
 _BAND_PIXELS = 1 << 18
-_SUN = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])
-_SKY_HORIZON, _SKY_ZENITH = np.array([0.78, 0.82, 0.9]), np.array([0.3, 0.45, 0.78])
+_SUN = (np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])).astype(np.float32)
+_SKY_HORIZON = np.array([0.78, 0.82, 0.9], dtype=np.float32)
+_SKY_ZENITH = np.array([0.3, 0.45, 0.78], dtype=np.float32)
+# Linear intensity quantised to 4096 levels -> sRGB-like uint8 (gamma 2.2), cheaper than a power per pixel.
+_GAMMA = np.round(255.0 * np.power(np.arange(4096) / 4095.0, 1.0 / 2.2)).astype(np.uint8)
 _NOISE = cv2.GaussianBlur(np.random.default_rng(20240521).random((256, 256)).astype(np.float32), (0, 0), 2.0)
 _NOISE = (_NOISE - _NOISE.min()) / (_NOISE.max() - _NOISE.min())
 
@@ -78,50 +81,71 @@ def _tile(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return _NOISE[np.floor(v).astype(np.int64) & 255, np.floor(u).astype(np.int64) & 255]
 
 
-def _texture(hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray) -> np.ndarray:
-    """Multiplicative texture factor per ray from the texture kind and the hit point."""
-    local, normal = hits.local.astype(np.float64), hits.local_normal
-    kind = np.where(hits.prim >= 0, prims.texture[np.maximum(hits.prim, 0)], -1)
-    # Planar texture coordinates on the face: horizontal then vertical for walls, x, y for roofs and ground.
-    wall_x = np.abs(normal[..., 0]) > np.abs(normal[..., 1])
-    horizontal = np.where(wall_x, local[..., 1], local[..., 0])
-    up = np.abs(normal[..., 2]) > 0.7
-    u = np.where(up, local[..., 0], horizontal)
-    v = np.where(up, local[..., 1], local[..., 2])
-    factor = np.ones(raw.shape, dtype=np.float64)
-    n4 = _tile(u * 4.0, v * 4.0)
-    factor = np.where(kind == shapes.NOISE, 0.85 + 0.3 * n4, factor)
-    factor = np.where(kind == shapes.FOLIAGE, 0.55 + 0.9 * _tile(u * 7.0, v * 7.0), factor)
-    window = (np.mod(horizontal / 3.2, 1.0) > 0.25) & (np.mod(horizontal / 3.2, 1.0) < 0.75) & \
-             (np.mod(local[..., 2] / 3.3, 1.0) > 0.3) & (np.mod(local[..., 2] / 3.3, 1.0) < 0.8) & ~up
-    factor = np.where(kind == shapes.WINDOWS, np.where(window, 0.3, 0.9 + 0.2 * n4), factor)
-    factor = np.where(kind == shapes.STRIPES, np.where(np.mod(horizontal / 0.6, 1.0) < 0.5, 1.0, 0.4), factor)
-    ground = hits.prim == GROUND
-    gx, gy = local[..., 0], local[..., 1]
-    n3 = _tile(gx * 3.0, gy * 3.0)
-    ground_factor = {
-        "flat.driveable_surface": 0.85 + 0.3 * n3,
-        "flat.sidewalk": np.where((np.mod(gx / 1.5, 1.0) < 0.06) | (np.mod(gy / 1.5, 1.0) < 0.06), 0.7, 0.9 + 0.2 * n3),
-        "flat.terrain": 0.6 + 0.8 * _tile(gx * 1.5, gy * 1.5),
-        "flat.other": 0.8 + 0.4 * n3,
-    }
-    for name, value in ground_factor.items():
-        factor = np.where(ground & (raw == RAW_INDEX[name]), value, factor)
-    return factor
+def _object_texture(kind: int, local: np.ndarray, local_normal: np.ndarray) -> np.ndarray:
+    """Texture factor (R,) for rays that hit primitives of one texture kind, from local hit points/normals."""
+    up = np.abs(local_normal[:, 2]) > 0.7
+    # Planar coordinates on the face: (horizontal, z) on walls, (x, y) on roofs.
+    horizontal = np.where(np.abs(local_normal[:, 0]) > np.abs(local_normal[:, 1]), local[:, 1], local[:, 0])
+    u, v = np.where(up, local[:, 0], horizontal), np.where(up, local[:, 1], local[:, 2])
+    if kind == shapes.NOISE:
+        return 0.85 + 0.3 * _tile(u * 4.0, v * 4.0)
+    if kind == shapes.FOLIAGE:
+        return 0.55 + 0.9 * _tile(u * 7.0, v * 7.0)
+    if kind == shapes.WINDOWS:
+        fu, fz = np.mod(horizontal / 3.2, 1.0), np.mod(local[:, 2] / 3.3, 1.0)
+        window = (fu > 0.25) & (fu < 0.75) & (fz > 0.3) & (fz < 0.8) & ~up
+        return np.where(window, 0.3, 0.9 + 0.2 * _tile(u * 4.0, v * 4.0))
+    if kind == shapes.STRIPES:
+        return np.where(np.mod(horizontal / 0.6, 1.0) < 0.5, 1.0, 0.4)
+    return np.ones(len(local))
+
+
+def _ground_texture(raw_class: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Texture factor (R,) of ground hits of one class at global x, y."""
+    if raw_class == RAW_INDEX["flat.sidewalk"]:
+        joint = (np.mod(x / 1.5, 1.0) < 0.06) | (np.mod(y / 1.5, 1.0) < 0.06)
+        return np.where(joint, 0.7, 0.9 + 0.2 * _tile(x * 3.0, y * 3.0))
+    if raw_class == RAW_INDEX["flat.terrain"]:
+        return 0.6 + 0.8 * _tile(x * 1.5, y * 1.5)
+    if raw_class == RAW_INDEX["flat.other"]:
+        return 0.8 + 0.4 * _tile(x * 3.0, y * 3.0)
+    return 0.85 + 0.3 * _tile(x * 3.0, y * 3.0)
 
 
 def _shade(dirs: np.ndarray, hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray, paint: np.ndarray,
            distance: np.ndarray) -> np.ndarray:
-    """Linear RGB (rows, cols, 3) in [0, 1]."""
-    albedo = np.where((hits.prim >= 0)[..., None], prims.albedo[np.maximum(hits.prim, 0)], _GROUND_ALBEDO[raw])
-    albedo = np.where(paint[..., None], _PAINT, albedo)
-    lambert = 0.35 + 0.65 * np.clip(hits.normal @ _SUN, 0.0, 1.0)
-    colour = albedo * (_texture(hits, prims, raw) * lambert)[..., None]
-    elevation = np.clip(dirs[..., 2] / np.linalg.norm(dirs, axis=-1), 0.0, 1.0)[..., None]
-    sky = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * np.sqrt(elevation)
-    haze = (1.0 - np.exp(-np.where(np.isfinite(distance), distance, 0.0) / 400.0))[..., None]
+    """sRGB (rows, cols, 3) uint8. Rays are handled per texture kind and ground class so that each
+    formula runs only on the rays it applies to."""
+    shape = raw.shape
+    prim, raw, paint = hits.prim.reshape(-1), raw.reshape(-1), paint.reshape(-1)
+    local, local_normal = hits.local.reshape(-1, 3), hits.local_normal.reshape(-1, 3)
+    colour = np.zeros((prim.size, 3), dtype=np.float32)
+    obj = np.flatnonzero(prim >= 0)
+    colour[obj] = prims.albedo[prim[obj]]
+    factor = np.ones(prim.size, dtype=np.float32)
+    texture = prims.texture[prim[obj]]
+    for kind in np.unique(texture):
+        rays = obj[texture == kind]
+        factor[rays] = _object_texture(int(kind), local[rays], local_normal[rays])
+    ground = np.flatnonzero(prim == GROUND)
+    colour[ground] = np.where(paint[ground, None], _PAINT, _GROUND_ALBEDO[raw[ground]])
+    ground_raw = raw[ground]
+    for raw_class in np.unique(ground_raw):
+        rays = ground[ground_raw == raw_class]
+        factor[rays] = _ground_texture(int(raw_class), local[rays, 0], local[rays, 1])
+    lambert = 0.35 + 0.65 * np.clip(hits.normal.reshape(-1, 3) @ _SUN, 0.0, 1.0)
+    colour *= (factor * lambert)[:, None]
+    flat_dirs = dirs.reshape(-1, 3)
+    elevation = np.clip(flat_dirs[:, 2] / np.linalg.norm(flat_dirs, axis=1), 0.0, 1.0).astype(np.float32)
+    sky = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * np.sqrt(elevation)[:, None]
+    miss = np.flatnonzero(prim == MISS)
+    metres = distance.reshape(-1).astype(np.float32)
+    metres[miss] = 0.0
+    haze = (1.0 - np.exp(-metres / np.float32(400.0)))[:, None]
     colour = colour * (1.0 - haze) + sky * haze
-    return np.where((hits.prim == MISS)[..., None], sky, colour)
+    colour[miss] = sky[miss]
+    levels = np.clip(colour * 4095.0 + 0.5, 0.0, 4095.0).astype(np.int16)
+    return _GAMMA[levels].reshape(shape + (3,))
 
 
 def render_camera(camera: CameraModel, rays_cam: np.ndarray, global_from_camera: np.ndarray, prims: PrimitiveArrays,
@@ -145,8 +169,7 @@ def render_camera(camera: CameraModel, rays_cam: np.ndarray, global_from_camera:
         hits = cast(origin, dirs, prims, band_rects, CAMERA_MAX_DEPTH_M)
         raw, inst, paint = _labels(hits, prims, layout)
         distance = hits.t * np.linalg.norm(dirs, axis=-1)
-        linear = _shade(dirs, hits, prims, raw, paint, distance)
-        rgb[row0:row1] = np.clip(255.0 * np.power(np.clip(linear, 0.0, 1.0), 1.0 / 2.2) + 0.5, 0, 255).astype(np.uint8)
+        rgb[row0:row1] = _shade(dirs, hits, prims, raw, paint, distance)
         raw_class[row0:row1], instance[row0:row1] = raw, inst
         depth[row0:row1] = np.where(np.isfinite(hits.t), hits.t, 0.0)
     return CameraRender(rgb=rgb, raw_class=raw_class, instance=instance, depth=depth)
