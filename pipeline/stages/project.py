@@ -75,14 +75,17 @@ def point_pixel_pairs(xyz: np.ndarray, cameras: Sequence[CameraGeometry], *, min
 
 
 def pixel_of(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The (row, column) integer pixel a projected point falls in: the nearest pixel centre.
+    """The (row, column) integer pixel a projected point falls in.
+
+    Pixel (row v, column u) covers [u, u+1) x [v, v+1) of the projected coordinates ((0, 0) is the
+    image's top-left corner), the convention of the synthetic world's renderer and ground truth.
 
     Args:
-        uv: (P, 2) pixel coordinates with centres at integers, inside the devkit's bounds.
+        uv: (P, 2) pixel coordinates inside the devkit's bounds (1 < u < W-1, 1 < v < H-1).
 
     Returns:
         rows (P,) int64 and columns (P,) int64.
     """
-    cols = np.rint(uv[:, 0]).astype(np.int64)
-    rows = np.rint(uv[:, 1]).astype(np.int64)
+    cols = np.floor(uv[:, 0]).astype(np.int64)
+    rows = np.floor(uv[:, 1]).astype(np.int64)
     return rows, cols

@@ -32,6 +32,7 @@ from superflow.pipeline.stages.project import point_pixel_pairs
 from superflow.pipeline.stages.sweeps import SweepCloud, dense_cloud
 from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
 from superflow.pipeline.superpixels import SuperpixelConfig, make_backend
+from superflow.pipeline.superpixels import ground_truth as gt
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
 from superflow.schemas.errors import SuperFlowError
 
@@ -64,10 +65,29 @@ def _backend(config: SuperpixelConfig) -> Any:
     return make_backend(config)
 
 
+def _semantics(config: SuperpixelConfig) -> tuple[bool, int]:
+    """(whether the backend gives classes, the size K of its class id space)."""
+    if config.backend == gt.BACKEND_NAME:
+        return True, gt.NUM_CLASSES
+    backend = _backend(config)
+    return bool(backend.semantic), int(getattr(backend, "num_classes", 0) or 0)
+
+
+def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...], config: SuperpixelConfig) -> list:
+    by_channel = {c.channel: c for c in record.cameras}
+    cams = [by_channel[c] for c in channels]
+    if config.backend == gt.BACKEND_NAME:
+        reader = unit.reader
+        return gt.ground_truth_superpixels(reader.dataroot, reader.version, [c.sample_data_token for c in cams],
+                                           reader.labels16)
+    images = [read_image(c.image_path, width=c.width, height=c.height) for c in cams]
+    return _backend(config).batch(images)
+
+
 def run_superpixels(ctx: StageContext) -> StageResult:
     """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes."""
     unit: UnitRecords = ctx.inputs["dataset"]
-    backend = _backend(ctx.config["superpixels"])
+    config: SuperpixelConfig = ctx.config["superpixels"]
     channels = tuple(ctx.config["dataset.cameras"])
     out: dict[str, Any] = {}
     quarantined: dict[str, str] = {}
@@ -76,11 +96,8 @@ def run_superpixels(ctx: StageContext) -> StageResult:
         if record is None:
             quarantined[token] = f"superpixels: {unit.errors.get(token, 'no record')}"
             continue
-        by_channel = {c.channel: c for c in record.cameras}
         try:
-            images = [read_image(by_channel[c].image_path, width=by_channel[c].width, height=by_channel[c].height)
-                      for c in channels]
-            results = backend.batch(images)
+            results = _sample_superpixels(unit, record, channels, config)
         except SuperFlowError as err:
             quarantined[token] = f"superpixels: {err}"
             continue
@@ -117,18 +134,13 @@ def run_project(ctx: StageContext) -> StageResult:
     return StageResult(outputs={"points": points, "pairs": pairs}, quarantined=quarantined)
 
 
-def _num_classes(config: SuperpixelConfig) -> int:
-    return int(getattr(_backend(config), "num_classes", 0) or 0)
-
-
 def run_unify(ctx: StageContext) -> StageResult:
     """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point."""
-    config: SuperpixelConfig = ctx.config["superpixels"]
-    semantic = bool(_backend(config).semantic)
+    semantic, num_classes = _semantics(ctx.config["superpixels"])
     out: dict[str, Any] = {}
     for token in ctx.samples:
         results = results_from_dict(ctx.inputs["superpixels"][token])
-        table = superpixel_table(results, semantic=semantic, num_classes=_num_classes(config) if semantic else 0)
+        table = superpixel_table(results, semantic=semantic, num_classes=num_classes)
         n = int(ctx.inputs["points"][token]["xyz"].shape[0])
         superpoint = assign_superpoints(n, pairs_from_dict(ctx.inputs["pairs"][token]), results, table)
         entry = table_to_dict(table)

@@ -153,6 +153,16 @@ class OnnxBackend:
         return (OnnxBackend, (self.config,))
 
     @property
+    def num_classes(self) -> int:
+        """K, the size of the class id space: the text prompts' count, or the logits' channel count."""
+        if self._text is not None:
+            return int(self._text.shape[0])
+        if self.contract.channels is None:
+            raise ModelContractError(f"{self.config.model_path}: the logits output has no fixed channel count; "
+                                     "export the model with a static number of classes")
+        return int(self.contract.channels)
+
+    @property
     def providers(self) -> list[str]:
         """Execution providers the session actually uses."""
         return list(self._session.get_providers())
