@@ -146,10 +146,13 @@ def synth_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.
         yield record["filename"].split("/")[1], cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), segments
 
 
-def _measure(method: Method, image: np.ndarray, truth: np.ndarray) -> dict[str, float]:
-    start = time.perf_counter()
-    result = method(image)
-    seconds = time.perf_counter() - start
+def _measure(method: Method, image: np.ndarray, truth: np.ndarray, repeat: int) -> dict[str, float]:
+    """Quality of one result and the best of `repeat` timings (other load on the machine only adds)."""
+    seconds = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = method(image)
+        seconds = min(seconds, time.perf_counter() - start)
     return {
         "seconds": seconds,
         "boundary_recall": boundary_recall(result.segments, truth, tolerance=2),
@@ -160,7 +163,9 @@ def _measure(method: Method, image: np.ndarray, truth: np.ndarray) -> dict[str, 
     }
 
 
-def run(methods: dict[str, Method], images: Iterator[tuple[str, np.ndarray, np.ndarray]]) -> dict[str, list[dict[str, float]]]:
+def run(
+    methods: dict[str, Method], images: Iterator[tuple[str, np.ndarray, np.ndarray]], repeat: int = 1
+) -> dict[str, list[dict[str, float]]]:
     """Every method on every image, in turn, with one untimed warm-up call each (OpenCV builds its
     colour tables on first use)."""
     rows: dict[str, list[dict[str, float]]] = {name: [] for name in methods}
@@ -171,7 +176,7 @@ def run(methods: dict[str, Method], images: Iterator[tuple[str, np.ndarray, np.n
                 method(image)
             warmed = True
         for name, method in methods.items():
-            rows[name].append(_measure(method, image, truth))
+            rows[name].append(_measure(method, image, truth, repeat))
         print(f"  {label}: " + ", ".join(f"{n} {rows[n][-1]['seconds'] * 1e3:.0f} ms" for n in methods), flush=True)
     return rows
 
@@ -195,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, default=900)
     parser.add_argument("--width", type=int, default=1600)
     parser.add_argument("--downscale", type=int, default=FastSlicConfig().downscale, help="fast-path shrink factor")
+    parser.add_argument("--repeat", type=int, default=1, help="time each image this many times, keep the best")
     parser.add_argument("--json", type=Path, default=None, help="also write the summary here")
     parser.add_argument("--check", action="store_true", help="exit 1 unless fast is >= 20x faster at >= quality")
     args = parser.parse_args(argv)
@@ -210,8 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     source = blocky_images if args.source == "blocky" else synth_images
     print(f"{args.images} {args.source} images at {args.width}x{args.height}, single thread; SLIC {slic}; "
-          f"fast path downscale={args.downscale}")
-    summary = summarise(run(methods, source(args.images, args.height, args.width)), "skimage_slic")
+          f"fast path downscale={args.downscale}; best of {args.repeat} timing(s) per image")
+    summary = summarise(run(methods, source(args.images, args.height, args.width), args.repeat), "skimage_slic")
 
     print(f"\n{'method':22s} {'median ms':>10s} {'speed-up':>9s} {'BR@2px':>7s} {'ASA':>7s} {'UE':>7s} "
           f"{'segments':>9s} {'bnd dens':>9s}")

@@ -63,10 +63,12 @@ class FastSlicConfig:
 
     Attributes:
         slic: the SLIC parameters, given at full resolution as for the reference.
-        downscale: integer shrink factor of step 1 (1 runs the reference at full resolution).
+        downscale: integer shrink factor of step 1 (1 runs the reference at full resolution). 6 keeps
+            thin structures (poles ~6 px wide) visible to the coarse SLIC; at 8 boundary recall falls
+            to the reference's level on the synthetic cameras, at 4 the speed-up halves.
         min_coarse_step: smallest grid step (pixels between seeds) allowed on the coarse image; on
             small images the factor drops so that SLIC still sees each superpixel as a patch of at
-            least this width (1600x900 with 150 segments has a 98 px step, so 8 is never limited).
+            least this width (1600x900 with 150 segments has a 98 px step: factors up to 12 pass).
         refine: whether step 3 runs (False leaves the blocky upsampled labels).
         refine_sigma: Gaussian smoothing (pixels) of the full image for the refinement colours; a
             little smoothing keeps sensor noise from flipping single pixels along boundaries
@@ -74,7 +76,7 @@ class FastSlicConfig:
     """
 
     slic: SlicConfig = SlicConfig()
-    downscale: int = 8
+    downscale: int = 6
     min_coarse_step: float = 8.0
     refine: bool = True
     refine_sigma: float = 1.0
