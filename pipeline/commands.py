@@ -16,7 +16,8 @@ logger = logging.getLogger(__name__)
 
 @click.command("run")
 @click.option("--dataset", default="nuscenes", show_default=True, help="Dataset adapter (nuscenes; the synthetic world uses it too).")
-@click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False), help="Dataset root folder.")
+@click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False, resolve_path=True),
+              help="Dataset root folder (saved absolute in OUT/config.yaml, so inspect works from anywhere).")
 @click.option("--version", "version", default="v1.0-trainval", show_default=True, help="Table folder, e.g. v1.0-mini.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder for shards.")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="Optional YAML config file.")
