@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 import pytest
-from superpixel_onnx_models import (
+from tests.pipeline.superpixels.superpixel_onnx_models import (
     BLUE,
     GREEN,
     RED,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from teacher_helpers import randomise
+from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
 from superflow.pipeline.errors import CheckpointError

@@ -8,7 +8,7 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from teacher_helpers import randomise
+from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
 from superflow.pipeline.errors import FeatureError

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from teacher_helpers import randomise
+from tests.pipeline.teachers.teacher_helpers import randomise
 
 from superflow.pipeline.errors import FeatureError
 from superflow.pipeline.teachers import ResNet, ResNetConfig, TeacherConfig, build_teacher, load_teacher_weights

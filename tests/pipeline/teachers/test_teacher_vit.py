@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from teacher_helpers import randomise
+from tests.pipeline.teachers.teacher_helpers import randomise
 
 from superflow.pipeline.teachers import TeacherConfig, TorchTeacher, build_teacher, load_teacher_weights
 from superflow.pipeline.teachers.vit import VIT_CONFIGS, Attention, DinoVisionTransformer, VitConfig
