@@ -16,7 +16,7 @@ import torch
 from superflow.pipeline.stages.unify import SuperpixelTable, image_id_map
 from superflow.pipeline.superpixels.result import SuperpixelResult
 from superflow.pipeline.teachers.base import Teacher
-from superflow.pipeline.teachers.pooling import pooled_features_views
+from superflow.pipeline.teachers.extract import sample_pooled_features
 
 
 def pool_sample_features(
@@ -40,9 +40,7 @@ def pool_sample_features(
         (M, E) float32, row m = mean upsampled teacher feature over every pixel of id m in every view
         (a zero row for an id without pixels).
     """
+    id_maps = [image_id_map(result, table, c) for c, result in enumerate(results)]
     with torch.no_grad():
-        batch = torch.stack([teacher.preprocess(image) for image in images_rgb])
-        maps = teacher(batch)
-    views = [(maps[c], torch.from_numpy(image_id_map(results[c], table, c))) for c in range(len(results))]
-    pooled = pooled_features_views(views, len(table), align_corners=align_corners)
+        pooled = sample_pooled_features(teacher, images_rgb, id_maps, len(table), align_corners=align_corners)
     return pooled.features.cpu().numpy()
