@@ -79,13 +79,19 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
     reasons: dict[str, str] = {}
     for row in engine_manifest:
         if row["status"] == "quarantined" and row["sample_token"] not in reasons:
-            reasons[row["sample_token"]] = f"{row['stage']}: {row['reason']}"
+            # The stage wrappers already start their reasons with the stage name; do not repeat it.
+            reason = row["reason"] or ""
+            reasons[row["sample_token"]] = reason if reason.startswith(f"{row['stage']}:") else f"{row['stage']}: {reason}"
     rows: list[dict[str, Any]] = []
     for unit in units:
-        if not store.data_path("write", unit.unit_id).is_file():
+        sidecar = store.read_sidecar("write", unit.unit_id)
+        if sidecar is None:
             logger.info("stage write has not run for unit %s: frames.parquet not written", unit.unit_id)
             return False
-        by_token = {r["sample_token"]: r for r in store.read_outputs("write", unit.unit_id)["frames"]}
+        # A unit whose samples were all quarantined upstream stores no write output: its rows are all
+        # quarantined ones, and the other units' frames must still be written.
+        written = store.read_outputs("write", unit.unit_id)["frames"] if sidecar.has_data else []
+        by_token = {r["sample_token"]: r for r in written}
         for token in unit.samples:
             rows.append(by_token[token] if token in by_token else _quarantined_row(config, unit, token, reasons))
     columns = {c.name: [r[c.name] for r in rows] for c in FRAMES.columns}
@@ -97,7 +103,8 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
         "fingerprint": [r["fingerprint"] for r in engine_manifest],
         "status": ["ok" if r["status"] == "ok" else "quarantined" for r in engine_manifest],
         "reason": [r["reason"] if r["status"] != "ok" else None for r in engine_manifest],
-        "shard": [shard_of.get(r["unit"]) if r["stage"] == "write" else None for r in engine_manifest],
+        "shard": [shard_of.get(r["unit"]) if r["stage"] == "write" and r["status"] == "ok" else None
+                  for r in engine_manifest],
     }
     write_table(out / "manifest.parquet", MANIFEST, manifest)
     return True
