@@ -52,7 +52,9 @@ def generate_world(config: SynthConfig) -> WorldSummary:
         write_json_atomic(config.out / config.version / f"{name}.json", records)
     root = gt_root(config.out, config.version)
     write_json_atomic(root / "tracks.json", {"scenes": tracks})
-    settings = {k: (str(v) if k == "out" else v) for k, v in dataclasses.asdict(config).items() if k != "skip_existing"}
+    # The output folder and the skip flag do not change the world, and keeping them out keeps meta.json
+    # byte-identical wherever the same seed is generated.
+    settings = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("out", "skip_existing")}
     write_json_atomic(root / "meta.json", {
         "generator": "superflow.pipeline.synth", "generator_version": GENERATOR_VERSION, "config": settings,
         "lidar": {"beam_elevations_deg": [round(float(e), 4) for e in BEAM_ELEVATIONS_DEG],

@@ -2,7 +2,7 @@
 
 Coordinates: global x, y in metres, z up, ground plane z = 0. A road position is (s, lateral): arc length
 along the centreline and signed offset to its left. Traffic drives on the right: the ego lane is at
-lateral -1.75 m, the oncoming lane at +1.75 m, parking lanes at +-5.25 m.
+lateral -1.85 m, the oncoming lane at +1.85 m, parking lanes at +-5.5 m.
 
 The ground raster follows the nuScenes `MapMask` convention (0.1 m cells, origin at the bottom-left
 corner of the image, row 0 at the largest y), so its driveable-surface mask is written directly as the
@@ -20,7 +20,7 @@ from superflow.pipeline.synth.categories import RAW_INDEX
 
 ROAD_HALF_WIDTH_M = 7.0
 SIDEWALK_OUTER_M = 10.0
-LANE_OFFSETS_M = {"ego": -1.75, "oncoming": 1.75, "park_right": -5.25, "park_left": 5.25}
+LANE_OFFSETS_M = {"ego": -1.85, "oncoming": 1.85, "park_right": -5.5, "park_left": 5.5}
 RASTER_RESOLUTION_M = 0.1
 _CURVE_STEP_M = 0.25
 

@@ -90,8 +90,10 @@ def truck(rng: np.random.Generator) -> tuple[tuple[float, float, float], tuple[P
     c, cab_len = RAW_INDEX["vehicle.truck"], 2.0
     parts = (
         _part(BOX, (length / 2 - cab_len / 2, 0.0, 1.35), (cab_len / 2, width / 2, 1.2), c, _pick(rng, _CAR_PAINT)),
-        _part(BOX, (-cab_len / 2 + 0.1, 0.0, 0.45 + (height - 0.45) / 2),
-              ((length - cab_len - 0.2) / 2, width / 2, (height - 0.45) / 2), c, (0.85, 0.85, 0.82), NOISE),
+        # The cargo box reaches down to 0.25 m: a tall gap under a truck beside the ego would show the
+        # LiDAR ground that the cameras cannot see (and vice versa).
+        _part(BOX, (-cab_len / 2 + 0.1, 0.0, 0.25 + (height - 0.25) / 2),
+              ((length - cab_len - 0.2) / 2, width / 2, (height - 0.25) / 2), c, (0.85, 0.85, 0.82), NOISE),
     )
     return (length, width, height), parts
 
@@ -114,7 +116,7 @@ def trailer(rng: np.random.Generator) -> tuple[tuple[float, float, float], tuple
     parts = (
         _part(BOX, (0.0, 0.0, 1.0 + (height - 1.0) / 2), (length / 2, width / 2, (height - 1.0) / 2), c,
               _pick(rng, [(0.8, 0.8, 0.8), (0.55, 0.6, 0.65), (0.7, 0.3, 0.15)]), STRIPES),
-        _part(BOX, (-0.3 * length, 0.0, 0.55), (0.12 * length, width / 2 - 0.2, 0.45), c, (0.1, 0.1, 0.1)),
+        _part(BOX, (0.0, 0.0, 0.6), (0.45 * length, width / 2 - 0.15, 0.4), c, (0.1, 0.1, 0.1)),
     )
     return (length, width, height), parts
 

@@ -1,7 +1,7 @@
 """Assemble one scene's world: road, ground layout, buildings, vegetation, parked and moving traffic.
 
 Everything is drawn from a generator seeded by (seed, scene index), so a scene is a pure function of
-them. Nothing static is placed on the ego lane (lateral -3.6 .. 0.1 m), so the ego never drives into an
+them. Nothing static is placed on the ego lane (lateral -3.7 .. 0.0 m), so the ego never drives into an
 object; thin objects (cones, poles) stay a few metres from the ego path, which keeps LiDAR-camera
 parallax small (see the quality check in the README of `superflow.pipeline.synth`).
 """
@@ -139,22 +139,30 @@ def _street(rng: np.random.Generator, objs: _Objects, s_lo: float, s_hi: float) 
     """Parked vehicles, a work zone with cones and barriers, parked bicycles and traffic islands."""
     polygons: list[tuple[np.ndarray, int]] = []
     zone = float(rng.uniform(s_lo + 60.0, s_hi - 60.0))
-    zone_side = float(rng.choice([-1.0, 1.0]))
+    # Objects whose top lies between the cameras (~1.5 m) and the LiDAR (1.84 m) right next to the ego
+    # are the main source of LiDAR-camera parallax (the LiDAR sees over them, the cameras do not). So the
+    # ego's side is a no-parking bus lane with the odd tall vehicle, and cars, cones and barriers of the
+    # work zone sit across the road.
+    zone_side = 1.0
     for side in (-1.0, 1.0):
         yaw = 0.0 if side < 0 else np.pi
         for slot in np.arange(s_lo, s_hi, 6.5):
             in_zone = side == zone_side and zone - 4.0 < slot < zone + 26.0
-            if in_zone or rng.random() > 0.4:
+            if in_zone or rng.random() > (0.08 if side < 0 else 0.4):
                 continue
             r = rng.random()
-            builder: _Builder = shapes.car if r < 0.88 else shapes.truck if r < 0.95 else shapes.trailer
-            objs.static(builder(rng), float(slot), side * 5.3, yaw + float(rng.uniform(-0.04, 0.04)), "vehicle.parked")
+            if side < 0:
+                builder: _Builder = shapes.truck if r < 0.5 else shapes.bus if r < 0.8 else shapes.trailer
+            else:
+                builder = shapes.car if r < 0.88 else shapes.truck if r < 0.95 else shapes.trailer
+            objs.static(builder(rng), float(slot), side * LANE_OFFSETS_M["park_left"], yaw + float(rng.uniform(-0.04, 0.04)),
+                        "vehicle.parked")
         for group in np.arange(s_lo + rng.uniform(0, 40.0), s_hi, 55.0):
             for k in range(int(rng.integers(1, 4))):
                 objs.static(shapes.two_wheeler(rng, RAW_INDEX["vehicle.bicycle"], False), float(group) + 0.9 * k,
                             side * 9.4, np.pi / 2, "cycle.without_rider")
     for offset in np.arange(0.0, 24.0, 3.0):
-        objs.static(shapes.traffic_cone(rng), zone + float(offset), zone_side * 4.4)
+        objs.static(shapes.traffic_cone(rng), zone + float(offset), zone_side * 4.6)
     for offset in np.arange(0.0, 24.0, 2.4):
         objs.static(shapes.barrier(rng), zone + 1.0 + float(offset), zone_side * 6.2)
     for start in np.arange(s_lo + rng.uniform(0.0, 60.0), s_hi, float(rng.uniform(90.0, 140.0))):
@@ -165,7 +173,7 @@ def _street(rng: np.random.Generator, objs: _Objects, s_lo: float, s_hi: float) 
 def _traffic(rng: np.random.Generator, objs: _Objects, ego: LaneMotion, s_lo: float, s_hi: float, duration: float) -> None:
     """An oncoming platoon, lead and following cars in the ego lane, pedestrians and cyclists."""
     # Oncoming vehicles that leave the curve's range simply vanish (far outside every sensor's view).
-    speed = float(rng.uniform(7.0, 10.0))
+    speed = float(rng.uniform(6.0, 8.5))
     s = s_lo
     while s < s_hi + speed * duration:
         r = rng.random()

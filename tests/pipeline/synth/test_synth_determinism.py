@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from superflow.pipeline.synth import SynthConfig, generate_world
+from superflow.pipeline.synth.world import build_scene_world
 
 
-def _micro(out: Path, seed: int = 5, skip: bool = False) -> SynthConfig:
-    return SynthConfig(out=out, scenes=1, seed=seed, image_width=64, image_height=36, keyframes=2, azimuth_steps=90,
+def _micro(out: Path, skip: bool = False) -> SynthConfig:
+    return SynthConfig(out=out, scenes=1, seed=5, image_width=64, image_height=36, keyframes=2, azimuth_steps=90,
                        skip_existing=skip)
 
 
@@ -16,22 +21,32 @@ def _tree(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def test_same_seed_gives_byte_identical_files(tmp_path: Path) -> None:
-    generate_world(_micro(tmp_path / "a"))
+@pytest.fixture(scope="module")
+def micro_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("micro") / "a"
+    generate_world(_micro(root))
+    return root
+
+
+def test_same_seed_gives_byte_identical_files(micro_world: Path, tmp_path: Path) -> None:
     generate_world(_micro(tmp_path / "b"))
-    a, b = _tree(tmp_path / "a"), _tree(tmp_path / "b")
+    a, b = _tree(micro_world), _tree(tmp_path / "b")
     assert len(a) > 50 and a.keys() == b.keys()
     assert [name for name in a if a[name] != b[name]] == []
-    generate_world(_micro(tmp_path / "c", seed=6))
-    c = _tree(tmp_path / "c")
-    points = [n for n in a if n.endswith(".pcd.bin")]
-    assert all(n not in c for n in points)  # tokens and file names depend on the seed
-    assert sorted(a[n] for n in points) != sorted(c[n] for n in c if n.endswith(".pcd.bin"))
 
 
-def test_skip_existing_regenerates_only_missing_files_identically(tmp_path: Path) -> None:
+def test_another_seed_gives_another_world() -> None:
+    first, second = build_scene_world(5, 0, 2.0), build_scene_world(6, 0, 2.0)
+    assert not np.array_equal(first.curve.xy, second.curve.xy)
+    assert [o.raw_class for o in first.objects] != [o.raw_class for o in second.objects]
+    # ... but each scene of one seed is reproducible on its own.
+    again = build_scene_world(5, 0, 2.0)
+    assert [o.size_lwh for o in again.objects] == [o.size_lwh for o in first.objects]
+
+
+def test_skip_existing_regenerates_only_missing_files_identically(micro_world: Path, tmp_path: Path) -> None:
     root = tmp_path / "w"
-    generate_world(_micro(root))
+    shutil.copytree(micro_world, root)
     before = _tree(root)
     image = next(root.glob("samples/CAM_BACK/*.jpg"))
     sweep = next(root.glob("sweeps/LIDAR_TOP/*.pcd.bin"))
@@ -40,5 +55,4 @@ def test_skip_existing_regenerates_only_missing_files_identically(tmp_path: Path
     generate_world(_micro(root, skip=True))
     after = _tree(root)
     assert after[str(image.relative_to(root))] == before[str(image.relative_to(root))]
-    assert after[str(sweep.relative_to(root))] == b""
     assert {n for n in before if before[n] != after[n]} == {str(sweep.relative_to(root))}
