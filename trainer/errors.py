@@ -7,3 +7,11 @@ from superflow.schemas.errors import SuperFlowError
 
 class TrainerError(SuperFlowError):
     """Training cannot go on (bad shards, a NaN loss, an unreadable checkpoint)."""
+
+
+class NonFiniteLossError(TrainerError):
+    """A loss or gradient became NaN or infinite; the run stopped before the weights were touched."""
+
+
+class CheckpointError(TrainerError):
+    """A checkpoint or exported backbone is missing, unreadable, of another format, or does not fit the run."""

@@ -1,0 +1,1 @@
+"""Image-to-LiDAR pretraining (`superflow-train pretrain`)."""

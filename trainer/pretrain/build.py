@@ -1,0 +1,212 @@
+"""Everything the loop builds before its first step, and the checkpoint dict it saves and restores.
+
+Kept out of `loop.py` so the loop reads as the training procedure and nothing else.
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch.optim import AdamW
+from torch.optim.lr_scheduler import OneCycleLR
+
+from superflow.schemas import SHARD
+from superflow.schemas.config import config_to_dict
+from superflow.schemas.errors import ConfigError
+from superflow.trainer.data import DataSummary
+from superflow.trainer.data.arrays import NUM_POINT_FEATURES
+from superflow.trainer.errors import CheckpointError
+from superflow.trainer.pretrain.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
+from superflow.trainer.pretrain.model import PretrainModel, scaled_architecture
+from superflow.trainer.settings import RESUMABLE_KEYS, OptimConfig, PretrainConfig
+
+logger = logging.getLogger(__name__)
+
+SEMANTIC_HINT = (
+    "the temporal objectives (loss.itl, loss.ctl) need semantic superpixels: one class id space shared "
+    "by t - dt, t and t + dt. Preprocess with a semantic superpixel backend "
+    "(`superflow-pipeline run --force` with superpixels.backend=onnx), or set loss.itl=false loss.ctl=false"
+)
+
+
+def check_data(config: PretrainConfig, summary: DataSummary) -> None:
+    """Refuse, before any step, objectives the data cannot feed."""
+    temporal = [name for name, on in (("loss.itl", config.loss.itl), ("loss.ctl", config.loss.ctl)) if on]
+    if temporal and not (summary.semantic and summary.superpixels_per_sample is not None):
+        raise ConfigError(
+            f"{', '.join(temporal)} on, but the superpixels of this data are class-agnostic "
+            f"(backend {summary.superpixel_backend!r}); " + SEMANTIC_HINT
+        )
+    if config.loss.d2s and summary.num_sweeps == 0:
+        logger.warning("the shards hold no previous sweep: the dense cloud equals the keyframe, so D2S is trivial")
+    if summary.teacher == "demo-random-init":
+        logger.warning("teacher is %r: pretraining against random features is a smoke test, not a result", summary.teacher)
+
+
+def build_model(config: PretrainConfig, summary: DataSummary) -> PretrainModel:
+    """A freshly initialised backbone + heads for this config and data."""
+    return PretrainModel(
+        scaled_architecture(config.model.backbone, config.model.width_scale),
+        in_channels=NUM_POINT_FEATURES,
+        feature_dim=summary.feature_dim,
+        embed_dim=config.model.embed_dim,
+        voxel=config.model.voxel_spec(),
+        use_image=config.loss.uses_image_head,
+        use_dense=config.loss.d2s,
+    )
+
+
+def build_optimizer(model: torch.nn.Module, optim: OptimConfig) -> AdamW:
+    """AdamW over every trainable parameter (backbone and both heads)."""
+    return AdamW(model.parameters(), lr=optim.lr, weight_decay=optim.weight_decay)
+
+
+def build_scheduler(optimizer: AdamW, optim: OptimConfig, total_steps: int) -> OneCycleLR:
+    """OneCycle over ``total_steps``: lr / div_factor up to lr over pct_start, then cosine down.
+
+    Only the learning rate cycles; AdamW's beta1 stays fixed (cycle_momentum=False), since the paper
+    names a OneCycle *learning rate* schedule.
+    """
+    return OneCycleLR(
+        optimizer,
+        max_lr=optim.lr,
+        total_steps=total_steps,
+        pct_start=optim.pct_start,
+        div_factor=optim.div_factor,
+        final_div_factor=optim.final_div_factor,
+        cycle_momentum=False,
+    )
+
+
+@dataclass
+class Amp:
+    """Mixed-precision set-up: autocast dtype (None = off) and the fp16 gradient scaler."""
+
+    dtype: torch.dtype | None
+    scaler: torch.amp.GradScaler | None
+    device_type: str
+
+    def autocast(self) -> AbstractContextManager[Any]:
+        if self.dtype is None:
+            return nullcontext()
+        return torch.autocast(device_type=self.device_type, dtype=self.dtype)
+
+
+def amp_setup(mode: str, device: torch.device) -> Amp:
+    """``optim.amp`` -> `Amp`. AMP is CUDA-only: on CPU every mode but ``off`` is refused or ignored."""
+    if device.type != "cuda":
+        if mode in ("bf16", "fp16"):
+            raise ConfigError(f"optim.amp={mode} needs a CUDA device (got {device}); use optim.amp=auto or off")
+        return Amp(None, None, device.type)
+    if mode == "off":
+        return Amp(None, None, "cuda")
+    if mode == "auto":
+        mode = "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    if mode == "bf16":
+        return Amp(torch.bfloat16, None, "cuda")
+    return Amp(torch.float16, torch.amp.GradScaler("cuda"), "cuda")
+
+
+@dataclass(frozen=True)
+class Position:
+    """Where a run stands: optimizer steps done, epoch to continue in, its batches already consumed."""
+
+    step: int = 0
+    epoch: int = 0
+    step_in_epoch: int = 0
+
+
+def training_state(
+    model: PretrainModel,
+    optimizer: AdamW,
+    scheduler: OneCycleLR,
+    amp: Amp,
+    config: PretrainConfig,
+    summary: DataSummary,
+    position: Position,
+    rng: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """The checkpoint dict (layout: `superflow.trainer.pretrain.checkpoint`)."""
+    arch = model.backbone.config
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "step": position.step,
+        "epoch": position.epoch,
+        "step_in_epoch": position.step_in_epoch,
+        "world_size": len(rng),
+        "model": model.backbone.state_dict(),
+        "heads": {"point": model.point_head.state_dict(), "image": model.image_head.state_dict()},
+        "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "scaler": amp.scaler.state_dict() if amp.scaler is not None else None,
+        "rng": rng,
+        "config": config_to_dict(config),
+        "schema_version": SHARD.version,
+        "backbone": config.model.backbone,
+        "architecture": {"block": arch.block, "layers": list(arch.layers), "planes": list(arch.planes), "init_dim": arch.init_dim},
+        "in_channels": model.in_channels,
+        "out_channels": model.backbone.out_channels,
+        "voxel": {"kind": model.voxel.kind, "size": list(model.voxel.size)},
+        "data": {
+            "teacher": summary.teacher,
+            "superpixel_backend": summary.superpixel_backend,
+            "feature_dim": summary.feature_dim,
+            "num_samples": summary.num_samples,
+        },
+    }
+
+
+def restore_training_state(
+    state: dict[str, Any], model: PretrainModel, optimizer: AdamW, scheduler: OneCycleLR, amp: Amp
+) -> Position:
+    """Load a checkpoint dict into the freshly built objects; returns where to continue."""
+    try:
+        model.backbone.load_state_dict(state["model"])
+        model.point_head.load_state_dict(state["heads"]["point"])
+        model.image_head.load_state_dict(state["heads"]["image"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise CheckpointError(f"the checkpoint does not fit this model/optimizer: {exc}; start a new run") from exc
+    if amp.scaler is not None and state.get("scaler") is not None:
+        amp.scaler.load_state_dict(state["scaler"])
+    return Position(int(state["step"]), int(state["epoch"]), int(state["step_in_epoch"]))
+
+
+def check_resumable(state: dict[str, Any], config: PretrainConfig, world_size: int) -> None:
+    """Refuse a resume that would not continue the same computation."""
+    if state.get("schema_version") != SHARD.version:
+        raise CheckpointError(
+            f"the checkpoint was trained on shards of schema version {state.get('schema_version')}, this code reads "
+            f"{SHARD.version}; start a new run"
+        )
+    if state.get("world_size") != world_size:
+        raise CheckpointError(
+            f"the checkpoint was written by {state.get('world_size')} process(es), this run has {world_size}; the data "
+            "split depends on it: resume with the same torchrun --nproc_per_node"
+        )
+    saved, now = _flat(state["config"]), _flat(config_to_dict(config))
+    changed = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k) and k not in RESUMABLE_KEYS)
+    if changed:
+        detail = ", ".join(f"{k}: {saved.get(k)!r} -> {now.get(k)!r}" for k in changed[:5])
+        raise CheckpointError(
+            f"cannot resume with a changed config ({detail}); only {sorted(RESUMABLE_KEYS)} may change. "
+            "Pass the run's config.yaml again, or start a new run in another folder"
+        )
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+

@@ -1,0 +1,209 @@
+"""Synthetic output folders with *semantic* superpixels, for smoke runs, tests and the step benchmark.
+
+`superflow.schemas.write_synthetic_output` writes class-agnostic (SLIC) shards with random values,
+which the temporal objectives must refuse. This writer makes folders every objective can train on,
+written with the schemas writers (so they pass the same validation as the pipeline's):
+
+* one scene per shard, keyframes 0.5 s apart, ``prev``/``next`` neighbours inside the shard;
+* a LiDAR-like keyframe cloud: 32 beams hitting a ground plane (the last class) or a wall 15-40 m away
+  whose class is the azimuth sector; reflectance depends on the class, so the class is learnable
+  from the points alone, whatever the rotation augmentation;
+* K semantic superpixels per sample shared by all cameras (``camera = -1``, ``class_id = k``), so the
+  sample-local id k names the same class at every time step; a class seen by the cameras but by no
+  point, and a class missing from a sample, exercise the validity masks;
+* pooled teacher features: a fixed random prototype per class plus noise (float16);
+* a dense cloud: the keyframe plus ``sweeps`` jittered, thinned copies with time lags 0.05 s apart.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, FRAMES, MANIFEST, SHARD, STATUS_OK, shard_relpath
+from superflow.schemas import write_group, write_table
+from superflow.schemas.errors import ConfigError
+
+BACKEND = "synthetic-semantic"
+TEACHER = "demo-random-init"
+_IMAGE_WH = (1600, 900)
+_KEYFRAME_DT_US = 500_000
+_SWEEP_LAG_S = 0.05
+
+
+def write_semantic_output(
+    root: str | os.PathLike[str],
+    *,
+    seed: int = 0,
+    shards: int = 2,
+    samples_per_shard: int = 6,
+    points_per_sample: int = 300,
+    sweeps: int = 2,
+    num_classes: int = 8,
+    feature_dim: int = 16,
+) -> Path:
+    """Write a consistent output folder (shards, frames.parquet, manifest.parquet) under ``root``.
+
+    Args:
+        root: the output folder (created).
+        seed: everything is drawn from ``numpy.random.default_rng(seed)``.
+        shards, samples_per_shard: one scene per shard.
+        points_per_sample: keyframe points per sample (nuScenes: about 34,000).
+        sweeps: previous sweeps in the dense cloud.
+        num_classes: K superpixels per sample (at least 3).
+        feature_dim: E.
+    Returns:
+        ``root`` as a Path.
+    """
+    if num_classes < 3 or num_classes > 255 or points_per_sample < 1 or samples_per_shard < 1:
+        raise ConfigError("need 3 <= num_classes <= 255, points_per_sample >= 1 and samples_per_shard >= 1")
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    prototypes = rng.standard_normal((num_classes, feature_dim)).astype(np.float32)
+    frames: dict[str, list[Any]] = {c.name: [] for c in FRAMES.columns}
+    for index in range(shards):
+        samples = [
+            _sample(rng, prototypes, points_per_sample, sweeps, position=2.5 * i) for i in range(samples_per_shard)
+        ]
+        tokens = [f"synth-{index:04d}-{i:03d}" for i in range(samples_per_shard)]
+        start_us = 1_600_000_000_000_000 + index * 3_600_000_000
+        arrays = _shard_arrays(samples, start_us)
+        attrs = {
+            "dataset": "synthetic-semantic",
+            "sample_tokens": tokens,
+            "camera_channels": list(CAMERA_CHANNELS),
+            "class_names": list(CLASS_NAMES),
+            "num_sweeps": sweeps,
+            "superpixel_backend": BACKEND,
+            "teacher": TEACHER,
+            "feature_dim": feature_dim,
+            "config_fingerprint": f"synthetic-{seed}",
+        }
+        write_group(root / shard_relpath(index), SHARD, arrays, attrs)
+        _append_frames(frames, arrays, tokens, shard_relpath(index), index)
+    write_table(root / FRAMES.path, FRAMES, frames)
+    n = len(frames["sample_token"])
+    manifest = {
+        "sample_token": frames["sample_token"],
+        "stage": ["write"] * n,
+        "fingerprint": ["0" * 16] * n,
+        "status": [STATUS_OK] * n,
+        "reason": [None] * n,
+        "shard": frames["shard"],
+    }
+    write_table(root / MANIFEST.path, MANIFEST, manifest)
+    return root
+
+
+def _keyframe(rng: np.random.Generator, n: int, num_classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) float32 points and (n,) int64 class: ground (class K-1) or a wall whose class is its sector."""
+    azimuth = rng.uniform(-np.pi, np.pi, n)
+    elevation = np.deg2rad(rng.integers(0, 32, n) * (40.0 / 31.0) - 30.0)
+    sectors = num_classes - 1
+    sector = np.floor((azimuth + np.pi) / (2 * np.pi) * sectors).astype(np.int64) % sectors
+    wall = 15.0 + 25.0 * (sector + 0.5) / sectors
+    ground = np.where(elevation < -1e-3, 1.8 / np.tan(np.maximum(-elevation, 1e-3)), np.inf)
+    hits_ground = ground < wall
+    distance = np.where(hits_ground, ground, wall) + rng.normal(0.0, 0.02, n)
+    xyz = np.stack(
+        [distance * np.cos(azimuth), distance * np.sin(azimuth), np.where(hits_ground, -1.8, distance * np.tan(elevation))],
+        axis=1,
+    )
+    label = np.where(hits_ground, num_classes - 1, sector)
+    return xyz.astype(np.float32), label
+
+
+def _sample(
+    rng: np.random.Generator, prototypes: np.ndarray, n: int, sweeps: int, *, position: float
+) -> dict[str, np.ndarray]:
+    num_classes, feature_dim = prototypes.shape
+    xyz, cls = _keyframe(rng, n, num_classes)
+    absent = int(rng.integers(0, num_classes - 1))  # no point and no pixel for this class
+    unseen = (absent + 1) % (num_classes - 1)  # pixels but no point: a class the LiDAR misses
+    seen = (rng.random(n) < 0.85) & (cls != absent) & (cls != unseen)
+    superpoint = np.where(seen, cls, -1).astype(np.int32)
+    intensity = np.clip(20.0 + 200.0 * cls / num_classes + rng.normal(0, 8.0, n), 0, 255).astype(np.float32)
+    point_count = np.bincount(superpoint[superpoint >= 0], minlength=num_classes).astype(np.int32)
+    pixel_count = rng.integers(200, 20_000, num_classes).astype(np.int32)
+    pixel_count[absent] = 0
+    noise = 0.3 * rng.standard_normal((num_classes, feature_dim)).astype(np.float32)
+    pooled = np.where(pixel_count[:, None] > 0, prototypes + noise, 0.0).astype(np.float16)
+    dense_parts = [(xyz, intensity, np.zeros(n, np.float32), superpoint)]
+    for j in range(1, sweeps + 1):
+        keep = rng.random(n) < 0.9
+        moved = xyz[keep] + rng.normal(0.0, 0.03, (int(keep.sum()), 3)).astype(np.float32)
+        dense_parts.append((moved, intensity[keep], np.full(int(keep.sum()), _SWEEP_LAG_S * j, np.float32), superpoint[keep]))
+    point_index = np.flatnonzero(superpoint >= 0).astype(np.int32)
+    global_from_lidar = np.eye(4)
+    global_from_lidar[0, 3] = position
+    return {
+        "points/xyz": xyz,
+        "points/intensity": intensity,
+        "points/ring": rng.integers(0, 32, n).astype(np.uint8),
+        "points/label": (1 + cls % 16).astype(np.uint8),
+        "points/superpoint": superpoint,
+        "dense/xyz": np.concatenate([p[0] for p in dense_parts]),
+        "dense/intensity": np.concatenate([p[1] for p in dense_parts]),
+        "dense/time_lag_s": np.concatenate([p[2] for p in dense_parts]),
+        "dense/superpoint": np.concatenate([p[3] for p in dense_parts]),
+        "pairs/point_index": point_index,
+        "pairs/camera": rng.integers(0, 6, point_index.size).astype(np.uint8),
+        "pairs/uv": (rng.random((point_index.size, 2)) * (np.array(_IMAGE_WH) - 1)).astype(np.float32),
+        "superpixels/camera": np.full(num_classes, -1, np.int16),
+        "superpixels/class_id": np.arange(num_classes, dtype=np.int16),
+        "superpixels/pixel_count": pixel_count,
+        "superpixels/point_count": point_count,
+        "features/pooled": pooled,
+        "global_from_lidar": global_from_lidar,
+    }
+
+
+def _shard_arrays(samples: list[dict[str, np.ndarray]], start_us: int) -> dict[str, np.ndarray]:
+    """Concatenate per-sample arrays and add offsets and calibration (rows = samples)."""
+    s = len(samples)
+    arrays: dict[str, np.ndarray] = {}
+    for key in samples[0]:
+        if key != "global_from_lidar":
+            arrays[key] = np.concatenate([sample[key] for sample in samples])
+    for group, key in (("points", "points/xyz"), ("dense", "dense/xyz"), ("pairs", "pairs/point_index"),
+                       ("superpixels", "superpixels/class_id")):
+        sizes = [sample[key].shape[0] for sample in samples]
+        arrays[f"{group}/offsets"] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    arrays["features/offsets"] = arrays["superpixels/offsets"].copy()
+    intrinsics = np.array([[1260.0, 0.0, 800.0], [0.0, 1260.0, 450.0], [0.0, 0.0, 1.0]])
+    arrays["calib/cam_from_lidar"] = np.tile(np.eye(4), (s, 6, 1, 1))
+    arrays["calib/intrinsics"] = np.tile(intrinsics, (s, 6, 1, 1))
+    arrays["calib/image_size"] = np.tile(np.array(_IMAGE_WH, np.int32), (s, 6, 1))
+    arrays["calib/global_from_lidar"] = np.stack([sample["global_from_lidar"] for sample in samples])
+    arrays["calib/timestamp_us"] = start_us + _KEYFRAME_DT_US * np.arange(s, dtype=np.int64)
+    return arrays
+
+
+def _append_frames(frames: dict[str, list[Any]], arrays: dict[str, np.ndarray], tokens: list[str], shard: str, scene: int) -> None:
+    counts = {
+        "num_points": np.diff(arrays["points/offsets"]),
+        "num_dense_points": np.diff(arrays["dense/offsets"]),
+        "num_superpixels": np.diff(arrays["superpixels/offsets"]),
+    }
+    for i, token in enumerate(tokens):
+        row = {
+            "sample_token": token,
+            "scene_token": f"synthetic-scene-{scene:04d}",
+            "scene_name": f"scene-{scene:04d}",
+            "dataset": "synthetic-semantic",
+            "timestamp_us": int(arrays["calib/timestamp_us"][i]),
+            "shard": shard,
+            "index_in_shard": i,
+            "prev_sample_token": tokens[i - 1] if i > 0 else None,
+            "next_sample_token": tokens[i + 1] if i + 1 < len(tokens) else None,
+            **{name: int(c[i]) for name, c in counts.items()},
+            "global_from_lidar": arrays["calib/global_from_lidar"][i].ravel().tolist(),
+            "superpixel_backend": BACKEND,
+            "teacher": TEACHER,
+            "status": STATUS_OK,
+        }
+        for name, value in row.items():
+            frames[name].append(value)
