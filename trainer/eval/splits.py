@@ -9,7 +9,8 @@ How a split is drawn (deterministic, nested, stratified by scene, never empty):
    gives first are spread over its time span (golden-ratio gaps, no bursts of consecutive scans).
 3. Every scan gets the priority ``(r_i + u_s) / L_s``; the fraction-f split is the ``ceil(f * N)`` scans
    of smallest priority, returned in time order. A scene therefore gives about f * L_s scans (it is a
-   stratified draw), and a split smaller than the number of scenes takes at most one scan per scene.
+   stratified draw); with scenes of about one length (nuScenes: ~40 scans), a split smaller than the
+   number of scenes takes at most one scan per scene.
 4. Nesting follows from 3: every split is a prefix of one priority order (1% is inside 5%, etc.), and
    asking for other fractions does not move the scans of a given one.
 5. Small data rounds *up* and never to zero: a split holds at least one scan. A peer's 1% split, drawn by
