@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from superflow.schemas.errors import SchemaError
 from superflow.schemas.index_tables import FRAMES, MANIFEST
+from superflow.schemas.scans import SCANS
 from superflow.schemas.shards import SHARD
 from superflow.schemas.spec import ArtifactSpec
 
-ALL_SPECS: tuple[ArtifactSpec, ...] = (FRAMES, SHARD, MANIFEST)
+ALL_SPECS: tuple[ArtifactSpec, ...] = (FRAMES, SHARD, MANIFEST, SCANS)
 
 
 def check_catalog(specs: tuple[ArtifactSpec, ...]) -> None:
