@@ -24,8 +24,8 @@ def main(log_level: str) -> None:
 @click.option("--keyframes", default=40, show_default=True, type=click.IntRange(min=1),
               help="Keyframes per scene, 0.5 s apart (40 = a 20 s scene).")
 @click.option("--version", "version", default="v1.0-trainval", show_default=True, help="nuScenes version folder name.")
-@click.option("--azimuth-steps", default=1088, show_default=True, type=click.IntRange(min=32),
-              help="LiDAR firings per revolution (1088 ~ 34.8k rays per sweep, HDL-32E density).")
+@click.option("--azimuth-steps", default=1152, show_default=True, type=click.IntRange(min=32),
+              help="LiDAR firings per revolution (1152: 36.9k rays, ~34k returns per sweep as in nuScenes).")
 @click.option("--skip-existing", is_flag=True, help="Keep data files already on disk; tables are rewritten.")
 def synth(out: Path, scenes: int, seed: int, image_size: str, keyframes: int, version: str, azimuth_steps: int,
           skip_existing: bool) -> None:

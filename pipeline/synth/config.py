@@ -14,7 +14,7 @@ _VERSION = re.compile(r"^v1\.0-[A-Za-z0-9_]+$")
 @dataclass(frozen=True)
 class SynthConfig:
     """What to generate. `keyframes` per scene are 0.5 s apart (a scene lasts about keyframes/2 s);
-    `azimuth_steps` LiDAR firings per revolution (1088 gives ~34.8k rays, real HDL-32E density);
+    `azimuth_steps` LiDAR firings per revolution (1152: 36.9k rays, ~34k returns as in nuScenes sweeps);
     `skip_existing` keeps data files already on disk (tables are always rewritten)."""
 
     out: Path
@@ -25,7 +25,7 @@ class SynthConfig:
     keyframes: int = 40
     version: str = "v1.0-trainval"
     skip_existing: bool = False
-    azimuth_steps: int = 1088
+    azimuth_steps: int = 1152
     lidar_max_range_m: float = 80.0
     lidar_range_noise_m: float = 0.01
     jpeg_quality: int = 92

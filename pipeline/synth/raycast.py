@@ -38,9 +38,9 @@ class PrimitiveArrays:
 @dataclass(frozen=True)
 class RayHits:
     """Nearest hits on a (rows, cols) ray grid: `t` float64 (inf = no hit), `prim` int32 (primitive
-    index, GROUND or MISS), `normal` (rows, cols, 3) float32 world-frame unit normals, `local` and
-    `local_normal` (rows, cols, 3) float32 hit points and normals in the primitive's frame (the world
-    frame for the ground)."""
+    index, GROUND or MISS). Surface data is channel-first, (3, rows, cols) float32, because every
+    consumer reads it per axis: `normal` world-frame unit normals, `local` and `local_normal` hit points
+    and normals in the primitive's frame (the world frame for the ground); zeros where nothing was hit."""
 
     t: np.ndarray
     prim: np.ndarray
@@ -97,19 +97,23 @@ def _intersect(kind: int, origin: np.ndarray, dirs: np.ndarray, half: np.ndarray
 
 
 def _local_normals(kind: np.ndarray, points: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Outward unit normals (R, 3) at hit points (R, 3) on primitives of kinds (R,) with half extents
-    (R, 3), all in each primitive's own frame."""
+    """Outward unit normals (3, R) at hit points (3, R) on primitives of kinds (R,) with half extents
+    (3, R), all in each primitive's own frame."""
     normal = np.zeros_like(points)
     rows = np.flatnonzero(kind == BOX)
-    axis = np.abs(points[rows] / half[rows]).argmax(axis=1)
-    normal[rows, axis] = np.sign(points[rows, axis])
+    q = np.abs(points[:, rows] / half[:, rows])
+    x_face = (q[0] >= q[1]) & (q[0] >= q[2])
+    y_face = ~x_face & (q[1] >= q[2])
+    for axis, face in ((0, x_face), (1, y_face), (2, ~x_face & ~y_face)):
+        normal[axis, rows] = np.where(face, np.sign(points[axis, rows]), 0.0)
     rows = np.flatnonzero(kind == ELLIPSOID)
-    normal[rows] = points[rows] / (half[rows] * half[rows])
+    normal[:, rows] = points[:, rows] / (half[:, rows] * half[:, rows])
     rows = np.flatnonzero(kind == CYLINDER)
-    cap = np.abs(points[rows, 2]) >= half[rows, 2] * (1.0 - 1e-6)
-    normal[rows] = np.where(cap[:, None], np.array([0.0, 0.0, 1.0]) * np.sign(points[rows, 2:3]),
-                            points[rows] * np.array([1.0, 1.0, 0.0]))
-    return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    cap = np.abs(points[2, rows]) >= half[2, rows] * (1.0 - 1e-6)
+    normal[0, rows] = np.where(cap, 0.0, points[0, rows])
+    normal[1, rows] = np.where(cap, 0.0, points[1, rows])
+    normal[2, rows] = np.where(cap, np.sign(points[2, rows]), 0.0)
+    return normal / np.maximum(np.sqrt((normal * normal).sum(axis=0)), 1e-12)
 
 
 def cast(origin: np.ndarray, dirs: np.ndarray, prims: PrimitiveArrays, rects: list[tuple[int, int, int, int, int]],
@@ -138,22 +142,31 @@ def cast(origin: np.ndarray, dirs: np.ndarray, prims: PrimitiveArrays, rects: li
 
 def _surface(origin: np.ndarray, dirs: np.ndarray, prims: PrimitiveArrays, best_t: np.ndarray,
              best_p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World normals, local hit points and local normals for the winning primitive of every ray."""
+    """World normals, local hit points and local normals (each (3, rows, cols) float32) of the winning
+    surface of every ray."""
     flat_p, flat_t, flat_d = best_p.reshape(-1), best_t.reshape(-1), dirs.reshape(-1, 3)
-    normal = np.zeros((flat_p.size, 3), dtype=np.float32)
-    local = np.zeros((flat_p.size, 3), dtype=np.float32)
-    local_normal = np.zeros((flat_p.size, 3), dtype=np.float32)
+    normal = np.zeros((3, flat_p.size), dtype=np.float32)
+    local = np.zeros((3, flat_p.size), dtype=np.float32)
+    local_normal = np.zeros((3, flat_p.size), dtype=np.float32)
     ground = np.flatnonzero(flat_p == GROUND)
-    normal[ground, 2] = 1.0
-    local_normal[ground, 2] = 1.0
-    local[ground] = origin + flat_t[ground, None] * flat_d[ground]
+    local[:, ground] = (origin + flat_t[ground, None] * flat_d[ground]).T
+    normal[2, ground] = local_normal[2, ground] = 1.0
     hit = np.flatnonzero(flat_p >= 0)
     index = flat_p[hit]
-    rotation = prims.world_from_local[index, :3, :3]
-    world = origin + flat_t[hit, None] * flat_d[hit]
-    points = np.einsum("nji,nj->ni", rotation, world - prims.world_from_local[index, :3, 3])
-    normals = _local_normals(prims.kind[index], points, prims.half_extent[index])
-    local[hit], local_normal[hit] = points, normals
-    normal[hit] = np.einsum("nij,nj->ni", rotation, normals)
-    shape = best_t.shape + (3,)
+    relative = (origin + flat_t[hit, None] * flat_d[hit] - prims.world_from_local[index, :3, 3]).T
+    rotation = prims.world_from_local[:, :3, :3]
+    if np.all(np.abs(rotation[:, 2, 2] - 1.0) < 1e-12):
+        # Every primitive is only yawed (the generator builds no other kind): rotate x, y by the
+        # per-ray cos/sin instead of gathering a 3x3 matrix per ray.
+        c, s = rotation[index, 0, 0], rotation[index, 1, 0]
+        points = np.stack([c * relative[0] + s * relative[1], c * relative[1] - s * relative[0], relative[2]])
+        normals = _local_normals(prims.kind[index], points, prims.half_extent[index].T)
+        world_normals = np.stack([c * normals[0] - s * normals[1], s * normals[0] + c * normals[1], normals[2]])
+    else:
+        per_ray = rotation[index]
+        points = np.einsum("nji,jn->in", per_ray, relative)
+        normals = _local_normals(prims.kind[index], points, prims.half_extent[index].T)
+        world_normals = np.einsum("nij,jn->in", per_ray, normals)
+    local[:, hit], local_normal[:, hit], normal[:, hit] = points, normals, world_normals
+    shape = (3,) + best_t.shape
     return normal.reshape(shape), local.reshape(shape), local_normal.reshape(shape)

@@ -71,7 +71,7 @@ def _labels(hits: RayHits, prims: PrimitiveArrays, layout: GroundLayout) -> tupl
     """Raw class, object id and lane-paint flag per ray."""
     prim = hits.prim
     safe = np.maximum(prim, 0)
-    ground_class, paint = layout.lookup(hits.local[..., 0].astype(np.float64), hits.local[..., 1].astype(np.float64))
+    ground_class, paint = layout.lookup(hits.local[0].astype(np.float64), hits.local[1].astype(np.float64))
     raw = np.where(prim >= 0, prims.raw_class[safe], np.where(prim == GROUND, ground_class, 0)).astype(np.uint8)
     instance = np.where(prim >= 0, prims.instance[safe], 0).astype(np.uint16)
     return raw, instance, paint & (prim == GROUND)
@@ -82,22 +82,23 @@ def _tile(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _object_texture(kind: int, local: np.ndarray, local_normal: np.ndarray) -> np.ndarray:
-    """Texture factor (R,) for rays that hit primitives of one texture kind, from local hit points/normals."""
-    up = np.abs(local_normal[:, 2]) > 0.7
+    """Texture factor (R,) for rays that hit primitives of one texture kind, from local hit points and
+    normals (3, R)."""
+    up = np.abs(local_normal[2]) > 0.7
     # Planar coordinates on the face: (horizontal, z) on walls, (x, y) on roofs.
-    horizontal = np.where(np.abs(local_normal[:, 0]) > np.abs(local_normal[:, 1]), local[:, 1], local[:, 0])
-    u, v = np.where(up, local[:, 0], horizontal), np.where(up, local[:, 1], local[:, 2])
+    horizontal = np.where(np.abs(local_normal[0]) > np.abs(local_normal[1]), local[1], local[0])
+    u, v = np.where(up, local[0], horizontal), np.where(up, local[1], local[2])
     if kind == shapes.NOISE:
         return 0.85 + 0.3 * _tile(u * 4.0, v * 4.0)
     if kind == shapes.FOLIAGE:
         return 0.55 + 0.9 * _tile(u * 7.0, v * 7.0)
     if kind == shapes.WINDOWS:
-        fu, fz = np.mod(horizontal / 3.2, 1.0), np.mod(local[:, 2] / 3.3, 1.0)
+        fu, fz = np.mod(horizontal / 3.2, 1.0), np.mod(local[2] / 3.3, 1.0)
         window = (fu > 0.25) & (fu < 0.75) & (fz > 0.3) & (fz < 0.8) & ~up
         return np.where(window, 0.3, 0.9 + 0.2 * _tile(u * 4.0, v * 4.0))
     if kind == shapes.STRIPES:
         return np.where(np.mod(horizontal / 0.6, 1.0) < 0.5, 1.0, 0.4)
-    return np.ones(len(local))
+    return np.ones(local.shape[1])
 
 
 def _ground_texture(raw_class: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -112,13 +113,13 @@ def _ground_texture(raw_class: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return 0.85 + 0.3 * _tile(x * 3.0, y * 3.0)
 
 
-def _shade(dirs: np.ndarray, hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray, paint: np.ndarray,
-           distance: np.ndarray) -> np.ndarray:
+def _shade(dirs: np.ndarray, ray_length: np.ndarray, hits: RayHits, prims: PrimitiveArrays, raw: np.ndarray,
+           paint: np.ndarray) -> np.ndarray:
     """sRGB (rows, cols, 3) uint8. Rays are handled per texture kind and ground class so that each
     formula runs only on the rays it applies to."""
     shape = raw.shape
     prim, raw, paint = hits.prim.reshape(-1), raw.reshape(-1), paint.reshape(-1)
-    local, local_normal = hits.local.reshape(-1, 3), hits.local_normal.reshape(-1, 3)
+    local, local_normal = hits.local.reshape(3, -1), hits.local_normal.reshape(3, -1)
     colour = np.zeros((prim.size, 3), dtype=np.float32)
     obj = np.flatnonzero(prim >= 0)
     colour[obj] = prims.albedo[prim[obj]]
@@ -126,20 +127,20 @@ def _shade(dirs: np.ndarray, hits: RayHits, prims: PrimitiveArrays, raw: np.ndar
     texture = prims.texture[prim[obj]]
     for kind in np.unique(texture):
         rays = obj[texture == kind]
-        factor[rays] = _object_texture(int(kind), local[rays], local_normal[rays])
+        factor[rays] = _object_texture(int(kind), local[:, rays], local_normal[:, rays])
     ground = np.flatnonzero(prim == GROUND)
     colour[ground] = np.where(paint[ground, None], _PAINT, _GROUND_ALBEDO[raw[ground]])
     ground_raw = raw[ground]
     for raw_class in np.unique(ground_raw):
         rays = ground[ground_raw == raw_class]
-        factor[rays] = _ground_texture(int(raw_class), local[rays, 0], local[rays, 1])
-    lambert = 0.35 + 0.65 * np.clip(hits.normal.reshape(-1, 3) @ _SUN, 0.0, 1.0)
+        factor[rays] = _ground_texture(int(raw_class), local[0, rays], local[1, rays])
+    lambert = 0.35 + 0.65 * np.clip(_SUN @ hits.normal.reshape(3, -1), 0.0, 1.0)
     colour *= (factor * lambert)[:, None]
-    flat_dirs = dirs.reshape(-1, 3)
-    elevation = np.clip(flat_dirs[:, 2] / np.linalg.norm(flat_dirs, axis=1), 0.0, 1.0).astype(np.float32)
+    length = ray_length.reshape(-1)
+    elevation = np.clip(dirs[..., 2].reshape(-1) / length, 0.0, 1.0).astype(np.float32)
     sky = _SKY_HORIZON + (_SKY_ZENITH - _SKY_HORIZON) * np.sqrt(elevation)[:, None]
     miss = np.flatnonzero(prim == MISS)
-    metres = distance.reshape(-1).astype(np.float32)
+    metres = (hits.t.reshape(-1) * length).astype(np.float32)
     metres[miss] = 0.0
     haze = (1.0 - np.exp(-metres / np.float32(400.0)))[:, None]
     colour = colour * (1.0 - haze) + sky * haze
@@ -168,8 +169,8 @@ def render_camera(camera: CameraModel, rays_cam: np.ndarray, global_from_camera:
         # Rays have camera z = 1, so the ray parameter is the depth and the depth cap is exact.
         hits = cast(origin, dirs, prims, band_rects, CAMERA_MAX_DEPTH_M)
         raw, inst, paint = _labels(hits, prims, layout)
-        distance = hits.t * np.linalg.norm(dirs, axis=-1)
-        rgb[row0:row1] = _shade(dirs, hits, prims, raw, paint, distance)
+        ray_length = np.sqrt(np.einsum("ijk,ijk->ij", dirs, dirs))
+        rgb[row0:row1] = _shade(dirs, ray_length, hits, prims, raw, paint)
         raw_class[row0:row1], instance[row0:row1] = raw, inst
         depth[row0:row1] = np.where(np.isfinite(hits.t), hits.t, 0.0)
     return CameraRender(rgb=rgb, raw_class=raw_class, instance=instance, depth=depth)
@@ -186,7 +187,7 @@ def simulate_sweep(lidar: LidarModel, rays_lidar: np.ndarray, global_from_lidar:
     raw, inst, paint = _labels(hits, prims, layout)
     # Firing order: azimuth column by column, the 32 rings within a column.
     t, raw, inst, paint = (a.T for a in (hits.t, raw, inst, paint))
-    normal, dirs_t, local_rays = hits.normal.transpose(1, 0, 2), dirs.transpose(1, 0, 2), rays_lidar.transpose(1, 0, 2)
+    normal, dirs_t, local_rays = hits.normal.transpose(2, 1, 0), dirs.transpose(1, 0, 2), rays_lidar.transpose(1, 0, 2)
     keep = np.isfinite(t) & (t > 0.5)
     ring = np.broadcast_to(np.arange(rings, dtype=np.float32)[None, :], t.shape)[keep]
     ranges = t[keep] + rng.normal(0.0, range_noise_m, int(keep.sum()))

@@ -62,7 +62,7 @@ def test_rays_hit_box_cylinder_ellipsoid_and_ground_at_known_distances() -> None
     np.testing.assert_allclose(hits.t[0, 2], np.hypot(10.0, 5.0) - entry, atol=1e-9)
     np.testing.assert_allclose(hits.t[0, 3], np.sqrt(2.0), atol=1e-12)  # 45 deg down from 1 m: ground
     assert hits.prim[0].tolist() == [0, 1, 2, GROUND]
-    np.testing.assert_allclose(hits.normal[0, 3], [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(hits.normal[:, 0, 3], [0.0, 0.0, 1.0])
 
 
 def test_sky_ray_misses_and_nearest_surface_wins() -> None:
@@ -73,7 +73,7 @@ def test_sky_ray_misses_and_nearest_surface_wins() -> None:
     hits = cast(np.array([0.0, 0.0, 1.0]), grid, prims, [(0, 0, 1, 0, 2), (1, 0, 1, 0, 2)], max_t=100.0)
     assert hits.prim[0].tolist() == [1, MISS]
     np.testing.assert_allclose(hits.t[0, 0], 4.0)
-    np.testing.assert_allclose(hits.normal[0, 0], [-1.0, 0.0, 0.0])
+    np.testing.assert_allclose(hits.normal[:, 0, 0], [-1.0, 0.0, 0.0])
     assert np.isinf(hits.t[0, 1])
 
 
@@ -113,3 +113,15 @@ def test_culling_rectangles_never_lose_a_hit() -> None:
     culled = cast(origin, dirs, prims, camera_rects(prims.corners, cam_from_global, k, 96, 54, 200.0), 200.0)
     full = cast(origin, dirs, prims, _full_rects(n, 54, 96), 200.0)
     np.testing.assert_array_equal(culled.prim, full.prim)
+
+
+def test_tilted_and_yawed_primitives_report_the_same_face_normals() -> None:
+    # A box pitched by 90 deg about x is the general-rotation path; a yawed twin is the fast path.
+    origin = np.array([0.0, 0.0, 1.0])
+    grid = np.array([[[1.0, 0.0, 0.0]]])
+    for rotation in (rotation_x(np.pi / 2), rotation_z(np.pi / 2)):
+        prims = _prims([BOX], [make_transform(rotation, [6.0, 0.0, 1.0])], [(0.5, 2.0, 0.5)])
+        hits = cast(origin, grid, prims, [(0, 0, 1, 0, 1)], max_t=100.0)
+        expected_t = 5.5 if rotation[2, 2] < 0.5 else 4.0  # x half extent 0.5 after pitch; 2.0 after yaw
+        np.testing.assert_allclose(hits.t[0, 0], expected_t, atol=1e-9)
+        np.testing.assert_allclose(hits.normal[:, 0, 0], [-1.0, 0.0, 0.0], atol=1e-6)
