@@ -236,7 +236,9 @@ def write_synthetic_kitti(
     names = tuple(str(s) for s in sequences)
     bad = [s for s in names if len(s) != 2 or not s.isdigit()]
     if bad or not names or len(set(names)) != len(names):
-        raise ConfigError(f"synthetic KITTI: sequences must be distinct two-digit names such as '08', got {list(names)}")
+        raise ConfigError(
+            f"synthetic KITTI: sequences must be distinct two-digit names such as '08', got {list(names)}"
+        )
     if scans_per_sequence < 1:
         raise ConfigError(f"synthetic KITTI: scans_per_sequence must be >= 1, got {scans_per_sequence}")
     if not 0 <= seed < 2**31:
