@@ -1,0 +1,204 @@
+"""Reports of a downstream evaluation: the paper-style results table and two figures.
+
+* `paper_table`: a markdown table shaped like the paper's Table 2 (rows: "Random init" and each
+  pretrained variant; columns: linear probing and the label fractions), each cell "without / with"
+  temporal voting (Sec. 4.4), e.g. ``48.86 / 49.51``.
+* `plot_per_class_iou`: grouped bars of per-class IoU, one group per class, one bar per model.
+* `plot_bev`: a bird's-eye view of one scan: prediction | ground truth | errors, side by side.
+
+Drawing is the only side effect here. matplotlib is imported lazily, through its object API and the Agg
+canvas (no pyplot: no global figure state, no GUI backend); the BEV is rasterised with numpy + OpenCV.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from superflow.schemas.errors import ConfigError
+from superflow.trainer.errors import TrainerError
+
+logger = logging.getLogger(__name__)
+
+PAPER_COLUMNS: tuple[str, ...] = ("LP", "1%", "5%", "10%", "25%", "Full")
+TV_SUFFIX = " +TV"
+"""A row key ``"1% +TV"`` holds the score of column ``"1%"`` with temporal voting."""
+MISSING = "—"
+IOU_FIGSIZE = (12.0, 4.5)
+IOU_DPI = 100
+BEV_PANEL_PX = 600
+_ERROR_COLORS = {"ignored": (40, 40, 40), "correct": (170, 170, 170), "wrong": (230, 30, 30)}
+
+
+def _format(value: float | None) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return MISSING
+    return f"{value:.2f}"
+
+
+def _cell(plain: float | None, voted: float | None) -> str:
+    if plain is None and voted is None:
+        return MISSING
+    return f"{_format(plain)} / {_format(voted)}"
+
+
+def paper_table(
+    rows: Mapping[str, Mapping[str, float | None]], columns: Sequence[str] = PAPER_COLUMNS
+) -> str:
+    """Markdown table of mIoU scores (in percent, as the paper prints them), one row per model.
+
+    Args:
+        rows: model name -> {column: mIoU without voting, column + TV_SUFFIX: mIoU with voting}; a key
+            left out or ``None`` (or NaN) prints as "—". Pass ``100 * SegmentationMeter.miou()``.
+        columns: column names in order (Table 2: LP, 1%, 5%, 10%, 25%, Full).
+    Returns:
+        The table text: a header, an alignment line, one line per row, and a one-line legend.
+    Raises:
+        ConfigError: a row key is neither a column nor a column + " +TV" (a typo would drop a score).
+    """
+    known = set(columns) | {f"{column}{TV_SUFFIX}" for column in columns}
+    for name, scores in rows.items():
+        unknown = sorted(set(scores) - known)
+        if unknown:
+            raise ConfigError(f"row {name!r} has unknown columns {unknown}; known: {list(columns)} (+{TV_SUFFIX!r})")
+    header = ["Method", *columns]
+    body = [[name, *(_cell(scores.get(c), scores.get(f"{c}{TV_SUFFIX}")) for c in columns)] for name, scores in rows.items()]
+    widths = [max(len(line[i]) for line in [header, *body]) for i in range(len(header))]
+    align = [":" + "-" * (widths[0] - 1)] + ["-" * (w - 1) + ":" for w in widths[1:]]
+
+    def line(cells: Sequence[str]) -> str:
+        padded = [cells[0].ljust(widths[0])] + [cell.rjust(width) for cell, width in zip(cells[1:], widths[1:])]
+        return "| " + " | ".join(padded) + " |"
+
+    legend = "mIoU (%), each cell: without / with temporal voting; — : not run."
+    return "\n".join([line(header), line(align), *(line(cells) for cells in body), "", legend]) + "\n"
+
+
+def plot_per_class_iou(
+    ious: Mapping[str, NDArray[np.floating]], class_names: Sequence[str], path: str | os.PathLike[str]
+) -> Path:
+    """Grouped bar chart of per-class IoU: one group per class, one bar per model, as a PNG.
+
+    Args:
+        ious: model name -> (K,) IoU in [0, 1] per class, in the order of ``class_names`` (drop the
+            ignore class first: ``meter.iou()[1:]``). NaN (class never seen) draws no bar.
+        class_names: K class names.
+        path: the PNG to write; its size is IOU_FIGSIZE x IOU_DPI pixels (1200 x 450).
+    Returns:
+        The PNG path.
+    """
+    if not ious:
+        raise TrainerError("plot_per_class_iou needs at least one model's IoUs")
+    for name, values in ious.items():
+        if np.asarray(values).shape != (len(class_names),):
+            raise TrainerError(f"IoUs of {name!r} must have shape ({len(class_names)},); got {np.asarray(values).shape}")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=IOU_FIGSIZE, dpi=IOU_DPI)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot(1, 1, 1)
+    positions = np.arange(len(class_names), dtype=np.float64)
+    width = 0.8 / len(ious)
+    for rank, (name, values) in enumerate(ious.items()):
+        heights = 100.0 * np.nan_to_num(np.asarray(values, dtype=np.float64), nan=0.0)
+        miou = 100.0 * float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+        axes.bar(positions - 0.4 + (rank + 0.5) * width, heights, width, label=f"{name} (mIoU {miou:.1f})")
+    axes.set_xticks(positions, list(class_names), rotation=40, ha="right", fontsize=8)
+    axes.set_ylabel("IoU (%)")
+    axes.set_ylim(0, 100)
+    axes.set_xlim(-0.6, len(class_names) - 0.4)
+    axes.grid(axis="y", alpha=0.3)
+    # Above the axes, so the legend never hides a tall bar.
+    axes.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=min(len(ious), 4), frameon=False)
+    figure.tight_layout()
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(final, format="png")
+    logger.info("wrote per-class IoU plot %s", final)
+    return final
+
+
+def _rasterise(
+    uv: NDArray[np.int64], colors: NDArray[np.uint8], order: NDArray[np.int64], size: int
+) -> NDArray[np.uint8]:
+    """Paint 2x2-pixel dots in ``order`` (later points on top) on a white RGB panel."""
+    panel = np.full((size, size, 3), 255, dtype=np.uint8)
+    for du in (0, 1):
+        for dv in (0, 1):
+            u = np.clip(uv[order, 0] + du, 0, size - 1)
+            v = np.clip(uv[order, 1] + dv, 0, size - 1)
+            panel[v, u] = colors[order]
+    return panel
+
+
+def plot_bev(
+    xyz: NDArray[np.floating],
+    pred: NDArray[np.integer],
+    label: NDArray[np.integer],
+    class_colors: NDArray[np.integer],
+    path: str | os.PathLike[str],
+    *,
+    extent_m: float = 50.0,
+    ignore_index: int | None = 0,
+) -> Path:
+    """Bird's-eye view of one scan: prediction, ground truth and errors side by side, as a PNG.
+
+    Args:
+        xyz: (N, 3) float, the scan in its LiDAR frame (x forward is drawn up, y left is drawn left).
+        pred: (N,) integer predicted class ids.
+        label: (N,) integer ground-truth class ids (``ignore_index`` is drawn dark in the error panel).
+        class_colors: (C, 3) uint8 RGB colour of every class id.
+        path: the PNG to write, 3 * BEV_PANEL_PX wide and BEV_PANEL_PX high.
+        extent_m: half-width of the square drawn around the sensor, in metres.
+        ignore_index: label id without a ground truth.
+    Returns:
+        The PNG path.
+    """
+    import cv2
+
+    points = np.asarray(xyz, dtype=np.float64)
+    pred, label = np.asarray(pred).reshape(-1), np.asarray(label).reshape(-1)
+    colors = np.asarray(class_colors)
+    if points.ndim != 2 or points.shape[1] != 3 or pred.shape[0] != points.shape[0] or label.shape != pred.shape:
+        raise TrainerError(f"xyz (N, 3), pred (N,) and label (N,) must agree; got {points.shape}, {pred.shape}, {label.shape}")
+    if colors.ndim != 2 or colors.shape[1] != 3:
+        raise TrainerError(f"class_colors must be (C, 3) RGB; got {colors.shape}")
+    for name, ids in (("pred", pred), ("label", label)):
+        if ids.size and (int(ids.min()) < 0 or int(ids.max()) >= colors.shape[0]):
+            raise TrainerError(f"{name} ids must lie in [0, {colors.shape[0]}) to have a colour")
+    if not extent_m > 0:
+        raise ConfigError(f"extent_m must be positive; got {extent_m}")
+    size = BEV_PANEL_PX
+    scale = size / (2.0 * extent_m)
+    inside = (np.abs(points[:, 0]) < extent_m) & (np.abs(points[:, 1]) < extent_m)
+    # Image rows grow downwards and columns rightwards: forward (+x) is up, left (+y) is left.
+    uv = np.stack([(extent_m - points[:, 1]) * scale, (extent_m - points[:, 0]) * scale], axis=1).astype(np.int64)
+    order = np.flatnonzero(inside)[np.argsort(points[inside, 2], kind="stable")]
+    colors = colors.astype(np.uint8)
+    error = np.empty((pred.shape[0], 3), dtype=np.uint8)
+    error[:] = _ERROR_COLORS["wrong"]
+    error[pred == label] = _ERROR_COLORS["correct"]
+    if ignore_index is not None:
+        error[label == ignore_index] = _ERROR_COLORS["ignored"]
+    labelled = label != ignore_index if ignore_index is not None else np.ones_like(pred, dtype=bool)
+    accuracy = float((pred == label)[labelled & inside].mean()) if (labelled & inside).any() else float("nan")
+    panels = []
+    for title, panel_colors in (("prediction", colors[pred]), ("ground truth", colors[label]),
+                                (f"errors (acc {100 * accuracy:.1f}%)", error)):
+        panel = _rasterise(uv, panel_colors, order, size)
+        cv2.putText(panel, title, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 2, cv2.LINE_AA)
+        panel[:, -1] = 0  # a thin separator between panels
+        panels.append(panel)
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate(panels, axis=1), cv2.COLOR_RGB2BGR)):
+        raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
+    logger.info("wrote BEV plot %s", final)
+    return final
