@@ -108,10 +108,13 @@ def temporal_voting(
     """
     if not isinstance(probs_t, (Tensor, np.ndarray)) or probs_t.ndim != 2:
         raise TrainerError(f"probs_t must be an (N, C) tensor or array; got {type(probs_t).__name__}")
+    floating = probs_t.is_floating_point() if isinstance(probs_t, Tensor) else np.issubdtype(probs_t.dtype, np.floating)
+    if not floating:
+        raise TrainerError(f"probs_t must hold float probabilities (softmax of the logits); got {probs_t.dtype}")
     points_t = check_xyz("xyz_t", xyz_t)
     if probs_t.shape[0] != points_t.shape[0]:
         raise TrainerError(f"probs_t has {probs_t.shape[0]} rows but xyz_t has {points_t.shape[0]} points")
-    if not isinstance(sigma, (int, float)) or math.isnan(sigma) or sigma < 0:
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or math.isnan(sigma) or sigma < 0:
         raise ConfigError(f"sigma must be a non-negative distance; got {sigma!r}")
     total = probs_t.clone() if isinstance(probs_t, Tensor) else np.array(probs_t, copy=True)
     votes = np.ones(points_t.shape[0], dtype=np.int64)
@@ -123,9 +126,9 @@ def temporal_voting(
         used = np.flatnonzero(neighbour >= 0)
         votes[used] += 1
         if isinstance(total, Tensor):
-            rows = torch.from_numpy(used).to(total.device)
-            cols = torch.from_numpy(neighbour[used]).to(total.device)
-            total[rows] += source[0][cols].to(total.dtype)
+            # The neighbour frame may sit on another device (e.g. cached on the CPU): gather there.
+            cols = torch.from_numpy(neighbour[used]).to(source[0].device)
+            total[torch.from_numpy(used).to(total.device)] += source[0][cols].to(total.device, total.dtype)
         else:
             total[used] += source[0][neighbour[used]]
         logger.debug("temporal voting: %d of %d points matched a %s point", used.size, votes.size, name)

@@ -153,6 +153,8 @@ def test_bad_arguments_raise() -> None:
         temporal_voting(probs_t=probs, xyz_t=xyz, probs_prev=np.ones((3, 5)), xyz_prev=xyz, sigma=1.0)
     with pytest.raises(ConfigError):
         temporal_voting(probs_t=probs, xyz_t=xyz, sigma=-1.0)
+    with pytest.raises(TrainerError, match="float probabilities"):
+        temporal_voting(probs_t=np.ones((3, 2), dtype=np.int64), xyz_t=xyz, sigma=1.0)
     with pytest.raises(TrainerError, match="NaN"):
         nearest_within_radius(np.full((2, 3), np.nan), xyz, 1.0)
 
