@@ -4,9 +4,11 @@ plus `superflow_gt/` ground truth; `generate_world` is the one entry point."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from superflow.pipeline.synth import tables as tb
 from superflow.pipeline.synth.config import SynthConfig
@@ -14,6 +16,7 @@ from superflow.pipeline.synth.ground_truth import gt_root
 from superflow.pipeline.synth.rig import BEAM_ELEVATIONS_DEG, build_rig, camera_ray_grid, lidar_ray_grid
 from superflow.pipeline.synth.scene_writer import RigRays, SceneSummary, write_scene
 from superflow.pipeline.synth.tokens import write_json_atomic
+from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
@@ -30,10 +33,35 @@ class WorldSummary:
     seconds: float
 
 
+def _settings(config: SynthConfig) -> dict[str, Any]:
+    # The output folder and the skip flag do not change the world, and keeping them out keeps meta.json
+    # byte-identical wherever the same seed is generated.
+    return {k: v for k, v in dataclasses.asdict(config).items() if k not in ("out", "skip_existing")}
+
+
+def _check_target(config: SynthConfig) -> None:
+    """Refuse to mix two worlds in one folder (stale label files would break the devkit's lidarseg
+    count check) and never overwrite a dataset this generator did not write."""
+    meta = gt_root(config.out, config.version) / "meta.json"
+    if meta.is_file():
+        try:
+            previous = json.loads(meta.read_text()).get("config")
+        except json.JSONDecodeError:
+            previous = None
+        if previous != json.loads(json.dumps(_settings(config))):
+            raise ConfigError(f"{config.out} already holds a synthetic {config.version} world made with other "
+                              f"settings ({meta}); write to a fresh folder or delete the old one")
+    elif (config.out / config.version / "scene.json").exists():
+        raise ConfigError(f"{config.out / config.version} holds a nuScenes dataset that this generator did not "
+                          "write; choose another --out")
+
+
 def generate_world(config: SynthConfig) -> WorldSummary:
     """Write `config.scenes` scenes under `config.out`; the result loads with
-    `NuScenes(config.version, config.out)`. Same config -> byte-identical files."""
+    `NuScenes(config.version, config.out)`. Same config -> byte-identical files. Raises ConfigError if
+    `config.out` holds another world or a dataset of another origin."""
     start = time.perf_counter()
+    _check_target(config)
     rig = build_rig(width=config.image_width, height=config.image_height, azimuth_steps=config.azimuth_steps,
                     max_range_m=config.lidar_max_range_m)
     rays = RigRays(lidar=lidar_ray_grid(rig.lidar), cameras=tuple(camera_ray_grid(c) for c in rig.cameras))
@@ -52,11 +80,8 @@ def generate_world(config: SynthConfig) -> WorldSummary:
         write_json_atomic(config.out / config.version / f"{name}.json", records)
     root = gt_root(config.out, config.version)
     write_json_atomic(root / "tracks.json", {"scenes": tracks})
-    # The output folder and the skip flag do not change the world, and keeping them out keeps meta.json
-    # byte-identical wherever the same seed is generated.
-    settings = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("out", "skip_existing")}
     write_json_atomic(root / "meta.json", {
-        "generator": "superflow.pipeline.synth", "generator_version": GENERATOR_VERSION, "config": settings,
+        "generator": "superflow.pipeline.synth", "generator_version": GENERATOR_VERSION, "config": _settings(config),
         "lidar": {"beam_elevations_deg": [round(float(e), 4) for e in BEAM_ELEVATIONS_DEG],
                   "ring_order": "ring 0 is the lowest beam", "point_order": "azimuth column, then ring"},
         "conventions": {"raw_class": "nuScenes-lidarseg raw index 0..31, 0 = sky / no hit",

@@ -13,7 +13,8 @@ Layout under `<dataroot>/superflow_gt/<version>/`:
   the `.pcd.bin` (the lidarseg `.bin` holds the class).
 - `tracks.json`: per scene, every object with its raw class, size (l, w, h), annotation instance token
   (null for stuff such as buildings), whether it moves, and its pose (global_from_object as
-  translation + (w, x, y, z) rotation) at every keyframe's LiDAR timestamp.
+  translation + (w, x, y, z) rotation; origin at the centre of its footprint on the ground) at every
+  keyframe's LiDAR timestamp, with `present` false where a mover has left the simulated road.
 
 Pixel (row v, column u) covers [u, u+1) x [v, v+1) in the devkit's projected coordinates, so a point
 projected to (u, v) reads the maps at [floor(v), floor(u)].

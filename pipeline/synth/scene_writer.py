@@ -194,9 +194,13 @@ def _tracks(sc: _Scene, samples: list[tb.Record], annotated: set[int], scene_tok
                                  "instance_token": sc.token("instance", obj.object_id) if obj.object_id in annotated else None,
                                  "moving": obj.motion is not None, "attribute": obj.attribute, "poses": []}
         for sample in samples:
-            translation, rotation = pose_record(obj.global_from_object(sc.world.curve, sc.t(sample["timestamp"])))
+            t = sc.t(sample["timestamp"])
+            translation, rotation = pose_record(obj.global_from_object(sc.world.curve, t))
+            # Movers beyond the ends of the road curve are not rendered (their pose is clamped there).
+            arc = obj.motion.arc_length(t)[0] if obj.motion is not None else 0.0
+            present = obj.motion is None or sc.world.curve.s_min <= arc <= sc.world.curve.s_max
             entry["poses"].append({"sample_token": sample["token"], "timestamp": sample["timestamp"],
-                                   "translation": translation, "rotation": rotation})
+                                   "translation": translation, "rotation": rotation, "present": bool(present)})
         objects.append(entry)
     return {"scene_token": scene_token, "scene_name": f"scene-{sc.index + 1:04d}", "objects": objects}
 

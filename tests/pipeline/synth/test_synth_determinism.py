@@ -10,6 +10,7 @@ import pytest
 
 from superflow.pipeline.synth import SynthConfig, generate_world
 from superflow.pipeline.synth.world import build_scene_world
+from superflow.schemas.errors import ConfigError
 
 
 def _micro(out: Path, skip: bool = False) -> SynthConfig:
@@ -56,3 +57,16 @@ def test_skip_existing_regenerates_only_missing_files_identically(micro_world: P
     after = _tree(root)
     assert after[str(image.relative_to(root))] == before[str(image.relative_to(root))]
     assert {n for n in before if before[n] != after[n]} == {str(sweep.relative_to(root))}
+
+
+def test_refuses_to_mix_worlds_or_overwrite_foreign_datasets(micro_world: Path, tmp_path: Path) -> None:
+    root = tmp_path / "w"
+    shutil.copytree(micro_world, root)
+    other = SynthConfig(out=root, scenes=1, seed=6, image_width=64, image_height=36, keyframes=2, azimuth_steps=90)
+    with pytest.raises(ConfigError, match="other settings"):
+        generate_world(other)
+    foreign = tmp_path / "real"
+    (foreign / "v1.0-trainval").mkdir(parents=True)
+    (foreign / "v1.0-trainval" / "scene.json").write_text("[]")
+    with pytest.raises(ConfigError, match="did not write"):
+        generate_world(_micro(foreign))
