@@ -126,6 +126,8 @@ def validate_output(out: str | Path) -> ValidationReport:
         notes.append(f"{out / rel} is not referenced by frames.parquet (left by an earlier, larger run?); readers ignore it")
     if manifest is not None:
         _check_manifest(rows, manifest.to_pylist(), problems)
+    if rows and not ok_rows:
+        notes.append("no sample is ok: every keyframe was quarantined (reasons in frames.parquet and manifest.parquet)")
     quarantined = sum(r["status"].startswith(QUARANTINED_PREFIX) for r in rows)
     report = ValidationReport(out=out, problems=problems.result(), notes=tuple(notes), samples_ok=len(ok_rows),
                               samples_quarantined=quarantined, shards_checked=checked)
@@ -316,6 +318,9 @@ def _check_manifest(rows: Sequence[dict[str, Any]], manifest: Sequence[dict[str,
         records.setdefault(record["sample_token"], []).append(record)
         if record["status"] == "quarantined" and not record["reason"]:
             problems.add("manifest reason", f"manifest.parquet: {record['stage']} quarantined {record['sample_token']} without a reason")
+        if record["status"] == "quarantined" and record["shard"]:
+            problems.add("manifest quarantined shard", f"manifest.parquet: quarantined {record['sample_token']} names "
+                         f"shard {record['shard']}, which does not hold it; {_RERUN_WRITE}")
     for row in rows:
         token = row["sample_token"]
         mine = records.get(token, [])
