@@ -43,7 +43,7 @@ from superflow.schemas.errors import ConfigError
 logger = logging.getLogger(__name__)
 
 SCAN_PERIOD_S = 0.1
-WORLD_BLOCK_S = 30.0
+WORLD_BLOCK_S = 10.0
 VELO_HEIGHT_M = 1.73
 LIDAR_MAX_RANGE_M = 80.0
 RANGE_NOISE_M = 0.01

@@ -47,7 +47,8 @@ def test_write_then_read(tmp_path: Path, rng: np.random.Generator, num_classes: 
 def test_version_and_id_mismatch(tmp_path: Path, rng: np.random.Generator) -> None:
     arrays, attrs = random_group_data(SCANS, rng, samples=2)
     path = write_group(tmp_path / "g.zarr", SCANS, arrays, attrs)
-    with pytest.raises(SchemaVersionError, match="found schema superflow.scans v1, this code expects superflow.shard v1"):
+    expected = "found schema superflow.scans v1, this code expects superflow.shard v1"
+    with pytest.raises(SchemaVersionError, match=expected):
         open_group(path, SHARD)
     meta_path = path / "zarr.json"
     meta = json.loads(meta_path.read_text())

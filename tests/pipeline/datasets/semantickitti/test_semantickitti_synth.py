@@ -45,24 +45,25 @@ def test_label_encoding(synthetic_kitti: SyntheticKitti) -> None:
     assert (instance[~is_thing] == 0).all() and (instance[is_thing] > 0).all()
 
 
-def test_same_seed_same_bytes_and_the_32_beam_variant(tmp_path: Path) -> None:
-    kwargs = dict(sequences=("03",), scans_per_sequence=1, azimuth_steps=64, beams=32)
+def _files(root: Path) -> list[Path]:
+    return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
+
+
+def test_same_seed_same_bytes_32_beams_and_a_shorter_rerun(tmp_path: Path) -> None:
+    kwargs = dict(sequences=("03",), scans_per_sequence=2, azimuth_steps=64, beams=32)
     a = write_synthetic_kitti(tmp_path / "a", seed=5, **kwargs)
     b = write_synthetic_kitti(tmp_path / "b", seed=5, **kwargs)
-    files = sorted(p.relative_to(a.root) for p in a.root.rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(b.root) for p in b.root.rglob("*") if p.is_file())
-    for rel in files:
+    assert _files(a.root) == _files(b.root)
+    for rel in _files(a.root):
         assert (a.root / rel).read_bytes() == (b.root / rel).read_bytes(), rel
     points = np.fromfile(a.root / "sequences" / "03" / "velodyne" / "000000.bin", dtype="<f4").reshape(-1, 4)
     assert 0 < len(points) <= 32 * 64
-
-
-def test_rerun_with_fewer_scans_removes_stale_files(tmp_path: Path) -> None:
-    write_synthetic_kitti(tmp_path, sequences=("01",), scans_per_sequence=2, azimuth_steps=32, beams=32)
-    result = write_synthetic_kitti(tmp_path, sequences=("01",), scans_per_sequence=1, azimuth_steps=32, beams=32)
-    folder = result.root / "sequences" / "01"
+    # A shorter rerun drops the scans the new poses.txt no longer covers, and keeps scan 0 as it was.
+    write_synthetic_kitti(tmp_path / "b", seed=5, **{**kwargs, "scans_per_sequence": 1})
+    folder = b.root / "sequences" / "03"
     assert [p.name for p in (folder / "velodyne").iterdir()] == ["000000.bin"]
     assert [p.name for p in (folder / "labels").iterdir()] == ["000000.label"]
+    assert (folder / "velodyne" / "000000.bin").read_bytes() == points.tobytes()
 
 
 @pytest.mark.parametrize("kwargs, message", [

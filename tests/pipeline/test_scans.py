@@ -1,0 +1,144 @@
+"""write_scans: both datasets feed one camera-free artifact whose points equal the adapters' own."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
+from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
+from superflow.pipeline.datasets.semantickitti import CLASS_NAMES, SemanticKittiReader
+from superflow.pipeline.errors import DatasetError
+from superflow.pipeline.scans import ScansConfig, plan_shards, write_scans
+from superflow.pipeline.synth.kitti import SyntheticKitti, write_synthetic_kitti
+from superflow.schemas import FRAMES, open_group, read_table
+from superflow.schemas.config import resolve_config
+from superflow.schemas.errors import ConfigError
+from superflow.schemas.scans import SCANS
+
+
+@pytest.fixture(scope="module")
+def kitti(tmp_path_factory: pytest.TempPathFactory) -> SyntheticKitti:
+    """Sequences 00 (train) and 08 (valid), 3 scans each, coarse so that it is quick."""
+    return write_synthetic_kitti(tmp_path_factory.mktemp("kitti"), sequences=("00", "08"), scans_per_sequence=3,
+                                 azimuth_steps=90, beams=32)
+
+
+def _frames(out: Path) -> list[dict]:
+    return read_table(out / "frames.parquet", FRAMES).to_pylist()
+
+
+def _stored(out: Path, row: dict) -> dict[str, np.ndarray]:
+    group = open_group(out / row["shard"], SCANS)
+    assert group.attrs["sample_tokens"][row["index_in_shard"]] == row["sample_token"]
+    lo, hi = group["points/offsets"][row["index_in_shard"]:row["index_in_shard"] + 2]
+    out_arrays = {name: group[f"points/{name}"][lo:hi] for name in ("xyz", "intensity", "ring", "label")}
+    out_arrays["global_from_lidar"] = group["calib/global_from_lidar"][row["index_in_shard"]]
+    out_arrays["timestamp_us"] = group["calib/timestamp_us"][row["index_in_shard"]]
+    return out_arrays
+
+
+def test_plan_shards() -> None:
+    assert plan_shards([3, 2], 5) == [[(0, 0, 3), (1, 0, 2)]]
+    assert plan_shards([3, 3], 5) == [[(0, 0, 3)], [(1, 0, 3)]]
+    # A long scene is cut into near-equal chunks, not a full one and a tiny tail.
+    assert plan_shards([250], 200) == [[(0, 0, 125)], [(0, 125, 250)]]
+    assert plan_shards([0, 1], 4) == [[(1, 0, 1)]]
+    with pytest.raises(ConfigError, match=">= 1"):
+        plan_shards([1], 0)
+
+
+def test_semantickitti_scans_equal_the_reader(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    out = write_scans("semantickitti", kitti.root, tmp_path / "out", max_scans_per_shard=4)
+    rows = _frames(out)
+    reader = SemanticKittiReader(kitti.root)
+    scans = [s for seq in ("00", "08") for s in reader.scans(seq)]
+    assert [r["sample_token"] for r in rows] == [s.token for s in scans]
+    assert [r["shard"] for r in rows] == ["scans/scan-00000.zarr"] * 3 + ["scans/scan-00001.zarr"] * 3
+    for row, scan in zip(rows, scans):
+        points = reader.read_scan(scan.velodyne_path)
+        stored = _stored(out, row)
+        np.testing.assert_array_equal(stored["xyz"], points[:, :3])
+        np.testing.assert_array_equal(stored["intensity"], points[:, 3])
+        np.testing.assert_array_equal(stored["label"], reader.read_labels(scan.label_path, len(points)))
+        assert not stored["ring"].any()
+        np.testing.assert_array_equal(stored["global_from_lidar"], scan.global_from_lidar)
+        np.testing.assert_array_equal(np.reshape(row["global_from_lidar"], (4, 4)), scan.global_from_lidar)
+        assert stored["timestamp_us"] == row["timestamp_us"] == scan.timestamp_us
+        assert (row["num_points"], row["num_dense_points"], row["num_superpixels"]) == (len(points), 0, 0)
+        assert (row["dataset"], row["scene_name"], row["superpixel_backend"], row["teacher"]) == (
+            "semantickitti", scan.sequence, "", "")
+        assert row["prev_sample_token"] == (scan.prev_token or None)
+        assert row["next_sample_token"] == (scan.next_token or None)
+    assert open_group(out / rows[0]["shard"], SCANS).attrs["class_names"] == list(CLASS_NAMES)
+    config = resolve_config(ScansConfig, out / "config.yaml")
+    assert (config.dataset, config.split, config.max_scans_per_shard) == ("semantickitti", None, 4)
+
+
+def test_split_cap_and_rerun(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_scans("semantickitti", kitti.root, out, max_scans_per_shard=1)
+    rows = _frames(out)
+    assert len({r["shard"] for r in rows}) == 6
+    # One scan per group: its neighbours live elsewhere, so the links are cut (FRAMES: same shard only).
+    assert all(r["prev_sample_token"] is None and r["next_sample_token"] is None for r in rows)
+    write_scans("semantickitti", kitti.root, out, split="valid")
+    rows = _frames(out)
+    assert [r["sample_token"] for r in rows] == ["08_000000", "08_000001", "08_000002"]
+    assert sorted(p.name for p in (out / "scans").iterdir()) == ["scan-00000.zarr"]  # stale groups removed
+    with pytest.raises(DatasetError, match="no scans to write"):
+        write_scans("semantickitti", kitti.root, tmp_path / "empty", split="test")
+
+
+def test_nuscenes_scans_equal_the_reader(tiny_world, tmp_path: Path) -> None:
+    out = write_scans("nuscenes", tiny_world.dataroot, tmp_path / "out", version=tiny_world.version)
+    reader = NuScenesReader(tiny_world.dataroot, tiny_world.version)
+    records = list(reader.keyframes())
+    rows = _frames(out)
+    assert [r["sample_token"] for r in rows] == [r.sample_token for r in records]
+    labelled = 0
+    for row, record in zip(rows, records):
+        cloud = read_points(record.lidar_path)
+        stored = _stored(out, row)
+        np.testing.assert_array_equal(stored["xyz"], cloud[:, :3])
+        np.testing.assert_array_equal(stored["intensity"], cloud[:, 3])
+        np.testing.assert_array_equal(stored["ring"], cloud[:, 4].astype(np.uint8))
+        labels = reader.labels16(read_lidarseg(record.lidarseg_path, len(cloud)))
+        np.testing.assert_array_equal(stored["label"], labels)
+        labelled += int((labels > 0).sum())
+        np.testing.assert_array_equal(stored["global_from_lidar"], record.global_from_lidar)
+        assert stored["timestamp_us"] == record.timestamp_us
+        assert row["prev_sample_token"] == (record.prev_sample_token or None)
+        assert row["next_sample_token"] == (record.next_sample_token or None)
+        assert row["dataset"] == f"nuscenes/{tiny_world.version}"
+    assert labelled > 0
+    assert open_group(out / rows[0]["shard"], SCANS).attrs["class_names"] == list(CLASS_NAMES_16[1:])
+
+
+def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="known: \\['nuscenes', 'semantickitti'\\]"):
+        write_scans("waymo", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="no versions"):
+        write_scans("semantickitti", kitti.root, tmp_path / "a", version="v1.0-mini")
+    with pytest.raises(ConfigError, match="unknown SemanticKITTI split"):
+        write_scans("semantickitti", kitti.root, tmp_path / "a", split="val")
+    with pytest.raises(ConfigError, match="scene lists are not bundled"):
+        write_scans("nuscenes", tiny_world.dataroot, tmp_path / "a", version=tiny_world.version, split="train")
+    assert not (tmp_path / "a").exists()
+
+
+def test_commands(tmp_path: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(synth_kitti_command, ["--out", str(tmp_path / "k"), "--sequences", "08", "--scans", "2",
+                                                 "--azimuth-steps", "64", "--beams", "32"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(scans_command, ["--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
+                                           "--split", "valid", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 0, result.output
+    assert [r["sample_token"] for r in _frames(tmp_path / "o")] == ["08_000000", "08_000001"]
+    result = runner.invoke(scans_command, ["--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
+                                           "--version", "v1", "--out", str(tmp_path / "o")])
+    assert result.exit_code != 0 and "no versions" in result.output
