@@ -185,15 +185,19 @@ def simulate_sweep(lidar: LidarModel, rays_lidar: np.ndarray, global_from_lidar:
     rects = lidar_rects(prims.corners, invert_transform(global_from_lidar), rings, steps, lidar.max_range_m)
     hits = cast(global_from_lidar[:3, 3], dirs, prims, rects, lidar.max_range_m)
     raw, inst, paint = _labels(hits, prims, layout)
-    # Firing order: azimuth column by column, the 32 rings within a column.
-    t, raw, inst, paint = (a.T for a in (hits.t, raw, inst, paint))
-    normal, dirs_t, local_rays = hits.normal.transpose(2, 1, 0), dirs.transpose(1, 0, 2), rays_lidar.transpose(1, 0, 2)
-    keep = np.isfinite(t) & (t > 0.5)
-    ring = np.broadcast_to(np.arange(rings, dtype=np.float32)[None, :], t.shape)[keep]
-    ranges = t[keep] + rng.normal(0.0, range_noise_m, int(keep.sum()))
-    xyz = local_rays[keep] * ranges[:, None]
-    incidence = np.abs(np.einsum("ij,ij->i", normal[keep].astype(np.float64), dirs_t[keep]))
-    reflect = np.where(paint[keep], 0.8, _REFLECTIVITY[raw[keep]])
-    intensity = np.clip(np.round(255.0 * reflect * (0.3 + 0.7 * incidence) + rng.normal(0.0, 2.0, len(ranges))), 0, 255)
-    points = np.concatenate([xyz, intensity[:, None], ring[:, None]], axis=1).astype(np.float32)
-    return LidarSweep(points=points, raw_class=raw[keep], instance=inst[keep])
+    # Firing order is azimuth column by column, the rings within a column: pick the returns in that
+    # order once, as flat indices into the (ring, column) grid, then gather every array with them.
+    valid = np.isfinite(hits.t) & (hits.t > 0.5)
+    firing = np.flatnonzero(valid.T)
+    ring_of, column_of = firing % rings, firing // rings
+    flat = ring_of * steps + column_of
+    ranges = hits.t.reshape(-1)[flat] + rng.normal(0.0, range_noise_m, flat.size)
+    xyz = rays_lidar.reshape(-1, 3)[flat] * ranges[:, None]
+    normal = hits.normal.reshape(3, -1)[:, flat].astype(np.float64)
+    flat_dirs = dirs.reshape(-1, 3)[flat]
+    incidence = np.abs(normal[0] * flat_dirs[:, 0] + normal[1] * flat_dirs[:, 1] + normal[2] * flat_dirs[:, 2])
+    raw, inst = raw.reshape(-1)[flat], inst.reshape(-1)[flat]
+    reflect = np.where(paint.reshape(-1)[flat], 0.8, _REFLECTIVITY[raw])
+    intensity = np.clip(np.round(255.0 * reflect * (0.3 + 0.7 * incidence) + rng.normal(0.0, 2.0, flat.size)), 0, 255)
+    points = np.concatenate([xyz, intensity[:, None], ring_of[:, None]], axis=1).astype(np.float32)
+    return LidarSweep(points=points, raw_class=raw, instance=inst)

@@ -20,9 +20,8 @@ import numpy as np
 from superflow.pipeline.errors import DataFileError
 from superflow.pipeline.synth import ground_truth as gt
 from superflow.pipeline.synth import tables as tb
-from superflow.pipeline.synth.categories import CATEGORY_NAMES, is_thing
+from superflow.pipeline.synth.categories import CATEGORY_NAMES, RAW_INDEX, is_thing
 from superflow.pipeline.synth.config import SynthConfig
-from superflow.pipeline.synth.layout import RAW_INDEX
 from superflow.pipeline.synth.render import render_camera, simulate_sweep
 from superflow.pipeline.synth.rig import LIDAR_CHANNEL, SWEEP_PERIOD_US, SensorRig
 from superflow.pipeline.synth.snapshot import SceneSnapshotter, snapshotter
