@@ -44,8 +44,9 @@ def collate_frames(frames: Sequence[FrameArrays]) -> FrameBatch:
     dims = {f.pooled.shape[1] for f in frames}
     if len(dims) != 1:
         raise TrainerError(
-            f"samples {[f.token for f in frames]} have teacher features of different dimensions {sorted(dims)}; "
-            "the shards were built by different teachers: re-run `superflow-pipeline run --stage features --force`"
+            f"samples {[f.token for f in frames]} have teacher features of different dimensions "
+            f"{sorted(dims)}, so their shards were built by different teachers; "
+            "re-run `superflow-pipeline run --stage features --force` and then the write stage"
         )
     counts = np.array([f.num_superpixels for f in frames], dtype=np.int64)
     superpixel_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -77,7 +78,9 @@ def collate_clouds(clouds: Sequence[CloudArrays], superpixel_offsets: np.ndarray
     superpoint = np.where(local >= 0, local + shift, -1)
     return CloudBatch(
         xyz=torch.from_numpy(np.concatenate([c.xyz for c in clouds]).astype(np.float32, copy=False)),
-        features=torch.from_numpy(np.concatenate([c.features for c in clouds]).astype(np.float32, copy=False)),
+        features=torch.from_numpy(
+            np.concatenate([c.features for c in clouds]).astype(np.float32, copy=False)
+        ),
         offsets=torch.from_numpy(offsets),
         superpoint=torch.from_numpy(superpoint),
         label=_int64([c.label for c in clouds]),

@@ -32,10 +32,14 @@ class AugmentConfig:
         if not 0.0 <= self.flip_p <= 1.0:
             raise ConfigError(f"data.augment.flip_p must lie in [0, 1], got {self.flip_p}")
         if len(self.scale_range) != 2:
-            raise ConfigError(f"data.augment.scale_range needs two values [low, high], got {self.scale_range}")
+            raise ConfigError(
+                f"data.augment.scale_range needs two values [low, high], got {self.scale_range}"
+            )
         low, high = self.scale_range
         if not (0.0 < low <= high and math.isfinite(high)):
-            raise ConfigError(f"data.augment.scale_range must satisfy 0 < low <= high, got {self.scale_range}")
+            raise ConfigError(
+                f"data.augment.scale_range must satisfy 0 < low <= high, got {self.scale_range}"
+            )
 
     @property
     def enabled(self) -> bool:

@@ -21,7 +21,7 @@ from superflow.trainer.errors import TrainerError
 logger = logging.getLogger(__name__)
 
 RUN_HINT = "build it with `superflow-pipeline run --dataroot <dataset root> --out {root}`"
-WRITE_HINT = "re-run `superflow-pipeline run --stage write --force --out {root}`"
+WRITE_HINT = "re-run `superflow-pipeline run --dataroot <dataset root> --out {root} --stage write --force`"
 _COLUMNS = (
     "sample_token", "shard", "index_in_shard", "prev_sample_token", "next_sample_token",
     "superpixel_backend", "teacher", "status", "num_superpixels",

@@ -25,7 +25,9 @@ FEATURES_HINT = (
 )
 _SPARSE = ("points/xyz", "points/intensity", "points/label", "points/superpoint")
 _DENSE = ("dense/xyz", "dense/intensity", "dense/time_lag_s", "dense/superpoint")
-_SUPERPIXELS = ("features/pooled", "superpixels/pixel_count", "superpixels/point_count", "superpixels/class_id")
+_SUPERPIXELS = (
+    "features/pooled", "superpixels/pixel_count", "superpixels/point_count", "superpixels/class_id"
+)
 _OFFSETS = ("points/offsets", "dense/offsets", "superpixels/offsets")
 # Which offsets split each sub-group's rows (features/offsets is a copy of superpixels/offsets).
 _OFFSETS_OF = {
@@ -64,7 +66,6 @@ class ShardReader:
         self._arrays: dict[str, zarr.Array] = {}
         self._offsets: dict[str, np.ndarray] = {}
         self._tokens: list[str] = []
-        self.feature_dim = -1
 
     def read(self, index: int) -> FrameArrays:
         """Sample `index` (its position in the shard) as numpy arrays; ids stay sample-local."""
@@ -166,5 +167,4 @@ class ShardReader:
         self._arrays = {key: group[key] for key in keys}
         self._offsets = {key: group[key][...] for key in _OFFSETS}
         self._tokens = tokens
-        self.feature_dim = feature_dim
         logger.debug("opened %s (%d samples, E=%d)", self.path, len(tokens), feature_dim)

@@ -45,7 +45,9 @@ def resolve_rank(rank: int | None, world_size: int | None) -> tuple[int, int]:
             return dist.get_rank(), dist.get_world_size()
         return 0, 1
     if rank is None or world_size is None:
-        raise ConfigError(f"give both rank and world_size or neither (got rank={rank}, world_size={world_size})")
+        raise ConfigError(
+            f"give both rank and world_size or neither (got rank={rank}, world_size={world_size})"
+        )
     if world_size < 1 or not 0 <= rank < world_size:
         raise ConfigError(f"need 0 <= rank < world_size, got rank={rank}, world_size={world_size}")
     return rank, world_size

@@ -55,9 +55,9 @@ def test_one_rank_no_workers_covers_every_sample_once(fixture: Fixture) -> None:
 
 
 def test_order_depends_on_seed_and_epoch_only(fixture: Fixture) -> None:
-    stream = ShardStream(fixture.root, _config(temporal=False), seed=5)
+    stream = ShardStream(fixture.root, _config(temporal=False, dense=False), seed=5)
     first = [item.current.token for item in stream]
-    again = [item.current.token for item in ShardStream(fixture.root, _config(temporal=False), seed=5)]
+    again = [item.current.token for item in ShardStream(fixture.root, _config(temporal=False, dense=False), seed=5)]
     stream.set_epoch(1)
     other = [item.current.token for item in stream]
     assert first == again
@@ -111,5 +111,18 @@ def test_batch_flags_match_items(fixture: Fixture) -> None:
 def test_quarantined_frames_are_never_streamed(fixture: Fixture) -> None:
     index = load_index(fixture.root)
     assert index.num_quarantined == 2 and index.num_samples == 16
-    streamed = {item.current.token for item in ShardStream(fixture.root, _config(temporal=False), seed=0)}
+    streamed = {item.current.token for item in ShardStream(fixture.root, _config(temporal=False, dense=False), seed=0)}
     assert not streamed & set(fixture.quarantined)
+
+
+def test_rank_defaults_to_torch_distributed(fixture: Fixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    import superflow.trainer.data.stream as stream_module
+
+    assert ShardStream(fixture.root, _config(), seed=0).world_size == 1  # no process group: one rank
+    monkeypatch.setattr(stream_module.dist, "is_initialized", lambda: True)
+    monkeypatch.setattr(stream_module.dist, "get_rank", lambda: 1)
+    monkeypatch.setattr(stream_module.dist, "get_world_size", lambda: 2)
+    stream = ShardStream(fixture.root, _config(), seed=0)
+    assert (stream.rank, stream.world_size, len(stream)) == (1, 2, 8)
+    explicit = ShardStream(fixture.root, _config(), seed=0, rank=1, world_size=2)
+    assert stream.worker_plan(0, 1) == explicit.worker_plan(0, 1)
