@@ -14,12 +14,17 @@ import torch
 from torch.optim import AdamW
 from torch.optim.lr_scheduler import OneCycleLR
 
+import zarr
+import zarr.errors
+
 from superflow.schemas import SHARD
 from superflow.schemas.config import config_to_dict
-from superflow.schemas.errors import ConfigError
-from superflow.trainer.data import DataSummary
+from superflow.schemas.errors import ConfigError, SchemaError
+from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, check_identity
+from superflow.trainer.data import DataIndex, DataSummary
 from superflow.trainer.data.arrays import NUM_POINT_FEATURES
-from superflow.trainer.errors import CheckpointError
+from superflow.trainer.data.reader import FEATURES_HINT
+from superflow.trainer.errors import CheckpointError, TrainerError
 from superflow.trainer.pretrain.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 from superflow.trainer.pretrain.model import PretrainModel, scaled_architecture
 from superflow.trainer.settings import RESUMABLE_KEYS, OptimConfig, PretrainConfig
@@ -45,6 +50,29 @@ def check_data(config: PretrainConfig, summary: DataSummary) -> None:
         logger.warning("the shards hold no previous sweep: the dense cloud equals the keyframe, so D2S is trivial")
     if summary.teacher == "demo-random-init":
         logger.warning("teacher is %r: pretraining against random features is a smoke test, not a result", summary.teacher)
+
+
+def preflight_shards(index: DataIndex) -> None:
+    """Fail before the first step on the shard faults the loader would only meet mid-epoch.
+
+    Checks every shard's schema id and version, its features/ group and that it holds samples. Only
+    the group metadata is read (about a millisecond a shard); the loader validates the rest when it
+    opens a shard.
+    """
+    for shard in range(len(index.shards)):
+        path = index.shard_path(shard)
+        if not (path / "features").is_dir():
+            raise TrainerError(f"{path}: the shard has no features/ group (teacher features missing); " + FEATURES_HINT)
+        try:
+            attrs = zarr.open_group(path, mode="r", zarr_format=3).attrs.asdict()
+        except (zarr.errors.GroupNotFoundError, FileNotFoundError) as exc:
+            raise SchemaError(f"{path}: not a Zarr v3 group ({exc}); {SHARD.rerun_hint()}") from exc
+        check_identity(attrs.get(ZARR_ID_ATTR), attrs.get(ZARR_VERSION_ATTR), SHARD, str(path))
+        if not attrs.get("sample_tokens"):
+            raise TrainerError(
+                f"{path}: the shard holds no sample although frames.parquet lists samples in it; "
+                "re-run `superflow-pipeline run --stage write --force`"
+            )
 
 
 def build_model(config: PretrainConfig, summary: DataSummary) -> PretrainModel:

@@ -12,7 +12,7 @@ Run folder::
     <run>/metrics.csv           see metrics_log.py
     <run>/checkpoints/          see checkpoint.py (every run.checkpoint_every steps and at the end)
     <run>/backbone.pt           see export.py (written at the end)
-    <run>/samples/rank-R.txt    sample tokens per rank (run.record_samples only)
+    <run>/samples/rank-R.txt    "epoch token" per trained sample, per rank (run.record_samples only)
 
 Resume (``resume=True``) continues exactly from the newest checkpoint: weights, optimizer, scheduler,
 RNG states; the loader is a pure function of (seed, epoch), so the batches of the interrupted epoch
@@ -44,6 +44,7 @@ from superflow.trainer.pretrain.build import (
     build_scheduler,
     check_data,
     check_resumable,
+    preflight_shards,
     restore_training_state,
     training_state,
 )
@@ -98,6 +99,7 @@ def pretrain(
 
 def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: bool, ctx: ddp.DistContext) -> PretrainResult:
     index = load_index(data_dir)
+    preflight_shards(index)
     summary = describe_data(data_dir, index=index)
     check_data(config, summary)
     saved = _open_run(run_dir, config, resume, ctx)
@@ -145,7 +147,7 @@ def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: boo
             values = terms.values()
             meter.update(values, samples=len(batch.current.sample_tokens), wait_s=wait)
             if config.run.record_samples:
-                _record_samples(run_dir, ctx.rank, batch)
+                _record_samples(run_dir, ctx.rank, epoch, batch)
             bar.update(1)
             bar.set_postfix({k: f"{v:.3f}" for k, v in values.items()}, refresh=False)
             if step % config.run.log_every == 0 or step == last_step:
@@ -219,8 +221,9 @@ def _log_window(
     return losses
 
 
-def _record_samples(run_dir: Path, rank: int, batch: TripletBatch) -> None:
+def _record_samples(run_dir: Path, rank: int, epoch: int, batch: TripletBatch) -> None:
+    """Append "epoch token" lines for the batch's samples to samples/rank-R.txt."""
     path = run_dir / "samples" / f"rank-{rank}.txt"
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a", encoding="utf-8") as handle:
-        handle.writelines(f"{token}\n" for token in batch.current.sample_tokens)
+        handle.writelines(f"{epoch} {token}\n" for token in batch.current.sample_tokens)

@@ -1,0 +1,114 @@
+"""The pretraining loop on tiny shards: learning, switches, resume, NaN stop, run-folder rules."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+from superflow.schemas.errors import ConfigError
+from superflow.trainer.errors import CheckpointError, NonFiniteLossError
+from superflow.trainer.pretrain import step as step_module
+from superflow.trainer.pretrain.checkpoint import list_checkpoints, load_checkpoint
+from superflow.trainer.pretrain.loop import pretrain
+from superflow.trainer.pretrain.metrics_log import COLUMNS
+from tests.trainer.pretrain.pretrain_helpers import states_close, tiny_config
+
+
+def read_metrics(run: Path) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_losses_fall_with_every_objective_on(semantic_data: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    cfg = tiny_config("optim.epochs=4", "run.checkpoint_every=8", "run.keep_last=2")
+    result = pretrain(cfg, semantic_data, run)
+    rows = read_metrics(run)
+    assert result.steps == 24 and len(rows) == 24
+    assert list(rows[0]) == list(COLUMNS)
+    for term in ("spatial", "d2s", "itl", "ctl", "total"):
+        first = sum(float(r[f"loss_{term}"]) for r in rows[:3]) / 3
+        last = sum(float(r[f"loss_{term}"]) for r in rows[-3:]) / 3
+        assert last < 0.8 * first, f"{term}: {first:.3f} -> {last:.3f}"
+    assert [p.name for p in list_checkpoints(run)] == ["step-000000016.pt", "step-000000024.pt"]
+    assert (run / "config.yaml").is_file() and result.backbone == run / "backbone.pt"
+    assert 0.0 <= float(rows[-1]["data_wait_share"]) <= 1.0 and float(rows[-1]["samples_per_s"]) > 0
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ("loss.spatial=false",),
+        ("loss.d2s=false", "data.dense=false"),
+        ("loss.itl=false",),
+        ("loss.ctl=false",),
+        ("loss.spatial=false", "loss.ctl=false", "loss.d2s=false"),  # no 2D head in use at all
+        ("loss.d2s=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false", "data.dense=false"),  # SLidR-like
+        ("loss.negatives=sample", "model.voxel=cylindrical"),
+    ],
+)
+def test_each_switch_combination_runs(semantic_data: Path, tmp_path: Path, overrides: tuple[str, ...]) -> None:
+    cfg = tiny_config("run.max_steps=2", *overrides)
+    result = pretrain(cfg, semantic_data, tmp_path / "run")
+    off = {o.split("=")[0].split(".")[1] for o in overrides if o.endswith("=false") and o.startswith("loss.")}
+    assert result.steps == 2 and set(result.losses) == {"spatial", "d2s", "itl", "ctl", "total"} - off
+    row = read_metrics(tmp_path / "run")[-1]
+    assert all(row[f"loss_{t}"] == "" for t in off)
+
+
+def test_temporal_objectives_are_refused_on_class_agnostic_superpixels(slic_data: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="semantic superpixel backend"):
+        pretrain(tiny_config("loss.d2s=false", "data.dense=false"), slic_data, tmp_path / "run")
+    baseline = tiny_config("loss.itl=false", "loss.ctl=false", "run.max_steps=2")
+    assert pretrain(baseline, slic_data, tmp_path / "run").steps == 2  # SLIC ids are fine for Eq. 5 and 4
+
+
+@pytest.mark.parametrize("stop", [3, 6])  # mid-epoch (3 of 6 batches consumed) and at an epoch end
+def test_resume_continues_exactly(semantic_data: Path, tmp_path: Path, stop: int) -> None:
+    base = ("optim.epochs=2", "run.checkpoint_every=3")  # augmentation stays on (the default)
+    straight = pretrain(tiny_config(*base, "run.max_steps=8"), semantic_data, tmp_path / "a")
+    pretrain(tiny_config(*base, f"run.max_steps={stop}"), semantic_data, tmp_path / "b")
+    resumed = pretrain(tiny_config(*base, "run.max_steps=8"), semantic_data, tmp_path / "b", resume=True)
+    assert resumed.steps == 8
+    assert states_close(straight.model.state_dict(), resumed.model.state_dict()) == []
+    assert [int(r["step"]) for r in read_metrics(tmp_path / "b")] == list(range(1, 9))
+    a, b = load_checkpoint(list_checkpoints(tmp_path / "a")[-1]), load_checkpoint(list_checkpoints(tmp_path / "b")[-1])
+    assert (a["epoch"], a["step_in_epoch"]) == (b["epoch"], b["step_in_epoch"]) == (1, 2)
+    torch.testing.assert_close(a["optimizer"]["state"][0]["exp_avg"], b["optimizer"]["state"][0]["exp_avg"], atol=1e-6, rtol=0)
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(
+    semantic_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = step_module.pretrain_objectives
+    calls = {"n": 0}
+
+    def poisoned(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        terms = real(*args, **kwargs)
+        if calls["n"] == 5:
+            terms.total = terms.total * float("nan")
+        return terms
+
+    monkeypatch.setattr(step_module, "pretrain_objectives", poisoned)
+    run = tmp_path / "run"
+    with pytest.raises(NonFiniteLossError, match="not finite at step 5"):
+        pretrain(tiny_config("run.checkpoint_every=2", "optim.epochs=2"), semantic_data, run)
+    names = [p.name for p in list_checkpoints(run)]
+    assert names[-1] == "step-000000004.pt" and not (run / "backbone.pt").exists()
+    state = load_checkpoint(list_checkpoints(run)[-1])
+    assert all(bool(torch.isfinite(v).all()) for v in state["model"].values() if v.is_floating_point())
+
+
+def test_run_folder_rules(semantic_data: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    with pytest.raises(CheckpointError, match="holds no checkpoint"):
+        pretrain(tiny_config("run.max_steps=1"), semantic_data, run, resume=True)
+    pretrain(tiny_config("run.max_steps=1", "optim.epochs=2"), semantic_data, run)
+    with pytest.raises(CheckpointError, match="pass --resume"):
+        pretrain(tiny_config("run.max_steps=1"), semantic_data, run)
+    with pytest.raises(CheckpointError, match="optim.lr"):
+        pretrain(tiny_config("run.max_steps=2", "optim.epochs=2", "optim.lr=0.5"), semantic_data, run, resume=True)
