@@ -196,10 +196,14 @@ def nearest_within_radius(
     lo = np.minimum(query.min(axis=0), ref.min(axis=0))
     hi = np.maximum(query.max(axis=0), ref.max(axis=0))
     span = float((hi - lo).max())
-    min_edge = max(span / (_MAX_CELLS_PER_AXIS - 4), np.finfo(np.float64).tiny)
-    # Every distance is at most sqrt(3) * span < 2 * span: a grid that coarse already sees every point,
-    # which also makes an infinite radius finite.
-    edge = max(min(float(radius), 2.0 * span if span > 0 else 1.0), min_edge)
+    if span > 0:
+        min_edge = span / (_MAX_CELLS_PER_AXIS - 4)
+        # Every distance is at most sqrt(3) * span < 2 * span: a grid that coarse already sees every
+        # point, which also makes an infinite radius finite. At most ~21 levels lie below it.
+        edge = max(min(float(radius), 2.0 * span), min_edge)
+    else:
+        # Every point at one place: all distances are 0, and no finer grid would split them.
+        min_edge = edge = 1.0
     index, dist2 = _search(query, ref, edge, (lo, hi, min_edge))
     dist = np.sqrt(dist2)
     found = dist < radius

@@ -17,7 +17,15 @@ from superflow.trainer.eval.voting import temporal_voting, to_global
 torch.set_num_threads(1)
 
 
-def algorithm_1(probs_t, xyz_t, probs_prev, xyz_prev, probs_next, xyz_next, sigma):
+def algorithm_1(
+    probs_t: np.ndarray,
+    xyz_t: np.ndarray,
+    probs_prev: np.ndarray | None,
+    xyz_prev: np.ndarray | None,
+    probs_next: np.ndarray | None,
+    xyz_next: np.ndarray | None,
+    sigma: float,
+) -> np.ndarray:
     """Lines 5-16 of Algorithm 1, loop by loop (missing frames: no neighbour)."""
     out = probs_t.copy()
     for i in range(xyz_t.shape[0]):
@@ -76,6 +84,20 @@ def test_nearest_matches_brute_force_on_dense_clusters() -> None:
         assert np.allclose(dist[hit], best[hit])
         assert np.array_equal(index[hit], distances.argmin(axis=1)[hit])
         assert np.isinf(dist[~hit]).all()
+
+
+def test_nearest_with_duplicate_points() -> None:
+    rng = np.random.default_rng(6)
+    same = np.zeros((400, 3))
+    index, dist = nearest_within_radius(same[:50], same, 0.1)
+    assert (dist == 0).all() and (index >= 0).all()
+    # A clump of identical points inside a spread cloud: the finer grids cannot split it, and stop.
+    ref = np.concatenate([np.full((500, 3), 2.0), rng.uniform(-10, 10, (300, 3))])
+    query = np.concatenate([np.full((20, 3), 2.0) + 1e-4, rng.uniform(-10, 10, (50, 3))])
+    index, dist = nearest_within_radius(query, ref, 1.0)
+    best = np.linalg.norm(query[:, None] - ref[None], axis=2).min(axis=1)
+    assert np.array_equal(index >= 0, best < 1.0)
+    assert np.allclose(dist[best < 1.0], best[best < 1.0])
 
 
 def test_missing_and_empty_neighbour_frames() -> None:
@@ -178,8 +200,9 @@ def test_35k_by_35k_runs_well_under_a_second() -> None:
     probs = np.full((xyz_t.shape[0], 17), 1 / 17, dtype=np.float32)
     nearest_within_radius(xyz_t[:100], xyz_p[:100], 0.5)  # warm caches
     for sigma in (0.2, 1.0):
-        start = time.perf_counter()
+        # CPU time of this process, not wall time: the shared cores are often busy with other jobs.
+        start = time.process_time()
         temporal_voting(probs_t=probs, xyz_t=xyz_t, probs_prev=probs[: xyz_p.shape[0]], xyz_prev=xyz_p, sigma=sigma)
-        elapsed = time.perf_counter() - start
-        # ~0.1-0.2 s on one core; the bound leaves room for a loaded machine.
-        assert elapsed < 1.5, f"{xyz_t.shape[0]} x {xyz_p.shape[0]} voting took {elapsed:.2f} s at sigma {sigma}"
+        elapsed = time.process_time() - start
+        # Measured 0.06 s (sigma 0.2) and 0.14 s (sigma 1.0) of CPU time on one core.
+        assert elapsed < 1.0, f"{xyz_t.shape[0]} x {xyz_p.shape[0]} voting took {elapsed:.2f} s at sigma {sigma}"
