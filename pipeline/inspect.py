@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.datasets.nuscenes import read_image
 from superflow.pipeline.errors import MissingRecordError
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.sources import open_reader
@@ -184,8 +185,6 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) 
     camera = np.asarray(group["pairs/camera"][pairs], dtype=np.int64)
     uv = np.asarray(group["pairs/uv"][pairs])
     superpoint = np.asarray(group["points/superpoint"][points], dtype=np.int64)[point_index]
-    from superflow.pipeline.datasets.nuscenes import read_image  # cv2 decoding, only needed here
-
     views = []
     for c, channel in enumerate(ds.cameras):
         mine = camera == c

@@ -123,7 +123,12 @@ def validate_output(out: str | Path) -> ValidationReport:
             checked += 1
     on_disk = {p.relative_to(out).as_posix() for p in (out / SHARD_DIR).glob("*.zarr") if not p.name.startswith(".")}
     for rel in sorted(on_disk - set(by_shard)):
-        notes.append(f"{out / rel} is not referenced by frames.parquet (left by an earlier, larger run?); readers ignore it")
+        note = f"{out / rel} is not referenced by frames.parquet (left by an earlier, larger run?); readers ignore it"
+        try:
+            open_group(out / rel, SHARD)
+        except (SchemaError, ArtifactNotFoundError) as err:
+            note += f"; it does not open either: {err}"
+        notes.append(note)
     if manifest is not None:
         _check_manifest(rows, manifest.to_pylist(), problems)
     if rows and not ok_rows:

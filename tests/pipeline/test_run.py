@@ -90,7 +90,7 @@ def test_neighbours_are_two_keyframes_away_at_one_second(baseline: Path, tiny_wo
 
 def test_distributed_cluster_gives_the_sync_shards(baseline: Path, tiny_world, tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster:
         options = RunOptions(scheduler=cluster.scheduler_address, progress=False)
         result = run_preprocess(tiny_config(tiny_world), tmp_path / "out", options)
     assert result.summary.ok

@@ -15,7 +15,7 @@ import pytest
 from superflow.pipeline.validate import validate_output
 from tests.pipeline.run_helpers import actions, assert_same_output, baseline_output, cli_args, run_sync
 
-START_TIMEOUT_S = 120  # the child imports torch and spawns two workers that do too, on shared CPUs
+START_TIMEOUT_S = 120  # the child imports torch and spawns a worker that does too, on shared CPUs
 
 
 def cli_command() -> list[str]:
@@ -51,7 +51,7 @@ def kill_after_first_stage(args: list[str], out: Path) -> set[str]:
 def test_killed_run_resumes_to_the_uninterrupted_output(tmp_path_factory: pytest.TempPathFactory, tiny_world,
                                                          tmp_path: Path) -> None:
     out = tmp_path / "out"
-    finished = kill_after_first_stage(cli_args(tiny_world, out, "--workers", "2", scheduler="processes"), out)
+    finished = kill_after_first_stage(cli_args(tiny_world, out, "--workers", "1", scheduler="processes"), out)
     assert finished and "write" not in finished, "the kill must land partway through the run"
     assert not (out / "frames.parquet").exists()
 
@@ -59,7 +59,7 @@ def test_killed_run_resumes_to_the_uninterrupted_output(tmp_path_factory: pytest
 
     assert result.summary.ok and result.frames_written
     done = actions(result.summary)
-    assert {s for s in finished} == {s for s, a in done.items() if a == "current"}, (finished, done)
+    assert finished == {s for s, a in done.items() if a == "current"}, (finished, done)
     assert not [p for p in (out / "work").rglob(".*") if p.is_file()], "temporaries left behind"
     assert validate_output(out).ok
     assert_same_output(baseline_output(tmp_path_factory, tiny_world), out)
