@@ -57,7 +57,8 @@ def test_one_rank_no_workers_covers_every_sample_once(fixture: Fixture) -> None:
 def test_order_depends_on_seed_and_epoch_only(fixture: Fixture) -> None:
     stream = ShardStream(fixture.root, _config(temporal=False, dense=False), seed=5)
     first = [item.current.token for item in stream]
-    again = [item.current.token for item in ShardStream(fixture.root, _config(temporal=False, dense=False), seed=5)]
+    again = [item.current.token
+             for item in ShardStream(fixture.root, _config(temporal=False, dense=False), seed=5)]
     stream.set_epoch(1)
     other = [item.current.token for item in stream]
     assert first == again
@@ -111,7 +112,8 @@ def test_batch_flags_match_items(fixture: Fixture) -> None:
 def test_quarantined_frames_are_never_streamed(fixture: Fixture) -> None:
     index = load_index(fixture.root)
     assert index.num_quarantined == 2 and index.num_samples == 16
-    streamed = {item.current.token for item in ShardStream(fixture.root, _config(temporal=False, dense=False), seed=0)}
+    stream = ShardStream(fixture.root, _config(temporal=False, dense=False), seed=0)
+    streamed = {item.current.token for item in stream}
     assert not streamed & set(fixture.quarantined)
 
 
