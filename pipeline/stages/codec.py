@@ -25,8 +25,10 @@ def calibration_from_dict(d: dict[str, Any]) -> Calibration:
 
 
 def _narrow(segments: np.ndarray) -> np.ndarray:
-    # Superpixel maps dominate the intermediate outputs; SLIC's 150 ids fit 16 bits many times over.
-    return segments.astype(np.uint16) if int(segments.max(initial=0)) < 65536 else segments
+    # Superpixel maps dominate the intermediate outputs (read again by unify, sweeps and features, and
+    # held in memory for a whole unit); SLIC's ~150 ids per image fit 8 bits.
+    top = int(segments.max(initial=0))
+    return segments.astype(np.uint8) if top < 256 else segments.astype(np.uint16) if top < 65536 else segments
 
 
 def results_to_dict(results: list[SuperpixelResult]) -> dict[str, Any]:
