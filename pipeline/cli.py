@@ -41,7 +41,8 @@ def synth(out: Path, scenes: int, seed: int, image_size: str, keyframes: int, ve
         summary = generate_world(config)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
-    click.echo(f"wrote {len(summary.scenes)} scenes to {summary.dataroot} ({summary.version}) in {summary.seconds:.1f} s")
+    click.echo(f"wrote {len(summary.scenes)} scenes to {summary.dataroot} ({summary.version}) in {summary.seconds:.1f} s "
+               f"({summary.cpu_seconds:.1f} s CPU)")
 
 
 def _register() -> None:

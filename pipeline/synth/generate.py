@@ -25,12 +25,14 @@ GENERATOR_VERSION = 1
 
 @dataclass(frozen=True)
 class WorldSummary:
-    """What `generate_world` wrote: the dataroot, the version folder name and per-scene summaries."""
+    """What `generate_world` wrote: the dataroot, the version folder name, per-scene summaries, and the
+    wall-clock and CPU seconds it took (the machine may be shared, so both are reported)."""
 
     dataroot: str
     version: str
     scenes: tuple[SceneSummary, ...]
     seconds: float
+    cpu_seconds: float
 
 
 def _settings(config: SynthConfig) -> dict[str, Any]:
@@ -60,7 +62,7 @@ def generate_world(config: SynthConfig) -> WorldSummary:
     """Write `config.scenes` scenes under `config.out`; the result loads with
     `NuScenes(config.version, config.out)`. Same config -> byte-identical files. Raises ConfigError if
     `config.out` holds another world or a dataset of another origin."""
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     _check_target(config)
     rig = build_rig(width=config.image_width, height=config.image_height, azimuth_steps=config.azimuth_steps,
                     max_range_m=config.lidar_max_range_m)
@@ -89,6 +91,7 @@ def generate_world(config: SynthConfig) -> WorldSummary:
                         "depth": "uint16 camera z in metres * 256, 0 = no hit",
                         "pixel": "pixel (v, u) covers [u, u+1) x [v, v+1); rays go through pixel centres"},
     })
-    seconds = time.perf_counter() - start
-    logger.info("synthetic world %s/%s: %d scenes in %.1f s", config.out, config.version, config.scenes, seconds)
-    return WorldSummary(str(config.out), config.version, tuple(summaries), seconds)
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    logger.info("synthetic world %s/%s: %d scenes in %.1f s (%.1f s CPU)", config.out, config.version, config.scenes,
+                seconds, cpu_seconds)
+    return WorldSummary(str(config.out), config.version, tuple(summaries), seconds, cpu_seconds)
