@@ -48,8 +48,9 @@ def synth(out: Path, scenes: int, seed: int, image_size: str, keyframes: int, ve
 def _register() -> None:
     # Explicit list of the commands that live in their own module.
     from superflow.pipeline.commands import demo_command, inspect_command, run, validate_command
+    from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
 
-    for command in (run, inspect_command, validate_command, demo_command):
+    for command in (run, inspect_command, validate_command, demo_command, scans_command, synth_kitti_command):
         main.add_command(command)
 
 

@@ -1,12 +1,14 @@
 """The pipeline's stages, listed explicitly in one place, with their declared inputs and outputs.
 
-    dataset ─┬─ calibrate ─┬─────────── project ──┬─ unify ─┬─ sweeps ──┬─ write
-             └─ superpixels ┴─────────────────────┘         └─ features ┘
+    dataset ─┬─ calibrate ──┬─ project ─┬─ unify ─┬─ sweeps ───┬─ write
+             ├─ superpixels ┴───────────┘         └─ features ─┤
+             └─ neighbours ────────────────────────────────────┘
 
 `build_graph` orders them by their inputs and outputs and refuses cycles and duplicate outputs. Each
 stage's fingerprint covers its name, its version, its slice of the config (`config_keys`) and its
-inputs' fingerprints: change `superpixels.slic.n_segments` and superpixels, unify, sweeps, features and
-write become stale, while calibrate and project stay up to date.
+inputs' fingerprints: change `superpixels.slic_fast.slic.n_segments` and superpixels, unify, sweeps,
+features and write become stale, while calibrate and project stay up to date; change `calibrate.dt_s`
+and only neighbours and write re-run.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from superflow.pipeline.dag import Stage, StageGraph, build_graph
 from superflow.pipeline.stages.wrappers import (
     run_calibrate,
     run_features,
+    run_neighbours,
     run_project,
     run_superpixels,
     run_sweeps,
@@ -25,8 +28,8 @@ from superflow.pipeline.stages.write import run_write
 EXTERNAL_INPUTS = ("dataset", "shard_path")
 
 STAGES: tuple[Stage, ...] = (
-    Stage("calibrate", 1, ("dataset",), ("calibration",), run_calibrate,
-          config_keys=("dataset.cameras", "calibrate.dt_s")),
+    Stage("calibrate", 2, ("dataset",), ("calibration",), run_calibrate, config_keys=("dataset.cameras",)),
+    Stage("neighbours", 1, ("dataset",), ("neighbours",), run_neighbours, config_keys=("calibrate.dt_s",)),
     Stage("superpixels", 1, ("dataset",), ("superpixels",), run_superpixels,
           config_keys=("dataset.cameras", "superpixels")),
     Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
@@ -36,8 +39,9 @@ STAGES: tuple[Stage, ...] = (
           config_keys=("sweeps.num_sweeps",)),
     Stage("features", 1, ("dataset", "superpixels", "superpoints"), ("features",), run_features,
           config_keys=("dataset.cameras", "features")),
-    Stage("write", 1, ("dataset", "shard_path", "calibration", "points", "pairs", "superpoints", "dense", "features"),
-          ("frames",), run_write, config_keys=("dataset.name", "dataset.version", "superpixels.backend")),
+    Stage("write", 2, ("dataset", "shard_path", "calibration", "neighbours", "points", "pairs", "superpoints", "dense",
+                       "features"),
+          ("frames",), run_write, config_keys=("dataset.name", "dataset.version", "dataset.cameras", "superpixels.backend")),
 )
 
 

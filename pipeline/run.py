@@ -26,7 +26,8 @@ from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import pipeline_graph
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.sources import DatasetSource, ShardPaths
-from superflow.schemas import FRAMES, MANIFEST, QUARANTINED_PREFIX, shard_relpath, write_table
+from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
+from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
@@ -52,8 +53,29 @@ def plan_units(config: PipelineConfig) -> tuple[WorkUnit, ...]:
     return make_units(((s.name, s.sample_tokens) for s in scenes), max_samples=config.units.max_samples)
 
 
+def preflight(config: PipelineConfig) -> None:
+    """Refuse, before any work, what would otherwise quarantine every sample one by one.
+
+    Raises:
+        ConfigError: the cameras are not the six of the shard schema, or the teacher or superpixel
+            model file does not exist.
+    """
+    if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
+        raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
+                          f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
+    teacher = config.features.teacher
+    if teacher.name != "demo" and (not teacher.checkpoint or not Path(teacher.checkpoint).is_file()):
+        raise ConfigError(f"features.teacher.checkpoint={teacher.checkpoint!r} is not a file: teacher "
+                          f"{teacher.name!r} needs its released weights (nothing is downloaded); "
+                          "or use features.teacher.name=demo for a labelled random-init run")
+    onnx = config.superpixels.onnx
+    if config.superpixels.backend == "onnx" and (onnx is None or not Path(onnx.model_path).is_file()):
+        raise ConfigError("superpixels.backend=onnx needs superpixels.onnx.model_path=<an existing .onnx file>")
+
+
 def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions()) -> PreprocessResult:
     """Bring every selected stage up to date, then write frames.parquet and manifest.parquet."""
+    preflight(config)
     out = Path(out).absolute()
     out.mkdir(parents=True, exist_ok=True)
     save_resolved_config(config, out / "config.yaml")

@@ -24,6 +24,7 @@ from superflow.schemas.errors import (
 )
 from superflow.schemas.groups import group_dims, open_group, sample_slice, write_group
 from superflow.schemas.index_tables import FRAMES, MANIFEST, QUARANTINED_PREFIX, STATUS_OK
+from superflow.schemas.scans import SCANS, SCANS_DIR, scans_relpath
 from superflow.schemas.shards import SHARD, SHARD_DIR, shard_relpath
 from superflow.schemas.spec import (
     ArraySpec,
@@ -47,6 +48,8 @@ __all__ = [
     "NUM_CAMERAS",
     "NUM_CLASSES",
     "QUARANTINED_PREFIX",
+    "SCANS",
+    "SCANS_DIR",
     "SHARD",
     "SHARD_DIR",
     "STATUS_OK",
@@ -71,6 +74,7 @@ __all__ = [
     "read_table",
     "read_tables",
     "sample_slice",
+    "scans_relpath",
     "shard_relpath",
     "spec_by_id",
     "stale_temporaries",

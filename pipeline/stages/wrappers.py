@@ -40,24 +40,38 @@ logger = logging.getLogger(__name__)
 
 
 def run_calibrate(ctx: StageContext) -> StageResult:
-    """`calibration`: per sample its geometry arrays, timestamp and temporal neighbour tokens."""
+    """`calibration`: per sample its geometry arrays and timestamp."""
     unit: UnitRecords = ctx.inputs["dataset"]
     quarantined = {t: f"calibrate: {unit.errors[t]}" for t in ctx.samples if t in unit.errors}
-    tokens = [t for t in ctx.samples if t not in quarantined]
-    times = np.array([unit.records[t].timestamp_us for t in tokens], dtype=np.int64)
-    prev, nxt = temporal_neighbours(times, float(ctx.config["calibrate.dt_s"]))
     out: dict[str, Any] = {}
-    for i, token in enumerate(tokens):
+    for token in ctx.samples:
+        if token in quarantined:
+            continue
+        record = unit.records[token]
         try:
-            entry: dict[str, Any] = calibration_to_dict(calibrate(unit.records[token], ctx.config["dataset.cameras"]))
+            entry: dict[str, Any] = calibration_to_dict(calibrate(record, ctx.config["dataset.cameras"]))
         except SuperFlowError as err:
             quarantined[token] = f"calibrate: {err}"
             continue
-        entry["timestamp_us"] = times[i : i + 1]
-        entry["prev"] = tokens[prev[i]] if prev[i] >= 0 else ""
-        entry["next"] = tokens[nxt[i]] if nxt[i] >= 0 else ""
+        entry["timestamp_us"] = np.array([record.timestamp_us], dtype=np.int64)
         out[token] = entry
     return StageResult(outputs={"calibration": out}, quarantined=quarantined)
+
+
+def run_neighbours(ctx: StageContext) -> StageResult:
+    """`neighbours`: per sample the tokens of the keyframes nearest to t - dt and t + dt ("" if none).
+
+    A stage of its own, so that changing `calibrate.dt_s` re-runs only this and `write`.
+    """
+    unit: UnitRecords = ctx.inputs["dataset"]
+    tokens = list(ctx.samples)
+    times = np.array([unit.records[t].timestamp_us for t in tokens], dtype=np.int64)
+    prev, nxt = temporal_neighbours(times, float(ctx.config["calibrate.dt_s"]))
+    out = {
+        token: {"prev": tokens[prev[i]] if prev[i] >= 0 else "", "next": tokens[nxt[i]] if nxt[i] >= 0 else ""}
+        for i, token in enumerate(tokens)
+    }
+    return StageResult(outputs={"neighbours": out})
 
 
 @functools.lru_cache(maxsize=2)

@@ -17,7 +17,7 @@ import numpy as np
 
 from superflow.pipeline.dag import StageContext, StageResult
 from superflow.pipeline.dag.fingerprint import digest
-from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, SHARD, STATUS_OK, write_group
+from superflow.schemas import CLASS_NAMES, SHARD, STATUS_OK, write_group
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ def run_write(ctx: StageContext) -> StageResult:
         attrs = {
             "dataset": f"{ctx.config['dataset.name']}/{ctx.config['dataset.version']}",
             "sample_tokens": tokens,
-            "camera_channels": list(CAMERA_CHANNELS),
+            "camera_channels": list(ctx.config["dataset.cameras"]),
             "class_names": list(CLASS_NAMES),
             "num_sweeps": num_sweeps,
             "superpixel_backend": backend,
@@ -101,6 +101,7 @@ def run_write(ctx: StageContext) -> StageResult:
     in_shard = set(tokens)
     for i, token in enumerate(tokens):
         cal, record = ctx.inputs["calibration"][token], records[token]
+        near = ctx.inputs["neighbours"][token]
         rows.append({
             "sample_token": token,
             "scene_token": record.scene_token,
@@ -109,8 +110,8 @@ def run_write(ctx: StageContext) -> StageResult:
             "timestamp_us": int(cal["timestamp_us"][0]),
             "shard": rel,
             "index_in_shard": i,
-            "prev_sample_token": cal["prev"] if cal["prev"] in in_shard else None,
-            "next_sample_token": cal["next"] if cal["next"] in in_shard else None,
+            "prev_sample_token": near["prev"] if near["prev"] in in_shard else None,
+            "next_sample_token": near["next"] if near["next"] in in_shard else None,
             "num_points": int(len(ctx.inputs["points"][token]["xyz"])),
             "num_dense_points": int(len(ctx.inputs["dense"][token]["xyz"])),
             "num_superpixels": int(len(ctx.inputs["superpoints"][token]["camera"])),

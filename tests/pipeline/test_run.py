@@ -79,8 +79,9 @@ def test_neighbours_are_adjacent_keyframes_at_half_a_second(baseline: Path) -> N
 def test_neighbours_are_two_keyframes_away_at_one_second(baseline: Path, tiny_world, tmp_path: Path) -> None:
     out = copy_output(baseline, tmp_path / "out")
     result = run_preprocess(tiny_config(tiny_world, "calibrate.dt_s=1.0"), out, RunOptions(scheduler="sync", progress=False))
-    assert result.summary.stage("calibrate").units_run == 1
-    assert result.summary.stage("superpixels").units_run == 0  # dt_s is not in its config slice
+    # dt_s is only in the neighbours stage's slice: nothing but it and write re-runs.
+    ran = {s.stage for s in result.summary.stages if s.units_run}
+    assert ran == {"neighbours", "write"}
     rows = frames_rows(out)
     tokens = [r["sample_token"] for r in rows]
     assert [r["prev_sample_token"] for r in rows] == [None, None, *tokens[:-2]]

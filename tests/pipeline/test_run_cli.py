@@ -23,7 +23,7 @@ def limited(tmp_path_factory: pytest.TempPathFactory, tiny_world) -> tuple[Path,
 
 def test_run_exits_zero_and_prints_the_stage_table(limited: tuple[Path, str]) -> None:
     _, output = limited
-    for stage in ("calibrate", "superpixels", "project", "unify", "sweeps", "features", "write"):
+    for stage in ("calibrate", "neighbours", "superpixels", "project", "unify", "sweeps", "features", "write"):
         assert stage in output
     assert "0 quarantined sample(s)" in output
 

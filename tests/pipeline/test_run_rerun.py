@@ -31,7 +31,7 @@ def test_superpixel_setting_reruns_superpixels_and_downstream_only(baseline: Pat
     # The default backend is slic_fast, whose SLIC parameters sit under superpixels.slic_fast.slic.
     result = run_sync(tiny_world, out, "superpixels.slic_fast.slic.n_segments=40")
     assert actions(result.summary) == {
-        "calibrate": "current", "project": "current",
+        "calibrate": "current", "neighbours": "current", "project": "current",
         "superpixels": "run", "unify": "run", "sweeps": "run", "features": "run", "write": "run",
     }
     before = {r["sample_token"]: r["num_superpixels"] for r in frames_rows(baseline)}

@@ -68,7 +68,7 @@ def test_specs_are_frozen() -> None:
 
 
 def test_catalog() -> None:
-    assert {s.id for s in ALL_SPECS} == {"superflow.frames", "superflow.shard", "superflow.manifest"}
+    assert {s.id for s in ALL_SPECS} == {"superflow.frames", "superflow.shard", "superflow.manifest", "superflow.scans"}
     assert spec_by_id("superflow.shard") is SHARD
     with pytest.raises(SchemaError, match="known: "):
         spec_by_id("superflow.nope")
