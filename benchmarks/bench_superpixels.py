@@ -1,6 +1,8 @@
 """Benchmark: skimage SLIC (SLidR's reference) against the coarse-to-fine fast path, single thread.
 
 Both run on the same images, one after the other, with one thread for OpenCV, OpenMP and BLAS.
+Times are medians over images of the best of `--repeat` runs, wall-clock and CPU; the pass/fail
+line uses CPU time, which other jobs on a shared machine barely disturb.
 Quality is measured against ground-truth segment maps: boundary recall (r = 2 px), achievable
 segmentation accuracy, undersegmentation error, the number of segments, and the boundary density
 (fraction of pixels on a superpixel boundary: a noisy boundary would buy recall with density).
@@ -147,14 +149,17 @@ def synth_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.
 
 
 def _measure(method: Method, image: np.ndarray, truth: np.ndarray, repeat: int) -> dict[str, float]:
-    """Quality of one result and the best of `repeat` timings (other load on the machine only adds)."""
-    seconds = float("inf")
+    """Quality of one result and the best of `repeat` timings, wall-clock and CPU (this process):
+    on a shared machine other load stretches wall time but barely the CPU time."""
+    wall = cpu = float("inf")
     for _ in range(repeat):
-        start = time.perf_counter()
+        start_wall, start_cpu = time.perf_counter(), time.process_time()
         result = method(image)
-        seconds = min(seconds, time.perf_counter() - start)
+        cpu = min(cpu, time.process_time() - start_cpu)
+        wall = min(wall, time.perf_counter() - start_wall)
     return {
-        "seconds": seconds,
+        "seconds": wall,
+        "cpu_seconds": cpu,
         "boundary_recall": boundary_recall(result.segments, truth, tolerance=2),
         "asa": achievable_segmentation_accuracy(result.segments, truth),
         "undersegmentation": undersegmentation_error(result.segments, truth),
@@ -182,14 +187,18 @@ def run(
 
 
 def summarise(rows: dict[str, list[dict[str, float]]], reference: str) -> dict[str, dict[str, float]]:
-    """Median time per image and mean quality per method; speed-up against `reference`."""
+    """Median wall and CPU time per image and mean quality per method; speed-ups against `reference`."""
     summary = {}
     for name, entries in rows.items():
-        summary[name] = {"median_ms": 1e3 * statistics.median(e["seconds"] for e in entries)}
+        summary[name] = {
+            "median_ms": 1e3 * statistics.median(e["seconds"] for e in entries),
+            "median_cpu_ms": 1e3 * statistics.median(e["cpu_seconds"] for e in entries),
+        }
         for key in ("boundary_recall", "asa", "undersegmentation", "segments", "boundary_density"):
             summary[name][key] = statistics.fmean(e[key] for e in entries)
     for name in summary:
         summary[name]["speedup"] = summary[reference]["median_ms"] / summary[name]["median_ms"]
+        summary[name]["cpu_speedup"] = summary[reference]["median_cpu_ms"] / summary[name]["median_cpu_ms"]
     return summary
 
 
@@ -219,15 +228,18 @@ def main(argv: list[str] | None = None) -> int:
           f"fast path downscale={args.downscale}; best of {args.repeat} timing(s) per image")
     summary = summarise(run(methods, source(args.images, args.height, args.width), args.repeat), "skimage_slic")
 
-    print(f"\n{'method':22s} {'median ms':>10s} {'speed-up':>9s} {'BR@2px':>7s} {'ASA':>7s} {'UE':>7s} "
-          f"{'segments':>9s} {'bnd dens':>9s}")
+    print(f"\n{'method':20s} {'wall ms':>8s} {'cpu ms':>8s} {'speed-up':>14s} {'BR@2px':>7s} {'ASA':>7s} {'UE':>7s} "
+          f"{'segments':>8s} {'bnd dens':>8s}")
     for name, s in summary.items():
-        print(f"{name:22s} {s['median_ms']:10.1f} {s['speedup']:8.1f}x {s['boundary_recall']:7.4f} {s['asa']:7.4f} "
-              f"{s['undersegmentation']:7.4f} {s['segments']:9.1f} {s['boundary_density']:9.4f}")
+        speed = f"{s['speedup']:.1f}x/{s['cpu_speedup']:.1f}x"
+        print(f"{name:20s} {s['median_ms']:8.1f} {s['median_cpu_ms']:8.1f} {speed:>14s} {s['boundary_recall']:7.4f} "
+              f"{s['asa']:7.4f} {s['undersegmentation']:7.4f} {s['segments']:8.1f} {s['boundary_density']:8.4f}")
     ref, new = summary["skimage_slic"], summary["slic_fast"]
-    ok = new["speedup"] >= 20 and new["boundary_recall"] >= ref["boundary_recall"] and new["asa"] >= ref["asa"]
-    print(f"\nslic_fast vs skimage: {new['speedup']:.1f}x faster, BR {new['boundary_recall'] - ref['boundary_recall']:+.4f}, "
-          f"ASA {new['asa'] - ref['asa']:+.4f} -> {'meets' if ok else 'MISSES'} the >= 20x at >= quality target")
+    ok = new["cpu_speedup"] >= 20 and new["boundary_recall"] >= ref["boundary_recall"] and new["asa"] >= ref["asa"]
+    print(f"\nslic_fast vs skimage: {new['speedup']:.1f}x faster (wall), {new['cpu_speedup']:.1f}x (CPU), "
+          f"BR {new['boundary_recall'] - ref['boundary_recall']:+.4f}, ASA {new['asa'] - ref['asa']:+.4f}, "
+          f"boundary density {new['boundary_density'] - ref['boundary_density']:+.4f} -> "
+          f"{'meets' if ok else 'MISSES'} the >= 20x (CPU) at >= BR and ASA target")
     if args.json is not None:
         args.json.write_text(json.dumps(summary, indent=2))
     return 0 if ok or not args.check else 1

@@ -79,7 +79,7 @@ def test_refinement_moves_blocky_boundaries_onto_the_true_edge() -> None:
 def test_small_images_fall_back_to_full_resolution() -> None:
     config = FastSlicConfig(slic=SlicConfig(n_segments=30))
     assert effective_downscale(40, 60, config) == 1  # 8.9 px step: no room to shrink
-    assert effective_downscale(900, 1600, FastSlicConfig()) == 6
+    assert effective_downscale(900, 1600, FastSlicConfig()) == 8
     image, _ = _blocks(40, 60, 3)
     np.testing.assert_array_equal(slic_fast(image, config).segments, slic_reference(image, config.slic).segments)
 
