@@ -346,3 +346,34 @@ def _where(prefix: str) -> str:
 
 def _list(names: Any) -> str:
     return ", ".join(str(n) for n in names)
+
+
+def config_reference(cfg: Any, prefix: str = "") -> list[tuple[str, str, str]]:
+    """(dotted key, type, default) for every leaf of the config instance `cfg`, in declaration order."""
+    hints = typing.get_type_hints(type(cfg))
+    rows: list[tuple[str, str, str]] = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        key = _dotted(prefix, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            rows.extend(config_reference(value, key))
+        elif value is None and _is_optional(hints[f.name]) and _is_dataclass_type(_strip_none(hints[f.name])):
+            rows.extend(_optional_reference(_strip_none(hints[f.name]), key))
+        else:
+            rows.append((key, _type_name(hints[f.name]), repr(_plain(value))))
+    return rows
+
+
+def _optional_reference(cls: type, prefix: str) -> list[tuple[str, str, str]]:
+    """Rows of an optional sub-config that is None by default: setting any of its keys enables it."""
+    hints = typing.get_type_hints(cls)
+    rows = []
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            default = repr(_plain(f.default))
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = repr(_plain(f.default_factory()))  # type: ignore[misc]
+        else:
+            default = "required"
+        rows.append((_dotted(prefix, f.name), _type_name(hints[f.name]), f"{default} (section off by default)"))
+    return rows
