@@ -124,6 +124,38 @@ def _pair_planes(centres: np.ndarray, candidates: np.ndarray, scale: np.ndarray)
     return planes.reshape(12, -1)
 
 
+def _band_pixels(
+    band_index: np.ndarray, cell_shape: tuple[int, int], fine_shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fine pixels of the band cells: (rows, cols, position of the pixel's cell in `band_index`).
+
+    When the fine size is an exact multiple of the grid, each cell is a k x k block and the pixels
+    follow by arithmetic; otherwise the band is upsampled like the labels and searched."""
+    (h, w), (fine_h, fine_w) = cell_shape, fine_shape
+    if fine_h % h == 0 and fine_w % w == 0 and fine_h // h == fine_w // w:
+        k = fine_h // h
+        rows, cols = np.divmod(band_index, w)
+        dy, dx = np.divmod(np.arange(k * k), k)
+        ys = (rows[:, None] * k + dy[None, :]).ravel()
+        xs = (cols[:, None] * k + dx[None, :]).ravel()
+        return ys, xs, np.repeat(np.arange(band_index.size), k * k)
+    return _band_pixels_by_search(band_index, cell_shape, fine_shape)
+
+
+def _band_pixels_by_search(
+    band_index: np.ndarray, cell_shape: tuple[int, int], fine_shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`_band_pixels` for any grid: upsample the band mask like the labels and list its pixels."""
+    (h, w), (fine_h, fine_w) = cell_shape, fine_shape
+    band = np.zeros(h * w, dtype=np.uint8)
+    band[band_index] = 1
+    fine = cv2.resize(band.reshape(h, w), (fine_w, fine_h), interpolation=cv2.INTER_NEAREST_EXACT)
+    ys, xs = np.divmod(np.flatnonzero(fine), fine_w)
+    slot = np.zeros(h * w, dtype=np.int64)
+    slot[band_index] = np.arange(band_index.size)
+    return ys, xs, slot[_cell_index(fine_h, h)[ys] * w + _cell_index(fine_w, w)[xs]]
+
+
 def _gather_pixels(image_rgb: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """(1, N, 3) uint8 pixels at flat indices; a 3-byte void view gathers whole pixels at once."""
     pixels = np.ascontiguousarray(image_rgb).reshape(-1).view("V3")[flat]
@@ -158,19 +190,16 @@ def refine_labels(
     h, w = cells.shape
     # INTER_NEAREST_EXACT samples the same cell as _cell_index.
     labels = cv2.resize(cells, (fine_w, fine_h), interpolation=cv2.INTER_NEAREST_EXACT)
-    band = band_cells(cells, reach)
-    flat = np.flatnonzero(cv2.resize(band.view(np.uint8), (fine_w, fine_h), interpolation=cv2.INTER_NEAREST_EXACT))
-    if flat.size == 0:
+    band_index = np.flatnonzero(band_cells(cells, reach))
+    if band_index.size == 0:
         return labels
-    # Candidates and planes only for band cells, addressed through a cell -> band slot table.
-    band_index = np.flatnonzero(band)
-    slot = np.zeros(h * w, dtype=np.int64)
-    slot[band_index] = np.arange(band_index.size)
+    ys, xs, cell = _band_pixels(band_index, (h, w), (fine_h, fine_w))
+    flat = ys * fine_w + xs
+    # Candidates and planes only for band cells; `cell` indexes them.
     candidates = cell_candidates(cells, band_index, reach)
     scale = np.array([1.0 / compactness] * 3 + [1.0 / step] * 2, dtype=np.float32)
     planes = _pair_planes(centres, candidates, scale)
 
-    ys, xs = np.divmod(flat, fine_w)
     feats = np.empty((6, flat.size), dtype=np.float32)
     feats[:3] = cv2.cvtColor(_gather_pixels(fine_rgb, flat), cv2.COLOR_RGB2Lab)[0].T
     # Fine pixel centres in full-resolution coordinates, the frame of the centroids.
@@ -178,7 +207,6 @@ def refine_labels(
     feats[3] = (ys + 0.5) * row_scale - 0.5
     feats[4] = (xs + 0.5) * col_scale - 0.5
     feats[5] = -1.0
-    cell = slot[_cell_index(fine_h, h)[ys] * w + _cell_index(fine_w, w)[xs]]
     # Feature-major layout: the 6-term dot products reduce over a short leading axis of long rows.
     products = np.take(planes, cell, axis=1).reshape(2, 6, -1)
     products *= feats

@@ -8,6 +8,8 @@ import pytest
 from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels import FastSlicConfig
 from superflow.pipeline.superpixels.slic_refine import (
+    _band_pixels,
+    _band_pixels_by_search,
     band_cells,
     cell_candidates,
     cluster_centres,
@@ -70,3 +72,11 @@ def test_centres_are_in_full_resolution_pixels() -> None:
 def test_reach_must_be_positive() -> None:
     with pytest.raises(SuperpixelError, match="refine_reach"):
         FastSlicConfig(refine_reach=0)
+
+
+def test_block_shortcut_lists_the_same_band_pixels_as_the_search() -> None:
+    band_index = np.array([0, 5, 7, 11])  # cells of a 3x4 grid, each a 2x2 block of a 6x8 image
+    fast = sorted(zip(*(a.tolist() for a in _band_pixels(band_index, (3, 4), (6, 8)))))
+    searched = sorted(zip(*(a.tolist() for a in _band_pixels_by_search(band_index, (3, 4), (6, 8)))))
+    assert fast == searched and len(fast) == 16
+    assert (3, 3, 1) in fast  # cell 5 = (1, 1) covers rows 2-3 and columns 2-3
