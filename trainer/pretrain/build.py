@@ -49,7 +49,8 @@ def check_data(config: PretrainConfig, summary: DataSummary) -> None:
     if config.loss.d2s and summary.num_sweeps == 0:
         logger.warning("the shards hold no previous sweep: the dense cloud equals the keyframe, so D2S is trivial")
     if summary.teacher == "demo-random-init":
-        logger.warning("teacher is %r: pretraining against random features is a smoke test, not a result", summary.teacher)
+        logger.warning("teacher is %r: pretraining against random features is a smoke test, not a result",
+                       summary.teacher)
 
 
 def preflight_shards(index: DataIndex) -> None:
@@ -176,7 +177,9 @@ def training_state(
         "config": config_to_dict(config),
         "schema_version": SHARD.version,
         "backbone": config.model.backbone,
-        "architecture": {"block": arch.block, "layers": list(arch.layers), "planes": list(arch.planes), "init_dim": arch.init_dim},
+        "architecture": {
+            "block": arch.block, "layers": list(arch.layers), "planes": list(arch.planes), "init_dim": arch.init_dim
+        },
         "in_channels": model.in_channels,
         "out_channels": model.backbone.out_channels,
         "voxel": {"kind": model.voxel.kind, "size": list(model.voxel.size)},

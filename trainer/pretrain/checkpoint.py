@@ -117,7 +117,9 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no such checkpoint; list the run's checkpoints/ folder") from None
     except Exception as exc:  # torch raises many types for a truncated or foreign file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({exc}); delete it and resume from an older one") from exc
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint ({exc}); delete it and resume from an older one"
+        ) from exc
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a SuperFlow pretraining checkpoint (format {_format_of(state)!r})")
     if state.get("format_version") != CHECKPOINT_VERSION:
@@ -149,7 +151,8 @@ def restore_rng(state: dict[str, Any]) -> None:
     """Put back what `capture_rng` returned."""
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
-    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
+    keys = n["keys"].numpy().astype(np.uint32)
+    np.random.set_state((n["kind"], keys, n["pos"], n["has_gauss"], n["cached_gaussian"]))
     p = state["python"]
     random.setstate((p["version"], tuple(p["state"]), p["gauss"]))
     if state["cuda"] and torch.cuda.is_available():

@@ -114,18 +114,24 @@ def export_backbone(checkpoint_path: str | os.PathLike[str], out_path: str | os.
     return save_backbone(backbone_record(load_checkpoint(Path(checkpoint_path))), out_path)
 
 
-def load_backbone(path: str | os.PathLike[str], *, map_location: str | torch.device = "cpu") -> tuple[MinkUNet, BackboneInfo]:
+def load_backbone(
+    path: str | os.PathLike[str], *, map_location: str | torch.device = "cpu"
+) -> tuple[MinkUNet, BackboneInfo]:
     """The pretrained backbone (weights loaded, train mode) and its `BackboneInfo`."""
     path = Path(path)
     try:
         record = torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
-        raise CheckpointError(f"{path}: no exported backbone; run `superflow-train pretrain` (it writes <run>/backbone.pt)") from None
+        raise CheckpointError(
+            f"{path}: no exported backbone; run `superflow-train pretrain` (it writes <run>/backbone.pt)"
+        ) from None
     except Exception as exc:
         raise CheckpointError(f"{path}: not a readable backbone file ({exc})") from exc
     found = record.get("format") if isinstance(record, dict) else type(record).__name__
     if found != BACKBONE_FORMAT:
-        hint = " (a pretraining checkpoint: export it with export_backbone first)" if found == "superflow.pretrain_checkpoint" else ""
+        hint = ""
+        if found == "superflow.pretrain_checkpoint":
+            hint = " (a pretraining checkpoint: export it with export_backbone first)"
         raise CheckpointError(f"{path}: format {found!r} is not {BACKBONE_FORMAT!r}{hint}")
     if record.get("format_version") != BACKBONE_VERSION:
         raise CheckpointError(

@@ -97,7 +97,9 @@ def pretrain(
         ddp.close(ctx)
 
 
-def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: bool, ctx: ddp.DistContext) -> PretrainResult:
+def _pretrain(
+    config: PretrainConfig, data_dir: Path, run_dir: Path, resume: bool, ctx: ddp.DistContext
+) -> PretrainResult:
     index = load_index(data_dir)
     preflight_shards(index)
     summary = describe_data(data_dir, index=index)
@@ -105,7 +107,8 @@ def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: boo
     saved = _open_run(run_dir, config, resume, ctx)
     seed_everything(config.run.seed)
     model = build_model(config, summary).to(ctx.device)
-    loader = build_loader(data_dir, config.data, seed=config.run.seed, rank=ctx.rank, world_size=ctx.world_size, index=index)
+    loader = build_loader(data_dir, config.data, seed=config.run.seed, rank=ctx.rank, world_size=ctx.world_size,
+                          index=index)
     steps_per_epoch = ddp.min_over_ranks(len(loader), ctx)
     total_steps = config.optim.epochs * steps_per_epoch
     last_step = min(total_steps, config.run.max_steps or total_steps)
@@ -129,7 +132,7 @@ def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: boo
         return path, state
 
     step, losses, saved_path, state = start.step, {}, None, None
-    meter = WindowMeter()
+    meter, rates = WindowMeter(), {}
     bar = tqdm(total=last_step, initial=step, disable=not (ctx.is_main and config.run.progress), dynamic_ncols=True)
     for epoch in range(start.epoch, config.optim.epochs):
         if step >= last_step:
@@ -142,16 +145,17 @@ def _pretrain(config: PretrainConfig, data_dir: Path, run_dir: Path, resume: boo
             tic = time.perf_counter()
             batch = next(batches).to(ctx.device)
             wait = time.perf_counter() - tic
-            terms = train_step(net, batch, config=config, optimizer=optimizer, scheduler=scheduler, amp=amp, ctx=ctx, step=step + 1)
+            terms = train_step(net, batch, config=config, optimizer=optimizer, scheduler=scheduler, amp=amp, ctx=ctx,
+                               step=step + 1)
             step += 1
             values = terms.values()
             meter.update(values, samples=len(batch.current.sample_tokens), wait_s=wait)
             if config.run.record_samples:
                 _record_samples(run_dir, ctx.rank, epoch, batch)
-            bar.update(1)
-            bar.set_postfix({k: f"{v:.3f}" for k, v in values.items()}, refresh=False)
             if step % config.run.log_every == 0 or step == last_step:
-                losses = _log_window(meter, metrics, bar, ctx, step=step, epoch=epoch, lr=scheduler.get_last_lr()[0])
+                losses, rates = _log_window(meter, metrics, ctx, step=step, epoch=epoch, lr=scheduler.get_last_lr()[0])
+            bar.set_postfix({**{k: f"{v:.3f}" for k, v in values.items()}, **rates}, refresh=False)
+            bar.update(1)
             if step % config.run.checkpoint_every == 0 or step == last_step:
                 saved_path, state = checkpoint(_position(step, epoch, step_in_epoch, steps_per_epoch))
             if step >= last_step:
@@ -206,19 +210,20 @@ def _position(step: int, epoch: int, step_in_epoch: int, steps_per_epoch: int) -
 
 
 def _log_window(
-    meter: WindowMeter, metrics: MetricsLog | None, bar: tqdm, ctx: ddp.DistContext, *, step: int, epoch: int, lr: float
-) -> dict[str, float]:
-    """Average the window over the ranks, append a metrics row (rank 0) and start a new window."""
+    meter: WindowMeter, metrics: MetricsLog | None, ctx: ddp.DistContext, *, step: int, epoch: int, lr: float
+) -> tuple[dict[str, float], dict[str, str]]:
+    """Average the window over the ranks, append a metrics row (rank 0) and start a new window.
+
+    Returns the window's mean losses and the throughput fields shown on the progress bar.
+    """
     losses = ddp.mean_over_ranks(meter.means(), ctx)
     samples_per_s, wait_share = meter.rates(ctx.world_size)
     if metrics is not None:
         row: dict[str, float | int | None] = {f"loss_{k}": v for k, v in losses.items()}
         row.update(step=step, epoch=epoch, lr=lr, samples_per_s=samples_per_s, data_wait_share=wait_share)
         metrics.append(row)
-    bar.set_postfix({**{k: f"{v:.3f}" for k, v in losses.items()}, "smp/s": f"{samples_per_s:.1f}",
-                     "wait": f"{wait_share:.0%}"})
     meter.reset()
-    return losses
+    return losses, {"smp/s": f"{samples_per_s:.1f}", "wait": f"{wait_share:.0%}"}
 
 
 def _record_samples(run_dir: Path, rank: int, epoch: int, batch: TripletBatch) -> None:

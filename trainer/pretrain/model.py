@@ -126,7 +126,9 @@ class PretrainModel(nn.Module):
         out = [frame.sparse for frame in _frames(batch)]
         if self.use_dense:
             if batch.current.dense is None:
-                raise TrainerError("the dense-to-sparse loss is on but the batch has no dense cloud; set data.dense=true")
+                raise TrainerError(
+                    "the dense-to-sparse loss is on but the batch has no dense cloud; set data.dense=true"
+                )
             out.append(batch.current.dense)
         return out
 

@@ -69,7 +69,8 @@ def spatial_objective(emb: StepEmbeddings, config: LossConfig) -> Tensor:
         return spatial_loss(
             qs, ks, valids, config.temperature, sample_indices=[f.sample_index for f in frames], normalize=False
         )
-    return spatial_loss(qs, ks, valids, config.temperature, gather_negatives=config.negatives == "gathered", normalize=False)
+    gather = config.negatives == "gathered"
+    return spatial_loss(qs, ks, valids, config.temperature, gather_negatives=gather, normalize=False)
 
 
 def dense_to_sparse_objective(emb: StepEmbeddings, config: LossConfig) -> Tensor:
@@ -111,7 +112,10 @@ def cross_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor
     def term(other: FrameEmbeddings, is_fallback: Tensor) -> tuple[Tensor, Tensor]:
         valid = _temporal_valid(current, other, is_fallback)
         kwargs = _negative_kwargs(config, current.sample_index)
-        return cross_sensor_temporal_loss(current.q, _image(other), valid, config.temperature, normalize=False, **kwargs), valid
+        loss = cross_sensor_temporal_loss(
+            current.q, _image(other), valid, config.temperature, normalize=False, **kwargs
+        )
+        return loss, valid
 
     prev, nxt = _neighbours(emb, "loss.ctl")
     return _mean_of_directions([term(nxt, fallback[1]), term(prev, fallback[0])])

@@ -12,7 +12,7 @@ written with the schemas writers (so they pass the same validation as the pipeli
   sample-local id k names the same class at every time step; a class seen by the cameras but by no
   point, and a class missing from a sample, exercise the validity masks;
 * pooled teacher features: a fixed random prototype per class plus noise (float16);
-* a dense cloud: the keyframe plus ``sweeps`` jittered, thinned copies with time lags 0.05 s apart.
+* a dense cloud: the keyframe plus ``sweeps`` fresh scans of the same scene, time lags 0.05 s apart.
 """
 
 from __future__ import annotations
@@ -109,7 +109,11 @@ def _keyframe(rng: np.random.Generator, n: int, num_classes: int) -> tuple[np.nd
     hits_ground = ground < wall
     distance = np.where(hits_ground, ground, wall) + rng.normal(0.0, 0.02, n)
     xyz = np.stack(
-        [distance * np.cos(azimuth), distance * np.sin(azimuth), np.where(hits_ground, -1.8, distance * np.tan(elevation))],
+        [
+            distance * np.cos(azimuth),
+            distance * np.sin(azimuth),
+            np.where(hits_ground, -1.8, distance * np.tan(elevation)),
+        ],
         axis=1,
     )
     label = np.where(hits_ground, num_classes - 1, sector)
@@ -133,9 +137,12 @@ def _sample(
     pooled = np.where(pixel_count[:, None] > 0, prototypes + noise, 0.0).astype(np.float16)
     dense_parts = [(xyz, intensity, np.zeros(n, np.float32), superpoint)]
     for j in range(1, sweeps + 1):
-        keep = rng.random(n) < 0.9
-        moved = xyz[keep] + rng.normal(0.0, 0.03, (int(keep.sum()), 3)).astype(np.float32)
-        dense_parts.append((moved, intensity[keep], np.full(int(keep.sum()), _SWEEP_LAG_S * j, np.float32), superpoint[keep]))
+        # A fresh scan of the same scene (other beams and azimuths), as a motion-compensated sweep is.
+        sweep_xyz, sweep_cls = _keyframe(rng, n, num_classes)
+        sweep_seen = (rng.random(n) < 0.85) & (sweep_cls != absent) & (sweep_cls != unseen)
+        sweep_intensity = np.clip(20.0 + 200.0 * sweep_cls / num_classes + rng.normal(0, 8.0, n), 0, 255)
+        dense_parts.append((sweep_xyz, sweep_intensity.astype(np.float32), np.full(n, _SWEEP_LAG_S * j, np.float32),
+                            np.where(sweep_seen, sweep_cls, -1).astype(np.int32)))
     point_index = np.flatnonzero(superpoint >= 0).astype(np.int32)
     global_from_lidar = np.eye(4)
     global_from_lidar[0, 3] = position
@@ -182,7 +189,9 @@ def _shard_arrays(samples: list[dict[str, np.ndarray]], start_us: int) -> dict[s
     return arrays
 
 
-def _append_frames(frames: dict[str, list[Any]], arrays: dict[str, np.ndarray], tokens: list[str], shard: str, scene: int) -> None:
+def _append_frames(
+    frames: dict[str, list[Any]], arrays: dict[str, np.ndarray], tokens: list[str], shard: str, scene: int
+) -> None:
     counts = {
         "num_points": np.diff(arrays["points/offsets"]),
         "num_dense_points": np.diff(arrays["dense/offsets"]),

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import zarr
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 
 from superflow.trainer.cli import main
 from superflow.trainer.pretrain.export import load_backbone
 from tests.trainer.pretrain.pretrain_helpers import tiny_args
 
 
-def invoke(*args: str):  # type: ignore[no-untyped-def]
+def invoke(*args: str) -> Result:
     return CliRunner().invoke(main, ["pretrain", *args], catch_exceptions=False)
 
 
@@ -22,7 +23,8 @@ def test_pretrain_runs_end_to_end_with_yaml_and_overrides(semantic_data: Path, t
     yaml_file = tmp_path / "pretrain.yaml"
     yaml_file.write_text("optim:\n  epochs: 2\nrun:\n  checkpoint_every: 2\n")
     run = tmp_path / "run"
-    result = invoke("--data", str(semantic_data), "--out", str(run), "--config", str(yaml_file), *tiny_args("run.max_steps=2"))
+    result = invoke("--data", str(semantic_data), "--out", str(run), "--config", str(yaml_file),
+                    *tiny_args("run.max_steps=2"))
     assert result.exit_code == 0, result.output
     assert "pretrained 2 steps" in result.output and (run / "backbone.pt").is_file()
     assert "epochs: 2" in (run / "config.yaml").read_text()
@@ -58,7 +60,9 @@ def _empty_shard(root: Path) -> None:
         (_empty_shard, "holds no sample"),
     ],
 )
-def test_bad_shards_exit_non_zero_with_the_fix(semantic_data: Path, tmp_path: Path, damage, message: str) -> None:  # type: ignore[no-untyped-def]
+def test_bad_shards_exit_non_zero_with_the_fix(
+    semantic_data: Path, tmp_path: Path, damage: Callable[[Path], None], message: str
+) -> None:
     data = _copy(semantic_data, tmp_path)
     damage(data)
     result = invoke("--data", str(data), "--out", str(tmp_path / "run"), *tiny_args())

@@ -25,10 +25,12 @@ def free_port() -> int:
 
 def test_two_ranks_split_the_data_and_end_with_identical_weights(semantic_data: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    overrides = [*TINY, "optim.epochs=2", "run.record_samples=true", "loss.negatives=gathered", "run.checkpoint_every=4"]
+    overrides = [*TINY, "optim.epochs=2", "run.record_samples=true", "loss.negatives=gathered",
+                 "run.checkpoint_every=4"]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
            f"--master_port={free_port()}", str(WORKER), str(semantic_data), str(run), *overrides]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    path = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
     done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
 

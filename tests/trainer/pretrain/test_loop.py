@@ -77,7 +77,8 @@ def test_resume_continues_exactly(semantic_data: Path, tmp_path: Path, stop: int
     assert [int(r["step"]) for r in read_metrics(tmp_path / "b")] == list(range(1, 9))
     a, b = load_checkpoint(list_checkpoints(tmp_path / "a")[-1]), load_checkpoint(list_checkpoints(tmp_path / "b")[-1])
     assert (a["epoch"], a["step_in_epoch"]) == (b["epoch"], b["step_in_epoch"]) == (1, 2)
-    torch.testing.assert_close(a["optimizer"]["state"][0]["exp_avg"], b["optimizer"]["state"][0]["exp_avg"], atol=1e-6, rtol=0)
+    exp_avg = [s["optimizer"]["state"][0]["exp_avg"] for s in (a, b)]
+    torch.testing.assert_close(exp_avg[0], exp_avg[1], atol=1e-6, rtol=0)
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(

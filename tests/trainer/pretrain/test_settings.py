@@ -13,12 +13,15 @@ from superflow.trainer.settings import PretrainConfig
 
 def test_defaults_follow_the_paper() -> None:
     cfg = PretrainConfig()
-    assert (cfg.model.backbone, cfg.model.voxel, cfg.model.voxel_size, cfg.model.embed_dim) == ("minkunet34", "cubic", 0.1, 64)
+    m = cfg.model
+    assert (m.backbone, m.voxel, m.voxel_size, m.embed_dim) == ("minkunet34", "cubic", 0.1, 64)
     assert cfg.loss.temperature == 0.07
     assert cfg.loss.spatial and cfg.loss.d2s and cfg.loss.itl and cfg.loss.ctl
-    assert (cfg.loss.spatial_weight, cfg.loss.d2s_weight, cfg.loss.itl_weight, cfg.loss.ctl_weight) == (1.0, 1.0, 1.0, 1.0)
+    loss = cfg.loss
+    assert (loss.spatial_weight, loss.d2s_weight, loss.itl_weight, loss.ctl_weight) == (1.0, 1.0, 1.0, 1.0)
     o = cfg.optim
-    assert (o.lr, o.weight_decay, o.pct_start, o.div_factor, o.final_div_factor, o.epochs) == (0.01, 0.01, 0.2, 25.0, 100.0, 50)
+    assert (o.lr, o.weight_decay, o.pct_start) == (0.01, 0.01, 0.2)
+    assert (o.div_factor, o.final_div_factor, o.epochs) == (25.0, 100.0, 50)
     assert o.grad_clip_norm == 10.0 and o.amp == "auto"
     assert cfg.data.batch_size == 4 and cfg.run.seed == 0
 
@@ -26,7 +29,8 @@ def test_defaults_follow_the_paper() -> None:
 def test_yaml_then_overrides_and_round_trip(tmp_path: Path) -> None:
     yaml_file = tmp_path / "p.yaml"
     yaml_file.write_text("loss:\n  negatives: sample\noptim:\n  epochs: 3\n")
-    cfg = resolve_config(PretrainConfig, yaml_file, ["optim.epochs=5", "model.voxel=cylindrical", "optim.grad_clip_norm=null"])
+    overrides = ["optim.epochs=5", "model.voxel=cylindrical", "optim.grad_clip_norm=null"]
+    cfg = resolve_config(PretrainConfig, yaml_file, overrides)
     assert cfg.loss.negatives == "sample" and cfg.optim.epochs == 5 and cfg.optim.grad_clip_norm is None
     assert cfg.model.voxel_spec().kind == "cylindrical" and cfg.model.voxel_spec().size == (0.1, 1.0, 0.1)
     saved = save_resolved_config(cfg, tmp_path / "config.yaml")
@@ -52,6 +56,8 @@ def test_bad_configs_are_refused(overrides: list[str], message: str) -> None:
 
 def test_slidr_baseline_resolves() -> None:
     cfg = resolve_config(
-        PretrainConfig, None, ["loss.d2s=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false", "data.dense=false"]
+        PretrainConfig,
+        None,
+        ["loss.d2s=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false", "data.dense=false"],
     )
     assert cfg.loss.spatial and cfg.loss.uses_image_head and not cfg.data.temporal

@@ -1,0 +1,231 @@
+"""Pretraining step: time breakdown, data-wait share, and peak memory per sample by sweep count.
+
+Two modes (run each on its own; each stays under ~8 minutes on a 2-core CPU with the defaults):
+
+* ``step``: times every phase of the training step (data wait, voxelisation, backbone forward +
+  heads, losses, backward, optimizer) with the real loader and 2 workers, and prints the share of
+  the step spent waiting for data (target < 5 %). It also times the loader alone, which gives the
+  shortest step (on any device) the loader can keep fed.
+* ``memory``: one full step at batch 1 for 1, 2, 5 and 7 sweeps in the dense cloud, each in a fresh
+  process. On CUDA it reports ``torch.cuda.max_memory_allocated``; on CPU the process's peak RSS
+  (``ru_maxrss``) and its rise during the step. The paper's figures (Table of sweeps: 5.7, 5.9, 6.3,
+  7.0 GB at batch 1) are GPU memory, so a CPU figure is a proxy for the activation footprint only.
+
+Data: ``--data OUT`` uses a pipeline output; otherwise synthetic shards of nuScenes size are written
+to a temporary folder (34,000 points a keyframe, 7 previous sweeps of as many points, 17 semantic
+classes, ViT-B features E = 768) with `superflow.trainer.pretrain.synthetic`.
+
+Usage::
+
+    python benchmarks/bench_train_step.py step [--batch 1 --steps 2 --backbone minkunet34]
+    python benchmarks/bench_train_step.py memory [--sweeps 1 2 5 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+
+from superflow.schemas.config import resolve_config
+from superflow.trainer.data import build_loader, describe_data
+from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler
+from superflow.trainer.pretrain.objectives import pretrain_objectives
+from superflow.trainer.pretrain.synthetic import write_semantic_output
+from superflow.trainer.settings import PretrainConfig
+
+PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}
+PHASES = ("data_wait", "voxelise", "forward", "losses", "backward", "optimizer")
+
+
+def synthetic_data(root: Path, samples: int, points: int) -> Path:
+    """nuScenes-sized semantic shards: 8 samples a shard (a scene chunk), 7 sweeps, K = 17, E = 768."""
+    shards = max(1, math.ceil(samples / 8))
+    return write_semantic_output(root, seed=0, shards=shards, samples_per_shard=8, points_per_sample=points,
+                                 sweeps=7, num_classes=17, feature_dim=768)
+
+
+def make_config(args: argparse.Namespace, sweeps: int, batch: int, workers: int) -> PretrainConfig:
+    return resolve_config(PretrainConfig, None, [
+        f"model.backbone={args.backbone}", f"model.width_scale={args.width_scale}", f"data.batch_size={batch}",
+        f"data.num_workers={workers}", f"data.max_dense_sweeps={sweeps}", "data.shuffle_buffer=0",
+        f"run.device={args.device}",
+    ])
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def timed_steps(config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int) -> dict[str, list[float]]:
+    """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones."""
+    model = build_model(config, describe_data(data)).to(device)
+    optimizer = build_optimizer(model, config.optim)
+    scheduler = build_scheduler(optimizer, config.optim, total_steps=10_000)
+    loader = build_loader(data, config.data, seed=0)
+    times: dict[str, list[float]] = defaultdict(list)
+    batches, epoch = iter(loader), 0
+    for i in range(warmup + steps):
+        marks = [time.perf_counter()]
+        try:
+            batch = next(batches)
+        except StopIteration:
+            epoch += 1
+            loader.dataset.set_epoch(epoch)
+            batches = iter(loader)
+            batch = next(batches)
+        batch = batch.to(device)
+        sync(device)
+        marks.append(time.perf_counter())
+        clouds = model.clouds(batch)
+        vox = model.voxelize(clouds)
+        sync(device)
+        marks.append(time.perf_counter())
+        embeddings = model.embed(batch, clouds, model.point_features(vox))
+        sync(device)
+        marks.append(time.perf_counter())
+        terms = pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss)
+        sync(device)
+        marks.append(time.perf_counter())
+        optimizer.zero_grad(set_to_none=True)
+        terms.total.backward()
+        sync(device)
+        marks.append(time.perf_counter())
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        optimizer.step()
+        scheduler.step()
+        sync(device)
+        marks.append(time.perf_counter())
+        if i >= warmup:
+            for name, start, stop in zip(PHASES, marks, marks[1:]):
+                times[name].append(stop - start)
+            times["voxels"].append(float(vox.coords.shape[0]))
+            times["points"].append(float(sum(int(c.xyz.shape[0]) for c in clouds)))
+    return times
+
+
+def loader_rate(config: PretrainConfig, data: Path, batches: int) -> float:
+    """Samples per second the loader alone delivers (no training step in between)."""
+    loader = build_loader(data, config.data, seed=1)
+    it = iter(loader)
+    next(it)  # worker start-up is paid once per epoch, not per step
+    start, n = time.perf_counter(), 0
+    for _ in range(batches):
+        try:
+            n += len(next(it).current.sample_tokens)
+        except StopIteration:
+            break
+    return n / max(time.perf_counter() - start, 1e-9)
+
+
+def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) -> None:
+    config = make_config(args, args.dense_sweeps, args.batch, args.workers)
+    times = timed_steps(config, data, device, args.steps, args.warmup)
+    total = [sum(times[p][i] for p in PHASES) for i in range(args.steps)]
+    step_s = sum(total) / len(total)
+    print(f"\nstep breakdown: {args.backbone} x{args.width_scale}, batch {args.batch}, {args.dense_sweeps} sweeps dense, "
+          f"{args.workers} loader workers, {device}, {torch.get_num_threads()} torch thread(s), {args.steps} timed steps")
+    print(f"  points per step {sum(times['points']) / args.steps:,.0f}, voxels {sum(times['voxels']) / args.steps:,.0f}")
+    for phase in PHASES:
+        mean = sum(times[phase]) / args.steps
+        print(f"  {phase:<10} {1000 * mean:10.1f} ms  {100 * mean / step_s:5.1f} %")
+    print(f"  {'step':<10} {1000 * step_s:10.1f} ms  ({args.batch / step_s:.2f} samples/s)")
+    share = sum(times["data_wait"]) / sum(total)
+    print(f"  data-wait share {100 * share:.1f} % (target < 5 %): {'ok' if share < 0.05 else 'ABOVE TARGET'}")
+    rate = loader_rate(config, data, batches=max(2, args.steps))
+    print(f"  loader alone: {rate:.1f} samples/s with {args.workers} workers -> keeps a step of >= "
+          f"{1000 * args.batch / rate:.0f} ms fed at batch {args.batch} (>= {1000 * 4 / rate:.0f} ms at batch 4)")
+
+
+def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> dict[str, float]:
+    """One step at batch 1 in this process; the caller runs this in a fresh process per sweep count."""
+    config = make_config(args, args.one, 1, 0)
+    model = build_model(config, describe_data(data)).to(device)
+    optimizer = build_optimizer(model, config.optim)
+    batch = next(iter(build_loader(data, config.data, seed=0))).to(device)
+    before = _rss_mb()
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    clouds = model.clouds(batch)
+    embeddings = model.embed(batch, clouds, model.point_features(model.voxelize(clouds)))
+    pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss).total.backward()
+    optimizer.step()
+    sync(device)
+    out = {"sweeps": args.one, "dense_points": float(clouds[-1].xyz.shape[0]), "rss_before_mb": before,
+           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if device.type == "cuda":
+        out["cuda_peak_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
+    return out
+
+
+def run_memory_mode(args: argparse.Namespace, data: Path) -> None:
+    rows = []
+    for sweeps in args.sweeps:
+        cmd = [sys.executable, __file__, "memory", "--data", str(data), "--one", str(sweeps), "--backbone", args.backbone,
+               "--width-scale", str(args.width_scale), "--device", args.device, "--threads", str(args.threads)]
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    where = "CUDA max_memory_allocated" if "cuda_peak_mb" in rows[0] else "CPU peak RSS (whole process; the paper measured GPU memory)"
+    print(f"\npeak memory at batch 1, {args.backbone} x{args.width_scale}: {where}")
+    print(f"  {'sweeps':>6} {'dense pts':>10} {'peak':>10} {'step rise':>10} {'paper (GPU)':>12}")
+    for r in rows:
+        peak = r.get("cuda_peak_mb", r["peak_rss_mb"])
+        rise = r["peak_rss_mb"] - r["rss_before_mb"]
+        print(f"  {r['sweeps']:>6} {r['dense_points']:>10,.0f} {peak / 1024:>8.2f} GB {rise / 1024:>8.2f} GB "
+              f"{PAPER_GB.get(r['sweeps'], float('nan')):>10.1f} GB")
+
+
+def _rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return float(line.split()[1]) / 1024
+    return float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("mode", choices=("step", "memory"))
+    parser.add_argument("--data", type=Path, default=None, help="pipeline output folder (default: synthetic shards)")
+    parser.add_argument("--backbone", default="minkunet34")
+    parser.add_argument("--width-scale", type=float, default=1.0)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads of the training process")
+    parser.add_argument("--batch", type=int, default=None, help="default: 4 on CUDA, 1 on CPU")
+    parser.add_argument("--steps", type=int, default=None, help="timed steps (default: 10 on CUDA, 2 on CPU)")
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--points", type=int, default=34_000, help="synthetic keyframe points (and per sweep)")
+    parser.add_argument("--dense-sweeps", type=int, default=2, help="sweeps in the dense cloud for `step`")
+    parser.add_argument("--sweeps", type=int, nargs="+", default=[1, 2, 5, 7], help="sweep counts for `memory`")
+    parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # child of `memory`
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    cuda = args.device.startswith("cuda") or (args.device == "auto" and torch.cuda.is_available())
+    device = torch.device("cuda" if cuda else "cpu")
+    args.batch = args.batch or (4 if cuda else 1)
+    args.steps = args.steps or (10 if cuda else 2)
+    with tempfile.TemporaryDirectory(prefix="bench_train_step_") as tmp:
+        data = args.data
+        if data is None:
+            samples = max(8, args.batch * (args.steps + args.warmup + 2))
+            data = synthetic_data(Path(tmp) / "out", samples, args.points)
+        if args.one is not None:
+            print(json.dumps(memory_one(args, data, device)))
+        elif args.mode == "step":
+            run_step_mode(args, data, device)
+        else:
+            run_memory_mode(args, data)
+
+
+if __name__ == "__main__":
+    main()
