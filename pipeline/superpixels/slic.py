@@ -14,7 +14,7 @@ Fast path (`slic_fast`), three steps:
      D = |lab - lab_k|^2 / m^2 + |xy - xy_k|^2 / S^2, with cluster colours and centroids measured
      on the coarse image. The long moves are decided on a half-size image, then a one-cell pass at
      full resolution settles the last pixels. Only band pixels are touched.
-On 1600x900 street scenes this is ~30x faster than the reference on one core at higher boundary
+On 1600x900 street scenes this is ~25x faster than the reference on one core at higher boundary
 recall and ASA and no denser boundaries (`benchmarks/bench_superpixels.py`).
 """
 
@@ -43,7 +43,7 @@ class SlicConfig:
 
     Attributes:
         n_segments: approximate number of superpixels per image (skimage keeps fewer after its grid
-            rounding and connectivity step: about 80 on a 1600x900 image).
+            rounding and connectivity step: about 100-115 on a 1600x900 street image).
         compactness: m, the weight of space against Lab colour (higher is squarer).
         sigma: Gaussian smoothing in pixels of the full image, applied before clustering.
         max_num_iter: k-means iterations.
