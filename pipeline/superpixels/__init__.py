@@ -3,8 +3,7 @@
 Backends, chosen by name in `SuperpixelConfig.backend`:
     "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference);
     "slic_fast": coarse-to-fine SLIC, same parameters, ~25x faster on one core at higher boundary
-        recall and ASA
-        (benchmarks/bench_superpixels.py);
+        recall and ASA (benchmarks/bench_superpixels.py);
     "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in onnx_backend).
 """
 
