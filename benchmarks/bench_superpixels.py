@@ -85,12 +85,15 @@ def render_blocky_scene(seed: int, height: int = 900, width: int = 1600) -> tupl
     p = _Painter(height, width, rng)
     k = min(height / 900, width / 1600)  # length unit relative to the design size
     horizon = int(height * rng.uniform(0.35, 0.5))
-    p.paint(lambda m: cv2.rectangle(m, (0, 0), (width, horizon), 1, -1), rng.uniform([120, 150, 190], [170, 200, 240]), 3)
+    sky = rng.uniform([120, 150, 190], [170, 200, 240])
+    p.paint(lambda m: cv2.rectangle(m, (0, 0), (width, horizon), 1, -1), sky, 3)
     p.image[:horizon] += (np.arange(horizon, dtype=np.float32)[:, None, None] / horizon) * 30.0
-    p.paint(lambda m: cv2.rectangle(m, (0, horizon), (width, height), 1, -1), rng.uniform([90, 110, 60], [120, 140, 90]), 10)
+    terrain = rng.uniform([90, 110, 60], [120, 140, 90])
+    p.paint(lambda m: cv2.rectangle(m, (0, horizon), (width, height), 1, -1), terrain, 10)
     vx, a, b = int(width * rng.uniform(0.4, 0.6)), int(30 * k), int(45 * k)
     left = np.array([[vx - a, horizon], [vx - b, horizon], [-width // 3, height], [-width // 8, height]], np.int32)
-    right = np.array([[vx + a, horizon], [vx + b, horizon], [width * 4 // 3, height], [width * 9 // 8, height]], np.int32)
+    right = np.array([[vx + a, horizon], [vx + b, horizon], [width * 4 // 3, height], [width * 9 // 8, height]],
+                     np.int32)
     road = np.array([[vx - a, horizon], [vx + a, horizon], [width * 9 // 8, height], [-width // 8, height]], np.int32)
     for polygon, lo, hi in ((left, 150, 190), (right, 150, 190), (road, 70, 100)):
         p.paint(lambda m, poly=polygon: cv2.fillPoly(m, [poly], 1), rng.uniform(lo, hi, 3), 6)
@@ -104,7 +107,8 @@ def render_blocky_scene(seed: int, height: int = 900, width: int = 1600) -> tupl
     for _ in range(_pick(rng, 3, 7)):  # trees: strongly textured ellipses
         cx, cy = _pick(rng, 0, width), horizon - _pick(rng, 0, 100 * k)
         axes = (_pick(rng, 40 * k, 120 * k), _pick(rng, 40 * k, 140 * k))
-        p.paint(lambda m: cv2.ellipse(m, (cx, cy), axes, 0, 0, 360, 1, -1), rng.uniform([30, 90, 30], [70, 150, 70]), 14)
+        leaves = rng.uniform([30, 90, 30], [70, 150, 70])
+        p.paint(lambda m: cv2.ellipse(m, (cx, cy), axes, 0, 0, 360, 1, -1), leaves, 14)
     for _ in range(_pick(rng, 4, 9)):  # cars, bigger when nearer the bottom
         y1 = _pick(rng, horizon + 20 * k, height)
         w = int(k * (80 + 400 * (y1 - horizon) / (height - horizon)))

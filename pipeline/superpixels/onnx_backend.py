@@ -91,7 +91,9 @@ def resolve_providers(requested: tuple[str, ...] | None) -> list[str]:
         return [name for name in _PREFERRED_PROVIDERS if name in available]
     missing = [name for name in requested if name not in available]
     if missing or not requested:
-        raise SuperpixelError(f"onnxruntime providers {missing or list(requested)} are not available; known: {available}")
+        raise SuperpixelError(
+            f"onnxruntime providers {missing or list(requested)} are not available; known: {available}"
+        )
     return list(requested)
 
 
@@ -175,7 +177,9 @@ class OnnxBackend:
         for image in images_rgb:
             check_image(image)
         size_of = [self._input_size(image) for image in images_rgb]
-        limit = self.config.batch_size if self.contract.batch is None else min(self.config.batch_size, self.contract.batch)
+        limit = self.config.batch_size
+        if self.contract.batch is not None:
+            limit = min(limit, self.contract.batch)
         results: list[SuperpixelResult | None] = [None] * len(images_rgb)
         for size in dict.fromkeys(size_of):
             members = [i for i, s in enumerate(size_of) if s == size]
@@ -212,10 +216,13 @@ class OnnxBackend:
         """Dynamic dimensions can only be checked once the model has run."""
         path = self.config.model_path
         if scores.ndim != 4 or scores.shape[0] != batch:
-            raise ModelContractError(f"{path}: {self.contract.kind} came back {scores.shape}, expected ({batch}, C, h, w)")
+            raise ModelContractError(
+                f"{path}: {self.contract.kind} came back {scores.shape}, expected ({batch}, C, h, w)"
+            )
         if self._text is not None and scores.shape[1] != self._text.shape[1]:
             raise ModelContractError(
-                f"{path}: embeddings have D={scores.shape[1]} but {self.config.text_embeddings} has D={self._text.shape[1]}"
+                f"{path}: embeddings have D={scores.shape[1]} but {self.config.text_embeddings} "
+                f"has D={self._text.shape[1]}"
             )
         if instances is not None and (instances.ndim != 3 or instances.shape[0] != batch):
             raise ModelContractError(f"{path}: instances came back {instances.shape}, expected ({batch}, h, w)")

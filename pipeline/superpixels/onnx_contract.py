@@ -117,11 +117,15 @@ def inspect_model(session: ort.InferenceSession, path: Path, text: np.ndarray | 
     batch, input_size = _check_input(session.get_inputs(), path)
     kind, channels, names = _check_outputs(session.get_outputs(), path)
     if kind == "embeddings" and text is None:
-        raise ModelContractError(f"{path} outputs embeddings; set text_embeddings to a (K, D) .npy of prompt embeddings")
+        raise ModelContractError(
+            f"{path} outputs embeddings; set text_embeddings to a (K, D) .npy of prompt embeddings"
+        )
     if kind == "logits" and text is not None:
         raise ModelContractError(f"{path} outputs class logits; text_embeddings apply only to an embeddings model")
     if kind == "embeddings" and text is not None and channels is not None and channels != text.shape[1]:
-        raise ModelContractError(f"{path} outputs D={channels} embeddings but the text embeddings have D={text.shape[1]}")
+        raise ModelContractError(
+            f"{path} outputs D={channels} embeddings but the text embeddings have D={text.shape[1]}"
+        )
     return ModelContract(INPUT_NAME, batch, input_size, kind, channels, names)
 
 

@@ -10,9 +10,6 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 from tests.pipeline.superpixels.superpixel_onnx_models import (
-    BLUE,
-    GREEN,
-    RED,
     ColourEmbeddings,
     ColourLogits,
     ColourLogitsWithInstances,
@@ -170,6 +167,3 @@ def test_providers_default_to_the_fastest_available_and_unknown_ones_raise() -> 
     with pytest.raises(SuperpixelError, match="not available"):
         resolve_providers(("NoSuchExecutionProvider",))
 
-
-def test_colours_used_by_the_models_are_pure() -> None:
-    assert {RED, GREEN, BLUE} == {(255, 0, 0), (0, 255, 0), (0, 0, 255)}

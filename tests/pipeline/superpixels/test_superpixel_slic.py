@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.errors import SuperpixelError
-from superflow.pipeline.superpixels import FastSlicBackend, FastSlicConfig, SlicBackend, SlicConfig, slic_fast, slic_reference
+from superflow.pipeline.superpixels import (
+    FastSlicBackend,
+    FastSlicConfig,
+    SlicBackend,
+    SlicConfig,
+    slic_fast,
+    slic_reference,
+)
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall
 from superflow.pipeline.superpixels.slic import effective_downscale
 
@@ -86,7 +93,8 @@ def test_small_images_fall_back_to_full_resolution() -> None:
 
 def test_backends_batch_images_of_different_sizes() -> None:
     images = [_blocks(48, 64, 4)[0], _blocks(64, 48, 5)[0]]
-    for backend in (SlicBackend(SlicConfig(n_segments=6)), FastSlicBackend(FastSlicConfig(slic=SlicConfig(n_segments=6)))):
+    six = SlicConfig(n_segments=6)
+    for backend in (SlicBackend(six), FastSlicBackend(FastSlicConfig(slic=six))):
         results = backend.batch(images)
         assert [r.segments.shape for r in results] == [(48, 64), (64, 48)]
         np.testing.assert_array_equal(results[0].segments, backend(images[0]).segments)
