@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from superflow.pipeline.datasets.nuscenes.labels import LABEL16_OF_CATEGORY
+
 CATEGORY_NAMES: tuple[str, ...] = (
     "noise",
     "animal",
@@ -46,31 +48,8 @@ CATEGORY_NAMES: tuple[str, ...] = (
 
 RAW_INDEX: dict[str, int] = {name: index for index, name in enumerate(CATEGORY_NAMES)}
 
-# Raw index -> 16-class index (0 = ignore), FORMATS.md section 3.
-RAW_TO_16: np.ndarray = np.array(
-    [0, 0, 7, 7, 7, 0, 7, 0, 0, 1, 0, 0, 8, 0, 2, 3, 3, 4, 5, 0, 0, 6, 9, 10, 11, 12, 13, 14, 15, 0, 16, 0],
-    dtype=np.uint8,
-)
-
-CLASS16_NAMES: tuple[str, ...] = (
-    "ignore",
-    "barrier",
-    "bicycle",
-    "bus",
-    "car",
-    "construction_vehicle",
-    "motorcycle",
-    "pedestrian",
-    "traffic_cone",
-    "trailer",
-    "truck",
-    "driveable_surface",
-    "other_flat",
-    "sidewalk",
-    "terrain",
-    "manmade",
-    "vegetation",
-)
+# Raw index -> 16-class index (0 = ignore), by name through the adapter's table (FORMATS.md section 3).
+RAW_TO_16: np.ndarray = np.array([LABEL16_OF_CATEGORY[name] for name in CATEGORY_NAMES], dtype=np.uint8)
 
 # Raw classes that get sample_annotation boxes (countable "things"); the rest are stuff.
 THING_PREFIXES: tuple[str, ...] = ("human.", "vehicle.", "movable_object.", "animal", "static_object.")

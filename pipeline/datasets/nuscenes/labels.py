@@ -15,32 +15,15 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.errors import DatasetError
+from superflow.schemas.constants import CLASS_NAMES, IGNORE_LABEL, NUM_CLASSES
 
 logger = logging.getLogger(__name__)
 
-IGNORE_INDEX_16 = 0
-NUM_CLASSES_16 = 16
+IGNORE_INDEX_16 = IGNORE_LABEL
+NUM_CLASSES_16 = NUM_CLASSES
 
 # Indexed by the 16-class label: CLASS_NAMES_16[label] is its name, [0] is the ignore class.
-CLASS_NAMES_16: tuple[str, ...] = (
-    "ignore",
-    "barrier",
-    "bicycle",
-    "bus",
-    "car",
-    "construction_vehicle",
-    "motorcycle",
-    "pedestrian",
-    "traffic_cone",
-    "trailer",
-    "truck",
-    "driveable_surface",
-    "other_flat",
-    "sidewalk",
-    "terrain",
-    "manmade",
-    "vegetation",
-)
+CLASS_NAMES_16: tuple[str, ...] = ("ignore", *CLASS_NAMES)
 
 # Fine category name -> 16-class label (devkit `LidarsegClassMapper.get_fine2coarse` + `get_coarse2idx`).
 LABEL16_OF_CATEGORY: Mapping[str, int] = {
