@@ -34,7 +34,7 @@ STAGES: tuple[Stage, ...] = (
           config_keys=("dataset.cameras", "superpixels")),
     Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
     Stage("unify", 1, ("superpixels", "points", "pairs"), ("superpoints",), run_unify,
-          config_keys=("superpixels",)),
+          config_keys=("superpixels", "unify.view_consistency")),
     Stage("sweeps", 1, ("dataset", "calibration", "points", "superpixels", "superpoints"), ("dense",), run_sweeps,
           config_keys=("sweeps.num_sweeps",)),
     Stage("features", 1, ("dataset", "superpixels", "superpoints"), ("features",), run_features,

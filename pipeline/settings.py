@@ -41,6 +41,14 @@ class CalibrateConfig:
 
 
 @dataclass(frozen=True)
+class UnifyConfig:
+    """view_consistency: semantic superpixels share one id space across the six views (Sec. 4.1);
+    false keeps them per camera instance (the ablation's baseline)."""
+
+    view_consistency: bool = True
+
+
+@dataclass(frozen=True)
 class SweepsConfig:
     """num_sweeps: previous sweeps aggregated into the dense cloud (the paper's ablation: 2 is best)."""
 
@@ -75,6 +83,7 @@ class PipelineConfig:
     dataset: DatasetConfig = DatasetConfig()
     calibrate: CalibrateConfig = CalibrateConfig()
     superpixels: SuperpixelConfig = SuperpixelConfig()
+    unify: UnifyConfig = UnifyConfig()
     sweeps: SweepsConfig = SweepsConfig()
     features: FeaturesConfig = FeaturesConfig()
     units: UnitsConfig = field(default_factory=UnitsConfig)

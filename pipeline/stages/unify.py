@@ -9,7 +9,12 @@ Paper Section 4.1 (view consistency alignment). Two id spaces, by backend:
   more cameras whose classes disagree takes the class of the largest-area instance among the
   instances it lands in.
 
-The rule for a point seen by several cameras is the same for both: it takes the superpixel of the
+With `unify.view_consistency=false` a semantic backend's superpixels are kept per camera instance, as
+SLIC's are (ids offset per camera, each superpixel keeping its class): the paper's "class-agnostic
+VFM superpixels" baseline of the view-consistency ablation. Without one id space shared by time steps,
+the temporal objectives then refuse to run.
+
+The rule for a point seen by several cameras is the same for all: it takes the superpixel of the
 largest-area instance (segment) it lands in; ties go to the first camera in the sample's order. A point
 that no camera sees gets -1. Ids are int32 in storage and int64 in the trainer: no wraparound at any
 batch size.
@@ -50,24 +55,30 @@ class SuperpixelTable:
         return int(self.camera.shape[0])
 
 
-def superpixel_table(results: Sequence[SuperpixelResult], *, semantic: bool, num_classes: int = 0) -> SuperpixelTable:
+def superpixel_table(
+    results: Sequence[SuperpixelResult], *, semantic: bool, num_classes: int = 0, view_consistency: bool = True
+) -> SuperpixelTable:
     """Build the sample's unified superpixel table from its per-camera results.
 
     Args:
         results: one result per camera, in the sample's camera order.
         semantic: True for class-carrying backends; then `num_classes` ids are used.
         num_classes: size of the semantic id space (ignored for class-agnostic backends).
+        view_consistency: for semantic backends, False keeps per-camera instances (see the module doc).
 
     Raises:
         StageError: a semantic table is asked of results without classes, or a class exceeds the space.
     """
-    if not semantic:
+    if not semantic or not view_consistency:
         counts = [int(r.instance_area.shape[0]) for r in results]
         offsets = np.zeros(len(results) + 1, dtype=np.int64)
         offsets[1:] = np.cumsum(counts)
         camera = np.repeat(np.arange(len(results), dtype=np.int16), counts)
         areas = np.concatenate([r.instance_area for r in results]) if results else np.zeros(0, np.int64)
-        return SuperpixelTable(camera, np.full(camera.shape, -1, np.int16), areas.astype(np.int32), offsets, False)
+        classes = np.full(camera.shape, -1, np.int16)
+        if semantic and results:
+            classes = np.concatenate([r.segment_class for r in results]).astype(np.int16)
+        return SuperpixelTable(camera, classes, areas.astype(np.int32), offsets, False)
     pixel_count = np.zeros(num_classes, dtype=np.int64)
     for c, r in enumerate(results):
         if r.class_map is None:

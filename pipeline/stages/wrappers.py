@@ -154,7 +154,8 @@ def run_unify(ctx: StageContext) -> StageResult:
     out: dict[str, Any] = {}
     for token in ctx.samples:
         results = results_from_dict(ctx.inputs["superpixels"][token])
-        table = superpixel_table(results, semantic=semantic, num_classes=num_classes)
+        table = superpixel_table(results, semantic=semantic, num_classes=num_classes,
+                                 view_consistency=bool(ctx.config["unify.view_consistency"]))
         n = int(ctx.inputs["points"][token]["xyz"].shape[0])
         superpoint = assign_superpoints(n, pairs_from_dict(ctx.inputs["pairs"][token]), results, table)
         entry = table_to_dict(table)

@@ -102,3 +102,17 @@ def test_temporal_neighbours_at_half_a_second() -> None:
     assert nxt2.tolist() == [2, 3, -1, -1, -1]
     with pytest.raises(ConfigError):
         temporal_neighbours(t, 0.0)
+
+
+def test_without_view_consistency_semantic_superpixels_stay_per_camera_instances() -> None:
+    small = np.zeros((H, W), np.int32)
+    small[:, 21:24] = 1
+    cls0 = np.where(small == 1, 4, 11).astype(np.int16)
+    results = [result_from_labels(small, cls0), result_from_labels(np.zeros((H, W), np.int32), np.full((H, W), 11, np.int16))]
+    table = superpixel_table(results, semantic=True, num_classes=17, view_consistency=False)
+    assert not table.semantic
+    assert table.camera.tolist() == [0, 0, 1]
+    assert table.class_id.tolist() == [11, 4, 11]
+    pairs = point_pixel_pairs(_cloud((5.0, -1.0, 0.5)), CAMERAS)
+    # The largest instance is camera 1's whole-image road segment: sample id 2.
+    assert assign_superpoints(1, pairs, results, table).tolist() == [2]
