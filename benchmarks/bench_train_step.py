@@ -157,11 +157,13 @@ def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> di
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     clouds = model.clouds(batch)
-    embeddings = model.embed(batch, clouds, model.point_features(model.voxelize(clouds)))
+    vox = model.voxelize(clouds)
+    embeddings = model.embed(batch, clouds, model.point_features(vox))
     pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss).total.backward()
     optimizer.step()
     sync(device)
-    out = {"sweeps": args.one, "dense_points": float(clouds[-1].xyz.shape[0]), "rss_before_mb": before,
+    out = {"sweeps": args.one, "dense_points": float(clouds[-1].xyz.shape[0]), "voxels": float(vox.coords.shape[0]),
+           "rss_before_mb": before,
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     if device.type == "cuda":
         out["cuda_peak_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
@@ -177,11 +179,11 @@ def run_memory_mode(args: argparse.Namespace, data: Path) -> None:
         rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     where = "CUDA max_memory_allocated" if "cuda_peak_mb" in rows[0] else "CPU peak RSS (whole process; the paper measured GPU memory)"
     print(f"\npeak memory at batch 1, {args.backbone} x{args.width_scale}: {where}")
-    print(f"  {'sweeps':>6} {'dense pts':>10} {'peak':>10} {'step rise':>10} {'paper (GPU)':>12}")
+    print(f"  {'sweeps':>6} {'dense pts':>10} {'voxels':>8} {'peak':>10} {'step rise':>10} {'paper (GPU)':>12}")
     for r in rows:
         peak = r.get("cuda_peak_mb", r["peak_rss_mb"])
         rise = r["peak_rss_mb"] - r["rss_before_mb"]
-        print(f"  {r['sweeps']:>6} {r['dense_points']:>10,.0f} {peak / 1024:>8.2f} GB {rise / 1024:>8.2f} GB "
+        print(f"  {r['sweeps']:>6} {r['dense_points']:>10,.0f} {r['voxels']:>8,.0f} {peak / 1024:>8.2f} GB {rise / 1024:>8.2f} GB "
               f"{PAPER_GB.get(r['sweeps'], float('nan')):>10.1f} GB")
 
 

@@ -12,7 +12,7 @@ written with the schemas writers (so they pass the same validation as the pipeli
   sample-local id k names the same class at every time step; a class seen by the cameras but by no
   point, and a class missing from a sample, exercise the validity masks;
 * pooled teacher features: a fixed random prototype per class plus noise (float16);
-* a dense cloud: the keyframe plus ``sweeps`` fresh scans of the same scene, time lags 0.05 s apart.
+* a dense cloud: the keyframe plus ``sweeps`` fresh scans taken 0.05 s apart from a car driving at 8 m/s.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ TEACHER = "demo-random-init"
 _IMAGE_WH = (1600, 900)
 _KEYFRAME_DT_US = 500_000
 _SWEEP_LAG_S = 0.05
+_EGO_SPEED_MPS = 8.0  # a typical urban speed in nuScenes
 
 
 def write_semantic_output(
@@ -137,8 +138,10 @@ def _sample(
     pooled = np.where(pixel_count[:, None] > 0, prototypes + noise, 0.0).astype(np.float16)
     dense_parts = [(xyz, intensity, np.zeros(n, np.float32), superpoint)]
     for j in range(1, sweeps + 1):
-        # A fresh scan of the same scene (other beams and azimuths), as a motion-compensated sweep is.
+        # A fresh scan (other beams and azimuths) taken from where the ego was j sweeps earlier, so the
+        # ground rings land elsewhere, as in a motion-compensated sweep of a moving car.
         sweep_xyz, sweep_cls = _keyframe(rng, n, num_classes)
+        sweep_xyz[:, 0] -= _EGO_SPEED_MPS * _SWEEP_LAG_S * j
         sweep_seen = (rng.random(n) < 0.85) & (sweep_cls != absent) & (sweep_cls != unseen)
         sweep_intensity = np.clip(20.0 + 200.0 * sweep_cls / num_classes + rng.normal(0, 8.0, n), 0, 255)
         dense_parts.append((sweep_xyz, sweep_intensity.astype(np.float32), np.full(n, _SWEEP_LAG_S * j, np.float32),
