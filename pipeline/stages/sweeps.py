@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from superflow.pipeline.errors import StageError
 from superflow.pipeline.geometry import transform_points
 from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
 from superflow.pipeline.stages.unify import SuperpixelTable, assign_superpoints
@@ -59,6 +60,7 @@ def dense_cloud(
     cameras: Sequence[CameraGeometry],
     results: Sequence[SuperpixelResult],
     table: SuperpixelTable,
+    keyframe_superpoint: np.ndarray | None = None,
 ) -> DenseCloud:
     """Aggregate the sweeps into the keyframe frame and give every point its superpoint.
 
@@ -68,6 +70,8 @@ def dense_cloud(
         cameras: the keyframe's cameras (projection of the dense cloud uses the keyframe's images).
         results: the keyframe's per-camera superpixels.
         table: the keyframe's unified superpixel table.
+        keyframe_superpoint: (N,) the keyframe points' superpoints as `unify` gave them (the same rule on
+            the same points), so only the sweeps' points are projected; None projects all of them.
     """
     xyz = [keyframe[:, :3].astype(np.float64)]
     intensity = [keyframe[:, 3]]
@@ -77,8 +81,14 @@ def dense_cloud(
         intensity.append(sweep.points[:, 3])
         lags.append(np.full(sweep.points.shape[0], sweep.time_lag_s, dtype=np.float32))
     all_xyz = np.concatenate(xyz, axis=0)
-    pairs = point_pixel_pairs(all_xyz, cameras)
-    superpoint = assign_superpoints(all_xyz.shape[0], pairs, results, table)
+    if keyframe_superpoint is None:
+        superpoint = assign_superpoints(all_xyz.shape[0], point_pixel_pairs(all_xyz, cameras), results, table)
+    else:
+        if keyframe_superpoint.shape != (keyframe.shape[0],):
+            raise StageError(f"keyframe_superpoint has shape {keyframe_superpoint.shape}, expected ({keyframe.shape[0]},)")
+        swept = all_xyz[keyframe.shape[0] :]
+        swept_ids = assign_superpoints(swept.shape[0], point_pixel_pairs(swept, cameras), results, table)
+        superpoint = np.concatenate([keyframe_superpoint.astype(np.int32, copy=False), swept_ids])
     return DenseCloud(
         xyz=all_xyz.astype(np.float32),
         intensity=np.concatenate(intensity).astype(np.float32),

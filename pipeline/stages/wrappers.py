@@ -183,7 +183,9 @@ def run_sweeps(ctx: StageContext) -> StageResult:
             continue
         results = results_from_dict(ctx.inputs["superpixels"][token])
         table = table_from_dict(ctx.inputs["superpoints"][token])
-        dense = dense_cloud(keyframe, sweeps, cal.cameras(), results, table)
+        # The keyframe's own points were projected and assigned by project/unify: reuse their ids.
+        dense = dense_cloud(keyframe, sweeps, cal.cameras(), results, table,
+                            keyframe_superpoint=ctx.inputs["superpoints"][token]["superpoint"])
         out[token] = {"xyz": dense.xyz, "intensity": dense.intensity, "time_lag_s": dense.time_lag_s,
                       "superpoint": dense.superpoint, "num_sweeps": np.array([len(sweeps)], dtype=np.int32)}
     return StageResult(outputs={"dense": out}, quarantined=quarantined)
