@@ -84,13 +84,7 @@ def save_checkpoint(state: dict[str, Any], run_dir: Path, *, keep_last: int, mod
     Returns:
         The written path.
     """
-    for module in modules:
-        for name, param in module.named_parameters():
-            if not bool(torch.isfinite(param).all()):
-                raise NonFiniteLossError(
-                    f"parameter {name} is not finite at step {state['step']}; no checkpoint written. "
-                    "Resume from the last good checkpoint with a lower optim.lr or optim.grad_clip_norm."
-                )
+    check_finite_parameters(modules, int(state["step"]))
     path = checkpoint_path(run_dir, int(state["step"]))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -108,6 +102,17 @@ def save_checkpoint(state: dict[str, Any], run_dir: Path, *, keep_last: int, mod
         old.unlink(missing_ok=True)
     logger.info("checkpoint %s", path)
     return path
+
+
+def check_finite_parameters(modules: list[nn.Module], step: int) -> None:
+    """Raise NonFiniteLossError naming the first NaN/inf parameter (nothing is written then)."""
+    for module in modules:
+        for name, param in module.named_parameters():
+            if not bool(torch.isfinite(param).all()):
+                raise NonFiniteLossError(
+                    f"parameter {name} is not finite at step {step}; no checkpoint written. "
+                    "Resume from the last good checkpoint with a lower optim.lr or optim.grad_clip_norm."
+                )
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

@@ -50,6 +50,7 @@ from superflow.trainer.pretrain.build import (
 )
 from superflow.trainer.pretrain.checkpoint import (
     capture_rng,
+    check_finite_parameters,
     latest_checkpoint,
     load_checkpoint,
     restore_rng,
@@ -124,14 +125,16 @@ def _pretrain(
     logger.info("pretraining %s: %d steps per epoch, steps %d..%d of %d", config.model.backbone,
                 steps_per_epoch, start.step, last_step, total_steps)
 
-    def checkpoint(position: Position) -> tuple[Path | None, dict[str, Any]]:
+    def checkpoint(position: Position) -> dict[str, Any]:
+        check_finite_parameters([model], position.step)  # on every rank, so all stop together
         rng = ddp.gather_objects(capture_rng(), ctx)  # every rank's RNG, so each resumes its own
         state = training_state(model, optimizer, scheduler, amp, config, summary, position, rng)
-        path = save_checkpoint(state, run_dir, keep_last=config.run.keep_last, modules=[model]) if ctx.is_main else None
+        if ctx.is_main:
+            save_checkpoint(state, run_dir, keep_last=config.run.keep_last, modules=[model])
         ddp.barrier(ctx)
-        return path, state
+        return state
 
-    step, losses, saved_path, state = start.step, {}, None, None
+    step, losses, state = start.step, {}, saved
     meter, rates = WindowMeter(), {}
     bar = tqdm(total=last_step, initial=step, disable=not (ctx.is_main and config.run.progress), dynamic_ncols=True)
     for epoch in range(start.epoch, config.optim.epochs):
@@ -157,15 +160,17 @@ def _pretrain(
             bar.set_postfix({**{k: f"{v:.3f}" for k, v in values.items()}, **rates}, refresh=False)
             bar.update(1)
             if step % config.run.checkpoint_every == 0 or step == last_step:
-                saved_path, state = checkpoint(_position(step, epoch, step_in_epoch, steps_per_epoch))
+                state = checkpoint(_position(step, epoch, step_in_epoch, steps_per_epoch))
             if step >= last_step:
                 break
     bar.close()
-    if state is None or state["step"] != step:  # e.g. resuming a run that had already finished
-        saved_path, state = checkpoint(Position(step, *divmod(step, steps_per_epoch)))
+    # The last step always checkpoints; `state` is still the resumed one only when no step was left.
+    if state is None or state["step"] != step:
+        raise CheckpointError(f"internal: no checkpoint of the final step {step}; resume the run with --resume")
     backbone = save_backbone(backbone_record(state), run_dir / "backbone.pt") if ctx.is_main else None
     ddp.barrier(ctx)
-    return PretrainResult(run_dir, step, losses, saved_path, backbone, model)
+    final = latest_checkpoint(run_dir) if ctx.is_main else None
+    return PretrainResult(run_dir, step, losses, final, backbone, model)
 
 
 def _open_run(run_dir: Path, config: PretrainConfig, resume: bool, ctx: ddp.DistContext) -> dict[str, Any] | None:

@@ -109,6 +109,8 @@ def test_run_folder_rules(semantic_data: Path, tmp_path: Path) -> None:
     with pytest.raises(CheckpointError, match="holds no checkpoint"):
         pretrain(tiny_config("run.max_steps=1"), semantic_data, run, resume=True)
     pretrain(tiny_config("run.max_steps=1", "optim.epochs=2"), semantic_data, run)
+    again = pretrain(tiny_config("run.max_steps=1", "optim.epochs=2"), semantic_data, run, resume=True)
+    assert again.steps == 1 and again.checkpoint == run / "checkpoints" / "step-000000001.pt"  # nothing left to do
     with pytest.raises(CheckpointError, match="pass --resume"):
         pretrain(tiny_config("run.max_steps=1"), semantic_data, run)
     with pytest.raises(CheckpointError, match="optim.lr"):
