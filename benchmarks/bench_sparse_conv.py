@@ -1,32 +1,63 @@
-"""Pure-torch submanifold sparse conv vs dense conv3d on a synthetic LiDAR-like voxel set.
+"""Pure-torch submanifold sparse conv vs spconv's SubMConv3d and dense conv3d on a synthetic LiDAR-like
+voxel set.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_sparse_conv.py [--voxels 30000] [--channels 32] [--repeats 5]
+    .venv/bin/python benchmarks/bench_sparse_conv.py [--voxels 30000] [--channels 32] [--repeats 5] [--threads 1]
 
 The scene is a spinning-LiDAR shell (beams hitting a ground plane and a wavy wall around the sensor),
-voxelised at 0.1 m and cropped to about ``--voxels`` active voxels. The dense baseline runs
-``conv3d`` (3x3x3, padding 1) on the bounding grid of those voxels. Single thread unless
-``--threads`` says otherwise. Prints median wall times and their ratio.
+voxelised at 0.1 m and cropped to about ``--voxels`` active voxels. On those voxels it times, forward
+only, with the same features and weights:
+
+* ours: `submanifold_conv3d` (3x3x3) with a cached kernel map, and the map's build;
+* spconv (optional, only if the ``spconv`` 2.x package imports; it is no dependency of the project:
+  ``.venv/bin/pip install spconv==2.3.8 torch==<the pinned torch>``): ``SubMConv3d`` with its indice
+  pairs cached under an ``indice_key``, and with the pairs built inside the call. Always one thread
+  (its CPU build gives wrong results with more); forward only, since its backward needs CUDA. Our
+  weight is copied into its ``(C_out, k, k, k, C_in)`` layout and the outputs are compared at the
+  active sites (parity check);
+* dense: ``conv3d`` (3x3x3, padding 1) on the bounding grid of the voxels.
+
+Single thread unless ``--threads`` says otherwise (for ours and dense; spconv stays at one). Prints
+median wall (and, for ours and spconv, timed in turn, CPU) times, ratios ours / spconv and dense / ours,
+and the parity errors.
 """
 
 from __future__ import annotations
 
-import argparse
-import logging
-import math
-import statistics
-import time
-from collections.abc import Callable
+import os
 
-import torch
-import torch.nn.functional as F
+# One thread for OpenMP before torch / spconv create their pools: spconv 2.3.8's CPU kernels give
+# wrong results with more than one. `--threads` still sets torch's own count for ours and dense.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 
-from superflow.trainer.sparse import SparseTensor, VoxelSpec, submanifold_conv3d, voxelize
-from superflow.trainer.sparse.kernel_map import submanifold_map
-from superflow.trainer.sparse.tensor import KernelMapCache
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import math  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from typing import Any  # noqa: E402
+
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+from superflow.trainer.sparse import SparseTensor, VoxelSpec, submanifold_conv3d, voxelize  # noqa: E402
+from superflow.trainer.sparse.kernel_map import submanifold_map  # noqa: E402
+from superflow.trainer.sparse.tensor import KernelMapCache  # noqa: E402
 
 logger = logging.getLogger("bench_sparse_conv")
+
+
+def import_spconv() -> tuple[Any, str]:
+    """``(spconv.pytorch module, version)`` or ``(None, reason)``; spconv is strictly optional."""
+    try:
+        import spconv
+        import spconv.pytorch as spconv_torch
+    except Exception as exc:  # ImportError, or a broken native library (OSError, RuntimeError)
+        return None, f"{type(exc).__name__}: {exc}"
+    return spconv_torch, str(getattr(spconv, "__version__", "?"))
 
 
 def lidar_shell(beams: int = 32, azimuths: int = 2048, seed: int = 0) -> torch.Tensor:
@@ -63,13 +94,139 @@ def median_seconds(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, tuple[float, float]]:
+    """``{name: (median wall s, median CPU s)}``, the functions called in turn within each repeat.
+
+    Alternating the contenders spreads the shared machine's slow spells over all of them instead of
+    penalising whichever block ran during one; CPU time (the process's, one thread) is also reported
+    as it is less stretched by other jobs than the wall clock.
+    """
+    for fn in fns.values():
+        fn()  # warm-up
+    wall: dict[str, list[float]] = {name: [] for name in fns}
+    cpu: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start_cpu, start = time.process_time(), time.perf_counter()
+            fn()
+            wall[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
+    return {name: (statistics.median(wall[name]), statistics.median(cpu[name])) for name in fns}
+
+
+def to_spconv_weight(weight: torch.Tensor, kernel_size: int) -> torch.Tensor:
+    """Our ``(k**3, C_in, C_out)`` weight in spconv 2.x's ``(C_out, k, k, k, C_in)`` layout.
+
+    Both are cross-correlations over the same flattening: output site ``c`` reads input ``c + d`` with
+    ``d = (i, j, l) - k // 2``, our index ``(i * k + j) * k + l`` being spconv's ``[:, i, j, l, :]``
+    when the spatial axes are passed in the same order (no flip). `spconv_layout_check` verifies this
+    on the installed version with single active voxels and one-hot weights.
+    """
+    k = kernel_size
+    c_in, c_out = weight.shape[1], weight.shape[2]
+    return weight.reshape(k, k, k, c_in, c_out).permute(4, 0, 1, 2, 3).contiguous()
+
+
+def spconv_layout_check(spconv_torch: Any) -> str | None:
+    """Probe the installed spconv's weight layout and offset convention; ``None`` if they match ours.
+
+    One input voxel carries features ``(1, 10)`` at the centre of a 3x3x3 block of active sites; a
+    one-hot spconv weight then lights exactly one (site, output channel), which tells the kernel
+    offset, the output channel and (by the value) the input channel of that weight entry.
+    """
+    c_in, c_out, k = 2, 3, 3
+    conv = spconv_torch.SubMConv3d(c_in, c_out, k, bias=False)
+    if tuple(conv.weight.shape) != (c_out, k, k, k, c_in):
+        return f"weight shape {tuple(conv.weight.shape)}, expected (C_out, k, k, k, C_in) = {(c_out, k, k, k, c_in)}"
+    centre = torch.tensor([5, 6, 7])
+    grid = torch.tensor([[i, j, l] for i in range(k) for j in range(k) for l in range(k)]) - k // 2
+    coords = torch.cat([torch.zeros(k**3, 1, dtype=torch.int64), centre + grid], dim=1).int()
+    feats = torch.zeros(k**3, c_in)
+    feats[k**3 // 2] = torch.tensor([1.0, 10.0])
+    x = spconv_torch.SparseConvTensor(feats, coords, [16, 16, 16], 1)
+    with torch.no_grad():
+        for co in range(c_out):
+            for flat in range(k**3):
+                i, j, l = flat // (k * k), (flat // k) % k, flat % k
+                for ci in range(c_in):
+                    conv.weight.zero_()
+                    conv.weight[co, i, j, l, ci] = 1.0
+                    out = conv(x)
+                    lit = (out.features != 0).nonzero()
+                    if lit.shape[0] != 1:
+                        return f"one-hot entry {(co, i, j, l, ci)} lit {lit.shape[0]} outputs"
+                    row, got_co = lit[0].tolist()
+                    site = out.indices[row, 1:].long() - centre
+                    # Ours: the output at site reads the centre input at site + d, i.e. site = -d.
+                    want_site = -grid[flat]
+                    got_ci = 0 if out.features[row, got_co].item() == 1.0 else 1
+                    if got_co != co or got_ci != ci or not torch.equal(site, want_site):
+                        return (
+                            f"entry {(co, i, j, l, ci)} -> site {site.tolist()} co {got_co} ci {got_ci}; "
+                            f"ours would give site {want_site.tolist()} co {co} ci {ci}"
+                        )
+    return None
+
+
+def sort_by_site(coords: torch.Tensor) -> torch.Tensor:
+    """Row order sorting ``(M, 4)`` non-negative int coordinates by (batch, x, y, z)."""
+    c = coords.long()
+    span = c.amax(dim=0) + 1
+    key = ((c[:, 0] * span[1] + c[:, 1]) * span[2] + c[:, 2]) * span[3] + c[:, 3]
+    return torch.argsort(key)
+
+
+def prepare_spconv(
+    spconv_torch: Any, coords: torch.Tensor, feats: torch.Tensor, weight: torch.Tensor, grid: list[int],
+    ours: torch.Tensor,
+) -> tuple[dict[str, Callable[[], object]], dict[str, float]]:
+    """spconv's SubMConv3d on our data and weight: ``(callables to time, parity figures)``.
+
+    The callables run forward under ``no_grad`` (its CPU backward needs CUDA): ``spconv`` with the
+    indice pairs cached under an ``indice_key`` (as ours with its cached kernel map), and
+    ``spconv+build`` on a fresh tensor, which builds the pairs inside the call. Run them with torch at
+    one thread.
+    """
+    c_in, c_out = weight.shape[1], weight.shape[2]
+    conv = spconv_torch.SubMConv3d(c_in, c_out, 3, bias=False, indice_key="bench")
+    with torch.no_grad():
+        conv.weight.copy_(to_spconv_weight(weight, 3))
+    fresh = spconv_torch.SparseConvTensor(feats, coords.int().contiguous(), grid, 1)
+    with torch.no_grad():
+        first = conv(fresh)  # builds the indice pairs and keeps them in first.indice_dict
+        cached = first.replace_feature(feats)  # same sites, pairs found under "bench"
+        out = conv(cached)
+    # Parity at the active sites, matched by coordinate (not by row order).
+    mine = ours[sort_by_site(coords)]
+    theirs = out.features[sort_by_site(out.indices)]
+    theirs_fresh = first.features[sort_by_site(first.indices)]
+    if theirs.shape != mine.shape:
+        raise RuntimeError(f"spconv returned {tuple(theirs.shape)} rows, ours {tuple(mine.shape)}")
+    parity = {
+        "diff": (theirs - mine).abs().max().item(),
+        "diff_fresh": (theirs_fresh - mine).abs().max().item(),
+        "scale": mine.abs().max().item(),
+    }
+
+    def run_cached() -> object:
+        with torch.no_grad():
+            return conv(cached)
+
+    def run_fresh() -> object:
+        with torch.no_grad():
+            return conv(fresh)
+
+    return {"spconv": run_cached, "spconv+build": run_fresh}, parity
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--voxels", type=int, default=30_000)
     parser.add_argument("--channels", type=int, default=32)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for ours and dense (spconv: 1)")
     parser.add_argument("--dense-max-cells", type=float, default=8e6, help="skip the dense baseline above this")
+    parser.add_argument("--no-spconv", action="store_true", help="skip spconv even where it is installed")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
@@ -87,30 +244,83 @@ def main() -> None:
     n = coords.shape[0]
     logger.info("points %d -> voxels %d (0.1 m), cropped to %d active voxels", points.shape[0], vox.coords.shape[0], n)
     logger.info("bounding grid %s = %.2f M cells, %.3f%% active", grid, cells / 1e6, 100.0 * n / cells)
+    logger.info("threads: ours and dense %d, spconv 1; all timings forward only, no grad; %d repeats", args.threads, args.repeats)
 
     build = median_seconds(lambda: submanifold_map(coords, 3, KernelMapCache()), args.repeats)
     x = SparseTensor(feats, coords)
     kmap = submanifold_map(coords, 3, x.cache)
     pairs = n + sum(int(i.numel()) for _, i, _ in kmap.pairs)
-    sparse = median_seconds(lambda: submanifold_conv3d(x, weight), args.repeats)
+    ours = submanifold_conv3d(x, weight).features
     logger.info("kernel map build (3x3x3): %.1f ms median; %d pairs (%.1f per voxel)", 1e3 * build, pairs, pairs / n)
-    gflops = 2 * pairs * c * c / sparse / 1e9
-    logger.info("sparse conv %d->%d, cached map: %.1f ms median (%.2f GFLOP/s useful)", c, c, 1e3 * sparse, gflops)
 
+    contenders: dict[str, Callable[[], object]] = {"ours": lambda: submanifold_conv3d(x, weight)}
+    parity: dict[str, float] | None = None
+    version = ""
+    if args.no_spconv:
+        logger.info("spconv skipped (--no-spconv)")
+    else:
+        spconv_torch, version = import_spconv()
+        if spconv_torch is None:
+            logger.info("spconv not available: %s", version)
+        else:
+            try:
+                torch.set_num_threads(1)
+                mismatch = spconv_layout_check(spconv_torch)
+                if mismatch is not None:
+                    raise RuntimeError(f"weight layout / offset convention differs from ours: {mismatch}")
+                spconv_fns, parity = prepare_spconv(spconv_torch, coords, feats, weight, grid, ours)
+                contenders.update(spconv_fns)
+            except Exception as exc:  # a broken install must not stop the rest of the benchmark
+                logger.info("spconv not available: %s %s: %s", version, type(exc).__name__, exc)
+            finally:
+                torch.set_num_threads(args.threads)
+    if args.threads != 1 and len(contenders) > 1:
+        # spconv must run at one thread; timing it in turn with ours would need switching per call.
+        timed = interleaved_medians({"ours": contenders.pop("ours")}, args.repeats)
+        torch.set_num_threads(1)
+        timed.update(interleaved_medians(contenders, args.repeats))
+        torch.set_num_threads(args.threads)
+    else:
+        timed = interleaved_medians(contenders, args.repeats)
+    sparse, sparse_cpu = timed["ours"]
+    gflops = 2 * pairs * c * c / sparse / 1e9
+    logger.info(
+        "ours: sparse conv %d->%d, cached map: %.1f ms median wall, %.1f ms CPU (%.2f GFLOP/s useful)",
+        c, c, 1e3 * sparse, 1e3 * sparse_cpu, gflops,
+    )
+    if parity is not None:
+        (sp_wall, sp_cpu), (spb_wall, spb_cpu) = timed["spconv"], timed["spconv+build"]
+        logger.info("spconv %s SubMConv3d (1 thread, forward only: its CPU backward needs CUDA); layout check passed", version)
+        logger.info("spconv: cached indice pairs %.1f ms median wall, %.1f ms CPU", 1e3 * sp_wall, 1e3 * sp_cpu)
+        logger.info("spconv: pairs built in the call %.1f ms median wall, %.1f ms CPU", 1e3 * spb_wall, 1e3 * spb_cpu)
+        logger.info(
+            "max |spconv - ours| at the active sites: %.1e (pairs built in the call: %.1e; max |ours| %.2f)",
+            parity["diff"], parity["diff_fresh"], parity["scale"],
+        )
+
+    dense: float | None = None
     if cells > args.dense_max_cells:
         logger.info("dense baseline skipped: %.1f M cells > --dense-max-cells", cells / 1e6)
-        return
-    dense_in = torch.zeros((1, c, *grid))
-    dense_in[0, :, coords[:, 1], coords[:, 2], coords[:, 3]] = feats.T
-    dense_w = weight.permute(2, 1, 0).reshape(c, c, 3, 3, 3).contiguous()
-    with torch.no_grad():
-        check = F.conv3d(dense_in, dense_w, padding=1)[0, :, coords[:, 1], coords[:, 2], coords[:, 3]].T
-        error = (check - submanifold_conv3d(x, weight).features).abs().max().item()
-    dense = median_seconds(lambda: F.conv3d(dense_in, dense_w, padding=1), args.repeats)
-    logger.info("dense conv3d on the bounding grid: %.1f ms median", 1e3 * dense)
-    logger.info("max |sparse - dense| at the active sites: %.1e", error)
-    with_build = dense / (sparse + build)
-    logger.info("ratio dense / sparse = %.1fx (sparse incl. map build: %.1fx)", dense / sparse, with_build)
+    else:
+        dense_in = torch.zeros((1, c, *grid))
+        dense_in[0, :, coords[:, 1], coords[:, 2], coords[:, 3]] = feats.T
+        dense_w = weight.permute(2, 1, 0).reshape(c, c, 3, 3, 3).contiguous()
+        with torch.no_grad():
+            check = F.conv3d(dense_in, dense_w, padding=1)[0, :, coords[:, 1], coords[:, 2], coords[:, 3]].T
+            error = (check - ours).abs().max().item()
+        dense = median_seconds(lambda: F.conv3d(dense_in, dense_w, padding=1), args.repeats)
+        logger.info("dense conv3d on the bounding grid: %.1f ms median", 1e3 * dense)
+        logger.info("max |ours - dense| at the active sites: %.1e", error)
+
+    logger.info("--- ratios of medians ---")
+    if parity is not None:
+        (sp_wall, sp_cpu), (spb_wall, _) = timed["spconv"], timed["spconv+build"]
+        logger.info(
+            "ours / spconv = %.2f wall, %.2f CPU (cached maps, forward); incl. map build: %.2f wall",
+            sparse / sp_wall, sparse_cpu / sp_cpu, (sparse + build) / spb_wall,
+        )
+    if dense is not None:
+        logger.info("dense / ours = %.1fx (ours incl. map build: %.1fx)", dense / sparse, dense / (sparse + build))
 
 
 if __name__ == "__main__":
