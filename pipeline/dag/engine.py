@@ -97,7 +97,7 @@ def run_pipeline(
     summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
-    logger.info("run finished\n%s", summary.format())
+    logger.debug("run finished\n%s", summary.format())  # the CLI prints the summary
     if not summary.ok:
         logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined), store.root / MANIFEST_FILE)
     return summary
