@@ -43,11 +43,11 @@ def results_to_dict(results: list[SuperpixelResult]) -> dict[str, Any]:
 
 
 def results_from_dict(d: dict[str, Any]) -> list[SuperpixelResult]:
+    """The results `results_to_dict` stored; trusted (validated when the superpixels stage made them)."""
     class_maps = d.get("class_map") or [None] * len(d["segments"])
     segment_classes = d.get("segment_class") or [None] * len(d["segments"])
     return [
-        SuperpixelResult(segments=np.asarray(s, dtype=np.int32), instance_area=np.asarray(a, dtype=np.int64),
-                         class_map=c, segment_class=sc)
+        SuperpixelResult.trusted(np.asarray(s), np.asarray(a, dtype=np.int64), class_map=c, segment_class=sc)
         for s, a, c, sc in zip(d["segments"], d["instance_area"], class_maps, segment_classes)
     ]
 

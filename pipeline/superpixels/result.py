@@ -29,7 +29,8 @@ class SuperpixelResult:
     """One image's superpixels.
 
     Attributes:
-        segments: (H, W) int32, superpixel id per pixel, contiguous ids 0..n-1, all pixels labelled.
+        segments: (H, W) int32, superpixel id per pixel, contiguous ids 0..n-1, all pixels labelled
+            (a result rebuilt by `trusted` keeps the unsigned dtype it was stored in: uint8 or uint16).
         instance_area: (n,) int64, pixel count of each segment (`np.bincount(segments.ravel())`).
         class_map: (H, W) int16 class id per pixel, or None for class-agnostic backends (SLIC).
         segment_class: (n,) int16 class of each segment, or None for class-agnostic backends.
@@ -70,6 +71,23 @@ class SuperpixelResult:
                 )
             if self.segment_class.shape[0] != n:
                 raise SuperpixelError(f"segment_class has {self.segment_class.shape[0]} entries, expected {n}")
+
+    @classmethod
+    def trusted(
+        cls,
+        segments: np.ndarray,
+        instance_area: np.ndarray,
+        class_map: np.ndarray | None = None,
+        segment_class: np.ndarray | None = None,
+    ) -> SuperpixelResult:
+        """A result from arrays already validated when first produced (read back from the stage
+        store), built without `__post_init__`'s checks and without widening `segments` to int32:
+        those full-image passes cost ~4 ms a sample in every stage that reads the maps back."""
+        result = object.__new__(cls)
+        for name, value in (("segments", segments), ("instance_area", instance_area),
+                            ("class_map", class_map), ("segment_class", segment_class)):
+            object.__setattr__(result, name, value)
+        return result
 
     @property
     def n_segments(self) -> int:
