@@ -45,5 +45,116 @@ def pretrain_command(data_dir: Path, run_dir: Path, config_path: Path | None, re
         click.echo(f"pretrained {result.steps} steps ({terms}); backbone: {result.backbone}")
 
 
+_DATA_HELP = "A pipeline shard folder or a `superflow-pipeline scans` folder (frames.parquet + groups)."
+
+
+def _train_options(command: click.Command) -> click.Command:
+    """The options linear-probe and finetune share."""
+    options = [
+        click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+                     help=_DATA_HELP),
+        click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+                     help="Run folder: config.yaml, metrics.csv, model.pt."),
+        click.option("--init", "init", required=True,
+                     help="A pretraining export (RUN/backbone.pt or the pretraining run folder), or `random`."),
+        click.option("--fraction", default=None, type=float,
+                     help="Label fraction of the training scans (0.01 = 1%); sets data.fraction [default 1.0]."),
+        click.option("--split-file", default=None, type=click.Path(dir_okay=False, path_type=Path),
+                     help="Label-splits JSON, written once and reused [default: DATA/label_splits.json]."),
+        click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                     help="YAML file over the defaults (superflow.trainer.downstream.config.DownstreamConfig)."),
+        click.argument("overrides", nargs=-1),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
+                  config_path: Path | None, overrides: tuple[str, ...]) -> None:
+    from superflow.schemas.config import resolve_config
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.config import DownstreamConfig
+    from superflow.trainer.downstream.train import train_downstream
+
+    extra = (f"data.fraction={fraction}",) if fraction is not None else ()
+    try:
+        config = resolve_config(DownstreamConfig, config_path, (*overrides, *extra))
+        result = train_downstream(config, data_dir, run_dir, mode=mode, init=init, split_file=split_file)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
+    click.echo(f"{mode}: {result.steps} steps on {len(result.selection.train)} scans ({losses}); model: {result.model_path}")
+
+
+@main.command("linear-probe")
+@_train_options
+def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
+                         config_path: Path | None, overrides: tuple[str, ...]) -> None:
+    """Train a linear head on a frozen backbone (eval mode, BatchNorm included); OVERRIDES are key=value."""
+    _run_training("linear_probe", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
+
+
+@main.command("finetune")
+@_train_options
+def finetune_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
+                     config_path: Path | None, overrides: tuple[str, ...]) -> None:
+    """Fine-tune backbone (lr 0.001) and head (lr 0.01) with CE + Lovasz; OVERRIDES are key=value."""
+    _run_training("finetune", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
+
+
+def _floats(text: str | None) -> tuple[float, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(float(item) for item in text.split(",") if item.strip())
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated metres such as 0.1,0.3,1.0; got {text!r}") from None
+
+
+@main.command("evaluate")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help=_DATA_HELP)
+@click.option("--model", "model_path", required=True, type=click.Path(exists=True, path_type=Path),
+              help="RUN/model.pt (or the run folder) of linear-probe / finetune.")
+@click.option("--sigma", default=None, type=float, help="Temporal-voting distance threshold in metres [default 0.3].")
+@click.option("--no-voting", is_flag=True, help="Score without temporal voting only.")
+@click.option("--sweep", default=None, help="Also score voting at these sigmas, e.g. 0.1,0.2,0.3,0.5,1.0.")
+@click.option("--val-scenes", default=None, help="Comma-separated validation scenes [default: those of model.pt].")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
+def evaluate_command(data_dir: Path, model_path: Path, sigma: float | None, no_voting: bool, sweep: str | None,
+                     val_scenes: str | None, device: str) -> None:
+    """Per-class IoU and mIoU on every validation point, with and without temporal voting -> RUN/eval.json."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, evaluate_model, format_result
+
+    scenes = [s.strip() for s in val_scenes.split(",") if s.strip()] if val_scenes else None
+    try:
+        result = evaluate_model(model_path, data_dir, sigma=DEFAULT_SIGMA if sigma is None else sigma,
+                                voting=not no_voting, sweep=_floats(sweep), val_scenes=scenes, device=device)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(format_result(result))
+
+
+@main.command("report")
+@click.option("--runs", "first_run", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Evaluated run folders (RUN/eval.json): --runs RUN1 RUN2 ...")
+@click.argument("more_runs", nargs=-1, type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for results.md and the PNGs.")
+def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) -> None:
+    """The Table-2-shaped markdown table, per-class IoU bars and a BEV figure of evaluated runs."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.report import build_report
+
+    try:
+        report = build_report([first_run, *more_runs], out_dir)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(report.text)
+    click.echo(f"wrote {', '.join(str(p) for p in report.files)}")
+
+
 if __name__ == "__main__":
     main()

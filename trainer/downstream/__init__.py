@@ -1,0 +1,44 @@
+"""Downstream semantic segmentation: linear probing, fine-tuning, evaluation (with temporal voting), reports.
+
+Modules, in the order data flows through them:
+
+* `scans`: the reader of labelled scans in a pipeline shard folder or a ``superflow.scans`` folder;
+* `selection`: validation scenes and the label-fraction split file;
+* `config`: `DownstreamConfig` (defaults of the paper's protocol, Sec. 5.1);
+* `model` / `checkpoint`: backbone + linear head, and ``<run>/model.pt``;
+* `batching` / `train`: `train_downstream`, the one training loop of both modes;
+* `evaluate`: `evaluate_model`, mIoU on every validation point with and without temporal voting;
+* `report`: `build_report`, the Table-2-shaped markdown table and figures;
+* `demo`: the trainer half of ``make demo``.
+
+Nothing here imports `superflow.pipeline`: the two halves share only the shard schemas.
+"""
+
+from __future__ import annotations
+
+from superflow.trainer.downstream.checkpoint import SegmentationInfo, load_segmentation
+from superflow.trainer.downstream.config import DownstreamConfig
+from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, evaluate_model
+from superflow.trainer.downstream.model import SegmentationModel
+from superflow.trainer.downstream.scans import Scan, ScanIndex, ScanReader, ScanRef, load_scan_index
+from superflow.trainer.downstream.selection import ScanSelection, select_scans
+from superflow.trainer.downstream.train import DownstreamResult, train_downstream
+
+__all__ = [
+    "DEFAULT_SIGMA",
+    "DownstreamConfig",
+    "DownstreamResult",
+    "EvalResult",
+    "Scan",
+    "ScanIndex",
+    "ScanReader",
+    "ScanRef",
+    "ScanSelection",
+    "SegmentationInfo",
+    "SegmentationModel",
+    "evaluate_model",
+    "load_scan_index",
+    "load_segmentation",
+    "select_scans",
+    "train_downstream",
+]

@@ -1,0 +1,210 @@
+"""Configuration of `superflow-train linear-probe` / `finetune`: frozen dataclasses with the paper's defaults.
+
+Three layers (STYLE.md principle 11): the defaults below, one optional YAML file, ``key=value``
+overrides (`superflow.schemas.config.resolve_config`); unknown keys and wrong types are errors. The
+resolved config is saved as ``<run>/config.yaml`` and inside ``<run>/model.pt``.
+
+Defaults (ANCHORS.md "fine-tuning / linear probing"; paper Sec. 5.1): AdamW, lr 0.01 for the head and
+0.001 for the backbone, OneCycle, 100 epochs, batch 2, CE + Lovasz-softmax for fine-tuning (CE alone
+for linear probing unless ``loss.lovasz=true``), BatchNorm momentum 0.02 while fine-tuning. Linear
+probing keeps the backbone frozen and in eval mode, BatchNorm included, for the whole run.
+
+Keys::
+
+    data.val_scenes        validation scenes by name; () = the last scene (scene names sorted)
+    data.fraction          label fraction of the training scans (1%: 0.01; 1.0: all)
+    data.split_seed        seed of the label-fraction split file (`trainer.eval.splits`)
+    data.batch_size        scans per step
+    data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.AugmentConfig`)
+    data.intensity_scale   stored reflectance factor; null = the pretrained backbone's (random: 1/255)
+    model.*                the backbone of ``--init random`` (ignored for a pretrained backbone,
+                           whose file fixes architecture and voxels): backbone, width_scale, voxel,
+                           voxel_size, voxel_phi_deg; model.bn_momentum applies to fine-tuning;
+                           model.head_norm: affine-free BatchNorm before the linear head
+    optim.*                head_lr, backbone_lr, weight_decay, pct_start, div_factor,
+                           final_div_factor, epochs, grad_clip_norm
+    loss.*                 lovasz (null = on for fine-tuning, off for linear probing), ce_weight,
+                           lovasz_weight
+    run.*                  seed, device, max_steps, log_every, progress, cache_features
+
+``run.cache_features`` (linear probing only, augmentation off): the frozen backbone's features are
+computed once per training scan and reused every epoch, so only the head runs per step. The result
+is the same as without the cache (the frozen, eval-mode backbone is a fixed function of its input).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from superflow.schemas.errors import ConfigError
+from superflow.trainer.data.config import AugmentConfig
+from superflow.trainer.models import BACKBONES
+from superflow.trainer.sparse import VoxelSpec
+
+Mode = Literal["linear_probe", "finetune"]
+MODES: tuple[str, ...] = ("linear_probe", "finetune")
+RANDOM_INIT = "random"
+DEFAULT_INTENSITY_SCALE = 1.0 / 255.0
+
+
+@dataclass(frozen=True)
+class ScanDataConfig:
+    """Which scans train and validate, and how they are fed.
+
+    Attributes:
+        val_scenes: scene names held out for validation; empty = the last scene by sorted name (the
+            synthetic world: its last scene).
+        fraction: label fraction in (0, 1] of the training scans (the splits file fixes which).
+        split_seed: seed the splits file is drawn with.
+        batch_size: scans per optimizer step.
+        augment: training augmentation (evaluation never augments).
+        intensity_scale: factor applied to the stored reflectance; None takes the pretrained
+            backbone's (its ``input_features.intensity_scale``), or 1/255 for a random backbone.
+    """
+
+    val_scenes: tuple[str, ...] = ()
+    fraction: float = 1.0
+    split_seed: int = 0
+    batch_size: int = 2
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    intensity_scale: float | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.fraction <= 1.0:
+            raise ConfigError(f"data.fraction must lie in (0, 1] (1% is 0.01), got {self.fraction}")
+        if self.batch_size < 1:
+            raise ConfigError(f"data.batch_size must be >= 1, got {self.batch_size}")
+        if self.intensity_scale is not None and not self.intensity_scale > 0:
+            raise ConfigError(f"data.intensity_scale must be > 0 or null, got {self.intensity_scale}")
+
+
+@dataclass(frozen=True)
+class SegModelConfig:
+    """The backbone built for ``--init random``, and BatchNorm momentum while fine-tuning.
+
+    Attributes:
+        backbone: a key of `superflow.trainer.models.BACKBONES`.
+        width_scale: multiplies every stage width (as `PretrainConfig.model.width_scale`).
+        voxel, voxel_size, voxel_phi_deg: the voxel grid (as `PretrainConfig.model`).
+        bn_momentum: BatchNorm momentum (torch convention: weight of the new batch) while fine-tuning.
+        head_norm: an affine-free BatchNorm before the linear head (`downstream.model` says why).
+    """
+
+    backbone: str = "minkunet34"
+    width_scale: float = 1.0
+    voxel: Literal["cubic", "cylindrical"] = "cubic"
+    voxel_size: float = 0.1
+    voxel_phi_deg: float = 1.0
+    bn_momentum: float = 0.02
+    head_norm: bool = True
+
+    def __post_init__(self) -> None:
+        if self.backbone not in BACKBONES:
+            raise ConfigError(f"model.backbone {self.backbone!r} is unknown; known: {sorted(BACKBONES)}")
+        if self.voxel_size <= 0 or self.voxel_phi_deg <= 0:
+            raise ConfigError("model.voxel_size and model.voxel_phi_deg must be > 0")
+        if not 0 < self.width_scale <= 4:
+            raise ConfigError(f"model.width_scale must lie in (0, 4], got {self.width_scale}")
+        if not 0 < self.bn_momentum <= 1:
+            raise ConfigError(f"model.bn_momentum must lie in (0, 1], got {self.bn_momentum}")
+
+    def voxel_spec(self) -> VoxelSpec:
+        """The voxel grid of this config."""
+        if self.voxel == "cylindrical":
+            return VoxelSpec.cylindrical(self.voxel_size, self.voxel_phi_deg, self.voxel_size)
+        return VoxelSpec.cubic(self.voxel_size)
+
+
+@dataclass(frozen=True)
+class SegOptimConfig:
+    """AdamW with two learning rates (head, backbone) and one OneCycle schedule over all steps."""
+
+    head_lr: float = 0.01
+    backbone_lr: float = 0.001
+    weight_decay: float = 0.01
+    pct_start: float = 0.2
+    div_factor: float = 25.0
+    final_div_factor: float = 100.0
+    epochs: int = 100
+    grad_clip_norm: float | None = 10.0
+
+    def __post_init__(self) -> None:
+        if self.head_lr <= 0 or self.backbone_lr <= 0 or self.weight_decay < 0:
+            raise ConfigError("optim.head_lr and optim.backbone_lr must be > 0, optim.weight_decay >= 0")
+        if not 0 < self.pct_start < 1:
+            raise ConfigError(f"optim.pct_start must lie in (0, 1), got {self.pct_start}")
+        if self.div_factor <= 0 or self.final_div_factor <= 0:
+            raise ConfigError("optim.div_factor and optim.final_div_factor must be > 0")
+        if self.epochs < 1:
+            raise ConfigError(f"optim.epochs must be >= 1, got {self.epochs}")
+        if self.grad_clip_norm is not None and self.grad_clip_norm <= 0:
+            raise ConfigError(f"optim.grad_clip_norm must be > 0 or null, got {self.grad_clip_norm}")
+
+
+@dataclass(frozen=True)
+class SegLossConfig:
+    """Cross-entropy plus, optionally, Lovasz-softmax (`trainer.eval.lovasz_softmax`).
+
+    Attributes:
+        lovasz: add the Lovasz term; None = on for fine-tuning, off for linear probing.
+        ce_weight, lovasz_weight: the terms' factors.
+    """
+
+    lovasz: bool | None = None
+    ce_weight: float = 1.0
+    lovasz_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.ce_weight < 0 or self.lovasz_weight < 0 or self.ce_weight + self.lovasz_weight == 0:
+            raise ConfigError("loss weights must be >= 0 and not both 0")
+
+    def uses_lovasz(self, mode: str) -> bool:
+        """Whether the Lovasz term is on in ``mode``."""
+        return mode == "finetune" if self.lovasz is None else self.lovasz
+
+
+@dataclass(frozen=True)
+class SegRunConfig:
+    """Seeding, device, logging, where to stop, and the linear-probing feature cache."""
+
+    seed: int = 0
+    device: str = "auto"
+    max_steps: int | None = None
+    log_every: int = 10
+    progress: bool = True
+    cache_features: bool = False
+
+    def __post_init__(self) -> None:
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ConfigError(f"run.max_steps must be >= 1 or null, got {self.max_steps}")
+        if self.log_every < 1:
+            raise ConfigError(f"run.log_every must be >= 1, got {self.log_every}")
+        if self.device != "auto" and self.device != "cpu" and not self.device.startswith("cuda"):
+            raise ConfigError(f"run.device must be auto, cpu, cuda or cuda:N; got {self.device!r}")
+
+
+@dataclass(frozen=True)
+class DownstreamConfig:
+    """Everything `train_downstream` needs besides the data folder, run folder, mode and init."""
+
+    data: ScanDataConfig = field(default_factory=ScanDataConfig)
+    model: SegModelConfig = field(default_factory=SegModelConfig)
+    optim: SegOptimConfig = field(default_factory=SegOptimConfig)
+    loss: SegLossConfig = field(default_factory=SegLossConfig)
+    run: SegRunConfig = field(default_factory=SegRunConfig)
+
+
+def check_mode(config: DownstreamConfig, mode: str) -> None:
+    """Refuse combinations the mode cannot run."""
+    if mode not in MODES:
+        raise ConfigError(f"unknown downstream mode {mode!r}; known: {list(MODES)}")
+    if config.run.cache_features:
+        if mode != "linear_probe":
+            raise ConfigError("run.cache_features needs a frozen backbone: it is for linear-probe only")
+        if config.data.augment.enabled:
+            raise ConfigError(
+                "run.cache_features reuses one forward per scan, which augmentation would change every epoch: "
+                "switch augmentation off (data.augment.rotate_z=false data.augment.flip_x=false "
+                "data.augment.flip_y=false data.augment.scale=false) or set run.cache_features=false"
+            )

@@ -1,0 +1,162 @@
+"""`build_report`: evaluated runs -> a Table-2-shaped markdown table and figures.
+
+Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `evaluate`. A run fills one cell:
+
+* row: "Random init" for ``--init random``, else "Pretrained (<pretraining run folder name>)"; the
+  footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was
+  the random-init demo teacher (a smoke test, not a paper result);
+* column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
+* cell: mIoU (%) without / with temporal voting (`trainer.eval.paper_table`); "—" where not run.
+
+Files written to the output folder: ``results.md`` (the table and footnotes), ``per_class_iou.png``
+(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
+prediction | labels | errors, `trainer.eval.plot_bev`).
+"""
+
+from __future__ import annotations
+
+import colorsys
+import logging
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from superflow.schemas.atomic import atomic_path
+from superflow.schemas.errors import ConfigError
+from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
+from superflow.trainer.errors import TrainerError
+from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou
+
+logger = logging.getLogger(__name__)
+
+RANDOM_ROW = "Random init"
+FRACTION_COLUMNS: dict[float, str] = {0.01: "1%", 0.05: "5%", 0.10: "10%", 0.25: "25%", 1.0: "Full"}
+DEMO_TEACHER_NOTE = (
+    "pretrained against the random-init demo teacher (`demo-random-init`): its image features carry no "
+    "learned knowledge, so this row measures the pipeline and the losses (with the superpixels used), "
+    "not a paper result"
+)
+
+
+@dataclass(frozen=True)
+class RunScores:
+    """One evaluated run, placed in the table."""
+
+    run_dir: Path
+    row: str
+    column: str
+    miou: float | None
+    voted_miou: float | None
+    iou: NDArray[np.float64]
+    class_names: tuple[str, ...]
+    note: str | None
+
+
+@dataclass(frozen=True)
+class Report:
+    """The report's text (markdown) and the files written."""
+
+    text: str
+    files: tuple[Path, ...]
+
+
+def row_name(init: dict[str, object]) -> str:
+    """The table row of a run's ``init`` record."""
+    if init.get("kind") == "random":
+        return RANDOM_ROW
+    path = Path(str(init.get("path")))
+    return f"Pretrained ({path.parent.name or path.stem})"
+
+
+def column_name(mode: str, fraction: float) -> str:
+    """The table column of (mode, label fraction); ConfigError for a cell Table 2 has not."""
+    if mode == "linear_probe":
+        if not math.isclose(fraction, 1.0):
+            raise ConfigError(f"a linear probe on {fraction:g} of the labels has no Table 2 column (LP uses all labels)")
+        return "LP"
+    for value, name in FRACTION_COLUMNS.items():
+        if math.isclose(fraction, value):
+            return name
+    raise ConfigError(f"label fraction {fraction:g} is not a Table 2 column; use one of {sorted(FRACTION_COLUMNS)}")
+
+
+def _percent(value: float | None) -> float | None:
+    return None if value is None else 100.0 * float(value)
+
+
+def run_scores(run_dir: str | os.PathLike[str]) -> RunScores:
+    """Read a run's eval.json into its table cell."""
+    doc = read_eval_json(run_dir)
+    names = tuple(doc["class_names"])
+    plain, voted = doc["without_voting"], doc.get("with_voting")
+    iou = np.array([np.nan if plain["iou"][n] is None else plain["iou"][n] for n in names], dtype=np.float64)
+    init = doc["init"]
+    note = None
+    if init.get("kind") != "random":
+        note = f"teacher `{init.get('teacher')}`, superpixels `{init.get('superpixel_backend')}`, " \
+               f"{init.get('pretrain_steps')} pretraining steps ({init.get('path')})"
+        if doc.get("demo_teacher"):
+            note += "; " + DEMO_TEACHER_NOTE
+    return RunScores(
+        run_dir=Path(run_dir), row=row_name(init), column=column_name(doc["mode"], float(doc["fraction"])),
+        miou=_percent(plain["miou"]), voted_miou=_percent(voted["miou"]) if voted else None,
+        iou=iou, class_names=names, note=note,
+    )
+
+
+def class_colors(num_ids: int) -> NDArray[np.uint8]:
+    """(num_ids, 3) uint8 RGB: id 0 (ignore) black, the classes evenly spread hues (golden-ratio order)."""
+    colors = np.zeros((num_ids, 3), dtype=np.uint8)
+    for i in range(1, num_ids):
+        hue = (i * 0.618033988749895) % 1.0
+        colors[i] = [round(255 * c) for c in colorsys.hsv_to_rgb(hue, 0.75, 0.9)]
+    return colors
+
+
+def _table(scores: Sequence[RunScores]) -> str:
+    rows: dict[str, dict[str, float | None]] = {}
+    if any(s.row == RANDOM_ROW for s in scores):
+        rows[RANDOM_ROW] = {}  # first, as in the paper
+    for s in scores:
+        cells = rows.setdefault(s.row, {})
+        if s.column in cells:
+            raise ConfigError(f"two runs fill row {s.row!r}, column {s.column!r} (the second: {s.run_dir}); pass one")
+        cells[s.column] = s.miou
+        cells[f"{s.column}{TV_SUFFIX}"] = s.voted_miou
+    return paper_table(rows)
+
+
+def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str]) -> Report:
+    """Write results.md, per_class_iou.png and one BEV PNG per run into ``out_dir``; see the module docstring."""
+    if not run_dirs:
+        raise ConfigError("build_report needs at least one evaluated run folder")
+    scores = [run_scores(run) for run in run_dirs]
+    names = scores[0].class_names
+    for s in scores[1:]:
+        if s.class_names != names:
+            raise TrainerError(f"{s.run_dir} was scored on other classes than {scores[0].run_dir}; report them apart")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
+    text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
+    results = out / "results.md"
+    with atomic_path(results) as tmp:
+        tmp.write_text("# Semantic segmentation (mIoU %)\n\n" + text, encoding="utf-8")
+    files = [results, plot_per_class_iou({f"{s.row} / {s.column}": s.iou for s in scores}, names,
+                                         out / "per_class_iou.png")]
+    colors = class_colors(len(names) + 1)
+    for k, s in enumerate(scores):
+        bev = s.run_dir / BEV_FILE
+        if not bev.is_file():
+            logger.warning("%s: no %s (evaluate it again to draw its bird's-eye view)", s.run_dir, BEV_FILE)
+            continue
+        with np.load(bev) as arrays:
+            files.append(plot_bev(arrays["xyz"], arrays["pred"], arrays["label"], colors,
+                                  out / f"bev_{k}_{s.run_dir.name}.png"))
+    logger.info("report of %d runs in %s", len(scores), out)
+    return Report(text=text, files=tuple(files))
