@@ -239,7 +239,7 @@ def format_result(result: EvalResult) -> str:
         lines.append(f"mIoU with temporal voting (sigma {result.sigma:g} m): {100 * result.voted_miou:.2f} "
                      f"(mean votes per point {result.mean_votes or 0:.2f})")
     if len(result.sweep) > 1:
-        lines.append("sigma sweep: " + ", ".join(f"{s:g} m {100 * m:.2f}" for s, m in result.sweep.items()))
+        lines.append("sigma sweep: " + ", ".join(f"{s:g} m {100 * m:.2f}" for s, m in sorted(result.sweep.items())))
     names = result.class_names or tuple(str(i + 1) for i in range(result.iou.size))
     cells = [f"{n} {100 * v:.1f}" if math.isfinite(v) else f"{n} —" for n, v in zip(names, result.iou)]
     lines.append("IoU: " + ", ".join(cells))
@@ -272,7 +272,7 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
         "with_voting": scores(result.voted_miou, result.voted_iou),
         "sigma": result.sigma if result.voted_miou is not None else None,
         "mean_votes": result.mean_votes,
-        "sigma_sweep": [{"sigma": s, "miou": _nan_to_none(m)} for s, m in result.sweep.items()],
+        "sigma_sweep": [{"sigma": s, "miou": _nan_to_none(m)} for s, m in sorted(result.sweep.items())],
     }
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
