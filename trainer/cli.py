@@ -156,5 +156,29 @@ def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) 
     click.echo(f"wrote {', '.join(str(p) for p in report.files)}")
 
 
+
+@main.command("demo")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Shards of `superflow-pipeline demo` (semantic superpixels: --superpixels synthetic_gt).")
+@click.option("--workdir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for the pretraining run, both linear probes and the report.")
+@click.option("--fresh", is_flag=True, help="Replace the runs an earlier demo left in --workdir.")
+@click.option("--pretrain-epochs", default=5, show_default=True, type=click.IntRange(min=1))
+@click.option("--probe-epochs", default=100, show_default=True, type=click.IntRange(min=1))
+@click.option("--no-progress", is_flag=True, help="No progress bars.")
+def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: int, probe_epochs: int,
+                 no_progress: bool) -> None:
+    """Trainer half of `make demo`: pretrain, linear-probe pretrained and random backbones, evaluate, report."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.demo import DemoSettings, format_demo, run_trainer_demo
+
+    settings = DemoSettings(pretrain_epochs=pretrain_epochs, probe_epochs=probe_epochs, progress=not no_progress)
+    try:
+        result = run_trainer_demo(data_dir, workdir, settings, fresh=fresh)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(format_demo(result))
+
+
 if __name__ == "__main__":
     main()
