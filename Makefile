@@ -30,8 +30,15 @@ test: install
 synth: install
 	$(BIN)/superflow-pipeline synth --out data/synthetic
 
+# The demo's world: 2 scenes x 20 keyframes (the last scene validates), ~17k LiDAR returns per sweep;
+# semantic superpixels from the world's ground truth feed the temporal losses. Measured: see README.
+DEMO_DIR ?= data/demo
+DEMO_WORLD ?= --keyframes 20 --azimuth-steps 576
 demo: install
-	$(BIN)/superflow-pipeline demo --workdir data/demo
+	@start=$$(date +%s); \
+	$(BIN)/superflow-pipeline demo --workdir $(DEMO_DIR) --superpixels synthetic_gt $(DEMO_WORLD) && \
+	$(BIN)/superflow-train demo --data $(DEMO_DIR)/shards --workdir $(DEMO_DIR)/trainer --fresh && \
+	echo "make demo: $$(( $$(date +%s) - start )) s in total"
 
 preprocess: install
 ifeq ($(DATASET),synthetic)

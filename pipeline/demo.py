@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
@@ -54,13 +54,19 @@ def describe_dataset(dataroot: Path, version: str, *, max_keyframes: int = 3) ->
 
 
 def run_pipeline_demo(workdir: Path, *, synth: SynthConfig | None = None, workers: int = 2,
-                      progress: bool = True) -> tuple[str, PreprocessResult]:
-    """Generate (or reuse) the default world under `workdir`, summarise it, and preprocess it."""
+                      progress: bool = True, superpixels: str | None = None) -> tuple[str, PreprocessResult]:
+    """Generate (or reuse) the default world under `workdir`, summarise it, and preprocess it.
+
+    `superpixels` names the superpixel backend (None: the pipeline default); the trainer half of
+    `make demo` passes "synthetic_gt", semantic superpixels the temporal losses can train on.
+    """
     paths = DemoPaths.under(Path(workdir))
     config = synth or SynthConfig(out=paths.world, skip_existing=True)
     summary = generate_world(config)
     logger.info("world ready in %.1f s", summary.seconds)
     text = describe_dataset(paths.world, config.version)
     pipeline_config = PipelineConfig(dataset=DatasetConfig(dataroot=str(paths.world), version=config.version))
+    if superpixels is not None:
+        pipeline_config = replace(pipeline_config, superpixels=replace(pipeline_config.superpixels, backend=superpixels))
     result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress))
     return text, result

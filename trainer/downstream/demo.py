@@ -41,7 +41,7 @@ PROBE = (
     *BACKBONE, "run.cache_features=true", "run.log_every=50", "data.augment.rotate_z=false",
     "data.augment.flip_x=false", "data.augment.flip_y=false", "data.augment.scale=false",
 )
-RUNS = ("pretrain", "lp-random", "lp-pretrained", "report")
+RUNS = ("superflow-pp", "lp-random", "lp-pretrained", "report")
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ def run_trainer_demo(data_dir: Path, workdir: Path, settings: DemoSettings = Dem
     tic = time.perf_counter()
     config = resolve_config(PretrainConfig, None, (*PRETRAIN, f"optim.epochs={settings.pretrain_epochs}",
                                                    f"run.progress={settings.progress}", *settings.pretrain_overrides))
-    result = pretrain(config, data_dir, workdir / "pretrain")
+    result = pretrain(config, data_dir, workdir / "superflow-pp")
     seconds["pretrain"] = time.perf_counter() - tic
     probe = resolve_config(DownstreamConfig, None, (*PROBE, f"optim.epochs={settings.probe_epochs}",
                                                     f"run.progress={settings.progress}", *settings.probe_overrides))

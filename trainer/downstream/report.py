@@ -2,7 +2,7 @@
 
 Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `evaluate`. A run fills one cell:
 
-* row: "Random init" for ``--init random``, else "Pretrained (<pretraining run folder name>)"; the
+* row: "Random init" for ``--init random``, else "Pretrained: <pretraining run folder name>"; the
   footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was
   the random-init demo teacher (a smoke test, not a paper result);
 * column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
@@ -70,7 +70,7 @@ def row_name(init: dict[str, object]) -> str:
     if init.get("kind") == "random":
         return RANDOM_ROW
     path = Path(str(init.get("path")))
-    return f"Pretrained ({path.parent.name or path.stem})"
+    return f"Pretrained: {path.parent.name or path.stem}"
 
 
 def column_name(mode: str, fraction: float) -> str:

@@ -140,6 +140,19 @@ def train_downstream(
     return DownstreamResult(run_dir, path, steps, losses, selection, record)
 
 
+def build_optimization(model: SegmentationModel, config: DownstreamConfig, total_steps: int) -> tuple[AdamW, OneCycleLR]:
+    """AdamW over the head (and an unfrozen backbone) at their own lrs; one OneCycle over ``total_steps``.
+
+    Only the learning rate cycles (cycle_momentum=False), as in pretraining; each group peaks at its lr.
+    """
+    groups = model.trainable_groups(config.optim.head_lr, config.optim.backbone_lr)
+    optimizer = AdamW(groups, weight_decay=config.optim.weight_decay)
+    scheduler = OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
+                           pct_start=config.optim.pct_start, div_factor=config.optim.div_factor,
+                           final_div_factor=config.optim.final_div_factor, cycle_momentum=False)
+    return optimizer, scheduler
+
+
 def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: ScanIndex, selection: ScanSelection,
          device: torch.device, run_dir: Path) -> tuple[int, dict[str, float]]:
     """The training loop; returns (steps done, the last logged window's mean losses)."""
@@ -151,20 +164,16 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
     steps_per_epoch = math.ceil(len(tokens) / batch)
     total_steps = config.optim.epochs * steps_per_epoch
     last_step = min(total_steps, config.run.max_steps or total_steps)
-    groups = model.trainable_groups(config.optim.head_lr, config.optim.backbone_lr)
-    optimizer = AdamW(groups, weight_decay=config.optim.weight_decay)
-    scheduler = OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
-                           pct_start=config.optim.pct_start, div_factor=config.optim.div_factor,
-                           final_div_factor=config.optim.final_div_factor, cycle_momentum=False)
+    optimizer, scheduler = build_optimization(model, config, total_steps)
     use_lovasz = config.loss.uses_lovasz(mode)
-    params = [p for g in groups for p in g["params"]]  # type: ignore[union-attr]
     log = _MetricsCsv(run_dir / "metrics.csv")
     window: dict[str, list[float]] = {}
     logger.info("%s: %d training scans, %d steps per epoch, %d of %d steps, lovasz %s", mode, len(tokens),
                 steps_per_epoch, last_step, total_steps, use_lovasz)
     step, losses = 0, {}
     bar = tqdm(total=last_step, disable=not config.run.progress, dynamic_ncols=True, desc=mode)
-    for epoch in range(config.optim.epochs):
+    while step < last_step:
+        epoch = step // steps_per_epoch
         rng = np.random.default_rng([config.run.seed, epoch])
         order = [tokens[i] for i in rng.permutation(len(tokens))]
         model.train()  # a frozen backbone stays in eval mode (SegmentationModel.train)
@@ -172,15 +181,7 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
             logits, targets = forward(order[start:start + batch], rng)
             terms = segmentation_loss(logits, targets, lovasz=use_lovasz, ce_weight=config.loss.ce_weight,
                                       lovasz_weight=config.loss.lovasz_weight)
-            if not bool(torch.isfinite(terms["total"])):
-                raise NonFiniteLossError(f"step {step + 1}: the loss is {float(terms['total'])}; lower optim.head_lr "
-                                         "/ optim.backbone_lr or check the data")
-            optimizer.zero_grad(set_to_none=True)
-            terms["total"].backward()
-            if config.optim.grad_clip_norm is not None:
-                torch.nn.utils.clip_grad_norm_(params, config.optim.grad_clip_norm)
-            optimizer.step()
-            scheduler.step()
+            _optimizer_step(terms["total"], optimizer, scheduler, config.optim.grad_clip_norm, step + 1)
             step += 1
             _accumulate(window, terms, logits, targets)
             bar.update(1)
@@ -192,11 +193,23 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
                 window = {}
             if step >= last_step:
                 break
-        if step >= last_step:
-            break
     bar.close()
     model.eval()
     return step, losses
+
+
+def _optimizer_step(loss: Tensor, optimizer: AdamW, scheduler: OneCycleLR, clip: float | None, step: int) -> None:
+    """Backward, clip, update, advance the schedule; a non-finite loss stops the run before any update."""
+    if not bool(torch.isfinite(loss)):
+        raise NonFiniteLossError(f"step {step}: the loss is {float(loss)}; lower optim.head_lr / optim.backbone_lr "
+                                 "or check the data")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if clip is not None:
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        torch.nn.utils.clip_grad_norm_(params, clip)
+    optimizer.step()
+    scheduler.step()
 
 
 def _accumulate(window: dict[str, list[float]], terms: dict[str, Tensor], logits: Tensor, targets: Tensor) -> None:

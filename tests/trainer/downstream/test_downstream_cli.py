@@ -47,7 +47,7 @@ def test_commands_end_to_end(scans_dir: Path, tmp_path: Path) -> None:
     lp = json.loads((lp_random / "eval.json").read_text())
     assert cells[1] == f"{100 * lp['without_voting']['miou']:.2f} / {100 * lp['with_voting']['miou']:.2f}"
     assert cells[5] != "—" and cells[2] == cells[6] == "—"
-    assert any(line.startswith("| Pretrained (pretrain)") for line in lines)
+    assert any(line.startswith("| Pretrained: pretrain ") for line in lines)
     assert "demo-random-init" in out and "not a paper result" in out
     names = {p.name for p in report_dir.iterdir()}
     assert {"results.md", "per_class_iou.png", "bev_0_lp-random.png", "bev_2_ft-25.png"} <= names
