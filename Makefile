@@ -30,8 +30,10 @@ test: install
 synth: install
 	$(BIN)/superflow-pipeline synth --out data/synthetic
 
-# The demo's world: 2 scenes x 20 keyframes (the last scene validates), ~17k LiDAR returns per sweep;
-# semantic superpixels from the world's ground truth feed the temporal losses. Measured: see README.
+# The demo: a world of 2 scenes x 20 keyframes (the last scene validates), ~17k LiDAR returns per sweep,
+# semantic superpixels from its ground truth (they feed the temporal losses), then the trainer half
+# (superflow-train demo: pretrain, two linear probes, evaluation with temporal voting, report).
+# Measured on the 2-core machine: 283 s in total (pipeline 40 s, pretraining 200 s).
 DEMO_DIR ?= data/demo
 DEMO_WORLD ?= --keyframes 20 --azimuth-steps 576
 demo: install

@@ -12,12 +12,19 @@ moved into the global frame with each scan's own ``global_from_lidar`` (`to_glob
 `temporal_voting` averages, for every point of t, the probabilities of its nearest t-1 and t+1 points
 closer than sigma. A scene's first and last scans vote with one neighbour.
 
-Default sigma (``DEFAULT_SIGMA`` = 0.3 m): chosen by a sweep on the synthetic validation scene (the
-demo world's last scene, 20 scans of ~17k points, linear probes of the demo), mIoU in % without
-voting and with sigma = 0.1 / 0.2 / 0.3 / 0.5 / 1.0 m:
+Default sigma (``DEFAULT_SIGMA`` = 0.3 m), chosen by a sweep on the synthetic validation scene of
+``make demo`` (the world's last scene: 20 scans, 330,827 points, 16 classes; 1/4-width MinkUNet-18 on
+0.2 m voxels, linear probes; measured 2026-12-13). mIoU in %:
 
-    pretrained LP   SWEEP_PRETRAINED
-    random init LP  SWEEP_RANDOM
+    sigma (m)        none    0.1    0.2    0.3    0.5    1.0
+    pretrained LP   28.86  30.42  30.55  30.45  29.93  29.11
+    random-init LP  13.05  12.87  12.86  12.93  12.89  12.64
+
+0.2 and 0.3 m tie (mean over both probes 21.71 vs 21.69); 0.3 m is kept because sparser scans want
+more: on the 2-scene tiny world of the guard test (2-degree azimuth steps, ~5k points a scan) voting
+gains grow up to 1.0 m (pretrained 20.41 -> 20.78 / 21.32 / 21.43 at 0.1 / 0.3 / 1.0 m). Voting helps
+a model whose errors are temporally inconsistent (the pretrained probe, +1.6) and cannot fix a
+near-constant one (the random-init probe).
 
 Reproduce with ``superflow-train evaluate --data D --model RUN --sweep 0.1,0.2,0.3,0.5,1.0``.
 
