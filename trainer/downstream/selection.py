@@ -56,7 +56,8 @@ def validation_scenes(index: ScanIndex, requested: Sequence[str]) -> tuple[str, 
         return (sorted(scenes)[-1],)
     unknown = [name for name in requested if name not in scenes]
     if unknown:
-        raise ConfigError(f"data.val_scenes names unknown scenes {unknown}; scenes of {index.root}: {sorted(scenes)}")
+        raise ConfigError(f"validation scenes {unknown} are unknown scenes (data.val_scenes, or evaluate --val-scenes); "
+                          f"scenes of {index.root}: {sorted(scenes)}")
     return tuple(dict.fromkeys(requested))
 
 

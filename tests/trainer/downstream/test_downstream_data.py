@@ -7,9 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from superflow.schemas import CLASS_NAMES as NUSCENES_CLASSES
 from superflow.schemas.errors import ConfigError
+from superflow.trainer.data.config import AugmentConfig
+from superflow.trainer.downstream.batching import collate_scans
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.selection import select_scans, validation_scenes
 from superflow.trainer.errors import TrainerError
@@ -81,3 +84,20 @@ def test_holding_out_every_scene_is_refused(scans_dir: Path) -> None:
     with pytest.raises(ConfigError, match="no scene to train on"):
         select_scans(index, val_scenes=("scene-0000", "scene-0001"), fraction=1.0,
                      split_file=scans_dir / "splits.json")
+
+
+def test_training_augmentation_moves_points_but_keeps_their_labels(scans_master: Path) -> None:
+    index = load_scan_index(scans_master)
+    reader = ScanReader(index)
+    scans = [reader.read(index.scans[0].token), reader.read(index.scans[1].token)]
+    plain = collate_scans(scans)
+    moved = collate_scans(scans, augment=AugmentConfig(), rng=np.random.default_rng(3))
+    assert moved.offsets.tolist() == plain.offsets.tolist() == [0, 400, 800]
+    assert torch.equal(moved.label, plain.label) and torch.equal(moved.intensity, plain.intensity)
+    assert not torch.allclose(moved.xyz, plain.xyz)
+    # Rotation about z, flips and a scale in [0.95, 1.05]: heights and ranges scale by one factor per scan.
+    for lo, hi in ((0, 400), (400, 800)):
+        ratio = moved.xyz[lo:hi].norm(dim=1) / plain.xyz[lo:hi].norm(dim=1)
+        assert float(ratio.min()) > 0.95 - 1e-4 and float(ratio.max()) < 1.05 + 1e-4
+        assert float(ratio.max() - ratio.min()) < 1e-4
+    assert torch.equal(plain.targets, plain.label - 1) and int((plain.targets == -1).sum()) == int((plain.label == 0).sum())
