@@ -33,7 +33,8 @@ synth: install
 # The demo: a world of 2 scenes x 20 keyframes (the last scene validates), ~17k LiDAR returns per sweep,
 # semantic superpixels from its ground truth (they feed the temporal losses), then the trainer half
 # (superflow-train demo: pretrain, two linear probes, evaluation with temporal voting, report).
-# Measured on the 2-core machine: 283 s in total (pipeline 40 s, pretraining 200 s).
+# Measured on the 2-core machine from no data/demo: 283 s (pipeline 40 s, pretraining 200 s); a re-run
+# beside other jobs: 439 s (pipeline skipped, pretraining 392 s). LP mIoU 28.86 pretrained vs 13.05 random.
 DEMO_DIR ?= data/demo
 DEMO_WORLD ?= --keyframes 20 --azimuth-steps 576
 demo: install
