@@ -30,13 +30,12 @@ test: install
 synth: install
 	$(BIN)/superflow-pipeline synth --out data/synthetic
 
-# The demo: a world of 2 scenes x 20 keyframes (the last scene validates), ~17k LiDAR returns per sweep,
-# semantic superpixels from its ground truth (they feed the temporal losses), then the trainer half
-# (superflow-train demo: pretrain, two linear probes, evaluation with temporal voting, report).
-# Measured on the 2-core machine from no data/demo: 283 s (pipeline 40 s, pretraining 200 s); a re-run
-# beside other jobs: 439 s (pipeline skipped, pretraining 392 s). LP mIoU 28.86 pretrained vs 13.05 random.
+# The demo: the default world of 2 scenes of 20 s (the last scene validates) at half the LiDAR azimuth
+# resolution (~17k returns per sweep, to fit the 15-minute budget), semantic superpixels from its ground
+# truth (they feed the temporal losses), then the trainer half (superflow-train demo: pretrain, two
+# linear probes, evaluation with temporal voting, report). Timings: see README.md.
 DEMO_DIR ?= data/demo
-DEMO_WORLD ?= --keyframes 20 --azimuth-steps 576
+DEMO_WORLD ?= --azimuth-steps 576
 demo: install
 	@start=$$(date +%s); \
 	$(BIN)/superflow-pipeline demo --workdir $(DEMO_DIR) --superpixels synthetic_gt $(DEMO_WORLD) && \
