@@ -13,6 +13,8 @@ DATAROOT ?= data/synthetic
 VERSION ?= v1.0-trainval
 OUT ?= data/shards/$(DATASET)
 PYTEST_ARGS ?=
+# Extra key=value config overrides for `make preprocess`, e.g. ARGS="superpixels.backend=slic".
+ARGS ?=
 
 .PHONY: install test demo preprocess synth clean
 
@@ -45,9 +47,9 @@ demo: install
 preprocess: install
 ifeq ($(DATASET),synthetic)
 	$(BIN)/superflow-pipeline synth --out $(DATAROOT) --skip-existing
-	$(BIN)/superflow-pipeline run --dataset nuscenes --dataroot $(DATAROOT) --version v1.0-trainval --out $(OUT)
+	$(BIN)/superflow-pipeline run --dataset nuscenes --dataroot $(DATAROOT) --version v1.0-trainval --out $(OUT) $(ARGS)
 else
-	$(BIN)/superflow-pipeline run --dataset $(DATASET) --dataroot $(DATAROOT) --version $(VERSION) --out $(OUT)
+	$(BIN)/superflow-pipeline run --dataset $(DATASET) --dataroot $(DATAROOT) --version $(VERSION) --out $(OUT) $(ARGS)
 endif
 
 clean:
