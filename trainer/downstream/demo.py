@@ -7,9 +7,10 @@ so nothing here imports `superflow.pipeline`. Sizes are tuned for a 2-core CPU (
 (augmentation off, so the frozen backbone runs once per scan). Both probes use the same architecture
 and voxels; only the weights differ. Validation is the world's last scene.
 
-Measured by ``make demo`` on the 2-core machine (2 scenes x 20 keyframes, ~17k points a scan):
-pretraining 100 steps in 200 s (392 s beside other jobs), each probe + evaluation ~20 s; linear
-probing mIoU 28.86 pretrained vs 13.05 random init (30.45 / 12.93 with temporal voting).
+Measured by ``make demo`` from a fresh clone on the 2-core machine (the default world: 2 scenes x 40
+keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 11 min 04 s in all, install
+included; pretraining 200 steps in 408 s, each probe + evaluation ~45 s; linear probing mIoU 29.89
+pretrained vs 11.73 random init (30.73 / 12.17 with temporal voting at sigma 0.3 m).
 
 The output says which teacher the backbone was pretrained against: with the random-init demo teacher
 (no image weights can be downloaded here) the pretrained row shows what the losses learn from the
