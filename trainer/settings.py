@@ -19,7 +19,7 @@ Example::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import DataConfig
@@ -121,6 +121,22 @@ class LossConfig:
         return self.spatial or self.ctl
 
 
+def check_schedule(optim: Any) -> None:
+    """Validate the OneCycle and clipping fields every optimiser config shares (pretrain, downstream).
+
+    Raises:
+        ConfigError: naming the bad `optim.*` key.
+    """
+    if not 0 < optim.pct_start < 1:
+        raise ConfigError(f"optim.pct_start must lie in (0, 1), got {optim.pct_start}")
+    if optim.div_factor <= 0 or optim.final_div_factor <= 0:
+        raise ConfigError("optim.div_factor and optim.final_div_factor must be > 0")
+    if optim.epochs < 1:
+        raise ConfigError(f"optim.epochs must be >= 1, got {optim.epochs}")
+    if optim.grad_clip_norm is not None and optim.grad_clip_norm <= 0:
+        raise ConfigError(f"optim.grad_clip_norm must be > 0 or null, got {optim.grad_clip_norm}")
+
+
 @dataclass(frozen=True)
 class OptimConfig:
     """AdamW with a OneCycle learning-rate schedule over ``epochs * len(loader)`` steps.
@@ -148,14 +164,7 @@ class OptimConfig:
     def __post_init__(self) -> None:
         if self.lr <= 0 or self.weight_decay < 0:
             raise ConfigError(f"optim.lr must be > 0 and optim.weight_decay >= 0; got {self.lr}, {self.weight_decay}")
-        if not 0 < self.pct_start < 1:
-            raise ConfigError(f"optim.pct_start must lie in (0, 1), got {self.pct_start}")
-        if self.div_factor <= 0 or self.final_div_factor <= 0:
-            raise ConfigError("optim.div_factor and optim.final_div_factor must be > 0")
-        if self.epochs < 1:
-            raise ConfigError(f"optim.epochs must be >= 1, got {self.epochs}")
-        if self.grad_clip_norm is not None and self.grad_clip_norm <= 0:
-            raise ConfigError(f"optim.grad_clip_norm must be > 0 or null, got {self.grad_clip_norm}")
+        check_schedule(self)
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
 from superflow.trainer.models import BACKBONES
 from superflow.trainer.sparse import VoxelSpec
+from superflow.trainer.settings import check_schedule
 
 Mode = Literal["linear_probe", "finetune"]
 MODES: tuple[str, ...] = ("linear_probe", "finetune")
@@ -132,14 +133,7 @@ class SegOptimConfig:
     def __post_init__(self) -> None:
         if self.head_lr <= 0 or self.backbone_lr <= 0 or self.weight_decay < 0:
             raise ConfigError("optim.head_lr and optim.backbone_lr must be > 0, optim.weight_decay >= 0")
-        if not 0 < self.pct_start < 1:
-            raise ConfigError(f"optim.pct_start must lie in (0, 1), got {self.pct_start}")
-        if self.div_factor <= 0 or self.final_div_factor <= 0:
-            raise ConfigError("optim.div_factor and optim.final_div_factor must be > 0")
-        if self.epochs < 1:
-            raise ConfigError(f"optim.epochs must be >= 1, got {self.epochs}")
-        if self.grad_clip_norm is not None and self.grad_clip_norm <= 0:
-            raise ConfigError(f"optim.grad_clip_norm must be > 0 or null, got {self.grad_clip_norm}")
+        check_schedule(self)
 
 
 @dataclass(frozen=True)
