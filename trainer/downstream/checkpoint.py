@@ -28,13 +28,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.data.arrays import NUM_POINT_FEATURES
 from superflow.trainer.downstream.model import InitRecord, SegmentationModel
 from superflow.trainer.errors import CheckpointError
@@ -98,17 +98,7 @@ def segmentation_record(
 
 def save_segmentation(record: dict[str, Any], path: str | os.PathLike[str]) -> Path:
     """Write a ``model.pt`` dict atomically (temporary file, then rename)."""
-    final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(record, handle)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the model is shared like any output
-        os.replace(tmp, final)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    final = atomic_torch_save(record, path)
     logger.info("saved %s model %s (%d steps)", record["mode"], final, record["steps"])
     return final
 

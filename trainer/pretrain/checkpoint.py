@@ -33,18 +33,17 @@ A checkpoint is never written with non-finite weights (`save_checkpoint` checks)
 from __future__ import annotations
 
 import logging
-import os
 import random
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
+from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.errors import CheckpointError, NonFiniteLossError
+from torch import nn
 
 logger = logging.getLogger(__name__)
 
@@ -85,19 +84,7 @@ def save_checkpoint(state: dict[str, Any], run_dir: Path, *, keep_last: int, mod
         The written path.
     """
     check_finite_parameters(modules, int(state["step"]))
-    path = checkpoint_path(run_dir, int(state["step"]))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(state, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a checkpoint is shared like any output
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    path = atomic_torch_save(state, checkpoint_path(run_dir, int(state["step"])))
     for old in list_checkpoints(run_dir)[:-keep_last]:
         old.unlink(missing_ok=True)
     logger.info("checkpoint %s", path)

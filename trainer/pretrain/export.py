@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.models import MinkUNet, MinkUNetConfig
 from superflow.trainer.pretrain.checkpoint import load_checkpoint
@@ -94,17 +94,7 @@ def backbone_record(checkpoint: dict[str, Any]) -> dict[str, Any]:
 
 def save_backbone(record: dict[str, Any], out_path: str | os.PathLike[str]) -> Path:
     """Write an exported-backbone dict atomically (temporary file, then rename)."""
-    path = Path(out_path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(record, handle)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the backbone is shared like any output
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    path = atomic_torch_save(record, out_path)
     logger.info("exported backbone %s (%s, %d steps)", path, record["backbone"], record["pretrain"]["steps"])
     return path
 
