@@ -40,10 +40,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.errors import CheckpointError, NonFiniteLossError
-from torch import nn
 
 logger = logging.getLogger(__name__)
 
