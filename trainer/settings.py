@@ -137,6 +137,18 @@ def check_schedule(optim: Any) -> None:
         raise ConfigError(f"optim.grad_clip_norm must be > 0 or null, got {optim.grad_clip_norm}")
 
 
+def check_run(run: Any) -> None:
+    """Validate the `run.max_steps` and `run.device` fields every run config shares (pretrain, downstream).
+
+    Raises:
+        ConfigError: naming the bad `run.*` key.
+    """
+    if run.max_steps is not None and run.max_steps < 1:
+        raise ConfigError(f"run.max_steps must be >= 1 or null, got {run.max_steps}")
+    if run.device != "auto" and run.device != "cpu" and not run.device.startswith("cuda"):
+        raise ConfigError(f"run.device must be auto, cpu, cuda or cuda:N; got {run.device!r}")
+
+
 @dataclass(frozen=True)
 class OptimConfig:
     """AdamW with a OneCycle learning-rate schedule over ``epochs * len(loader)`` steps.
@@ -197,10 +209,7 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.checkpoint_every < 1 or self.keep_last < 1 or self.log_every < 1:
             raise ConfigError("run.checkpoint_every, run.keep_last and run.log_every must be >= 1")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ConfigError(f"run.max_steps must be >= 1 or null, got {self.max_steps}")
-        if self.device != "auto" and self.device != "cpu" and not self.device.startswith("cuda"):
-            raise ConfigError(f"run.device must be auto, cpu, cuda or cuda:N; got {self.device!r}")
+        check_run(self)
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
 from superflow.trainer.models import BACKBONES
 from superflow.trainer.sparse import VoxelSpec
-from superflow.trainer.settings import check_schedule
+from superflow.trainer.settings import check_run, check_schedule
 
 Mode = Literal["linear_probe", "finetune"]
 MODES: tuple[str, ...] = ("linear_probe", "finetune")
@@ -170,12 +170,9 @@ class SegRunConfig:
     cache_features: bool = False
 
     def __post_init__(self) -> None:
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ConfigError(f"run.max_steps must be >= 1 or null, got {self.max_steps}")
         if self.log_every < 1:
             raise ConfigError(f"run.log_every must be >= 1, got {self.log_every}")
-        if self.device != "auto" and self.device != "cpu" and not self.device.startswith("cuda"):
-            raise ConfigError(f"run.device must be auto, cpu, cuda or cuda:N; got {self.device!r}")
+        check_run(self)
 
 
 @dataclass(frozen=True)
