@@ -27,6 +27,7 @@ from superflow.pipeline.visualize import CameraView, sample_mosaic, write_png
 from superflow.schemas import FRAMES, QUARANTINED_PREFIX, SHARD, STATUS_OK, open_group, read_table, sample_slice
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import ArtifactNotFoundError, SuperFlowError
+from superflow.schemas.layout import require_output_folder
 
 logger = logging.getLogger(__name__)
 
@@ -44,11 +45,13 @@ def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str 
         png_dir: when given, also write `<png_dir>/<token>.png` (see `superflow.pipeline.visualize`).
 
     Raises:
-        ArtifactNotFoundError: frames.parquet (or, for the PNG, config.yaml) is missing.
+        ArtifactNotFoundError: `out` is not an output folder, or frames.parquet (or, for the PNG,
+            config.yaml) is missing.
         SchemaVersionError: an artifact has another schema version (the message names the stage).
         MissingRecordError: `sample` is not in frames.parquet.
     """
     out = Path(out)
+    require_output_folder(out)
     rows = read_table(out / FRAMES.path, FRAMES).to_pylist()
     ok_rows = [r for r in rows if r["status"] == STATUS_OK]
     groups = {rel: open_group(out / rel, SHARD) for rel in sorted({r["shard"] for r in ok_rows})}

@@ -80,17 +80,24 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     out.mkdir(parents=True, exist_ok=True)
     save_resolved_config(config, out / "config.yaml")
     units = plan_units(config)
+    externals, shards = run_externals(config, out, units)
+    summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
+                           externals=externals, options=options)
+    selected = limit_units(units, options.limit)
+    frames_written = write_frames(config, out, selected, dict(shards.paths))
+    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+
+
+def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...]) -> tuple[dict[str, ExternalInput], ShardPaths]:
+    """The graph's external inputs for a run into `out` (also what `validate` recomputes
+    fingerprints with), and where each unit's shard goes."""
     source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
     shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(units)))
     externals = {
         "dataset": ExternalInput(load=source.load, salt=source.salt()),
         "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
     }
-    summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
-                           externals=externals, options=options)
-    selected = limit_units(units, options.limit)
-    frames_written = write_frames(config, out, selected, dict(shards.paths))
-    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+    return externals, shards
 
 
 def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], shard_of: dict[str, str]) -> bool:

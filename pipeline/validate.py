@@ -28,11 +28,15 @@ from superflow.schemas import (
     SHARD_DIR,
     STATUS_OK,
     SchemaError,
+    CorruptChunkError,
     TableSpec,
     open_group,
     read_table,
+    verify_group,
 )
+from superflow.pipeline.provenance import config_mismatches
 from superflow.schemas.errors import ArtifactNotFoundError
+from superflow.schemas.layout import require_output_folder
 
 logger = logging.getLogger(__name__)
 
@@ -99,11 +103,12 @@ def validate_output(out: str | Path) -> ValidationReport:
     """Check every artifact under `out` on its own and against the others (see the module docstring).
 
     Schema problems (a missing file, another schema version, a wrong dtype) are reported with the
-    schema layer's message, which names the stage to re-run. Raises only for `out` not being a folder.
+    schema layer's message, which names the stage to re-run. `OUT/config.yaml` is checked against the
+    fingerprints the shards were made with (`superflow.pipeline.provenance`). Raises only for `out`
+    not being an output folder.
     """
     out = Path(out)
-    if not out.is_dir():
-        raise ArtifactNotFoundError(f"{out}: no such output folder; run superflow-pipeline run --out {out} first")
+    require_output_folder(out)
     problems = _Problems()
     notes: list[str] = []
     frames = _open_table(out, FRAMES, problems)
@@ -131,6 +136,10 @@ def validate_output(out: str | Path) -> ValidationReport:
         notes.append(note)
     if manifest is not None:
         _check_manifest(rows, manifest.to_pylist(), problems)
+        provenance = config_mismatches(out, manifest.to_pylist())
+        for problem in provenance.problems:
+            problems.add("config.yaml", problem)
+        notes.extend(provenance.notes)
     if rows and not ok_rows:
         notes.append("no sample is ok: every keyframe was quarantined (reasons in frames.parquet and manifest.parquet)")
     quarantined = sum(r["status"].startswith(QUARANTINED_PREFIX) for r in rows)
@@ -183,7 +192,11 @@ def _check_shard(out: Path, rel: str, rows: Sequence[dict[str, Any]], problems: 
     except (SchemaError, ArtifactNotFoundError) as err:
         problems.add(f"open shard {rel}", str(err))
         return False
-    arrays = {key: np.asarray(group[key][...]) for key, _ in SHARD.arrays()}
+    try:
+        arrays = verify_group(group, SHARD, str(path))  # every chunk read, so every checksum checked
+    except CorruptChunkError as err:
+        problems.add(f"corrupt shard {rel}", str(err))
+        return False
     attrs = group.attrs.asdict()
     tokens = list(attrs["sample_tokens"])
     listed = {r["sample_token"] for r in rows}

@@ -18,11 +18,12 @@ from superflow.schemas.constants import (
 from superflow.schemas.errors import (
     ArtifactNotFoundError,
     ConfigError,
+    CorruptChunkError,
     SchemaError,
     SchemaVersionError,
     SuperFlowError,
 )
-from superflow.schemas.groups import group_dims, open_group, sample_slice, write_group
+from superflow.schemas.groups import group_dims, open_group, read_rows, sample_slice, verify_group, write_group
 from superflow.schemas.index_tables import FRAMES, MANIFEST, QUARANTINED_PREFIX, STATUS_OK
 from superflow.schemas.scans import SCANS, SCANS_DIR, scans_relpath
 from superflow.schemas.shards import SHARD, SHARD_DIR, shard_relpath
@@ -59,6 +60,7 @@ __all__ = [
     "AttrSpec",
     "ColumnSpec",
     "ConfigError",
+    "CorruptChunkError",
     "DimSpec",
     "GroupSpec",
     "SchemaError",
@@ -71,6 +73,7 @@ __all__ = [
     "class_id",
     "group_dims",
     "open_group",
+    "read_rows",
     "read_table",
     "read_tables",
     "sample_slice",
@@ -78,6 +81,7 @@ __all__ = [
     "shard_relpath",
     "spec_by_id",
     "stale_temporaries",
+    "verify_group",
     "write_group",
     "write_table",
 ]

@@ -141,6 +141,10 @@ def _conventions() -> str:
   (`superflow-pipeline run --stage <name> --force`).
 - **Storage.** Zarr v3, Zstd-compressed chunks of about 1 MiB along the first axis, each array in a
   single zarr v3 shard file. Parquet files are zstd-compressed.
+- **Integrity (since shard and scans v2).** Every chunk ends with a CRC-32C of its compressed bytes
+  (zarr v3's `crc32c` codec, after `zstd`), and every chunk of the grid is stored, empty ones
+  included, so a flipped byte or a missing chunk file is a `CorruptChunkError` naming the group and
+  the array, never garbage or fill values. `superflow-pipeline validate` reads every chunk.
 - **Atomic writes.** Every artifact is written under a hidden sibling `.NAME.tmp-*` and renamed into
   place, so a reader never sees a partial artifact; leftovers of an interrupted run are safe to
   delete.

@@ -24,5 +24,9 @@ class SchemaVersionError(SchemaError):
     """An artifact was written with another schema id or version than this code reads."""
 
 
+class CorruptChunkError(SchemaError):
+    """A stored chunk of an artifact is missing, fails its checksum or does not decode."""
+
+
 class ArtifactNotFoundError(SuperFlowError, FileNotFoundError):
     """An artifact a reader needs does not exist (its stage has not run, or its write was interrupted)."""

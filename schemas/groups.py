@@ -4,6 +4,12 @@ Layout on disk: one group, one sub-group per `SubgroupSpec`, one array per `Arra
 Zstd-compressed in chunks of about `CHUNK_BYTES` rows and stored with zarr v3 sharding as a single shard
 file, so a training shard is a few dozen files rather than thousands of chunk files; the pipeline caps
 shard sizes, which keeps one shard file per array small enough to write in one go.
+
+Integrity: every chunk carries a CRC-32C of its compressed bytes (zarr v3's `crc32c` codec; the shard
+index has its own), so a flipped byte fails the read instead of decoding to garbage. Empty chunks are
+written too (`write_empty_chunks`), so every chunk of the grid exists on disk and a missing one is an
+error (`CorruptChunkError`) instead of zarr's silent fill value. `read_rows` turns any decode failure
+into one `CorruptChunkError` naming the group and the array; `verify_group` reads every chunk.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import zarr.codecs
 import zarr.errors
 
 from superflow.schemas.atomic import atomic_path
-from superflow.schemas.errors import ArtifactNotFoundError, SchemaError
+from superflow.schemas.errors import ArtifactNotFoundError, CorruptChunkError, SchemaError
 from superflow.schemas.group_checks import (
     check_attrs,
     check_dtype,
@@ -102,9 +108,57 @@ def open_group(path: str | os.PathLike[str], spec: GroupSpec, *, mode: str = "r"
         check_dtype(key, arr, found[key].dtype, where)
     shapes = {key: tuple(found[key].shape) for key, _ in spec.arrays()}
     dims = resolve_dims(spec, shapes, where)
-    check_offsets(spec, {p: found[p][...] for p in spec.offsets_paths()}, shapes, where)
+    for key, _ in spec.arrays():
+        check_chunks_present(found[key], key, spec, where)
+    check_offsets(spec, {p: read_rows(found[p], p, spec, where) for p in spec.offsets_paths()}, shapes, where)
     check_attrs(attrs, spec, dims, where)
     return group
+
+
+def check_chunks_present(array: zarr.Array, key: str, spec: GroupSpec, where: str) -> None:
+    """Refuse an array whose chunk grid is not fully on disk (zarr would read the gap as fill values).
+
+    Only the store listing is read. Every chunk is written, empty ones included, so any gap is damage.
+    """
+    expected, stored = array.nchunks, array.nchunks_initialized
+    if stored != expected:
+        raise CorruptChunkError(
+            f"{where}: array {key} has {stored} of its {expected} chunks on disk (a chunk file is missing); "
+            f"the file is damaged on disk: {spec.rerun_hint()}"
+        )
+
+
+def read_rows(array: zarr.Array, key: str, spec: GroupSpec, where: str, rows: slice = slice(None)) -> np.ndarray:
+    """`array[rows]`, with a chunk that fails its checksum or does not decode reported as one
+    `CorruptChunkError` naming the group (`where`) and the array (`key`)."""
+    try:
+        return np.asarray(array[rows])
+    except (ValueError, RuntimeError, OSError, IndexError) as exc:
+        # zarr raises ValueError for a checksum mismatch, numcodecs RuntimeError for undecodable Zstd
+        # data, IndexError/ValueError for a damaged shard index: all mean the bytes on disk are bad.
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        what = "fails its CRC-32C checksum" if "checksum" in first else f"does not decode ({type(exc).__name__}: {first})"
+        raise CorruptChunkError(
+            f"{where}: array {key} has a corrupt chunk: rows {_rows_text(rows, array.shape[0])} {what}; "
+            f"the file is damaged on disk: {spec.rerun_hint()}"
+        ) from exc
+
+
+def verify_group(group: zarr.Group, spec: GroupSpec, where: str) -> dict[str, np.ndarray]:
+    """Every array of an opened group, read in full, so every chunk's checksum is checked.
+
+    Raises CorruptChunkError for the first array with a missing or corrupt chunk.
+    """
+    out: dict[str, np.ndarray] = {}
+    for key, _ in spec.arrays():
+        check_chunks_present(group[key], key, spec, where)
+        out[key] = read_rows(group[key], key, spec, where)
+    return out
+
+
+def _rows_text(rows: slice, length: int) -> str:
+    start, stop, _ = rows.indices(length)
+    return f"{start}:{stop}"
 
 
 def group_dims(group: zarr.Group, spec: GroupSpec) -> dict[str, int]:
@@ -153,7 +207,9 @@ def _write_array(group: zarr.Group, arr: ArraySpec, data: np.ndarray) -> None:
         dtype=data.dtype,
         chunks=chunks,
         shards=shards,
-        compressors=zarr.codecs.ZstdCodec(level=ZSTD_LEVEL),
+        # The checksum covers the compressed bytes, so it is checked before Zstd sees them.
+        compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
+        config={"write_empty_chunks": True},
         dimension_names=tuple(d if isinstance(d, str) else None for d in arr.shape),
         attributes=attributes,
     )

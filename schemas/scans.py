@@ -93,7 +93,7 @@ SCAN_CALIB = SubgroupSpec(
 
 SCANS = CommandGroupSpec(
     id="superflow.scans",
-    version=1,
+    version=2,
     produced_by=SCANS_COMMAND,
     path=SCANS_PATTERN,
     description=(

@@ -175,7 +175,7 @@ CALIB = SubgroupSpec(
 
 SHARD = GroupSpec(
     id="superflow.shard",
-    version=1,
+    version=2,
     produced_by="write",
     path=SHARD_PATTERN,
     description=(

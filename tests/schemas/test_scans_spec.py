@@ -40,21 +40,21 @@ def test_write_then_read(tmp_path: Path, rng: np.random.Generator, num_classes: 
         assert group[key].dtype == values.dtype, key
         np.testing.assert_array_equal(group[key][...], values, err_msg=key)
     stored = group.attrs.asdict()
-    assert (stored["schema_id"], stored["schema_version"]) == ("superflow.scans", 1)
+    assert (stored["schema_id"], stored["schema_version"]) == ("superflow.scans", SCANS.version)
     assert stored["class_names"] == names and stored["sample_tokens"] == attrs["sample_tokens"]
 
 
 def test_version_and_id_mismatch(tmp_path: Path, rng: np.random.Generator) -> None:
     arrays, attrs = random_group_data(SCANS, rng, samples=2)
     path = write_group(tmp_path / "g.zarr", SCANS, arrays, attrs)
-    expected = "found schema superflow.scans v1, this code expects superflow.shard v1"
+    expected = f"found schema superflow.scans v{SCANS.version}, this code expects superflow.shard v{SHARD.version}"
     with pytest.raises(SchemaVersionError, match=expected):
         open_group(path, SHARD)
     meta_path = path / "zarr.json"
     meta = json.loads(meta_path.read_text())
-    meta["attributes"]["schema_version"] = 2
+    meta["attributes"]["schema_version"] = SCANS.version + 1
     meta_path.write_text(json.dumps(meta))
-    with pytest.raises(SchemaVersionError, match=r"found schema superflow.scans v2.*superflow-pipeline scans"):
+    with pytest.raises(SchemaVersionError, match=rf"found schema superflow.scans v{SCANS.version + 1}.*superflow-pipeline scans"):
         open_group(path, SCANS)
 
 

@@ -154,7 +154,8 @@ def test_open_refuses_a_corrupted_offsets_array(tmp_path: Path, shard_data) -> N
 
 def test_open_refuses_wrong_dtype_missing_and_extra_members(tmp_path: Path, shard_data) -> None:
     path, group = _written(tmp_path, shard_data)
-    n = group["points/ring"].shape[0]
+    ring = group["points/ring"][...]
+    n = ring.shape[0]
     del group["points/ring"]
     with pytest.raises(SchemaError, match=r"missing array\(s\) \['points/ring'\]"):
         open_group(path, SHARD)
@@ -162,7 +163,7 @@ def test_open_refuses_wrong_dtype_missing_and_extra_members(tmp_path: Path, shar
     with pytest.raises(SchemaError, match=r"points/ring has dtype int32, declared uint8"):
         open_group(path, SHARD)
     del group["points/ring"]
-    group["points"].create_array("ring", shape=(n,), dtype="uint8")
+    group["points"].create_array("ring", shape=(n,), dtype="uint8")[...] = ring
     open_group(path, SHARD)  # repaired
     group.create_group("scratch")
     with pytest.raises(SchemaError, match=r"undeclared sub-group\(s\) \['scratch'\]"):

@@ -72,7 +72,7 @@ def test_group_of_another_id_is_refused(tmp_path: Path, shard_data) -> None:
     write_group(path, SHARD, arrays, attrs)
     group = zarr.open_group(path, mode="r+")
     group.attrs["schema_id"] = "superflow.features"
-    pattern = "found schema superflow.features v1.*expects superflow.shard v1"
+    pattern = f"found schema superflow.features v{SHARD.version}.*expects superflow.shard v{SHARD.version}"
     with pytest.raises(SchemaVersionError, match=pattern):
         open_group(path, SHARD)
 

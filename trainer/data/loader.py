@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Iterator
+from typing import Any
 
 from torch.utils.data import DataLoader
+
+from superflow.schemas.errors import SuperFlowError
 
 from superflow.trainer.data.collate import collate_triplets
 from superflow.trainer.data.config import DataConfig
@@ -34,7 +38,7 @@ def build_loader(
     stream = ShardStream(
         data_dir, config, seed=seed, epoch=epoch, rank=rank, world_size=world_size, index=index
     )
-    loader = DataLoader(
+    loader = ShardLoader(
         stream,
         batch_size=config.batch_size,
         collate_fn=collate_triplets,
@@ -48,3 +52,37 @@ def build_loader(
         stream.rank, stream.world_size, len(stream), len(loader), config.batch_size, config.num_workers,
     )
     return loader
+
+
+class ShardLoader(DataLoader):
+    """A DataLoader whose worker processes report SuperFlow errors as the error itself.
+
+    torch re-raises a worker's exception with the worker's whole traceback as its message; a corrupt
+    chunk met in a worker would reach the user as a page of traceback. Here the error keeps its type
+    and gets back its own one-line message (naming the shard and the array).
+    """
+
+    def __iter__(self) -> Iterator[Any]:
+        batches = super().__iter__()
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                return
+            except SuperFlowError as error:
+                raise _unwrapped(error) from None
+            yield batch
+
+
+def _unwrapped(error: SuperFlowError) -> SuperFlowError:
+    """`error` with torch's "Caught X in DataLoader worker process N. Original Traceback ..." removed."""
+    text = str(error)
+    kind = type(error)
+    for marker in (f"{kind.__module__}.{kind.__qualname__}: ", f"{kind.__qualname__}: "):
+        if text.startswith("Caught ") and marker in text:
+            message = text.rsplit(marker, 1)[1].strip()
+            try:
+                return kind(message)
+            except TypeError:  # an error type that takes other arguments keeps torch's message
+                return error
+    return error

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from superflow.schemas import SHARD, open_group
+from superflow.schemas import SHARD, open_group, read_rows
 from superflow.trainer.data.arrays import CloudArrays, FrameArrays, dense_sweep_mask, point_features
 from superflow.trainer.errors import TrainerError
 
@@ -94,7 +94,10 @@ class ShardReader:
 
     def _read_span(self, key: str, lo: int, hi: int) -> np.ndarray:
         offsets = self._offsets[_OFFSETS_OF[key.split("/")[0]]]
-        return self._arrays[key][int(offsets[lo]) : int(offsets[hi + 1])]
+        # A chunk that fails its checksum or does not decode is one CorruptChunkError naming the
+        # shard and the array (the training loop stops with that line).
+        rows = slice(int(offsets[lo]), int(offsets[hi + 1]))
+        return read_rows(self._arrays[key], key, SHARD, str(self.path), rows)
 
     def _frame(self, span: Mapping[str, np.ndarray], index: int, lo: int) -> FrameArrays:
         def rows(key: str) -> np.ndarray:
@@ -165,6 +168,6 @@ class ShardReader:
                 )
         keys = _SPARSE + _SUPERPIXELS + (_DENSE if self._load_dense else ())
         self._arrays = {key: group[key] for key in keys}
-        self._offsets = {key: group[key][...] for key in _OFFSETS}
+        self._offsets = {key: read_rows(group[key], key, SHARD, str(self.path)) for key in _OFFSETS}
         self._tokens = tokens
         logger.debug("opened %s (%d samples, E=%d)", self.path, len(tokens), feature_dim)

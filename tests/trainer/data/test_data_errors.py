@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from data_fixtures import _shard_arrays, write_fixture
-from superflow.schemas import FRAMES, SHARD, ArtifactNotFoundError, SchemaVersionError, write_group
+from superflow.schemas import FRAMES, SHARD, ArtifactNotFoundError, CorruptChunkError, SchemaVersionError, write_group
 from superflow.schemas.config import config_from_dict
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data import DataConfig, ShardStream, build_loader, describe_data, load_index
@@ -141,3 +141,33 @@ def test_bad_data_config() -> None:
     with pytest.raises(ConfigError, match="unknown config key 'augment.rotate'"):
         config_from_dict(DataConfig, {"augment": {"rotate": False}})
     assert config_from_dict(DataConfig, {"augment": {"scale": False}}).augment.rotate_z
+
+
+def _flip_chunk_bytes(root: Path, key: str) -> None:
+    (chunk,) = [p for p in (root / SHARD0 / key / "c").rglob("*") if p.is_file()]
+    data = bytearray(chunk.read_bytes())
+    for i in range(4):
+        data[len(data) // 3 + i] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("num_workers", [0, 1])
+@pytest.mark.parametrize("key", ["features/pooled", "dense/xyz"])
+def test_a_corrupt_chunk_stops_with_one_line_naming_shard_and_array(tmp_path: Path, key: str, num_workers: int) -> None:
+    root = _fixture(tmp_path)
+    _flip_chunk_bytes(root, key)
+    loader = build_loader(root, DataConfig(batch_size=1, num_workers=num_workers), seed=0)
+    with pytest.raises(CorruptChunkError) as caught:
+        list(loader)
+    message = str(caught.value)
+    assert message.startswith(f"{root / SHARD0}: array {key} has a corrupt chunk"), message
+    assert "checksum" in message and "--stage write --force" in message
+    assert "Traceback" not in message and "\n" not in message  # not torch's worker traceback
+
+
+def test_a_deleted_chunk_is_an_error_not_a_constant_loss(tmp_path: Path) -> None:
+    root = _fixture(tmp_path)
+    (chunk,) = [p for p in (root / SHARD0 / "features/pooled/c").rglob("*") if p.is_file()]
+    chunk.unlink()
+    with pytest.raises(CorruptChunkError, match=r"shard-00000\.zarr: array features/pooled has 0 of its \d+ chunks"):
+        _drain(root)
