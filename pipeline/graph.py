@@ -39,7 +39,7 @@ STAGES: tuple[Stage, ...] = (
           config_keys=("sweeps.num_sweeps",)),
     Stage("features", 1, ("dataset", "superpixels", "superpoints"), ("features",), run_features,
           config_keys=("dataset.cameras", "features")),
-    Stage("write", 2, ("dataset", "shard_path", "calibration", "neighbours", "points", "pairs", "superpoints", "dense",
+    Stage("write", 3, ("dataset", "shard_path", "calibration", "neighbours", "points", "pairs", "superpoints", "dense",
                        "features"),
           ("frames",), run_write, config_keys=("dataset.name", "dataset.version", "dataset.cameras", "superpixels.backend")),
 )

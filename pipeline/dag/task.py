@@ -81,6 +81,12 @@ def execute_task(spec: TaskSpec, *upstream_reports: object) -> TaskReport:
             raw = spec.stage.run(ctx)
         except SuperFlowError as exc:
             quarantined = {t: f"{type(exc).__name__}: {exc}" for t in active}
+        except OSError as exc:  # the machine, not the code: a full or read-only disk, a lost mount, permissions
+            raise StageError(
+                f"stage {spec.stage.name!r} on unit {spec.unit.unit_id!r} failed to read or write a file: "
+                f"{type(exc).__name__}: {exc}. An environment problem (disk full, read-only or missing file "
+                f"system, permissions), not a bug: fix it and re-run; finished units are kept."
+            ) from None
         except Exception as exc:
             raise StageError(
                 f"stage {spec.stage.name!r} crashed on unit {spec.unit.unit_id!r} with {type(exc).__name__}: {exc}. "
