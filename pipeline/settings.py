@@ -9,9 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from superflow.pipeline.superpixels import SuperpixelConfig
+from superflow.pipeline.superpixels import BACKENDS, SuperpixelConfig
+from superflow.pipeline.superpixels.ground_truth import BACKEND_NAME as GROUND_TRUTH_BACKEND
 from superflow.pipeline.teachers.catalog import TeacherConfig
 from superflow.schemas.constants import CAMERA_CHANNELS
+from superflow.schemas.errors import ConfigError
+
+# Every name `superpixels.backend` accepts: the image backends, then the synthetic world's ground truth.
+SUPERPIXEL_BACKENDS = (*sorted(BACKENDS), GROUND_TRUTH_BACKEND)
 
 
 @dataclass(frozen=True)
@@ -38,6 +43,10 @@ class CalibrateConfig:
     """dt_s: the temporal span of the triplet (t - dt, t, t + dt), seconds; keyframes come every 0.5 s."""
 
     dt_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.dt_s > 0:  # NaN fails this too
+            raise ConfigError(f"calibrate.dt_s must be > 0 seconds (keyframes come every 0.5 s), got {self.dt_s}")
 
 
 @dataclass(frozen=True)
@@ -87,3 +96,9 @@ class PipelineConfig:
     sweeps: SweepsConfig = SweepsConfig()
     features: FeaturesConfig = FeaturesConfig()
     units: UnitsConfig = field(default_factory=UnitsConfig)
+
+    def __post_init__(self) -> None:
+        # Checked when the config is read, not when the superpixels stage first builds a backend.
+        if self.superpixels.backend not in SUPERPIXEL_BACKENDS:
+            raise ConfigError(f"unknown superpixels.backend {self.superpixels.backend!r}; "
+                              f"known backends: {', '.join(SUPERPIXEL_BACKENDS)}")

@@ -5,6 +5,9 @@ Rules, checked when the config is resolved rather than when a value is first use
 - an unknown key (in the YAML file or an override) raises `ConfigError` naming it and listing the
   valid keys at that level;
 - a value of the wrong type raises `ConfigError` naming the key, the expected type and the value;
+- a float must be finite: NaN and +-inf (in YAML `.nan`, `.inf`; as overrides `nan`, `inf`) are
+  refused for every float key, unless its field declares `metadata={ALLOW_NONFINITE: True}`;
+  ranges (`> 0`, ...) are each config class's `__post_init__`, so they hold at read time too;
 - override values are strings parsed by the field's type: `int`, `float`, `bool` (true/false, yes/no,
   on/off, 1/0), `str`, `pathlib.Path`, `Literal[...]`, `Optional[X]` (`null`, `none` or `~` give
   None), and `tuple[...]`/`list[...]` written `[a, b]` or `a,b` (no quoting: items cannot hold commas).
@@ -22,6 +25,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tempfile
 import types
@@ -39,6 +43,8 @@ T = TypeVar("T")
 _TRUE = frozenset({"true", "yes", "on", "1"})
 _FALSE = frozenset({"false", "no", "off", "0"})
 _NONE = frozenset({"null", "none", "~"})
+# Field metadata key: this float field accepts NaN and +-inf (no field does today).
+ALLOW_NONFINITE = "allow_nonfinite"
 
 
 def resolve_config(cls: type[T], yaml_path: str | Path | None = None, overrides: Sequence[str] = ()) -> T:
@@ -73,7 +79,8 @@ def config_from_dict(cls: type[T], data: Mapping[str, Any], *, prefix: str = "")
     for name, field in fields.items():
         key = _dotted(prefix, name)
         if name in data:
-            kwargs[name] = _coerce(_over_field_default(field, data[name]), hints[name], key)
+            finite = not field.metadata.get(ALLOW_NONFINITE, False)
+            kwargs[name] = _coerce(_over_field_default(field, data[name]), hints[name], key, finite=finite)
         elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
             raise ConfigError(f"config key {key!r} is required and has no default; set it in the YAML file or as {key}=...")
     try:
@@ -248,12 +255,15 @@ def _split_items(text: str) -> list[str]:
 # --- type checking -----------------------------------------------------------------------------
 
 
-def _coerce(value: Any, hint: Any, key: str) -> Any:
-    """Check `value` against `hint`, converting only where lossless (int to float, list to tuple)."""
+def _coerce(value: Any, hint: Any, key: str, *, finite: bool = True) -> Any:
+    """Check `value` against `hint`, converting only where lossless (int to float, list to tuple).
+
+    With `finite`, a float (also inside a tuple, list or dict) must not be NaN or +-inf.
+    """
     if hint is Any:
         return value
     if _is_optional(hint):
-        return None if value is None else _coerce(value, _strip_none(hint), key)
+        return None if value is None else _coerce(value, _strip_none(hint), key, finite=finite)
     if _is_dataclass_type(hint):
         if isinstance(value, hint):
             return value
@@ -267,6 +277,9 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
             return value
     elif hint is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if finite and not math.isfinite(value):
+                raise ConfigError(f"config key {key!r} must be a finite number, got {value!r}; "
+                                  "NaN and infinity are refused (a typo, or a value copied from a diverged run?)")
             return float(value)
     elif hint is str:
         if isinstance(value, str):
@@ -280,23 +293,24 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
         raise ConfigError(f"config key {key!r} must be one of {_list(args)}, got {value!r}")
     elif origin in (tuple, list):
         if isinstance(value, (list, tuple)):
-            return _coerce_sequence(value, origin, args, key)
+            return _coerce_sequence(value, origin, args, key, finite=finite)
     elif origin is dict:
         if isinstance(value, Mapping):
             key_hint, value_hint = args or (str, Any)
-            return {_coerce(k, key_hint, f"{key}.<key>"): _coerce(v, value_hint, f"{key}.{k}") for k, v in value.items()}
+            return {_coerce(k, key_hint, f"{key}.<key>", finite=finite): _coerce(v, value_hint, f"{key}.{k}", finite=finite)
+                    for k, v in value.items()}
     else:
         raise ConfigError(f"config key {key!r} has an unsupported type {hint!r}; use int, float, bool, str, Path, Literal, Optional, tuple, list or dict")
     raise ConfigError(f"config key {key!r} expects {_type_name(hint)}, got {value!r} ({type(value).__name__})")
 
 
-def _coerce_sequence(value: Sequence[Any], origin: Any, args: tuple[Any, ...], key: str) -> Any:
+def _coerce_sequence(value: Sequence[Any], origin: Any, args: tuple[Any, ...], key: str, *, finite: bool) -> Any:
     if origin is tuple and args and not (len(args) == 2 and args[1] is Ellipsis):
         if len(value) != len(args):
             raise ConfigError(f"config key {key!r} expects {len(args)} items ({_type_name(origin[args])}), got {len(value)}: {list(value)!r}")
-        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(_coerce(v, a, f"{key}[{i}]", finite=finite) for i, (v, a) in enumerate(zip(value, args)))
     item_hint = args[0] if args else Any
-    items = [_coerce(v, item_hint, f"{key}[{i}]") for i, v in enumerate(value)]
+    items = [_coerce(v, item_hint, f"{key}[{i}]", finite=finite) for i, v in enumerate(value)]
     return tuple(items) if origin is tuple else items
 
 
