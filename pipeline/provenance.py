@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from superflow.pipeline.dag import ArtifactStore, make_plan
+from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import pipeline_graph
 from superflow.pipeline.run import WORK_DIR, plan_units, run_externals
 from superflow.pipeline.settings import PipelineConfig
@@ -51,8 +52,9 @@ def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]]) -> Prove
     except SuperFlowError as err:
         return ProvenanceCheck(problems=(f"{path} is not a pipeline config: {err}",))
     try:
-        units = plan_units(config)
-        externals, _ = run_externals(config, out.absolute(), units)
+        all_units = plan_units(config)
+        externals, _ = run_externals(config, out.absolute(), all_units)
+        units = _as_run(all_units, {record["sample_token"] for record in manifest})
         graph = pipeline_graph()
         plan = make_plan(graph, units, config=config, store=ArtifactStore(out / WORK_DIR), externals=externals,
                          selection=graph.select())
@@ -85,3 +87,13 @@ def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]]) -> Prove
                         "superflow-pipeline run --out with the config you intend (only the differing stages recompute)")
     logger.info("config.yaml checked against %d manifest record(s): %d problem(s)", len(manifest), len(problems))
     return ProvenanceCheck(problems=tuple(problems))
+
+
+def _as_run(units: tuple[WorkUnit, ...], tokens: set[str]) -> tuple[WorkUnit, ...]:
+    """The units as the run that wrote the manifest planned them: a `--limit N` run covers exactly the
+    first N samples in unit order (the last unit cut short, which changes its fingerprints)."""
+    order = [t for unit in units for t in unit.samples]
+    n = len(tokens)
+    if 0 < n < len(order) and set(order[:n]) == tokens:
+        return limit_units(units, n)
+    return units
