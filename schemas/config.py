@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import tempfile
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -36,6 +34,7 @@ from typing import Any, Literal, TypeVar, Union
 
 import yaml
 
+from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
 
 T = TypeVar("T")
@@ -132,15 +131,10 @@ def save_resolved_config(cfg: Any, path: str | Path) -> Path:
     """
     path = Path(path)
     text = yaml.safe_dump(config_to_dict(cfg), sort_keys=False, default_flow_style=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # A plain open (not mkstemp, which makes 0600 files) gives the permissions every other output
+    # gets from the umask.
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
 
 

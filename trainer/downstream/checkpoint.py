@@ -39,6 +39,7 @@ from superflow.trainer.data.arrays import NUM_POINT_FEATURES
 from superflow.trainer.downstream.model import InitRecord, SegmentationModel
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.models import MinkUNet, MinkUNetConfig
+from superflow.trainer.pretrain.checkpoint import load_failure
 from superflow.trainer.pretrain.export import INPUT_COLUMNS
 from superflow.trainer.sparse import VoxelSpec
 
@@ -113,7 +114,7 @@ def load_segmentation(path: str | os.PathLike[str], *, map_location: str | torch
     except FileNotFoundError:
         raise CheckpointError(f"{final}: no trained model; run `superflow-train linear-probe` or `finetune` first") from None
     except Exception as exc:
-        raise CheckpointError(f"{final}: not a readable model file ({exc})") from exc
+        raise CheckpointError(f"{final}: not a readable model file ({load_failure(exc)})") from None
     found = record.get("format") if isinstance(record, dict) else type(record).__name__
     if found != SEGMENTATION_FORMAT:
         hint = " (a pretrained backbone: pass it as --init to linear-probe or finetune)" if found == "superflow.backbone" else ""

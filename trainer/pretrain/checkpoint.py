@@ -110,8 +110,8 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: no such checkpoint; list the run's checkpoints/ folder") from None
     except Exception as exc:  # torch raises many types for a truncated or foreign file
         raise CheckpointError(
-            f"{path}: not a readable checkpoint ({exc}); delete it and resume from an older one"
-        ) from exc
+            f"{path}: not a readable checkpoint ({load_failure(exc)}); delete it and resume from an older one"
+        ) from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a SuperFlow pretraining checkpoint (format {_format_of(state)!r})")
     if state.get("format_version") != CHECKPOINT_VERSION:
@@ -120,6 +120,23 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
             f"{CHECKPOINT_VERSION}; resume it with the SuperFlow version that wrote it, or start a new run"
         )
     return state
+
+
+def load_failure(exc: BaseException) -> str:
+    """Why `torch.load(..., weights_only=True)` failed, in one line, without torch's advice.
+
+    torch suggests retrying with ``weights_only=False`` or allow-listing the class; either would run
+    code from the file. SuperFlow writes only plain containers, so a file holding anything else is
+    refused and the advice is not passed on.
+    """
+    text = str(exc)
+    if "Weights only load failed" in text:
+        match = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        found = f"a {match.group(1)} object" if match else "objects other than tensors and plain containers"
+        return (f"it holds {found}, which a SuperFlow file never does; refused without running it (loaded with "
+                "weights_only=True only): a file from elsewhere or a damaged one")
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return f"{type(exc).__name__}: {lines[0] if lines else 'no message'}"
 
 
 def _format_of(state: Any) -> Any:

@@ -38,7 +38,7 @@ import torch
 from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.models import MinkUNet, MinkUNetConfig
-from superflow.trainer.pretrain.checkpoint import load_checkpoint
+from superflow.trainer.pretrain.checkpoint import load_checkpoint, load_failure
 from superflow.trainer.sparse import VoxelSpec
 
 logger = logging.getLogger(__name__)
@@ -116,7 +116,7 @@ def load_backbone(
             f"{path}: no exported backbone; run `superflow-train pretrain` (it writes <run>/backbone.pt)"
         ) from None
     except Exception as exc:
-        raise CheckpointError(f"{path}: not a readable backbone file ({exc})") from exc
+        raise CheckpointError(f"{path}: not a readable backbone file ({load_failure(exc)})") from None
     found = record.get("format") if isinstance(record, dict) else type(record).__name__
     if found != BACKBONE_FORMAT:
         hint = ""

@@ -1,4 +1,5 @@
-"""Every float config key must be finite (NaN, +-inf refused at read time) unless its field opts out."""
+"""Every float config key must be finite (NaN, +-inf refused at read time) unless its field opts out;
+the saved config.yaml has the permissions of the other outputs."""
 
 from __future__ import annotations
 
@@ -49,3 +50,15 @@ def test_nonfinite_yaml_values_are_refused(tmp_path: Path) -> None:
 def test_finite_values_and_declared_exceptions_pass() -> None:
     cfg = resolve_config(Outer, None, ["inner.scale=2.5", "inner.limit=null", "inner.ceiling=inf"])
     assert cfg.inner.scale == 2.5 and cfg.inner.limit is None and cfg.inner.ceiling == float("inf")
+
+
+def test_saved_config_has_the_permissions_of_other_outputs(tmp_path: Path) -> None:
+    import os
+
+    from superflow.schemas.config import save_resolved_config
+
+    other = tmp_path / "frames.parquet"
+    other.write_bytes(b"x")  # any file written the ordinary way
+    saved = save_resolved_config(Outer(), tmp_path / "config.yaml")
+    assert os.stat(saved).st_mode & 0o777 == os.stat(other).st_mode & 0o777
+    assert resolve_config(Outer, saved) == Outer()
