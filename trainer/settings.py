@@ -192,7 +192,7 @@ class RunConfig:
             ``optim.epochs``, so a stopped run can be resumed to the end.
         device: ``"auto"`` (CUDA if present, the local rank's GPU under torchrun), ``"cpu"``,
             ``"cuda"`` or ``"cuda:N"``.
-        progress: show a tqdm bar.
+        progress: show progress (a bar on a terminal, a log line every 30 s otherwise).
         record_samples: write the sample tokens each rank trained on to ``samples/rank-R.txt``
             (to check how DDP split the data).
     """

@@ -17,7 +17,6 @@ from typing import Any
 
 import dask
 from dask.callbacks import Callback
-from tqdm.auto import tqdm
 
 from superflow.pipeline.dag.fingerprint import canonical
 from superflow.pipeline.dag.plan import ExternalInput, Plan, PlannedTask
@@ -25,6 +24,7 @@ from superflow.pipeline.dag.store import ArtifactStore
 from superflow.pipeline.dag.task import TaskReport, TaskSpec, execute_task
 from superflow.pipeline.errors import StageError
 from superflow.schemas.errors import ConfigError
+from superflow.schemas.progress import progress_bar
 
 logger = logging.getLogger(__name__)
 
@@ -163,14 +163,15 @@ def _single_thread_environment(*, enabled: bool) -> Iterator[None]:
 
 
 class _Progress:
-    """One tqdm bar per stage, counting samples, so the rate it shows is samples per second."""
+    """One bar per stage, counting samples, so the rate it shows is samples per second (log lines
+    instead of bars when stderr is not a terminal: `superflow.schemas.progress`)."""
 
     def __init__(self, tasks: Sequence[PlannedTask], *, enabled: bool) -> None:
         totals: dict[str, int] = {}
         for task in tasks:
             totals[task.stage] = totals.get(task.stage, 0) + len(task.unit.samples)
         self._bars = {
-            stage: tqdm(total=total, desc=stage, unit="sample", position=i, leave=True, disable=not enabled, dynamic_ncols=True)
+            stage: progress_bar(total=total, desc=stage, unit="sample", position=i, enabled=enabled)
             for i, (stage, total) in enumerate(totals.items())
         }
         self._quarantined = dict.fromkeys(totals, 0)

@@ -29,9 +29,9 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.optim import AdamW
 from torch.optim.lr_scheduler import OneCycleLR
-from tqdm import tqdm
 
 from superflow.schemas.config import config_to_dict, save_resolved_config
+from superflow.schemas.progress import progress_bar
 from superflow.trainer.downstream.batching import IGNORE_TARGET, CachedForward, LiveForward
 from superflow.trainer.downstream.checkpoint import MODEL_FILE, save_segmentation, segmentation_record
 from superflow.trainer.downstream.config import DEFAULT_INTENSITY_SCALE, DownstreamConfig, check_mode
@@ -171,7 +171,7 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
     logger.info("%s: %d training scans, %d steps per epoch, %d of %d steps, lovasz %s", mode, len(tokens),
                 steps_per_epoch, last_step, total_steps, use_lovasz)
     step, losses = 0, {}
-    bar = tqdm(total=last_step, disable=not config.run.progress, dynamic_ncols=True, desc=mode)
+    bar = progress_bar(total=last_step, unit="step", desc=mode, enabled=config.run.progress)
     while step < last_step:
         epoch = step // steps_per_epoch
         rng = np.random.default_rng([config.run.seed, epoch])

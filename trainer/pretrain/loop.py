@@ -30,9 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from superflow.schemas.config import save_resolved_config
+from superflow.schemas.progress import progress_bar
 from superflow.trainer.data import TripletBatch, build_loader, describe_data, load_index
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.pretrain import distributed as ddp
@@ -136,7 +136,7 @@ def _pretrain(
 
     step, losses, state = start.step, {}, saved
     meter, rates = WindowMeter(), {}
-    bar = tqdm(total=last_step, initial=step, disable=not (ctx.is_main and config.run.progress), dynamic_ncols=True)
+    bar = progress_bar(total=last_step, initial=step, unit="step", desc="pretrain", enabled=ctx.is_main and config.run.progress)
     for epoch in range(start.epoch, config.optim.epochs):
         if step >= last_step:
             break
