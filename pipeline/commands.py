@@ -20,7 +20,7 @@ logger = logging.getLogger(__name__)
               help="Dataset root folder (saved absolute in OUT/config.yaml, so inspect works from anywhere).")
 @click.option("--version", "version", default="v1.0-trainval", show_default=True, help="Table folder, e.g. v1.0-mini.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder for shards.")
-@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="Optional YAML config file.")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="Optional YAML config file (every key: docs/CONFIG.md).")
 @click.option("--stage", help="Run this stage and whatever it needs that is missing or stale.")
 @click.option("--from-stage", help="Run this stage and everything downstream of it.")
 @click.option("--to-stage", help="Run this stage and everything upstream of it.")
@@ -35,7 +35,8 @@ logger = logging.getLogger(__name__)
 def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str | None, stage: str | None,
         from_stage: str | None, to_stage: str | None, limit: int | None, force: bool, strict: bool,
         scheduler: str, workers: int, no_progress: bool, overrides: tuple[str, ...]) -> None:
-    """Preprocess a dataset into training shards. OVERRIDES are key=value config settings."""
+    """Preprocess a dataset into training shards. OVERRIDES are key=value config settings (e.g.
+    calibrate.dt_s=1.0), every key in docs/CONFIG.md."""
     from superflow.schemas.config import resolve_config
     from superflow.pipeline.dag import RunOptions
     from superflow.pipeline.run import run_preprocess

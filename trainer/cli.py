@@ -21,12 +21,13 @@ def main(log_level: str) -> None:
 @click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run folder: config.yaml, metrics.csv, checkpoints/, backbone.pt.")
 @click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="YAML file over the defaults (superflow.trainer.settings.PretrainConfig).")
+              help="YAML file over the defaults (every key: docs/CONFIG.md, `superflow-train pretrain`).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its newest checkpoint.")
 @click.argument("overrides", nargs=-1)
 def pretrain_command(data_dir: Path, run_dir: Path, config_path: Path | None, resume: bool,
                      overrides: tuple[str, ...]) -> None:
-    """Pretrain a 3D backbone on SuperFlow shards; OVERRIDES are key=value (e.g. optim.epochs=10).
+    """Pretrain a 3D backbone on SuperFlow shards; OVERRIDES are key=value (e.g. optim.epochs=10),
+    every key in docs/CONFIG.md.
 
     Distributed: torchrun --nproc_per_node=N -m superflow.trainer.cli pretrain ...
     """
@@ -62,7 +63,7 @@ def _train_options(command: click.Command) -> click.Command:
         click.option("--split-file", default=None, type=click.Path(dir_okay=False, path_type=Path),
                      help="Label-splits JSON, written once and reused [default: DATA/label_splits.json]."),
         click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                     help="YAML file over the defaults (superflow.trainer.downstream.config.DownstreamConfig)."),
+                     help="YAML file over the defaults (every key: docs/CONFIG.md, `linear-probe / finetune`)."),
         click.argument("overrides", nargs=-1),
     ]
     for option in reversed(options):
@@ -91,7 +92,8 @@ def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction:
 @_train_options
 def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
                          config_path: Path | None, overrides: tuple[str, ...]) -> None:
-    """Train a linear head on a frozen backbone (eval mode, BatchNorm included); OVERRIDES are key=value."""
+    """Train a linear head on a frozen backbone (eval mode, BatchNorm included); OVERRIDES are key=value
+    (every key: docs/CONFIG.md)."""
     _run_training("linear_probe", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
 
 
@@ -99,7 +101,8 @@ def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: flo
 @_train_options
 def finetune_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
                      config_path: Path | None, overrides: tuple[str, ...]) -> None:
-    """Fine-tune backbone (lr 0.001) and head (lr 0.01) with CE + Lovasz; OVERRIDES are key=value."""
+    """Fine-tune backbone (lr 0.001) and head (lr 0.01) with CE + Lovasz; OVERRIDES are key=value
+    (every key: docs/CONFIG.md)."""
     _run_training("finetune", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
 
 
