@@ -24,7 +24,7 @@ from superflow.pipeline.sources import open_reader
 from superflow.pipeline.stages.codec import results_from_dict
 from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME
 from superflow.pipeline.visualize import CameraView, sample_mosaic, write_png
-from superflow.schemas import FRAMES, QUARANTINED_PREFIX, SHARD, STATUS_OK, open_group, read_table, sample_slice
+from superflow.schemas import FRAMES, QUARANTINED_PREFIX, SHARD, STATUS_OK, open_group, read_rows, read_table, sample_slice
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import ArtifactNotFoundError, SuperFlowError
 from superflow.schemas.layout import require_output_folder
@@ -102,7 +102,7 @@ def _summary(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[s
                      f"superpixels {mean['num_superpixels']:.1f}")
         # point_count is the bincount of points/superpoint, so its sum is the points with a superpoint,
         # without reading the point arrays.
-        with_superpoint = sum(int(np.asarray(g["superpixels/point_count"][...], dtype=np.int64).sum()) for g in groups.values())
+        with_superpoint = sum(int(np.asarray(_rows(g, "superpixels/point_count"), dtype=np.int64).sum()) for g in groups.values())
         total = sum(r["num_points"] for r in ok_rows)
         lines.append(f"points with a superpoint: {100.0 * with_superpoint / max(total, 1):.1f}%")
     lines.append(f"on disk: {_disk_usage(out)}")
@@ -144,11 +144,11 @@ def _pick(rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[str, Any]], sam
 def _sample_details(row: dict[str, Any], group: Any) -> list[str]:
     i = int(row["index_in_shard"])
     channels = list(group.attrs["camera_channels"])
-    pairs = sample_slice(group["pairs/offsets"][...], i)
-    cams = np.asarray(group["pairs/camera"][pairs], dtype=np.int64)
-    sp = sample_slice(group["superpixels/offsets"][...], i)
-    sp_camera = np.asarray(group["superpixels/camera"][sp], dtype=np.int64)
-    sp_points = np.asarray(group["superpixels/point_count"][sp], dtype=np.int64)
+    pairs = sample_slice(_rows(group, "pairs/offsets"), i)
+    cams = np.asarray(_rows(group, "pairs/camera", pairs), dtype=np.int64)
+    sp = sample_slice(_rows(group, "superpixels/offsets"), i)
+    sp_camera = np.asarray(_rows(group, "superpixels/camera", sp), dtype=np.int64)
+    sp_points = np.asarray(_rows(group, "superpixels/point_count", sp), dtype=np.int64)
     time = datetime.fromtimestamp(row["timestamp_us"] / 1e6, tz=timezone.utc).isoformat(timespec="milliseconds")
     pair_counts = np.bincount(cams, minlength=len(channels))
     lines = [
@@ -182,12 +182,12 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) 
     by_channel = {c.channel: c for c in record.cameras}
     segments = _superpixel_maps(out, token)
     i = int(row["index_in_shard"])
-    pairs = sample_slice(group["pairs/offsets"][...], i)
-    points = sample_slice(group["points/offsets"][...], i)
-    point_index = np.asarray(group["pairs/point_index"][pairs], dtype=np.int64)
-    camera = np.asarray(group["pairs/camera"][pairs], dtype=np.int64)
-    uv = np.asarray(group["pairs/uv"][pairs])
-    superpoint = np.asarray(group["points/superpoint"][points], dtype=np.int64)[point_index]
+    pairs = sample_slice(_rows(group, "pairs/offsets"), i)
+    points = sample_slice(_rows(group, "points/offsets"), i)
+    point_index = np.asarray(_rows(group, "pairs/point_index", pairs), dtype=np.int64)
+    camera = np.asarray(_rows(group, "pairs/camera", pairs), dtype=np.int64)
+    uv = np.asarray(_rows(group, "pairs/uv", pairs))
+    superpoint = np.asarray(_rows(group, "points/superpoint", points), dtype=np.int64)[point_index]
     views = []
     for c, channel in enumerate(ds.cameras):
         mine = camera == c
@@ -217,3 +217,8 @@ def _superpixel_maps(out: Path, token: str) -> list[np.ndarray] | None:
             return [r.segments for r in results_from_dict(stored[token])]
     logger.warning("no superpixel maps of sample %s under %s; the PNG shows points only", token, folder)
     return None
+
+
+def _rows(group: Any, key: str, rows: slice = slice(None)) -> np.ndarray:
+    """`group[key][rows]`; a chunk that fails its checksum is one CorruptChunkError naming the shard."""
+    return read_rows(group[key], key, SHARD, str(getattr(group.store, "root", group.store)), rows)

@@ -78,3 +78,15 @@ def test_a_folder_that_is_not_an_output_says_so(baseline: Path, command: str) ->
     result = invoke([command, str(shards)])
     assert result.exit_code != 0
     assert "is not a pipeline output folder" in result.output and "--stage write" not in result.output
+
+
+def test_inspect_meeting_a_corrupt_chunk_says_which_in_one_line(baseline: Path, tmp_path: Path) -> None:
+    out = copy_output(baseline, tmp_path / "out")
+    chunk = _chunk_file(out, "superpixels/point_count")
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+    result = invoke(["inspect", str(out)])
+    assert result.exit_code != 0
+    assert f"Error: {out / SHARD0}: array superpixels/point_count has a corrupt chunk" in result.output
+    assert "Traceback" not in result.output
