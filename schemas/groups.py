@@ -126,6 +126,14 @@ def check_chunks_present(array: zarr.Array, key: str, spec: GroupSpec, where: st
             f"{where}: array {key} has {stored} of its {expected} chunks on disk (a chunk file is missing); "
             f"the file is damaged on disk: {spec.rerun_hint()}"
         )
+    # zarr reads an empty (truncated to 0 bytes) shard file as "no chunks" and returns fill values.
+    chunk_dir = Path(where) / key / "c"
+    empty = sorted(p for p in chunk_dir.rglob("*") if p.is_file() and p.stat().st_size == 0) if chunk_dir.is_dir() else []
+    if empty:
+        raise CorruptChunkError(
+            f"{where}: array {key} has an empty chunk file ({empty[0]}); the file is damaged on disk: "
+            f"{spec.rerun_hint()}"
+        )
 
 
 def read_rows(array: zarr.Array, key: str, spec: GroupSpec, where: str, rows: slice = slice(None)) -> np.ndarray:
@@ -133,9 +141,9 @@ def read_rows(array: zarr.Array, key: str, spec: GroupSpec, where: str, rows: sl
     `CorruptChunkError` naming the group (`where`) and the array (`key`)."""
     try:
         return np.asarray(array[rows])
-    except (ValueError, RuntimeError, OSError, IndexError) as exc:
-        # zarr raises ValueError for a checksum mismatch, numcodecs RuntimeError for undecodable Zstd
-        # data, IndexError/ValueError for a damaged shard index: all mean the bytes on disk are bad.
+    except (ValueError, RuntimeError, OSError) as exc:
+        # zarr raises ValueError for a checksum mismatch (of a chunk or of the shard index), numcodecs
+        # RuntimeError for undecodable Zstd data: all mean the bytes on disk are bad.
         first = str(exc).splitlines()[0] if str(exc) else ""
         what = "fails its CRC-32C checksum" if "checksum" in first else f"does not decode ({type(exc).__name__}: {first})"
         raise CorruptChunkError(

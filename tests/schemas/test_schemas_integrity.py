@@ -70,3 +70,22 @@ def test_a_damaged_offsets_array_is_caught_on_open(written: Path) -> None:
     _flip_middle(_chunk_file(written, "points/offsets"), count=2)
     with pytest.raises(CorruptChunkError, match="array points/offsets has a corrupt chunk"):
         open_group(written, SHARD)
+
+
+def test_a_chunk_file_truncated_to_nothing_is_an_error(written: Path) -> None:
+    _chunk_file(written, "dense/xyz").write_bytes(b"")
+    with pytest.raises(CorruptChunkError, match=r"array dense/xyz has an empty chunk file"):
+        open_group(written, SHARD)
+
+
+@pytest.mark.parametrize("damage", ["index", "truncate"])
+def test_a_damaged_shard_index_or_a_truncated_file_is_a_corrupt_chunk(written: Path, damage: str) -> None:
+    chunk = _chunk_file(written, "features/pooled")
+    data = bytearray(chunk.read_bytes())
+    if damage == "index":
+        data[-6] ^= 0xFF  # inside the shard index, which carries its own checksum
+    else:
+        data = data[: len(data) // 2]
+    chunk.write_bytes(bytes(data))
+    with pytest.raises(CorruptChunkError, match="array features/pooled has a corrupt chunk"):
+        read_rows(open_group(written, SHARD)["features/pooled"], "features/pooled", SHARD, str(written))
