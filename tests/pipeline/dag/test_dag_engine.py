@@ -227,10 +227,11 @@ def test_manifest_drops_stale_stages(tmp_path: Path) -> None:
     assert stages == {"double"}  # total and report were made from the old doubled values
 
 
-def test_progress_bars_show_samples_per_second(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    run_pipeline(toy_graph(), UNITS[:2], config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET}, options=RunOptions(scheduler="sync"))
-    err = capsys.readouterr().err
-    assert "double" in err and "sample/s" in err
+def test_progress_bars_show_samples_per_second(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    # stderr is not a terminal under pytest, so the progress comes as log lines (schemas.progress)
+    with caplog.at_level("INFO", logger="superflow.progress"):
+        run_pipeline(toy_graph(), UNITS[:2], config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET}, options=RunOptions(scheduler="sync"))
+    assert any("double" in r.getMessage() and "sample/s" in r.getMessage() for r in caplog.records)
 
 
 def test_run_options_resolve_through_the_config_layer() -> None:
