@@ -10,7 +10,6 @@ from typing import Any
 from torch.utils.data import DataLoader
 
 from superflow.schemas.errors import SuperFlowError
-
 from superflow.trainer.data.collate import collate_triplets
 from superflow.trainer.data.config import DataConfig
 from superflow.trainer.data.index import DataIndex
