@@ -33,26 +33,27 @@ class _KernelMapConv(torch.autograd.Function):
     def forward(ctx: Any, features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
         ctx.kmap = kmap
         ctx.save_for_backward(features, weight)
-        # Under autocast the matmuls may return a lower precision than the inputs; the output buffer
-        # takes the products' dtype, whatever it is.
+        # Under autocast the matmuls return fp16/bf16; the sum over up to k**3 offsets is accumulated
+        # in float32 (a bf16 running sum keeps 8 bits) and returned in the products' dtype.
         out = features @ weight[kmap.identity] if kmap.identity is not None else None
+        dtype = out.dtype if out is not None else (features[:0] @ weight[0]).dtype
+        if out is None:
+            out = torch.zeros((kmap.num_out, weight.shape[2]), dtype=_accumulator(dtype), device=features.device)
+        out = out.to(_accumulator(dtype))  # no copy in float32
         for k, in_idx, out_idx in kmap.pairs:
-            product = features.index_select(0, in_idx) @ weight[k]
-            if out is None:
-                out = product.new_zeros((kmap.num_out, product.shape[1]))
-            out.index_add_(0, out_idx, product.to(out.dtype))
-        if out is None:  # no pair at all (e.g. no active voxel)
-            out = (features[:0] @ weight[0]).new_zeros((kmap.num_out, weight.shape[2]))
-        return out
+            out.index_add_(0, out_idx, (features.index_select(0, in_idx) @ weight[k]).to(out.dtype))
+        return out.to(dtype)
 
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:
         features, weight = ctx.saved_tensors
         kmap: km.KernelMap = ctx.kmap
-        # Compute in the output's dtype (fp16/bf16 under AMP), accumulate in the inputs' dtype.
+        # Compute in the output's dtype (fp16/bf16 under AMP); accumulate the input gradient in float32
+        # when the inputs are 16-bit, and return it in their dtype.
         w = weight.to(grad_out.dtype)
-        grad_features = torch.zeros_like(features) if ctx.needs_input_grad[0] else None
+        acc = _accumulator(features.dtype)
+        grad_features = torch.zeros_like(features, dtype=acc) if ctx.needs_input_grad[0] else None
         grad_weight = torch.zeros_like(weight) if ctx.needs_input_grad[1] else None
         if kmap.identity is not None:
             if grad_features is not None:
@@ -65,7 +66,14 @@ class _KernelMapConv(torch.autograd.Function):
                 grad_features.index_add_(0, in_idx, (g @ w[k].T).to(grad_features.dtype))
             if grad_weight is not None:
                 grad_weight[k] = features.index_select(0, in_idx).to(g.dtype).T @ g
+        if grad_features is not None:
+            grad_features = grad_features.to(features.dtype)
         return grad_features, grad_weight, None
+
+
+def _accumulator(dtype: torch.dtype) -> torch.dtype:
+    """float32 for the 16-bit float dtypes of autocast, else ``dtype`` itself."""
+    return torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
 
 
 def apply_kernel_map(features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
