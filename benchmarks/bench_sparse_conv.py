@@ -21,6 +21,10 @@ only, with the same features and weights:
 Single thread unless ``--threads`` says otherwise (for ours and dense; spconv stays at one). Prints
 median wall (and, for ours and spconv, timed in turn, CPU) times, ratios ours / spconv and dense / ours,
 and the parity errors.
+
+``--device cuda`` runs ours (map build included) and the dense ``conv3d`` (cuDNN) on the GPU, each call
+followed by ``torch.cuda.synchronize``; spconv is then not run (its layout check is CPU-only here).
+``--json FILE`` also writes the figures to FILE (benchmarks/device_check.sh collects them).
 """
 
 from __future__ import annotations
@@ -33,11 +37,13 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 import torch  # noqa: E402
@@ -227,12 +233,18 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads for ours and dense (spconv: 1)")
     parser.add_argument("--dense-max-cells", type=float, default=8e6, help="skip the dense baseline above this")
     parser.add_argument("--no-spconv", action="store_true", help="skip spconv even where it is installed")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (ours and dense; spconv only on cpu)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--azimuths", type=int, default=4096, help="synthetic scan columns (64 beams)")
     args = parser.parse_args()
+    device = torch.device(args.device)
+    if device.type == "cuda":
+        args.no_spconv = True
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
-    points = lidar_shell(beams=64, azimuths=4096)
+    points = lidar_shell(beams=64, azimuths=args.azimuths)
     vox = voxelize(points, points, torch.tensor([0, points.shape[0]]), VoxelSpec.cubic(0.1))
     coords = crop_to(vox.coords, args.voxels)
     coords[:, 1:] -= coords[:, 1:].min(dim=0).values  # origin of the bounding grid at 0
@@ -241,19 +253,20 @@ def main() -> None:
     c = args.channels
     feats = torch.randn((coords.shape[0], c))
     weight = torch.randn((27, c, c)) / math.sqrt(27 * c)
+    coords, feats, weight = coords.to(device), feats.to(device), weight.to(device)
     n = coords.shape[0]
     logger.info("points %d -> voxels %d (0.1 m), cropped to %d active voxels", points.shape[0], vox.coords.shape[0], n)
     logger.info("bounding grid %s = %.2f M cells, %.3f%% active", grid, cells / 1e6, 100.0 * n / cells)
     logger.info("threads: ours and dense %d, spconv 1; all timings forward only, no grad; %d repeats", args.threads, args.repeats)
 
-    build = median_seconds(lambda: submanifold_map(coords, 3, KernelMapCache()), args.repeats)
+    build = median_seconds(synced(lambda: submanifold_map(coords, 3, KernelMapCache()), device), args.repeats)
     x = SparseTensor(feats, coords)
     kmap = submanifold_map(coords, 3, x.cache)
     pairs = n + sum(int(i.numel()) for _, i, _ in kmap.pairs)
     ours = submanifold_conv3d(x, weight).features
     logger.info("kernel map build (3x3x3): %.1f ms median; %d pairs (%.1f per voxel)", 1e3 * build, pairs, pairs / n)
 
-    contenders: dict[str, Callable[[], object]] = {"ours": lambda: submanifold_conv3d(x, weight)}
+    contenders: dict[str, Callable[[], object]] = {"ours": synced(lambda: submanifold_conv3d(x, weight), device)}
     parity: dict[str, float] | None = None
     version = ""
     if args.no_spconv:
@@ -302,13 +315,14 @@ def main() -> None:
     if cells > args.dense_max_cells:
         logger.info("dense baseline skipped: %.1f M cells > --dense-max-cells", cells / 1e6)
     else:
-        dense_in = torch.zeros((1, c, *grid))
+        dense_in = torch.zeros((1, c, *grid), device=device)
         dense_in[0, :, coords[:, 1], coords[:, 2], coords[:, 3]] = feats.T
         dense_w = weight.permute(2, 1, 0).reshape(c, c, 3, 3, 3).contiguous()
         with torch.no_grad():
             check = F.conv3d(dense_in, dense_w, padding=1)[0, :, coords[:, 1], coords[:, 2], coords[:, 3]].T
             error = (check - ours).abs().max().item()
-        dense = median_seconds(lambda: F.conv3d(dense_in, dense_w, padding=1), args.repeats)
+        with torch.no_grad():
+            dense = median_seconds(synced(lambda: F.conv3d(dense_in, dense_w, padding=1), device), args.repeats)
         logger.info("dense conv3d on the bounding grid: %.1f ms median", 1e3 * dense)
         logger.info("max |ours - dense| at the active sites: %.1e", error)
 
@@ -321,6 +335,29 @@ def main() -> None:
         )
     if dense is not None:
         logger.info("dense / ours = %.1fx (ours incl. map build: %.1fx)", dense / sparse, dense / (sparse + build))
+    if args.json is not None:
+        figures = {
+            "device": str(device) if device.type != "cuda" else f"{device} ({torch.cuda.get_device_name(device)})",
+            "voxels": n, "channels": c, "grid_cells": cells, "pairs_per_voxel": pairs / n,
+            "map_build_ms": 1e3 * build, "sparse_ms": 1e3 * sparse, "dense_ms": None if dense is None else 1e3 * dense,
+            "dense_over_sparse": None if dense is None else dense / sparse,
+            "dense_over_sparse_with_build": None if dense is None else dense / (sparse + build),
+            "max_abs_error_vs_dense": None if dense is None else error,
+        }
+        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+
+
+def synced(fn: Callable[[], object], device: torch.device) -> Callable[[], object]:
+    """``fn`` followed by a CUDA synchronize on a GPU, so wall times cover the kernels' work."""
+    if device.type != "cuda":
+        return fn
+
+    def run() -> object:
+        out = fn()
+        torch.cuda.synchronize(device)
+        return out
+
+    return run
 
 
 if __name__ == "__main__":

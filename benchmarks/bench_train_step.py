@@ -15,10 +15,18 @@ Data: ``--data OUT`` uses a pipeline output; otherwise synthetic shards of nuSce
 to a temporary folder (34,000 points a keyframe, 7 previous sweeps of as many points, 17 semantic
 classes, ViT-B features E = 768) with `superflow.trainer.pretrain.synthetic`.
 
+On a GPU (``--device cuda``; ``auto`` picks it when present) ``--amp off|auto|bf16|fp16`` runs the
+forward under autocast as the trainer does (`trainer.pretrain.build.amp_setup`; ``auto`` is bf16 where
+supported, and off on a CPU), and ``step`` also reports the step's peak GPU memory. ``--json FILE``
+writes the printed figures to FILE as well (benchmarks/device_check.sh collects them). ``data`` only
+writes the synthetic shards to ``--data DIR``, so several runs can share them.
+
 Usage::
 
     python benchmarks/bench_train_step.py step [--batch 1 --steps 2 --backbone minkunet34]
     python benchmarks/bench_train_step.py memory [--sweeps 1 2 5 7]
+    python benchmarks/bench_train_step.py data --data DIR [--samples 48 --points 34000]
+    python benchmarks/bench_train_step.py step --device cuda --amp auto --data DIR --json step.json
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ import torch
 
 from superflow.schemas.config import resolve_config
 from superflow.trainer.data import build_loader, describe_data
-from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler
+from superflow.trainer.pretrain.build import Amp, amp_setup, build_model, build_optimizer, build_scheduler
 from superflow.trainer.pretrain.objectives import pretrain_objectives
 from superflow.trainer.pretrain.synthetic import write_semantic_output
 from superflow.trainer.settings import PretrainConfig
@@ -67,8 +75,14 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def timed_steps(config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int) -> dict[str, list[float]]:
-    """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones."""
+def amp_name(amp: Amp) -> str:
+    return "off" if amp.dtype is None else str(amp.dtype).removeprefix("torch.")
+
+
+def timed_steps(
+    config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int, amp: Amp
+) -> dict[str, list[float]]:
+    """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones (as `pretrain.step`)."""
     model = build_model(config, describe_data(data)).to(device)
     optimizer = build_optimizer(model, config.optim)
     scheduler = build_scheduler(optimizer, config.optim, total_steps=10_000)
@@ -87,22 +101,32 @@ def timed_steps(config: PretrainConfig, data: Path, device: torch.device, steps:
         batch = batch.to(device)
         sync(device)
         marks.append(time.perf_counter())
-        clouds = model.clouds(batch)
-        vox = model.voxelize(clouds)
+        with amp.autocast():
+            clouds = model.clouds(batch)
+            vox = model.voxelize(clouds)
         sync(device)
         marks.append(time.perf_counter())
-        embeddings = model.embed(batch, clouds, model.point_features(vox))
+        with amp.autocast():
+            embeddings = model.embed(batch, clouds, model.point_features(vox))
         sync(device)
         marks.append(time.perf_counter())
         terms = pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss)
         sync(device)
         marks.append(time.perf_counter())
         optimizer.zero_grad(set_to_none=True)
-        terms.total.backward()
+        if amp.scaler is not None:
+            amp.scaler.scale(terms.total).backward()
+            amp.scaler.unscale_(optimizer)
+        else:
+            terms.total.backward()
         sync(device)
         marks.append(time.perf_counter())
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-        optimizer.step()
+        if amp.scaler is not None:
+            amp.scaler.step(optimizer)
+            amp.scaler.update()
+        else:
+            optimizer.step()
         scheduler.step()
         sync(device)
         marks.append(time.perf_counter())
@@ -128,13 +152,17 @@ def loader_rate(config: PretrainConfig, data: Path, batches: int) -> float:
     return n / max(time.perf_counter() - start, 1e-9)
 
 
-def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) -> None:
+def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) -> dict[str, object]:
     config = make_config(args, args.dense_sweeps, args.batch, args.workers)
-    times = timed_steps(config, data, device, args.steps, args.warmup)
+    amp = amp_setup(args.amp, device)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    times = timed_steps(config, data, device, args.steps, args.warmup, amp)
     total = [sum(times[p][i] for p in PHASES) for i in range(args.steps)]
     step_s = sum(total) / len(total)
     print(f"\nstep breakdown: {args.backbone} x{args.width_scale}, batch {args.batch}, {args.dense_sweeps} sweeps dense, "
-          f"{args.workers} loader workers, {device}, {torch.get_num_threads()} torch thread(s), {args.steps} timed steps")
+          f"{args.workers} loader workers, {device}, amp {amp_name(amp)}, {torch.get_num_threads()} torch thread(s), "
+          f"{args.steps} timed steps")
     print(f"  points per step {sum(times['points']) / args.steps:,.0f}, voxels {sum(times['voxels']) / args.steps:,.0f}")
     for phase in PHASES:
         mean = sum(times[phase]) / args.steps
@@ -145,6 +173,24 @@ def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) ->
     rate = loader_rate(config, data, batches=max(2, args.steps))
     print(f"  loader alone: {rate:.1f} samples/s with {args.workers} workers -> keeps a step of >= "
           f"{1000 * args.batch / rate:.0f} ms fed at batch {args.batch} (>= {1000 * 4 / rate:.0f} ms at batch 4)")
+    out: dict[str, object] = {
+        "mode": "step", "device": device_name(device), "backbone": args.backbone, "width_scale": args.width_scale,
+        "batch": args.batch, "dense_sweeps": args.dense_sweeps, "workers": args.workers, "amp": amp_name(amp),
+        "amp_requested": args.amp, "timed_steps": args.steps, "step_ms": 1000 * step_s, "steps_per_s": 1 / step_s,
+        "samples_per_s": args.batch / step_s, "data_wait_share": share, "loader_samples_per_s": rate,
+        "points_per_step": sum(times["points"]) / args.steps, "voxels_per_step": sum(times["voxels"]) / args.steps,
+        "phases_ms": {p: 1000 * sum(times[p]) / args.steps for p in PHASES},
+    }
+    if device.type == "cuda":
+        out["cuda_peak_gb"] = torch.cuda.max_memory_allocated(device) / 2**30
+        print(f"  peak GPU memory (max_memory_allocated) {out['cuda_peak_gb']:.2f} GB")
+    return out
+
+
+def device_name(device: torch.device) -> str:
+    if device.type == "cuda":
+        return f"{device} ({torch.cuda.get_device_name(device)})"
+    return str(device)
 
 
 def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> dict[str, float]:
@@ -152,13 +198,15 @@ def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> di
     config = make_config(args, args.one, 1, 0)
     model = build_model(config, describe_data(data)).to(device)
     optimizer = build_optimizer(model, config.optim)
+    amp = amp_setup(args.amp, device)
     batch = next(iter(build_loader(data, config.data, seed=0))).to(device)
     before = _rss_mb()
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    clouds = model.clouds(batch)
-    vox = model.voxelize(clouds)
-    embeddings = model.embed(batch, clouds, model.point_features(vox))
+    with amp.autocast():
+        clouds = model.clouds(batch)
+        vox = model.voxelize(clouds)
+        embeddings = model.embed(batch, clouds, model.point_features(vox))
     pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss).total.backward()
     optimizer.step()
     sync(device)
@@ -170,21 +218,31 @@ def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> di
     return out
 
 
-def run_memory_mode(args: argparse.Namespace, data: Path) -> None:
-    rows = []
+def run_memory_mode(args: argparse.Namespace, data: Path) -> dict[str, object]:
+    rows, failed = [], {}
     for sweeps in args.sweeps:
         cmd = [sys.executable, __file__, "memory", "--data", str(data), "--one", str(sweeps), "--backbone", args.backbone,
-               "--width-scale", str(args.width_scale), "--device", args.device, "--threads", str(args.threads)]
-        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
-        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
-    where = "CUDA max_memory_allocated" if "cuda_peak_mb" in rows[0] else "CPU peak RSS (whole process; the paper measured GPU memory)"
-    print(f"\npeak memory at batch 1, {args.backbone} x{args.width_scale}: {where}")
+               "--width-scale", str(args.width_scale), "--device", args.device, "--threads", str(args.threads),
+               "--amp", args.amp]
+        try:  # one sweep count failing (out of memory, a timeout) must not lose the others
+            done = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=args.child_timeout)
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+        except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
+            tail = (exc.stderr or "").strip().splitlines()[-1:] if isinstance(exc.stderr, str) else []
+            failed[str(sweeps)] = f"{type(exc).__name__}: {' '.join(tail)}"[:300]
+            print(f"  sweeps {sweeps}: FAILED {failed[str(sweeps)]}")
+    cuda = bool(rows) and "cuda_peak_mb" in rows[0]
+    where = "CUDA max_memory_allocated" if cuda else "CPU peak RSS (whole process; the paper measured GPU memory)"
+    print(f"\npeak memory at batch 1, {args.backbone} x{args.width_scale}, amp {args.amp}: {where}")
     print(f"  {'sweeps':>6} {'dense pts':>10} {'voxels':>8} {'peak':>10} {'step rise':>10} {'paper (GPU)':>12}")
     for r in rows:
         peak = r.get("cuda_peak_mb", r["peak_rss_mb"])
         rise = r["peak_rss_mb"] - r["rss_before_mb"]
+        r["peak_gb"], r["paper_gb"] = peak / 1024, PAPER_GB.get(r["sweeps"])
         print(f"  {r['sweeps']:>6} {r['dense_points']:>10,.0f} {r['voxels']:>8,.0f} {peak / 1024:>8.2f} GB {rise / 1024:>8.2f} GB "
               f"{PAPER_GB.get(r['sweeps'], float('nan')):>10.1f} GB")
+    return {"mode": "memory", "device": args.device, "backbone": args.backbone, "width_scale": args.width_scale,
+            "amp": args.amp, "measure": where, "rows": rows, "failed": failed}
 
 
 def _rss_mb() -> float:
@@ -196,7 +254,7 @@ def _rss_mb() -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("mode", choices=("step", "memory"))
+    parser.add_argument("mode", choices=("step", "memory", "data"))
     parser.add_argument("--data", type=Path, default=None, help="pipeline output folder (default: synthetic shards)")
     parser.add_argument("--backbone", default="minkunet34")
     parser.add_argument("--width-scale", type=float, default=1.0)
@@ -209,6 +267,10 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=34_000, help="synthetic keyframe points (and per sweep)")
     parser.add_argument("--dense-sweeps", type=int, default=2, help="sweeps in the dense cloud for `step`")
     parser.add_argument("--sweeps", type=int, nargs="+", default=[1, 2, 5, 7], help="sweep counts for `memory`")
+    parser.add_argument("--amp", default="off", choices=("off", "auto", "bf16", "fp16"), help="optim.amp of the step")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    parser.add_argument("--samples", type=int, default=None, help="synthetic samples to write (default: what the steps use)")
+    parser.add_argument("--child-timeout", type=float, default=300.0, help="seconds per sweep count in `memory`")
     parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # child of `memory`
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -216,17 +278,25 @@ def main() -> None:
     device = torch.device("cuda" if cuda else "cpu")
     args.batch = args.batch or (4 if cuda else 1)
     args.steps = args.steps or (10 if cuda else 2)
+    samples = args.samples or max(8, args.batch * (args.steps + args.warmup + 2))
+    if args.mode == "data":
+        if args.data is None:
+            parser.error("`data` needs --data DIR, the folder to write")
+        start = time.perf_counter()
+        synthetic_data(args.data, samples, args.points)
+        print(f"wrote {samples} synthetic samples of {args.points} points x 8 scans to {args.data} in "
+              f"{time.perf_counter() - start:.1f} s")
+        return
     with tempfile.TemporaryDirectory(prefix="bench_train_step_") as tmp:
         data = args.data
         if data is None:
-            samples = max(8, args.batch * (args.steps + args.warmup + 2))
             data = synthetic_data(Path(tmp) / "out", samples, args.points)
         if args.one is not None:
             print(json.dumps(memory_one(args, data, device)))
-        elif args.mode == "step":
-            run_step_mode(args, data, device)
-        else:
-            run_memory_mode(args, data)
+            return
+        result = run_step_mode(args, data, device) if args.mode == "step" else run_memory_mode(args, data)
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":
