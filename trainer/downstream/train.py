@@ -9,6 +9,7 @@ Run folder::
 
     <run>/config.yaml     the resolved DownstreamConfig
     <run>/metrics.csv     step, epoch, lr_head, lr_backbone, loss_ce, loss_lovasz, loss_total, accuracy
+    <run>/tensorboard/    the same rows as TensorBoard scalars (only where the package is installed)
     <run>/model.pt        see checkpoint.py (written at the end)
 
 Evaluation is an explicit later call (`evaluate.evaluate_model`, ``superflow-train evaluate``).
@@ -42,6 +43,7 @@ from superflow.trainer.errors import CheckpointError, NonFiniteLossError
 from superflow.trainer.eval.lovasz import lovasz_softmax
 from superflow.trainer.pretrain.checkpoint import seed_everything
 from superflow.trainer.pretrain.distributed import resolve_device
+from superflow.trainer.pretrain.metrics_log import open_tensorboard
 
 logger = logging.getLogger(__name__)
 
@@ -194,6 +196,7 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
             if step >= last_step:
                 break
     bar.close()
+    log.close()
     model.eval()
     return step, losses
 
@@ -228,6 +231,7 @@ class _MetricsCsv:
         self.path = path
         with path.open("w", newline="", encoding="utf-8") as handle:
             csv.writer(handle).writerow(METRIC_COLUMNS)
+        self.tensorboard = open_tensorboard(path.parent)
 
     def append(self, **row: float | int | None) -> None:
         unknown = set(row) - set(METRIC_COLUMNS)
@@ -237,3 +241,9 @@ class _MetricsCsv:
                  for k in METRIC_COLUMNS]
         with self.path.open("a", newline="", encoding="utf-8") as handle:
             csv.writer(handle).writerow(cells)
+        if self.tensorboard is not None:
+            self.tensorboard.add_row(row)
+
+    def close(self) -> None:
+        if self.tensorboard is not None:
+            self.tensorboard.close()

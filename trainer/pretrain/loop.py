@@ -164,6 +164,8 @@ def _pretrain(
             if step >= last_step:
                 break
     bar.close()
+    if metrics is not None:
+        metrics.close()
     # The last step always checkpoints; `state` is still the resumed one only when no step was left.
     if state is None or state["step"] != step:
         raise CheckpointError(f"internal: no checkpoint of the final step {step}; resume the run with --resume")

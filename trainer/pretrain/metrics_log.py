@@ -7,16 +7,29 @@ DDP ranks; a switched-off term's column is empty. ``samples_per_s`` counts every
 
 On resume, rows logged after the checkpoint's step (written before a crash) are dropped, so the file
 reads as one uninterrupted run.
+
+TensorBoard: where the optional ``tensorboard`` package is installed (``pip install
+'superflow[tensorboard]'``), every row is also written as scalars to event files in
+``<run>/tensorboard/`` (tags ``loss/<term>`` and ``train/<column>``, x axis the step); on resume the
+events after the checkpoint's step are purged as the CSV rows are. Without the package nothing is
+written and nothing fails (`open_tensorboard` returns None). The downstream commands use the same.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import os
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from superflow.trainer.pretrain.objectives import TERMS
+
+logger = logging.getLogger(__name__)
+
+TENSORBOARD_DIR = "tensorboard"
 
 COLUMNS = ("step", "epoch", "lr", *(f"loss_{t}" for t in TERMS), "loss_total", "samples_per_s", "data_wait_share")
 
@@ -31,6 +44,7 @@ class MetricsLog:
 
     def __init__(self, path: Path, *, resume_step: int | None = None) -> None:
         self.path = path
+        self.tensorboard = open_tensorboard(path.parent, purge_step=None if resume_step is None else resume_step + 1)
         if resume_step is None or not path.is_file():
             _write_rows(path, [])
         else:
@@ -45,6 +59,62 @@ class MetricsLog:
             raise KeyError(f"metrics row has unknown columns {sorted(unknown)}; known: {COLUMNS}")
         with self.path.open("a", newline="", encoding="utf-8") as handle:
             csv.DictWriter(handle, COLUMNS).writerow({k: _cell(row.get(k)) for k in COLUMNS})
+        if self.tensorboard is not None:
+            self.tensorboard.add_row(row)
+
+    def close(self) -> None:
+        """Close the TensorBoard writer, if any (the CSV is closed after every row)."""
+        if self.tensorboard is not None:
+            self.tensorboard.close()
+
+
+class TensorBoardLog:
+    """Metrics rows as TensorBoard scalars; build it with `open_tensorboard`.
+
+    Args:
+        writer: a ``torch.utils.tensorboard.SummaryWriter``.
+    """
+
+    def __init__(self, writer: Any) -> None:
+        self._writer = writer
+
+    @property
+    def log_dir(self) -> Path:
+        return Path(self._writer.log_dir)
+
+    def add_row(self, row: Mapping[str, float | int | None]) -> None:
+        """Every numeric column but ``step`` as a scalar at ``row["step"]``, flushed at once."""
+        step = int(row["step"])  # type: ignore[arg-type]
+        for key, value in row.items():
+            if key != "step" and value is not None:
+                self._writer.add_scalar(scalar_tag(key), float(value), step)
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+def scalar_tag(column: str) -> str:
+    """``loss_total`` -> ``loss/total``, ``lr`` -> ``train/lr``: one TensorBoard section for each."""
+    if column.startswith("loss_"):
+        return "loss/" + column.removeprefix("loss_")
+    return "train/" + column
+
+
+def open_tensorboard(run_dir: Path, *, purge_step: int | None = None) -> TensorBoardLog | None:
+    """A writer to ``<run_dir>/tensorboard/``, or None where the ``tensorboard`` package is absent.
+
+    Args:
+        run_dir: the run folder.
+        purge_step: on resume, the first step to write again: events at or after it in older files
+            are dropped when TensorBoard loads them.
+    """
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # torch.utils.tensorboard needs the tensorboard package, an optional extra
+        logger.debug("tensorboard is not installed: no event files (pip install 'superflow[tensorboard]')")
+        return None
+    return TensorBoardLog(SummaryWriter(log_dir=str(run_dir / TENSORBOARD_DIR), purge_step=purge_step))
 
 
 def _cell(value: float | int | None) -> str:
