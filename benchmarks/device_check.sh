@@ -42,6 +42,7 @@ if [[ -z "$OUT" ]]; then
     exit 2
 fi
 mkdir -p "$OUT" && OUT=$(cd "$OUT" && pwd)
+[[ -d "$WHEELS" ]] && WHEELS=$(cd "$WHEELS" && pwd)
 rm -rf "$OUT/phases" "$OUT/results" "$OUT/work"
 mkdir -p "$OUT/phases" "$OUT/results" "$OUT/work"
 LOG="$OUT/device_check.log"
@@ -143,7 +144,12 @@ install_project() {
 export PYTHON VENV VPY WHEELS REPO
 export -f make_venv missing_wheels install_wheels install_project
 
-phase venv 60 bash -c make_venv
+if ! phase venv 60 bash -c make_venv; then
+    # No venv module (or a broken one): install into the machine's python itself; it is a lent machine.
+    VPY=$PYTHON
+    export VPY PIP_BREAK_SYSTEM_PACKAGES=1
+    echo "=== no venv: installing into $PYTHON itself" >> "$LOG"
+fi
 if [[ -d "$WHEELS" ]] && compgen -G "$WHEELS/*.whl" > /dev/null; then
     phase wheels 90 bash -c install_wheels
 else
