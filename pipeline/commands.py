@@ -38,6 +38,7 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
     """Preprocess a dataset into training shards. OVERRIDES are key=value config settings."""
     from superflow.schemas.config import resolve_config
     from superflow.pipeline.dag import RunOptions
+    from superflow.pipeline.errors import disk_error
     from superflow.pipeline.run import run_preprocess
     from superflow.pipeline.settings import PipelineConfig
 
@@ -48,10 +49,14 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
                              to_stage=to_stage, limit=limit, force=force, strict=strict, progress=not no_progress)
         result = run_preprocess(config, out, options)
     except SuperFlowError as error:
-        raise click.ClickException(str(error)) from error
+        raise click.ClickException(str(error)) from None
+    except OSError as error:  # the disk, not the data: one line, never a traceback
+        raise click.ClickException(str(disk_error(error, f"writing {out}"))) from None
     click.echo(result.summary.format())
     if not result.summary.ok:
-        click.echo(f"{len(result.summary.quarantined)} sample(s) quarantined; see {result.out / 'manifest.parquet'}", err=True)
+        click.echo(f"{len(result.summary.quarantined_samples)} sample(s) quarantined; reasons in {result.summary.manifest}. "
+                   "Repair the inputs named above and run the same command again: the fingerprints cover every "
+                   "input file and table row, so only what changed is redone (--force is not needed).", err=True)
         sys.exit(1)
 
 

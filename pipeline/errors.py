@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+
 from superflow.schemas.errors import SuperFlowError
 
 
@@ -48,3 +50,33 @@ class FeatureError(SuperFlowError):
 
 class CheckpointError(FeatureError):
     """A teacher checkpoint is missing or unreadable, or its keys or shapes do not match the architecture."""
+
+
+class OutputLockedError(StageError):
+    """Another run holds the lock on the output folder (one writer at a time)."""
+
+
+class DiskError(SuperFlowError):
+    """A file could not be written or read for a reason outside the data: a read-only or full disk,
+    missing permissions, an I/O error. The run stops (nothing is quarantined); fix it and re-run."""
+
+
+_ADVICE = {
+    errno.ENOSPC: "free some space on that disk (or use --out on another one) and run the same command again",
+    errno.EDQUOT: "free some of your disk quota (or use --out on another disk) and run the same command again",
+    errno.EROFS: "the disk is mounted read-only: use --out on a writable disk, or remount it, and run again",
+    errno.EACCES: "give this user write permission there (or use another --out) and run the same command again",
+    errno.EPERM: "give this user write permission there (or use another --out) and run the same command again",
+}
+
+
+def disk_error(exc: OSError, doing: str) -> DiskError:
+    """One clear line for an OSError: what failed, on which file, and what to do about it.
+
+    `doing` says what the pipeline was doing ("stage 'write' on unit 'scene-0001-000'").
+    """
+    where = exc.filename if exc.filename is not None else "(no file named)"
+    what = exc.strerror or type(exc).__name__
+    advice = _ADVICE.get(exc.errno or -1, "check that disk and that path, then run the same command again")
+    return DiskError(f"{doing}: cannot write or read {where}: {what} [errno {exc.errno}]; {advice} "
+                     "(finished work is kept)")

@@ -83,11 +83,11 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
     shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(units)))
     externals = {
-        "dataset": ExternalInput(load=source.load, salt=source.salt()),
+        "dataset": ExternalInput(load=source.load, fingerprint=source.fingerprint),
         "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
     }
     summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
-                           externals=externals, options=options)
+                           externals=externals, options=options, report_manifest=out / MANIFEST_FILE)
     selected = limit_units(units, options.limit)
     frames_written = write_frames(config, out, selected, dict(shards.paths))
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)

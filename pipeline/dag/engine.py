@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
@@ -65,6 +65,7 @@ def run_pipeline(
     out_dir: str | Path,
     externals: Mapping[str, ExternalInput] | None = None,
     options: RunOptions = RunOptions(),
+    report_manifest: str | Path | None = None,
 ) -> RunSummary:
     """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
 
@@ -72,6 +73,8 @@ def run_pipeline(
     `config_keys`. Raises StageError for a malformed selection, a crashing stage, or (with
     `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
     Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
+    `report_manifest` is the manifest the summary and the warning point people to (default: the
+    engine's own, `out_dir/manifest.parquet`), for a caller that publishes its own merged manifest.
     """
     started = time.time()
     check_scheduler(options.scheduler)
@@ -95,11 +98,12 @@ def run_pipeline(
     )
     sidecars = _selection_sidecars(plan, store)
     summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)
+    summary = replace(summary, manifest=str(report_manifest or store.root / MANIFEST_FILE))
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
     logger.debug("run finished\n%s", summary.format())  # the CLI prints the summary
     if not summary.ok:
-        logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined), store.root / MANIFEST_FILE)
+        logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined_samples), summary.manifest)
     return summary
 
 

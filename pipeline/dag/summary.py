@@ -48,14 +48,26 @@ class StageSummary:
 
 @dataclass(frozen=True)
 class RunSummary:
+    """`quarantined` has one entry per (stage, sample): a bad record is met by every stage that reads
+    it. `quarantined_samples` counts samples. `manifest` is the file the reasons are in."""
+
     stages: tuple[StageSummary, ...]
     quarantined: tuple[QuarantinedSample, ...]
     wall_s: float
+    manifest: str = "manifest.parquet"
 
     @property
     def ok(self) -> bool:
         """True when no selected sample is quarantined (the CLI exits non-zero otherwise)."""
         return not self.quarantined
+
+    @property
+    def quarantined_samples(self) -> dict[str, list[QuarantinedSample]]:
+        """Sample token -> its quarantine entries (stages in run order), samples in first-seen order."""
+        by_sample: dict[str, list[QuarantinedSample]] = {}
+        for q in self.quarantined:
+            by_sample.setdefault(q.sample_token, []).append(q)
+        return by_sample
 
     def stage(self, name: str) -> StageSummary:
         for summary in self.stages:
@@ -71,11 +83,14 @@ class RunSummary:
                 f"{s.stage:<24} {s.units_run:>5} {s.units_current:>7} {s.samples_run:>8} {s.samples_ok:>7} "
                 f"{s.samples_quarantined:>6} {s.samples_skipped:>6} {s.wall_s:>8.2f} {s.samples_per_s:>9.2f}"
             )
-        lines.append(f"total wall time {self.wall_s:.2f} s; {len(self.quarantined)} quarantined sample(s)")
-        for q in self.quarantined[:max_reasons]:
-            lines.append(f"  quarantined {q.stage}/{q.unit}/{q.sample_token}: {q.reason}")
-        if len(self.quarantined) > max_reasons:
-            lines.append(f"  ... and {len(self.quarantined) - max_reasons} more (see manifest.parquet)")
+        by_sample = self.quarantined_samples
+        lines.append(f"total wall time {self.wall_s:.2f} s; {len(by_sample)} quarantined sample(s)")
+        for token, entries in list(by_sample.items())[:max_reasons]:
+            first = entries[0]
+            also = f" (also in {', '.join(q.stage for q in entries[1:])})" if len(entries) > 1 else ""
+            lines.append(f"  quarantined {first.stage}/{first.unit}/{token}{also}: {first.reason}")
+        if len(by_sample) > max_reasons:
+            lines.append(f"  ... and {len(by_sample) - max_reasons} more (see {self.manifest})")
         return "\n".join(lines)
 
 

@@ -20,7 +20,7 @@ from superflow.pipeline.dag.plan import ExternalInput
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED, Stage, StageContext, normalize_result
 from superflow.pipeline.dag.store import ArtifactStore, SampleState, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.errors import StageError, disk_error
 from superflow.schemas.errors import SuperFlowError
 
 
@@ -60,8 +60,16 @@ def execute_task(spec: TaskSpec, *upstream_reports: object) -> TaskReport:
 
     A SuperFlowError from the stage or from loading an input quarantines the whole unit. With
     `spec.strict`, any quarantine raises StageError instead and leaves no sidecar, so a re-run retries
-    the unit. Any other exception is a bug: it is raised as StageError with the traceback attached.
+    the unit. An OSError (a full or read-only disk) stops the run as a one-line DiskError. Any other
+    exception is a bug: it is raised as StageError with the traceback attached.
     """
+    try:
+        return _execute_task(spec)
+    except OSError as exc:
+        raise disk_error(exc, f"stage {spec.stage.name!r} on unit {spec.unit.unit_id!r}") from None
+
+
+def _execute_task(spec: TaskSpec) -> TaskReport:
     if spec.single_thread:
         _pin_threads()
     started = time.time()
@@ -81,6 +89,8 @@ def execute_task(spec: TaskSpec, *upstream_reports: object) -> TaskReport:
             raw = spec.stage.run(ctx)
         except SuperFlowError as exc:
             quarantined = {t: f"{type(exc).__name__}: {exc}" for t in active}
+        except OSError:
+            raise  # the disk, not the data nor the code: execute_task says so in one line
         except Exception as exc:
             raise StageError(
                 f"stage {spec.stage.name!r} crashed on unit {spec.unit.unit_id!r} with {type(exc).__name__}: {exc}. "

@@ -39,14 +39,24 @@ from superflow.schemas.errors import SuperFlowError
 logger = logging.getLogger(__name__)
 
 
+def _readable(unit: UnitRecords, samples: tuple[str, ...], stage: str) -> tuple[list[str], dict[str, str]]:
+    """The samples whose records were read, and the others quarantined with their reader error.
+
+    Every stage that reads the dataset meets a bad record itself (a bad calibration row, a missing
+    ego pose, a filename outside the dataroot) and records it, rather than trusting that an upstream
+    stage already took the sample out.
+    """
+    quarantined = {t: f"{stage}: {unit.errors.get(t, 'its record could not be read')}"
+                   for t in samples if t not in unit.records}
+    return [t for t in samples if t in unit.records], quarantined
+
+
 def run_calibrate(ctx: StageContext) -> StageResult:
     """`calibration`: per sample its geometry arrays and timestamp."""
     unit: UnitRecords = ctx.inputs["dataset"]
-    quarantined = {t: f"calibrate: {unit.errors[t]}" for t in ctx.samples if t in unit.errors}
+    readable, quarantined = _readable(unit, ctx.samples, "calibrate")
     out: dict[str, Any] = {}
-    for token in ctx.samples:
-        if token in quarantined:
-            continue
+    for token in readable:
         record = unit.records[token]
         try:
             entry: dict[str, Any] = calibration_to_dict(calibrate(record, ctx.config["dataset.cameras"]))
@@ -61,17 +71,18 @@ def run_calibrate(ctx: StageContext) -> StageResult:
 def run_neighbours(ctx: StageContext) -> StageResult:
     """`neighbours`: per sample the tokens of the keyframes nearest to t - dt and t + dt ("" if none).
 
-    A stage of its own, so that changing `calibrate.dt_s` re-runs only this and `write`.
+    A stage of its own, so that changing `calibrate.dt_s` re-runs only this and `write`. A sample whose
+    record is bad is quarantined here too and is nobody's neighbour: its neighbours lose that side.
     """
     unit: UnitRecords = ctx.inputs["dataset"]
-    tokens = list(ctx.samples)
+    tokens, quarantined = _readable(unit, ctx.samples, "neighbours")
     times = np.array([unit.records[t].timestamp_us for t in tokens], dtype=np.int64)
     prev, nxt = temporal_neighbours(times, float(ctx.config["calibrate.dt_s"]))
     out = {
         token: {"prev": tokens[prev[i]] if prev[i] >= 0 else "", "next": tokens[nxt[i]] if nxt[i] >= 0 else ""}
         for i, token in enumerate(tokens)
     }
-    return StageResult(outputs={"neighbours": out})
+    return StageResult(outputs={"neighbours": out}, quarantined=quarantined)
 
 
 @functools.lru_cache(maxsize=2)
@@ -104,12 +115,9 @@ def run_superpixels(ctx: StageContext) -> StageResult:
     config: SuperpixelConfig = ctx.config["superpixels"]
     channels = tuple(ctx.config["dataset.cameras"])
     out: dict[str, Any] = {}
-    quarantined: dict[str, str] = {}
-    for token in ctx.samples:
-        record = unit.records.get(token)
-        if record is None:
-            quarantined[token] = f"superpixels: {unit.errors.get(token, 'no record')}"
-            continue
+    readable, quarantined = _readable(unit, ctx.samples, "superpixels")
+    for token in readable:
+        record = unit.records[token]
         try:
             results = _sample_superpixels(unit, record, channels, config)
         except SuperFlowError as err:
@@ -125,8 +133,8 @@ def run_project(ctx: StageContext) -> StageResult:
     calibration = ctx.inputs["calibration"]
     points: dict[str, Any] = {}
     pairs: dict[str, Any] = {}
-    quarantined: dict[str, str] = {}
-    for token in ctx.samples:
+    readable, quarantined = _readable(unit, ctx.samples, "project")
+    for token in readable:
         record = unit.records[token]
         try:
             cloud = read_points(record.lidar_path)
@@ -170,8 +178,8 @@ def run_sweeps(ctx: StageContext) -> StageResult:
     unit: UnitRecords = ctx.inputs["dataset"]
     k = int(ctx.config["sweeps.num_sweeps"])
     out: dict[str, Any] = {}
-    quarantined: dict[str, str] = {}
-    for token in ctx.samples:
+    readable, quarantined = _readable(unit, ctx.samples, "sweeps")
+    for token in readable:
         record = unit.records[token]
         cal = calibration_from_dict(ctx.inputs["calibration"][token])
         key = ctx.inputs["points"][token]
@@ -203,8 +211,8 @@ def run_features(ctx: StageContext) -> StageResult:
     teacher = _teacher(features.teacher)
     channels = tuple(ctx.config["dataset.cameras"])
     out: dict[str, Any] = {}
-    quarantined: dict[str, str] = {}
-    for token in ctx.samples:
+    readable, quarantined = _readable(unit, ctx.samples, "features")
+    for token in readable:
         by_channel = {c.channel: c for c in unit.records[token].cameras}
         try:
             images = [read_image(by_channel[c].image_path) for c in channels]

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from superflow.pipeline.datasets.nuscenes.inputs import SampleInputs, sample_inputs
 from superflow.pipeline.datasets.nuscenes.io import read_points, resolve_in_dataroot
 from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16, labels16_from_raw, labels16_lut
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, Record, load_tables
@@ -116,7 +117,31 @@ class NuScenesReader:
             MissingRecordError: the sample, its LiDAR sample_data, a pose or a calibration is missing.
             CalibrationError: a rotation is not a unit quaternion (the message names the record).
             PathOutsideDatarootError: a filename climbs out of the dataroot.
+            DatasetError: a row lacks a field or holds a value of the wrong type (say, a NaN timestamp).
         """
+        try:
+            return self._keyframe(sample_token)
+        except DatasetError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            # A malformed row is a record-level problem like any other: it must quarantine the sample,
+            # not reach the engine as a crash.
+            raise DatasetError(
+                f"the table rows of sample {sample_token} are malformed ({type(e).__name__}: {e}); "
+                f"repair them in {self._tables.table_root}"
+            ) from e
+
+    def inputs(self, sample_token: str) -> SampleInputs:
+        """The table rows and data files `keyframe(sample_token)` reads; never raises for bad rows."""
+        return sample_inputs(self._tables, self.dataroot, sample_token, n_sweeps=self.n_sweeps,
+                             lidar_channel=self.lidar_channel)
+
+    @property
+    def categories(self) -> list[Record]:
+        """The rows of category.json (what `labels16` maps through)."""
+        return self._tables.category
+
+    def _keyframe(self, sample_token: str) -> KeyframeRecord:
         t = self._tables
         sample = t.get("sample", sample_token)
         lidar_token = t.key_data[sample_token].get(self.lidar_channel)
