@@ -13,6 +13,7 @@ unfinished (stage, unit) pairs are recomputed.
 from __future__ import annotations
 
 import logging
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,17 +22,21 @@ import numpy as np
 
 from superflow.schemas.config import save_resolved_config
 from superflow.pipeline.dag import ArtifactStore, ExternalInput, RunOptions, RunSummary, make_units, run_pipeline
+from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
+from superflow.pipeline.errors import disk_error
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import pipeline_graph
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.sources import DatasetSource, ShardPaths
 from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
+from superflow.schemas.atomic import stale_temporaries
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 WORK_DIR = "work"
+SHARDS_DIR = "shards"
 
 
 @dataclass(frozen=True)
@@ -74,10 +79,41 @@ def preflight(config: PipelineConfig) -> None:
 
 
 def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions()) -> PreprocessResult:
-    """Bring every selected stage up to date, then write frames.parquet and manifest.parquet."""
+    """Bring every selected stage up to date, then write frames.parquet and manifest.parquet.
+
+    Holds `OUT/.lock` for the whole run (OutputLockedError naming the owner if another run has it).
+
+    Raises:
+        DiskError: the output folder cannot be written (read-only, full, no permission): one line.
+    """
     preflight(config)
     out = Path(out).absolute()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with output_lock(out):
+            remove_interrupted_writes(out)
+            return _run_locked(config, out, options)
+    except OSError as exc:
+        logger.debug("OSError under %s", out, exc_info=True)
+        raise disk_error(exc, f"writing the output folder {out}") from None
+
+
+def remove_interrupted_writes(out: Path) -> int:
+    """Delete the hidden temporaries a killed run left in OUT and OUT/shards. Only with the lock held."""
+    removed = 0
+    for folder in (out, out / SHARDS_DIR):
+        if folder.is_dir():
+            for path in stale_temporaries(folder):
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink(missing_ok=True)
+                removed += 1
+    if removed:
+        logger.info("removed %d temporaries left by an interrupted run in %s", removed, out)
+    return removed
+
+
+def _run_locked(config: PipelineConfig, out: Path, options: RunOptions) -> PreprocessResult:
     save_resolved_config(config, out / "config.yaml")
     units = plan_units(config)
     source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
