@@ -10,7 +10,8 @@ Example::
     sys.exit(0 if summary.ok else 1)
 
 A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
-running it again. Two runs must not write to the same `out_dir` at once. The default "processes"
+running it again. Two runs must not write to the same `out_dir` at once: hold `lock.output_lock` on it
+(as `superflow.pipeline.run.run_preprocess` does) around the call. The default "processes"
 scheduler spawns worker processes, which re-import the main module: a script calling `run_pipeline`
 must do so under `if __name__ == "__main__":`, and stage functions must be importable module-level
 functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
@@ -126,5 +127,6 @@ def _refuse_recorded_quarantines(plan: Plan) -> None:
             if state.status == STATUS_QUARANTINED:
                 raise StageError(
                     f"strict run stopped: stage {task.stage!r} quarantined sample {token!r} of unit {task.unit.unit_id!r} "
-                    f"in an earlier run: {state.reason}; re-run with force to retry it"
+                    f"in an earlier run: {state.reason}; repair that input and re-run (a repaired input is "
+                    f"picked up without --force)"
                 )

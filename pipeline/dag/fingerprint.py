@@ -3,7 +3,9 @@
 fingerprint(stage, unit) = hash(stage name, stage version, its config slice, the fingerprints of its
 inputs for that unit, the unit's sample tokens). It is computed from the recipe alone, before anything
 runs, so a whole plan can be checked against the sidecars on disk in one pass; a change anywhere
-upstream changes every fingerprint below it.
+upstream changes every fingerprint below it. An external input's fingerprint is its own
+(`ExternalInput.fingerprint`): the pipeline's dataset input digests the table rows and the file
+sizes and mtimes each unit reads (`superflow.pipeline.sources`), so a repaired input re-runs its units.
 """
 
 from __future__ import annotations

@@ -7,13 +7,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
+import logging
+
 import pyarrow.parquet as pq
 import pytest
 
 from superflow.pipeline.validate import validate_output
 from superflow.schemas import QUARANTINED_PREFIX
 from tests.conftest import TinyWorld
-from tests.pipeline.run_helpers import cli_args, frames_rows, invoke, keyframe_tokens
+from tests.pipeline.run_helpers import cli_args, frames_rows, invoke, keyframe_tokens, run_sync
 from tests.pipeline.world_edits import edit_table, keyframe_rows, row, table, world_copy
 
 
@@ -77,6 +79,7 @@ def test_bad_record_quarantines_only_its_samples(name: str, tiny_world: TinyWorl
     assert "This is a bug" not in result.output and "Traceback" not in result.output
     assert f"{len(bad)} quarantined sample(s)" in result.output  # samples, not (stage, sample) pairs
     assert all(t in result.output for t in bad)
+    assert f"reasons in {out / 'manifest.parquet'}" in result.output
     rows = {r["sample_token"]: r for r in frames_rows(out)}
     assert list(rows) == tokens
     for token in tokens:
@@ -107,3 +110,18 @@ def test_a_bad_neighbour_is_a_missing_neighbour(tiny_world: TinyWorld, tmp_path:
     rows = {r["sample_token"]: r for r in frames_rows(out)}
     assert rows[tokens[1]]["next_sample_token"] is None and rows[tokens[3]]["prev_sample_token"] is None
     assert rows[tokens[0]]["next_sample_token"] == tokens[1] and rows[tokens[4]]["prev_sample_token"] == tokens[3]
+
+
+def test_warning_and_summary_name_the_same_manifest(tiny_world: TinyWorld, tmp_path: Path,
+                                                     caplog: pytest.LogCaptureFixture) -> None:
+    world = world_copy(tiny_world, tmp_path / "world")
+    nan_lidar_ego_pose(world)
+    out = tmp_path / "out"
+    with caplog.at_level(logging.WARNING):
+        summary = run_sync(world, out).summary
+    manifest = str(out / "manifest.parquet")
+    assert summary.manifest == manifest
+    warnings = [r.getMessage() for r in caplog.records if "quarantined" in r.getMessage()]
+    assert warnings == [f"1 sample(s) quarantined; reasons in {manifest}"]
+    assert len(summary.quarantined) == 3 and len(summary.quarantined_samples) == 1  # 3 stages, 1 sample
+    assert "(also in neighbours, superpixels)" in summary.format()

@@ -182,9 +182,14 @@ class NuScenesReader:
         return resolve_in_dataroot(self.dataroot, row["filename"], table=table, token=row["token"])
 
     def _sample_time(self, token: str, referrer: str) -> int:
-        if not token:
+        """A neighbouring keyframe's time; 0 (absent) when there is none or its row is bad: a bad
+        neighbour is a missing neighbour, not a reason to lose this keyframe too."""
+        row = self._tables.sample.get(token) if token else None
+        try:
+            return int(row["timestamp"]) if row is not None else 0
+        except (KeyError, TypeError, ValueError):
+            logger.debug("sample %s (a neighbour of %s) has no valid timestamp", token, referrer)
             return 0
-        return int(self._tables.get("sample", token, referrer=f"sample {referrer}")["timestamp"])
 
     def _rigid(self, table: str, token: str, referrer: str) -> np.ndarray:
         """`global_from_ego` of an ego_pose or `ego_from_sensor` of a calibrated_sensor, checked."""
