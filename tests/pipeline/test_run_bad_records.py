@@ -58,7 +58,15 @@ def filename_outside_dataroot(world: TinyWorld) -> Case:
     return Case((4,), "outside the dataroot", sd)
 
 
+def missing_sensor_calibration(world: TinyWorld) -> Case:
+    """CAM_FRONT's calibrated_sensor row is gone: every sample of the scene has that camera."""
+    cs = keyframe_rows(world, keyframe_tokens(world)[0])["CAM_FRONT"]["calibrated_sensor_token"]
+    edit_table(world, "calibrated_sensor", lambda rows: [r for r in rows if r["token"] != cs])
+    return Case((0, 1, 2, 3, 4), "calibrated_sensor record", cs)
+
+
 CASES: dict[str, Callable[[TinyWorld], Case]] = {
+    "missing_sensor_calibration": missing_sensor_calibration,
     "nan_sensor_rotation": nan_sensor_rotation,
     "non_unit_ego_quaternion": non_unit_ego_quaternion,
     "missing_sweep_ego_pose": missing_sweep_ego_pose,

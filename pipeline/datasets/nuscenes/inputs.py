@@ -63,6 +63,7 @@ def sample_inputs(tables: NuScenesTables, dataroot: Path, sample_token: str, *, 
                 get("sample", sample[side])
     key_data = tables.key_data.get(sample_token, {})
     rows["key_data"] = dict(key_data)
+    rows["key_data_errors"] = tables.key_data_errors.get(sample_token)
     for channel, sd_token in sorted(key_data.items()):
         for sd in _sample_data_chain(tables, sd_token, n_sweeps if channel == lidar_channel else 0, get):
             _sensor_rows(tables, sd, get, rows)

@@ -144,6 +144,8 @@ class NuScenesReader:
     def _keyframe(self, sample_token: str) -> KeyframeRecord:
         t = self._tables
         sample = t.get("sample", sample_token)
+        if sample_token in t.key_data_errors:
+            raise MissingRecordError(f"sample {sample_token}: {t.key_data_errors[sample_token]}")
         lidar_token = t.key_data[sample_token].get(self.lidar_channel)
         if lidar_token is None:
             raise MissingRecordError(f"sample {sample_token} has no keyframe sample_data for {self.lidar_channel}")

@@ -68,6 +68,8 @@ class NuScenesTables:
     `key_data[sample_token][channel]` is the token of that sample's keyframe sample_data for the
     channel; `channel_of[calibrated_sensor_token]` and `modality_of[...]` come from sensor.json;
     `lidarseg_by_sd[sample_data_token]` is the lidarseg record (empty when there is no lidarseg.json).
+    `key_data_errors[sample_token]` says why a keyframe sample_data of that sample could not be
+    indexed (its calibrated_sensor or sensor row is missing): the reader raises it for that sample only.
     """
 
     table_root: Path
@@ -79,6 +81,7 @@ class NuScenesTables:
     sample_data: Mapping[str, Record]
     lidarseg_by_sd: Mapping[str, Record]
     key_data: Mapping[str, Mapping[str, str]]
+    key_data_errors: Mapping[str, str]  # sample token -> why one of its keyframe sample_data is unusable
     channel_of: Mapping[str, str]
     modality_of: Mapping[str, str]
 
@@ -100,7 +103,6 @@ def load_tables(dataroot: Path, version: str) -> NuScenesTables:
 
     Raises:
         MissingTableError: a required table is missing or unreadable.
-        MissingRecordError: a sample_data row names a calibrated sensor, sensor or sample that does not exist.
     """
     table_root = Path(dataroot) / version
     if not table_root.is_dir():
@@ -115,34 +117,37 @@ def load_tables(dataroot: Path, version: str) -> NuScenesTables:
     sample = index_by_token(raw["sample"], "sample")
     sample_data = index_by_token(raw["sample_data"], "sample_data")
 
+    # A bad sensor or calibrated_sensor row is a record-level problem: the keyframes whose sample_data
+    # use it are quarantined (`key_data_errors`, raised by the reader for that sample), not the dataset.
     channel_of: dict[str, str] = {}
     modality_of: dict[str, str] = {}
+    sensor_errors: dict[str, str] = {}
     for cs_token, cs in calibrated.items():
-        sensor_row = sensor.get(cs["sensor_token"])
-        if sensor_row is None:
-            raise MissingRecordError(
-                f"sensor record {cs['sensor_token']!r} (referenced by calibrated_sensor {cs_token}) is not in "
-                f"{table_root / 'sensor.json'}"
-            )
+        sensor_row = sensor.get(cs.get("sensor_token"))
+        if sensor_row is None or "channel" not in sensor_row or "modality" not in sensor_row:
+            sensor_errors[cs_token] = (f"sensor record {cs.get('sensor_token')!r} (referenced by calibrated_sensor "
+                                       f"{cs_token}) is missing or malformed in {table_root / 'sensor.json'}")
+            continue
         channel_of[cs_token] = sensor_row["channel"]
         modality_of[cs_token] = sensor_row["modality"]
 
     # One pass over sample_data, as the devkit's reverse index does, so a keyframe lookup is O(1).
     key_data: dict[str, dict[str, str]] = {token: {} for token in sample}
+    key_data_errors: dict[str, str] = {}
     for sd_token, sd in sample_data.items():
-        if not sd["is_key_frame"]:
+        if not sd.get("is_key_frame"):
             continue
-        channel = channel_of.get(sd["calibrated_sensor_token"])
+        if sd.get("sample_token") not in key_data:
+            logger.warning("sample_data %s names sample %r, which is not in %s: ignored", sd_token,
+                           sd.get("sample_token"), table_root / "sample.json")
+            continue
+        cs_token = sd.get("calibrated_sensor_token")
+        channel = channel_of.get(cs_token)
         if channel is None:
-            raise MissingRecordError(
-                f"calibrated_sensor record {sd['calibrated_sensor_token']!r} (referenced by sample_data {sd_token}) "
-                f"is not in {table_root / 'calibrated_sensor.json'}"
-            )
-        if sd["sample_token"] not in key_data:
-            raise MissingRecordError(
-                f"sample record {sd['sample_token']!r} (referenced by sample_data {sd_token}) is not in "
-                f"{table_root / 'sample.json'}"
-            )
+            key_data_errors.setdefault(sd["sample_token"], sensor_errors.get(cs_token) or (
+                f"calibrated_sensor record {cs_token!r} (referenced by sample_data {sd_token}) "
+                f"is not in {table_root / 'calibrated_sensor.json'}"))
+            continue
         key_data[sd["sample_token"]][channel] = sd_token
 
     lidarseg_by_sd = {row["sample_data_token"]: row for row in raw["lidarseg"]}
@@ -160,6 +165,7 @@ def load_tables(dataroot: Path, version: str) -> NuScenesTables:
         sample_data=sample_data,
         lidarseg_by_sd=lidarseg_by_sd,
         key_data=key_data,
+        key_data_errors=key_data_errors,
         channel_of=channel_of,
         modality_of=modality_of,
     )
