@@ -83,8 +83,8 @@ def _row_fault(world: World, rng: random.Random, kind: str, used: dict[str, set[
         row["rotation"] = [2.0 * v for v in row["rotation"]]
     elif kind.endswith("nan_translation"):
         row["translation"][rng.randrange(3)] = NAN
-    elif kind == "ego_pose_missing":
-        world.tables["ego_pose"] = [r for r in world.tables["ego_pose"] if r["token"] != token]
+    elif kind.endswith("_missing"):
+        world.tables[table] = [r for r in world.tables[table] if r["token"] != token]
     elif kind == "filename_outside_dataroot":
         row["filename"] = "../" * 3 + "etc/passwd"
     world.save(table)
@@ -118,12 +118,13 @@ def _file_fault(world: World, rng: random.Random, kind: str, used: dict[str, set
     return Fault(kind, str(path), frozenset(used[str(path)]), path.name)
 
 
-ROW_KINDS = ("calibrated_sensor_nan_rotation", "calibrated_sensor_non_unit", "ego_pose_nan_rotation",
+ROW_KINDS = ("calibrated_sensor_nan_rotation", "calibrated_sensor_non_unit", "calibrated_sensor_missing",
+             "ego_pose_nan_rotation",
              "ego_pose_non_unit", "ego_pose_nan_translation", "ego_pose_missing", "filename_outside_dataroot")
 FILE_KINDS = ("points_truncated", "points_nan", "label_truncated", "image_truncated", "image_corrupt",
               "sweep_missing", "sweep_truncated")
 # A calibrated_sensor row is used by every keyframe of its scene: drawn less often, or few samples survive.
-WEIGHTS = {"calibrated_sensor_nan_rotation": 0.3, "calibrated_sensor_non_unit": 0.3}
+WEIGHTS = {"calibrated_sensor_nan_rotation": 0.25, "calibrated_sensor_non_unit": 0.25, "calibrated_sensor_missing": 0.25}
 
 
 def inject(world: World, rng: random.Random, n: int) -> list[Fault]:
