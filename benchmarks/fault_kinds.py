@@ -127,13 +127,20 @@ FILE_KINDS = ("points_truncated", "points_nan", "label_truncated", "image_trunca
 WEIGHTS = {"calibrated_sensor_nan_rotation": 0.25, "calibrated_sensor_non_unit": 0.25, "calibrated_sensor_missing": 0.25}
 
 
-def inject(world: World, rng: random.Random, n: int) -> list[Fault]:
-    """`n` random faults (kinds drawn by WEIGHTS, else 1), each on a row or file no other fault touched."""
-    kinds = ROW_KINDS + FILE_KINDS
+def draw_kinds(rng: random.Random, n: int) -> list[str]:
+    """`n` fault kinds: every kind once (while n allows), the rest drawn by WEIGHTS; shuffled."""
+    kinds = list(ROW_KINDS + FILE_KINDS)
+    rng.shuffle(kinds)
+    drawn = kinds[:n] + rng.choices(kinds, weights=[WEIGHTS.get(k, 1.0) for k in kinds], k=max(0, n - len(kinds)))
+    rng.shuffle(drawn)
+    return drawn
+
+
+def inject(world: World, rng: random.Random, kinds: list[str]) -> list[Fault]:
+    """One fault of each of `kinds`, each on a row or file no other fault touched."""
     faults: list[Fault] = []
     touched: set[str] = set()
-    while len(faults) < n:
-        kind = rng.choices(kinds, weights=[WEIGHTS.get(k, 1.0) for k in kinds])[0]
+    for kind in kinds:
         used = {k: v for k, v in world.usage().items() if k not in touched}
         fault = (_row_fault if kind in ROW_KINDS else _file_fault)(world, rng, kind, used)
         touched.add(fault.target)

@@ -32,7 +32,7 @@ import pyarrow.parquet as pq
 import zarr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fault_kinds import Fault, World, inject  # noqa: E402
+from fault_kinds import Fault, World, draw_kinds, inject  # noqa: E402
 
 CLI = "import sys; from superflow.pipeline.cli import main; sys.exit(main())"
 FAST = ("features.teacher.input_size=[56,112]",)
@@ -99,14 +99,14 @@ def _array_keys(group: zarr.Group, prefix: str = "") -> list[str]:
     return sorted(keys)
 
 
-def fault_round(clean_world: Path, clean_out: Path, work: Path, args: argparse.Namespace, n: int,
+def fault_round(clean_world: Path, clean_out: Path, work: Path, args: argparse.Namespace, kinds: list[str],
                 rng: random.Random, span: float) -> Counter:
     world_dir, out = work / "world", work / "out"
     shutil.rmtree(work, ignore_errors=True)
     shutil.copytree(clean_world, world_dir)  # copy2: mtimes kept, so only what a fault touches differs
     world = World(world_dir, args.version, args.sweeps).load()
     backups = {p: p.read_bytes() for p in world_dir.rglob("*") if p.is_file() and "superflow_gt" not in p.parts}
-    faults = inject(world, rng, n)
+    faults = inject(world, rng, kinds)
     stats = Counter(faults=len(faults))
     stats.update(f"kind:{f.kind}" for f in faults)
     code = run_with_kills(world_dir, out, args.version, args.scheduler, args.kills, span, rng)
@@ -125,6 +125,11 @@ def fault_round(clean_world: Path, clean_out: Path, work: Path, args: argparse.N
         elif fate != "ok":
             stats["quarantined, not faulted"] += 1
             print(f"  COLLATERAL {token}: {fate[:200]}")
+    for fault in faults:  # a fault is caught when every sample it breaks is quarantined with a fitting reason
+        caught = all(fates.get(t, "").startswith("quarantined") and any(f.reason in fates[t] for f in expected[t])
+                     for t in fault.samples)
+        stats["faults caught (all samples, right reason)"] += caught
+        stats[f"caught:{fault.kind}"] += caught
     stats["samples lost"] += len(set(sample_fates(clean_out)) - set(fates)) + sum(f == "missing" for f in fates.values())
     stats["faulted run exit 1"] += code == 1
     for path, data in backups.items():  # the repair: every changed file gets its original bytes back
@@ -200,15 +205,20 @@ def main() -> None:
     print(f"clean run: {span:.1f} s for {len(sample_fates(clean_out))} samples ({args.scheduler} scheduler)")
     total: Counter = Counter()
     rounds = math.ceil(args.faults / args.per_round)
+    kinds = draw_kinds(rng, args.faults)
     for r in range(rounds):
-        n = min(args.per_round, args.faults - r * args.per_round)
-        stats = fault_round(clean_world, clean_out, args.workdir / f"round{r}", args, n, rng, span)
+        share = kinds[r * args.per_round:(r + 1) * args.per_round]
+        stats = fault_round(clean_world, clean_out, args.workdir / f"round{r}", args, share, rng, span)
         print(f"round {r}: {dict(stats)}")
         total.update(stats)
     total.update(corrupt_shards(clean_out, args.workdir, args.shard_trials or args.faults, rng))
-    print(f"\n| {'check':<34} | {'count':>6} |\n| {'-' * 34} | {'-' * 6}: |")
-    for key in sorted(total, key=lambda k: (k.startswith("kind:"), k)):
-        print(f"| {key:<34} | {total[key]:>6} |")
+    print(f"\n| {'check':<42} | {'count':>6} |\n| {'-' * 42} | {'-' * 5}: |")
+    for key in sorted(k for k in total if not k.startswith(("kind:", "caught:"))):
+        print(f"| {key:<42} | {total[key]:>6} |")
+    print(f"\n| {'fault kind':<32} | injected | caught |\n| {'-' * 32} | -------: | -----: |")
+    for key in sorted(k for k in total if k.startswith("kind:")):
+        kind = key.split(":", 1)[1]
+        print(f"| {kind:<32} | {total[key]:>8} | {total['caught:' + kind]:>6} |")
     print(f"\nN={args.faults} faults in {rounds} rounds, {args.kills} kill(s) per phase, seed {args.seed}; "
           f"{time.time() - started:.0f} s in all")
 

@@ -143,6 +143,7 @@ def acquire_lock(folder: Path) -> LockOwner:
     me = _this_process()
     for _ in range(_ATTEMPTS):
         if _publish(path, me):
+            _remove_leftovers(path)
             return me
         owner = _read_owner(path)
         if owner is None:
@@ -155,6 +156,18 @@ def acquire_lock(folder: Path) -> LockOwner:
             )
         _remove_stale(path, owner)
     raise OutputLockedError(f"could not take the lock {path} after {_ATTEMPTS} attempts: other runs keep taking it")
+
+
+def _remove_leftovers(path: Path, min_age_s: float = 60.0) -> None:
+    """Delete `.lock.new-*` / `.lock.stale-*` files a process killed while taking a lock left behind
+    (old ones only: a young one may belong to a run trying to take the lock right now)."""
+    now = time.time()
+    for leftover in path.parent.glob(f"{path.name}.*-*"):
+        try:
+            if now - leftover.stat().st_mtime > min_age_s:
+                leftover.unlink()
+        except FileNotFoundError:
+            pass
 
 
 def release_lock(folder: Path, owner: LockOwner) -> None:
