@@ -165,14 +165,14 @@ def corrupt_shards(clean_out: Path, work: Path, trials: int, rng: random.Random)
             at = len(data) // 2
             path.write_bytes(data[:at] + bytes(b ^ 0xFF for b in data[at:at + 4]) + data[at + 4:])
         try:
-            caught = not validate_output(out).ok
+            outcome = "passed silently" if validate_output(out).ok else "caught (validate FAILED)"
         except SuperFlowError:
-            caught = True
-        except Exception as exc:  # noqa: BLE001 - a crash of validate counts as caught, but is reported
-            print(f"  validate crashed on {kind} of {path.relative_to(out)}: {type(exc).__name__}: {exc}")
-            caught = True
-        stats[f"{kind}: trials"] += 1
-        stats[f"{kind}: caught by validate"] += caught
+            outcome = "caught (validate error message)"
+        except Exception as exc:  # noqa: BLE001 - noticed, but as a traceback rather than a clear message
+            print(f"  validate crashed on {kind} of {path.relative_to(out)}: {type(exc).__name__}: {str(exc)[:120]}")
+            outcome = "validate crashed (no clear message)"
+        stats[f"shard {kind}: trials"] += 1
+        stats[f"shard {kind}: {outcome}"] += 1
         path.write_bytes(data)
     return stats
 
