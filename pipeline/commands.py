@@ -49,7 +49,7 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
                              to_stage=to_stage, limit=limit, force=force, strict=strict, progress=not no_progress)
         result = run_preprocess(config, out, options)
     except SuperFlowError as error:
-        raise click.ClickException(str(error)) from None
+        raise click.ClickException(str(error)) from error
     except OSError as error:  # the disk, not the data: one line, never a traceback
         raise click.ClickException(str(disk_error(error, f"writing {out}"))) from None
     click.echo(result.summary.format())
