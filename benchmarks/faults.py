@@ -212,9 +212,9 @@ def main() -> None:
         print(f"round {r}: {dict(stats)}")
         total.update(stats)
     total.update(corrupt_shards(clean_out, args.workdir, args.shard_trials or args.faults, rng))
-    print(f"\n| {'check':<42} | {'count':>6} |\n| {'-' * 42} | {'-' * 5}: |")
+    print(f"\n| {'check':<48} | {'count':>6} |\n| {'-' * 48} | {'-' * 5}: |")
     for key in sorted(k for k in total if not k.startswith(("kind:", "caught:"))):
-        print(f"| {key:<42} | {total[key]:>6} |")
+        print(f"| {key:<48} | {total[key]:>6} |")
     print(f"\n| {'fault kind':<32} | injected | caught |\n| {'-' * 32} | -------: | -----: |")
     for key in sorted(k for k in total if k.startswith("kind:")):
         kind = key.split(":", 1)[1]
