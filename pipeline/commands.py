@@ -39,6 +39,7 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
     calibrate.dt_s=1.0), every key in docs/CONFIG.md."""
     from superflow.schemas.config import resolve_config
     from superflow.pipeline.dag import RunOptions
+    from superflow.pipeline.errors import disk_error
     from superflow.pipeline.run import run_preprocess
     from superflow.pipeline.settings import PipelineConfig
 
@@ -50,9 +51,13 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
         result = run_preprocess(config, out, options)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
+    except OSError as error:  # the disk, not the data: one line, never a traceback
+        raise click.ClickException(str(disk_error(error, f"writing {out}"))) from None
     click.echo(result.summary.format())
     if not result.summary.ok:
-        click.echo(f"{len(result.summary.quarantined)} sample(s) quarantined; see {result.out / 'manifest.parquet'}", err=True)
+        click.echo(f"{len(result.summary.quarantined_samples)} sample(s) quarantined; reasons in {result.summary.manifest}. "
+                   "Repair the inputs named above and run the same command again: the fingerprints cover every "
+                   "input file and table row, so only what changed is redone (--force is not needed).", err=True)
         sys.exit(1)
 
 

@@ -10,7 +10,8 @@ Example::
     sys.exit(0 if summary.ok else 1)
 
 A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
-running it again. Two runs must not write to the same `out_dir` at once. The default "processes"
+running it again. Two runs must not write to the same `out_dir` at once: hold `lock.output_lock` on it
+(as `superflow.pipeline.run.run_preprocess` does) around the call. The default "processes"
 scheduler spawns worker processes, which re-import the main module: a script calling `run_pipeline`
 must do so under `if __name__ == "__main__":`, and stage functions must be importable module-level
 functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
@@ -21,7 +22,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
 
@@ -65,6 +66,7 @@ def run_pipeline(
     out_dir: str | Path,
     externals: Mapping[str, ExternalInput] | None = None,
     options: RunOptions = RunOptions(),
+    report_manifest: str | Path | None = None,
 ) -> RunSummary:
     """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
 
@@ -72,6 +74,8 @@ def run_pipeline(
     `config_keys`. Raises StageError for a malformed selection, a crashing stage, or (with
     `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
     Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
+    `report_manifest` is the manifest the summary and the warning point people to (default: the
+    engine's own, `out_dir/manifest.parquet`), for a caller that publishes its own merged manifest.
     """
     started = time.time()
     check_scheduler(options.scheduler)
@@ -95,11 +99,12 @@ def run_pipeline(
     )
     sidecars = _selection_sidecars(plan, store)
     summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)
+    summary = replace(summary, manifest=str(report_manifest or store.root / MANIFEST_FILE))
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
     logger.debug("run finished\n%s", summary.format())  # the CLI prints the summary
     if not summary.ok:
-        logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined), store.root / MANIFEST_FILE)
+        logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined_samples), summary.manifest)
     return summary
 
 
@@ -122,5 +127,6 @@ def _refuse_recorded_quarantines(plan: Plan) -> None:
             if state.status == STATUS_QUARANTINED:
                 raise StageError(
                     f"strict run stopped: stage {task.stage!r} quarantined sample {token!r} of unit {task.unit.unit_id!r} "
-                    f"in an earlier run: {state.reason}; re-run with force to retry it"
+                    f"in an earlier run: {state.reason}; repair that input and re-run (a repaired input is "
+                    f"picked up without --force)"
                 )
