@@ -48,3 +48,8 @@ class FeatureError(SuperFlowError):
 
 class CheckpointError(FeatureError):
     """A teacher checkpoint is missing or unreadable, or its keys or shapes do not match the architecture."""
+
+
+class ExportError(SuperFlowError):
+    """A vision model cannot be exported to the superpixel ONNX contract: missing or mismatched weights,
+    a hub id that cannot be fetched, a vocabulary without a label table, or a failed export or check."""

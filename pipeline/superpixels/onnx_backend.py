@@ -19,6 +19,12 @@ Outputs, by name, exactly one of:
 No other outputs. h, w may be lower than the input size: the score maps are bilinearly upsampled to
 the image size before the argmax; instance ids are upsampled by nearest neighbour.
 
+Sidecar: when ``FILE.onnx.json`` sits beside ``FILE.onnx`` (as `superflow-pipeline export-vfm` writes
+it; format in `onnx_sidecar`), it names every logits channel and maps it to a nuScenes-16 class or to
+ignore: the class map then holds ids 0..16 (0 = ignore) and K = 17, as `synthetic_gt`. Its mean, std
+and input size apply unless the config sets them; a vocabulary whose length differs from the model's
+channel count is refused.
+
 Result per image: class_map (H, W) int16 = argmax class; segments = instances, where an instance is
 an 8-connected component of one class (cv2.connectedComponents) or, with (c), one (instance id,
 class) pair; instance_area and segment_class per segment.
@@ -28,7 +34,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -38,6 +44,7 @@ from onnxruntime.capi.onnxruntime_pybind11_state import Fail, InvalidArgument, I
 
 from superflow.pipeline.errors import ModelContractError, SuperpixelError
 from superflow.pipeline.superpixels.onnx_contract import ModelContract, inspect_model, load_text_embeddings
+from superflow.pipeline.superpixels.onnx_sidecar import SIDECAR_NUM_CLASSES, Sidecar, read_sidecar, sidecar_path
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image
 from superflow.pipeline.superpixels.semantic import cosine_scores, semantic_result
 
@@ -62,7 +69,8 @@ class OnnxConfig:
         input_size: (H, W) fed to a model whose spatial size is dynamic; None feeds each image at its
             native size. Ignored (with a check) when the model's size is fixed.
         batch_size: images per forward pass (capped by a fixed batch dimension in the model).
-        mean, std: per-channel RGB normalisation of pixel / 255.
+        mean, std: per-channel RGB normalisation of pixel / 255; None takes the sidecar's, else the
+            ImageNet values.
         threads: onnxruntime intra-op threads (0 lets onnxruntime choose).
     """
 
@@ -71,8 +79,8 @@ class OnnxConfig:
     providers: tuple[str, ...] | None = None
     input_size: tuple[int, int] | None = None
     batch_size: int = 6
-    mean: tuple[float, float, float] = IMAGENET_MEAN
-    std: tuple[float, float, float] = IMAGENET_STD
+    mean: tuple[float, float, float] | None = None
+    std: tuple[float, float, float] | None = None
     threads: int = 0
 
     def __post_init__(self) -> None:
@@ -80,7 +88,9 @@ class OnnxConfig:
             raise SuperpixelError(f"batch_size must be >= 1 and threads >= 0, got {self}")
         if self.input_size is not None and (len(self.input_size) != 2 or min(self.input_size) < 1):
             raise SuperpixelError(f"input_size must be (H, W) with positive sides, got {self.input_size}")
-        if len(self.mean) != 3 or len(self.std) != 3 or min(self.std) <= 0:
+        bad_mean = self.mean is not None and len(self.mean) != 3
+        bad_std = self.std is not None and (len(self.std) != 3 or min(self.std) <= 0)
+        if bad_mean or bad_std:
             raise SuperpixelError(f"mean and std need 3 values each, std > 0; got {self.mean}, {self.std}")
 
 
@@ -110,8 +120,8 @@ def prepare_batch(images_rgb: Sequence[np.ndarray], size: tuple[int, int], confi
     """
     h, w = size
     scale = np.float32(1.0 / 255.0)
-    mean = np.asarray(config.mean, dtype=np.float32)
-    inv_std = 1.0 / np.asarray(config.std, dtype=np.float32)
+    mean = np.asarray(IMAGENET_MEAN if config.mean is None else config.mean, dtype=np.float32)
+    inv_std = 1.0 / np.asarray(IMAGENET_STD if config.std is None else config.std, dtype=np.float32)
     batch = np.empty((len(images_rgb), 3, h, w), dtype=np.float32)
     for i, image in enumerate(images_rgb):
         if image.shape[:2] != (h, w):
@@ -144,12 +154,18 @@ class OnnxBackend:
             raise ModelContractError(f"onnxruntime cannot load {path}: {error}") from error
         self._text = load_text_embeddings(config.text_embeddings) if config.text_embeddings else None
         self.contract: ModelContract = inspect_model(self._session, path, self._text)
+        self.sidecar: Sidecar | None = _load_sidecar(path, self.contract)
+        self._lut = None if self.sidecar is None else self.sidecar.class_lut()
+        self._feed_config = _with_sidecar(config, self.sidecar)
         if self.contract.input_size is not None and config.input_size not in (None, self.contract.input_size):
             raise ModelContractError(
                 f"{path} takes a fixed input of {self.contract.input_size} but input_size={config.input_size}; "
                 "drop input_size or export the model with a dynamic size"
             )
         logger.info("superpixel model %s on %s: %s", path, self._session.get_providers(), self.contract)
+        if self.sidecar is not None and self.sidecar.random_init:
+            logger.warning("superpixel model %s has RANDOM-INIT weights (%s): its classes mean nothing", path,
+                           self.sidecar.source.get("model_id"))
 
     def __reduce__(self) -> tuple[type, tuple[OnnxConfig]]:
         return (OnnxBackend, (self.config,))
@@ -159,6 +175,8 @@ class OnnxBackend:
         """K, the size of the class id space: the text prompts' count, or the logits' channel count."""
         if self._text is not None:
             return int(self._text.shape[0])
+        if self.sidecar is not None:
+            return SIDECAR_NUM_CLASSES
         if self.contract.channels is None:
             raise ModelContractError(f"{self.config.model_path}: the logits output has no fixed channel count; "
                                      "export the model with a static number of classes")
@@ -197,10 +215,12 @@ class OnnxBackend:
             return self.contract.input_size
         if self.config.input_size is not None:
             return (int(self.config.input_size[0]), int(self.config.input_size[1]))
+        if self.sidecar is not None:
+            return self.sidecar.input_size
         return (int(image.shape[0]), int(image.shape[1]))
 
     def _run(self, images: list[np.ndarray], size: tuple[int, int]) -> list[SuperpixelResult]:
-        feed = {self.contract.input_name: prepare_batch(images, size, self.config)}
+        feed = {self.contract.input_name: prepare_batch(images, size, self._feed_config)}
         outputs = dict(zip(self.contract.output_names, self._session.run(list(self.contract.output_names), feed)))
         scores_all = outputs[self.contract.kind]
         instances_all = outputs.get("instances")
@@ -209,7 +229,7 @@ class OnnxBackend:
         for i, image in enumerate(images):
             scores = scores_all[i] if self._text is None else cosine_scores(scores_all[i], self._text)
             instances = None if instances_all is None else instances_all[i]
-            results.append(semantic_result(scores, image.shape[0], image.shape[1], instances))
+            results.append(semantic_result(scores, image.shape[0], image.shape[1], instances, class_lut=self._lut))
         return results
 
     def _check_outputs(self, scores: np.ndarray, instances: np.ndarray | None, batch: int) -> None:
@@ -224,5 +244,34 @@ class OnnxBackend:
                 f"{path}: embeddings have D={scores.shape[1]} but {self.config.text_embeddings} "
                 f"has D={self._text.shape[1]}"
             )
+        if self.sidecar is not None and scores.shape[1] != len(self.sidecar.vocabulary):
+            raise ModelContractError(
+                f"{path}: {scores.shape[1]} output channels but its sidecar {sidecar_path(path)} names "
+                f"{len(self.sidecar.vocabulary)}; re-export both with superflow-pipeline export-vfm"
+            )
         if instances is not None and (instances.ndim != 3 or instances.shape[0] != batch):
             raise ModelContractError(f"{path}: instances came back {instances.shape}, expected ({batch}, h, w)")
+
+
+def _load_sidecar(path: Path, contract: ModelContract) -> Sidecar | None:
+    """The model's sidecar if it has one, checked against what the model outputs."""
+    side = sidecar_path(path)
+    if not side.is_file():
+        return None
+    sidecar = read_sidecar(side, path)
+    if contract.kind != sidecar.output:
+        raise ModelContractError(f"{side} describes a {sidecar.output!r} model but {path} outputs {contract.kind!r}; "
+                                 "re-export both with superflow-pipeline export-vfm")
+    if contract.channels is not None and contract.channels != len(sidecar.vocabulary):
+        raise ModelContractError(
+            f"{path} has {contract.channels} output channels but its sidecar {side} names "
+            f"{len(sidecar.vocabulary)}; re-export both with superflow-pipeline export-vfm (or delete the sidecar)"
+        )
+    return sidecar
+
+
+def _with_sidecar(config: OnnxConfig, sidecar: Sidecar | None) -> OnnxConfig:
+    """The config with mean and std filled in: explicit values first, then the sidecar's, then ImageNet."""
+    mean = config.mean or (sidecar.mean if sidecar else IMAGENET_MEAN)
+    std = config.std or (sidecar.std if sidecar else IMAGENET_STD)
+    return replace(config, mean=tuple(mean), std=tuple(std))

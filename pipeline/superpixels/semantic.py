@@ -127,7 +127,12 @@ def split_instances_by_class(instance_ids: np.ndarray, class_map: np.ndarray) ->
 
 
 def semantic_result(
-    scores: np.ndarray, height: int, width: int, instance_ids: np.ndarray | None = None
+    scores: np.ndarray,
+    height: int,
+    width: int,
+    instance_ids: np.ndarray | None = None,
+    *,
+    class_lut: np.ndarray | None = None,
 ) -> SuperpixelResult:
     """One image's semantic superpixels from class scores and optional model instances.
 
@@ -136,11 +141,17 @@ def semantic_result(
         height, width: image size H, W.
         instance_ids: (h', w') integer instance ids at any resolution, or None to use the
             8-connected components of each class.
+        class_lut: (K,) int16 score channel -> class id (a sidecar's vocabulary folded to its
+            classes), applied to the arg-max before instances are formed; None keeps channel ids.
 
     Returns:
         Result with class_map (H, W) int16, segments = instances, their areas and classes.
     """
     class_map = upsampled_argmax(scores, height, width)
+    if class_lut is not None:
+        if class_lut.shape != (scores.shape[0],):
+            raise SuperpixelError(f"class table has {class_lut.shape} entries for {scores.shape[0]} score channels")
+        class_map = class_lut.astype(np.int16)[class_map]
     if instance_ids is None:
         return result_from_labels(components_per_class(class_map), class_map)
     if instance_ids.ndim != 2:
