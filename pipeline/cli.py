@@ -49,8 +49,10 @@ def _register() -> None:
     # Explicit list of the commands that live in their own module.
     from superflow.pipeline.commands import demo_command, inspect_command, run, validate_command
     from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
+    from superflow.pipeline.commands_vfm import export_vfm_command
 
-    for command in (run, inspect_command, validate_command, demo_command, scans_command, synth_kitti_command):
+    for command in (run, inspect_command, validate_command, demo_command, scans_command, synth_kitti_command,
+                    export_vfm_command):
         main.add_command(command)
 
 

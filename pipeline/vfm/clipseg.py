@@ -18,6 +18,7 @@ import hashlib
 import logging
 import re
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
 from transformers import AutoTokenizer, CLIPSegConfig, CLIPSegForImageSegmentation
@@ -92,7 +93,18 @@ def hashed_token_ids(prompts: Sequence[str], config: CLIPSegConfig) -> tuple[tor
     return ids, mask
 
 
-def _tokenize(prompts: Sequence[str], source: WeightSource) -> tuple[torch.Tensor, torch.Tensor, str]:
+_TOKENIZER_FILES = (("tokenizer.json",), ("vocab.json", "merges.txt"))
+
+
+def _tokenize(prompts: Sequence[str], source: WeightSource, max_length: int) -> tuple[torch.Tensor, torch.Tensor, str]:
+    folder = Path(source.location)
+    if source.kind == "folder" and not any(all((folder / f).is_file() for f in files) for files in _TOKENIZER_FILES):
+        # Checked by hand: AutoTokenizer would otherwise build an empty tokenizer without complaint.
+        raise ExportError(
+            f"weights folder {folder} has no CLIP tokenizer files (tokenizer.json, or vocab.json + merges.txt) to "
+            "encode the prompts; save the processor beside the model: "
+            "CLIPSegProcessor.from_pretrained(ID).save_pretrained(DIR)"
+        )
     try:
         tokenizer = AutoTokenizer.from_pretrained(source.location, local_files_only=source.kind == "folder")
     except (OSError, ValueError, TypeError) as error:
@@ -101,7 +113,7 @@ def _tokenize(prompts: Sequence[str], source: WeightSource) -> tuple[torch.Tenso
             "model: CLIPSegProcessor.from_pretrained(ID).save_pretrained(DIR)"
         ) from error
     tokens = tokenizer(list(prompts), padding="max_length", truncation=True, return_tensors="pt",
-                       max_length=int(tokenizer.model_max_length if tokenizer.model_max_length < 1000 else 77))
+                       max_length=min(max_length, int(tokenizer.model_max_length)))
     return tokens["input_ids"], tokens["attention_mask"], f"{type(tokenizer).__name__} from {source.location}"
 
 
@@ -128,7 +140,7 @@ def build_clipseg(source: WeightSource, *, tiny: bool, input_size: tuple[int, in
         ids, mask = hashed_token_ids(prompts, model.config)
         tokenizer = HASHED_TOKENIZER
     else:
-        ids, mask, tokenizer = _tokenize(prompts, source)
+        ids, mask, tokenizer = _tokenize(prompts, source, int(model.config.text_config.max_position_embeddings))
     with torch.no_grad():
         conditional = model.get_conditional_embeddings(batch_size=len(prompts), input_ids=ids, attention_mask=mask)
     interpolate = height != int(model.config.vision_config.image_size)

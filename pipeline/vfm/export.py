@@ -101,7 +101,10 @@ def check_exported(path: Path, module: torch.nn.Module, size: tuple[int, int], c
         ModelContractError: the file breaks the contract (named `name`).
         ExportError: outputs disagree beyond 1e-3 of their scale.
     """
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime's pybind errors share no base class worth naming
+        raise ModelContractError(f"onnxruntime cannot load the exported {name}: {error}") from error
     contract = inspect_model(session, name, None)
     if contract.input_size != size or contract.channels != channels or contract.kind != OUTPUT_NAME:
         raise ModelContractError(f"{name}: exported as {contract}, expected a {size} input and {channels} logits "
