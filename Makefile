@@ -15,6 +15,12 @@ OUT ?= data/shards/$(DATASET)
 PYTEST_ARGS ?=
 # Extra key=value config overrides for `make preprocess`, e.g. ARGS="superpixels.backend=slic".
 ARGS ?=
+# VFM=FILE.onnx: semantic superpixels from a model `superflow-pipeline export-vfm` wrote (its sidecar
+# FILE.onnx.json beside it supplies the rest).
+VFM ?=
+ifneq ($(VFM),)
+ARGS += superpixels.backend=onnx superpixels.onnx.model_path=$(VFM)
+endif
 
 .PHONY: install test demo preprocess synth clean
 
@@ -22,7 +28,7 @@ install: $(STAMP)
 
 $(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test]' $(TORCH)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[test,vfm]' $(TORCH)
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps $(DEVKIT)
 	touch $(STAMP)
 

@@ -191,6 +191,8 @@ def _set_override(cls: type, data: dict[str, Any], key: str, text: str) -> None:
                 raise ConfigError(f"config key {here!r} is a section; set its fields instead: {_list(config_keys(hint))}")
             node[part] = _parse_text(text, hint, here)
             return
+        if _is_optional(hint) and _is_dataclass_type(_strip_none(hint)):
+            hint = _strip_none(hint)  # an optional section (default None): setting a field creates it
         if not _is_dataclass_type(hint):
             raise ConfigError(f"config key {here!r} is a value, not a section, so {key!r} does not exist")
         child = node.get(part)

@@ -110,6 +110,19 @@ def test_optional_override_accepts_null() -> None:
     assert resolve_config(Outer, None, ["limit=None"]).limit is None
 
 
+@dataclass(frozen=True)
+class WithOptionalSection:
+    required: Optional[Required] = None
+
+
+def test_optional_section_is_created_by_setting_its_fields() -> None:
+    cfg = resolve_config(WithOptionalSection, None, ["required.dataroot=/d", "required.workers=3"])
+    assert cfg.required == Required(dataroot="/d", workers=3)
+    assert resolve_config(WithOptionalSection, None, []).required is None
+    with pytest.raises(ConfigError, match="required.dataroot"):
+        resolve_config(WithOptionalSection, None, ["required.workers=3"])
+
+
 def test_int_given_to_float_field_is_converted() -> None:
     cfg = config_from_dict(Inner, {"compactness": 3})
     assert cfg.compactness == 3.0 and isinstance(cfg.compactness, float)
