@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+from tokenizers.pre_tokenizers import ByteLevel
+from transformers import CLIPTokenizer
 
 from superflow.pipeline.errors import ExportError
 from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
@@ -78,3 +81,30 @@ def test_folder_without_tokenizer_names_the_folder_and_the_fix(tmp_path: Path) -
     build_clipseg(RANDOM, tiny=True, input_size=CLIPSEG_SIZE).library.save_pretrained(folder)
     with pytest.raises(ExportError, match=r"clipseg-no-tokenizer.*save_pretrained"):
         build_clipseg(WeightSource("folder", str(folder)), tiny=False, input_size=CLIPSEG_SIZE)
+
+
+def _byte_level_clip_tokenizer(folder: Path) -> None:
+    """A CLIP tokenizer with no merges: every byte is a token (514 ids), enough to encode any prompt."""
+    alphabet = ByteLevel.alphabet()
+    vocab = {c: i for i, c in enumerate(alphabet)}
+    vocab.update({f"{c}</w>": len(alphabet) + i for i, c in enumerate(alphabet)})
+    vocab.update({"<|startoftext|>": len(vocab), "<|endoftext|>": len(vocab) + 1})
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "vocab.json").write_text(json.dumps(vocab))
+    (folder / "merges.txt").write_text("#version: 0.2\n")
+    CLIPTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt")).save_pretrained(folder)
+
+
+def test_folder_tokenizer_encodes_the_prompts(tmp_path: Path) -> None:
+    folder = tmp_path / "clipseg-with-tokenizer"
+    random = build_clipseg(RANDOM, tiny=True, input_size=CLIPSEG_SIZE)
+    random.library.save_pretrained(folder)
+    _byte_level_clip_tokenizer(folder)
+    built = build_clipseg(WeightSource("folder", str(folder)), tiny=False, input_size=CLIPSEG_SIZE)
+    assert built.provenance["tokenizer"] == f"CLIPTokenizer from {folder}"
+    tokens = CLIPTokenizer.from_pretrained(folder)(list(built.vocabulary), padding="max_length", max_length=16,
+                                                   truncation=True, return_tensors="pt")
+    with torch.no_grad():
+        expected = built.library.get_conditional_embeddings(batch_size=len(built.vocabulary), **tokens)
+    torch.testing.assert_close(built.module.conditional, expected)
+    assert not torch.allclose(built.module.conditional, random.module.conditional)  # other tokens than hashed
