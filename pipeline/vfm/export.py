@@ -10,6 +10,8 @@ a failure leaves no half-written file; a crash between the two renames leaves a 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import os
 import time
@@ -85,12 +87,17 @@ def export_onnx(module: torch.nn.Module, size: tuple[int, int], path: Path) -> N
     """torch.onnx.export (dynamo) of image -> logits at (H, W) = `size`, batch dynamic, weights inline."""
     example = torch.zeros((_CHECK_BATCH, 3, *size), dtype=torch.float32)
     batch = torch.export.Dim("batch", min=1, max=1024)
+    chatter = io.StringIO()  # the exporter prints its progress; keep it for the debug log instead
     try:
-        program = torch.onnx.export(module, (example,), None, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-                                    dynamic_shapes={"image": {0: batch}}, dynamo=True, verbose=False)
-        program.save(str(path), external_data=False)
+        with contextlib.redirect_stdout(chatter):
+            program = torch.onnx.export(module, (example,), None, input_names=[INPUT_NAME],
+                                        output_names=[OUTPUT_NAME], dynamic_shapes={"image": {0: batch}},
+                                        dynamo=True, verbose=False)
+            program.save(str(path), external_data=False)
     except Exception as error:  # the exporter raises many types; all mean the same to the user
         raise ExportError(f"torch.onnx.export failed for {path.name}: {type(error).__name__}: {error}") from error
+    finally:
+        logger.debug("torch.onnx.export: %s", chatter.getvalue())
 
 
 def check_exported(path: Path, module: torch.nn.Module, size: tuple[int, int], channels: int, *,

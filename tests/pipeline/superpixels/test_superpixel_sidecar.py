@@ -62,8 +62,8 @@ def test_vocabulary_length_differs_from_channels(tmp_path: Path) -> None:
     short = {"vocabulary": list(VOCABULARY[:2]), "classes": list(CLASSES[:2])}
     (tmp_path / "fixed").mkdir()
     fixed = _model_with_sidecar(tmp_path / "fixed", **short)
-    with pytest.raises(ModelContractError, match=r"colour.onnx has 3 output channels but its sidecar .*colour.onnx.json "
-                                                 r"names 2.*re-export"):
+    message = r"colour.onnx has 3 output channels but its sidecar .*colour.onnx.json names 2.*re-export"
+    with pytest.raises(ModelContractError, match=message):
         OnnxBackend(OnnxConfig(str(fixed)))
     (tmp_path / "dynamic").mkdir()
     dynamic = OnnxBackend(OnnxConfig(str(_model_with_sidecar(tmp_path / "dynamic"))))
