@@ -44,8 +44,9 @@ def export_vfm_command(arch: str, weights: str | None, random_init: bool, tiny: 
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     side = result.sidecar
+    classes = len(set(side.classes) - {"ignore"})
     label = f"RANDOM-INIT (seed {seed})" if side.random_init else f"weights sha256 {side.source['weights_sha256'][:12]}"
     click.echo(f"wrote {result.model_path} and {result.sidecar_path}: {arch} {side.source['model_id']}, {label}, "
-               f"{len(side.vocabulary)} channels -> {len(set(side.classes) - {'ignore'})} nuScenes classes + ignore, input "
+               f"{len(side.vocabulary)} channels -> {classes} nuScenes classes + ignore, input "
                f"{side.input_size[0]}x{side.input_size[1]}, torch vs onnxruntime max |diff| {side.max_abs_diff:.2e}, "
                f"{result.seconds:.1f} s")
