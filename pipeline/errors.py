@@ -80,3 +80,7 @@ def disk_error(exc: OSError, doing: str) -> DiskError:
     advice = _ADVICE.get(exc.errno or -1, "check that disk and that path, then run the same command again")
     return DiskError(f"{doing}: cannot write or read {where}: {what} [errno {exc.errno}]; {advice} "
                      "(finished work is kept)")
+
+class ExportError(SuperFlowError):
+    """A vision model cannot be exported to the superpixel ONNX contract: missing or mismatched weights,
+    a hub id that cannot be fetched, a vocabulary without a label table, or a failed export or check."""
