@@ -122,19 +122,38 @@ def _floats(text: str | None) -> tuple[float, ...]:
 @click.option("--sweep", default=None, help="Also score voting at these sigmas, e.g. 0.1,0.2,0.3,0.5,1.0.")
 @click.option("--val-scenes", default=None, help="Comma-separated validation scenes [default: those of model.pt].")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
+@click.option("--corruptions", default=None,
+              help="Also score nuScenes-C corruptions -> RUN/robustness.json: `all`, or e.g. fog,snow:heavy,beam_missing:1.")
+@click.option("--reference", default=None, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Run folder of the CE reference model (e.g. the random-init run); without it: RR and mRR only.")
+@click.option("--seed", default=None, type=int, help="Base seed of the corruptions [default 1205, Robo3D's].")
 def evaluate_command(data_dir: Path, model_path: Path, sigma: float | None, no_voting: bool, sweep: str | None,
-                     val_scenes: str | None, device: str) -> None:
-    """Per-class IoU and mIoU on every validation point, with and without temporal voting -> RUN/eval.json."""
+                     val_scenes: str | None, device: str, corruptions: str | None, reference: Path | None,
+                     seed: int | None) -> None:
+    """Per-class IoU and mIoU on every validation point, with and without temporal voting -> RUN/eval.json.
+
+    With --corruptions, also mIoU per corruption and severity, CE (against --reference), RR, mCE, mRR.
+    """
     from superflow.schemas.errors import SuperFlowError
     from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, evaluate_model, format_result
 
     scenes = [s.strip() for s in val_scenes.split(",") if s.strip()] if val_scenes else None
+    if (reference is not None or seed is not None) and corruptions is None:
+        raise click.UsageError("--reference and --seed apply to --corruptions; pass --corruptions all (or a list)")
     try:
         result = evaluate_model(model_path, data_dir, sigma=DEFAULT_SIGMA if sigma is None else sigma,
                                 voting=not no_voting, sweep=_floats(sweep), val_scenes=scenes, device=device)
+        click.echo(format_result(result))
+        if corruptions is not None:
+            from superflow.trainer.robustness.evaluate import evaluate_robustness, format_robustness
+            from superflow.trainer.robustness.table import DEFAULT_SEED, parse_spec
+
+            robust = evaluate_robustness(model_path, data_dir, parse_spec(corruptions), reference=reference,
+                                         seed=DEFAULT_SEED if seed is None else seed, sigma=result.sigma,
+                                         voting=not no_voting, val_scenes=scenes, device=device, clean=result)
+            click.echo(format_robustness(robust))
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
-    click.echo(format_result(result))
 
 
 @main.command("report")

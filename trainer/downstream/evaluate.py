@@ -42,7 +42,7 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -121,10 +121,16 @@ def predict_scan(model: SegmentationModel, scan: Scan, device: torch.device) -> 
     return torch.softmax(logits.float(), dim=1).cpu().numpy()
 
 
-class _Predictions:
+class ReadsScans(Protocol):
+    """What predictions read scans through: a `ScanReader`, or one that corrupts what it reads."""
+
+    def read(self, token: str) -> Scan: ...
+
+
+class Predictions:
     """Predictions by token, computed on first use; the last few are kept (scans come in time order)."""
 
-    def __init__(self, model: SegmentationModel, reader: ScanReader, device: torch.device) -> None:
+    def __init__(self, model: SegmentationModel, reader: ReadsScans, device: torch.device) -> None:
         self.model, self.reader, self.device = model, reader, device
         self._cache: OrderedDict[str, ScanPrediction] = OrderedDict()
 
@@ -180,7 +186,7 @@ def evaluate_model(
         raise TrainerError(f"{data_dir} labels {list(index.class_names)}, the model predicts {list(info.class_names)}")
     scenes = validation_scenes(index, list(val_scenes) if val_scenes is not None else info.data.get("val_scenes", []))
     val = time_ordered([r for r in index.scans if r.scene in scenes])
-    result, bev = _score(val, _Predictions(model, ScanReader(index), torch_device), index.num_classes, sigmas, float(sigma))
+    result, bev = score_scans(val, Predictions(model, ScanReader(index), torch_device), index.num_classes, sigmas, float(sigma))
     result.class_names = index.class_names
     logger.info("evaluated %d scans (%d points): mIoU %.2f%%%s", len(val), result.num_points, 100 * result.miou,
                 f", with voting {100 * result.voted_miou:.2f}% (sigma {sigma} m)" if result.voted_miou is not None else "")
@@ -193,8 +199,8 @@ def evaluate_model(
     return result
 
 
-def _score(val: Sequence[ScanRef], predictions: _Predictions, num_classes: int, sigmas: list[float],
-           sigma: float) -> tuple[EvalResult, tuple[Scan, NDArray[np.int64], NDArray[np.int64]] | None]:
+def score_scans(val: Sequence[ScanRef], predictions: Predictions, num_classes: int, sigmas: list[float],
+                sigma: float) -> tuple[EvalResult, tuple[Scan, NDArray[np.int64], NDArray[np.int64]] | None]:
     """Score the validation scans in time order; also returns the middle scan's (scan, pred, voted pred)."""
     plain = SegmentationMeter(num_classes + 1, ignore_index=0)
     voted = {s: SegmentationMeter(num_classes + 1, ignore_index=0) for s in sigmas}
@@ -225,7 +231,7 @@ def _score(val: Sequence[ScanRef], predictions: _Predictions, num_classes: int, 
     return result, bev
 
 
-def _vote(current: ScanPrediction, ref: ScanRef, predictions: _Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _vote(current: ScanPrediction, ref: ScanRef, predictions: Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """(labels 1..C, votes n) of scan t after temporal voting with its t-1 / t+1 scans."""
     prev = predictions.get(ref.prev_token) if ref.prev_token is not None else None
     nxt = predictions.get(ref.next_token) if ref.next_token is not None else None
