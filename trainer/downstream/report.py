@@ -8,7 +8,11 @@ Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `evaluate`. A ru
 * column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
 * cell: mIoU (%) without / with temporal voting (`trainer.eval.paper_table`); "—" where not run.
 
-Files written to the output folder: ``results.md`` (the table and footnotes), ``per_class_iou.png``
+Runs that also hold ``robustness.json`` (``evaluate --corruptions``) fill a second table shaped like the
+paper's Robo3D table (`robustness_row`, `trainer.eval.robo3d_table`): mCE, mRR and each corruption's
+mIoU averaged over its severities, without / with voting, and the CE reference named below it.
+
+Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
 (per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
 prediction | labels | errors, `trainer.eval.plot_bev`).
 """
@@ -30,7 +34,9 @@ from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou
+from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
+from superflow.trainer.robustness.evaluate import ROBUSTNESS_FILE, read_robustness_json
+from superflow.trainer.robustness.table import SEVERITIES
 
 logger = logging.getLogger(__name__)
 
@@ -131,6 +137,35 @@ def _table(scores: Sequence[RunScores]) -> str:
     return paper_table(rows)
 
 
+def _pct(value: float | None) -> float | None:
+    return None if value is None else 100.0 * float(value)
+
+
+def robustness_row(score: RunScores) -> tuple[dict[str, object], str]:
+    """The Robo3D-table row of an evaluated run with ``robustness.json``, and a footnote (reference, seed)."""
+    doc = read_robustness_json(score.run_dir)
+    metrics = doc["metrics"]
+    plain, voted = metrics.get("without_voting", {}), metrics.get("with_voting", {})
+    eval_doc = read_eval_json(score.run_dir)
+    row: dict[str, object] = {
+        "#": score.column, "Initial": score.row, "Backbone": str(eval_doc["init"].get("backbone")),
+        "mCE": (_pct(plain.get("mce")), _pct(voted.get("mce"))), "mRR": (_pct(plain.get("mrr")), _pct(voted.get("mrr"))),
+    }
+    columns: dict[str, list[tuple[float, float | None]]] = {}
+    for result in doc["results"]:
+        columns.setdefault(result["column"], []).append((result["miou"], result["voted_miou"]))
+    for column, values in columns.items():
+        plain_mean = sum(v[0] for v in values) / len(values)
+        voted_mean = None if any(v[1] is None for v in values) else sum(float(v[1]) for v in values) / len(values)
+        row[column] = (_pct(plain_mean), _pct(voted_mean))
+    levels = [level for level in SEVERITIES if any(r["severity"] == level for r in doc["results"])]
+    reference = doc.get("reference")
+    note = (f"{score.row} / {score.column}: {len(columns)} corruptions at {', '.join(levels)}; seed {doc['seed']}; "
+            f"CE against {Path(reference).name if reference else 'no reference (no mCE)'}"
+            f"{'; ring ids derived from elevation' if doc['rings'] != 'stored' else ''}")
+    return row, note
+
+
 def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str]) -> Report:
     """Write results.md, per_class_iou.png and one BEV PNG per run into ``out_dir``; see the module docstring."""
     if not run_dirs:
@@ -144,6 +179,10 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
     text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
+    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS_FILE).is_file()]
+    if robust:
+        text += "\n" + "\n".join(["Robustness (nuScenes-C corruptions, Robo3D protocol):", "",
+                                  robo3d_table([row for row, _ in robust]).rstrip(), *(f"- {n}" for _, n in robust), ""])
     results = out / "results.md"
     with atomic_path(results) as tmp:
         tmp.write_text("# Semantic segmentation (mIoU %)\n\n" + text, encoding="utf-8")

@@ -5,6 +5,8 @@
   temporal voting (Sec. 4.4), e.g. ``48.86 / 49.51``.
 * `plot_per_class_iou`: grouped bars of per-class IoU, one group per class, one bar per model.
 * `plot_bev`: a bird's-eye view of one scan: prediction | ground truth | errors, side by side.
+* `robo3d_table`: a markdown table shaped like the paper's Robo3D (nuScenes-C) table: mCE, mRR and the
+  eight corruptions' mIoU per model.
 
 Drawing is the only side effect here. matplotlib is imported lazily, through its object API and the Agg
 canvas (no pyplot: no global figure state, no GUI backend); the BEV is rasterised with numpy + OpenCV.
@@ -202,3 +204,44 @@ def plot_bev(
         raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
     logger.info("wrote BEV plot %s", final)
     return final
+
+
+ROBO3D_CORRUPTIONS: tuple[str, ...] = ("Fog", "Rain", "Snow", "Blur", "Beam", "Cross", "Echo", "Sensor")
+ROBO3D_HEAD: tuple[str, ...] = ("#", "Initial", "Backbone", "mCE", "mRR", *ROBO3D_CORRUPTIONS, "Average")
+
+
+def robo3d_table(rows: Sequence[Mapping[str, object]]) -> str:
+    """Markdown table shaped like the paper's Robo3D table (Table 7: nuScenes-C), one row per model.
+
+    Args:
+        rows: each {"#": "LP" | "Full" | ..., "Initial": name, "Backbone": name, "mCE": (without, with),
+            "mRR": (...), and for each of ROBO3D_CORRUPTIONS: (mIoU without, with voting) averaged over the
+            severities evaluated}, in percent; a column left out or None prints "—". "Average" is the mean
+            of the corruption columns present.
+    Returns:
+        The table text with a one-line legend.
+    """
+    body = []
+    for row in rows:
+        unknown = sorted(set(row) - set(ROBO3D_HEAD))
+        if unknown:
+            raise ConfigError(f"Robo3D row has unknown columns {unknown}; known: {list(ROBO3D_HEAD)}")
+        cells = [str(row.get(key, MISSING)) for key in ROBO3D_HEAD[:3]]
+        for key in ("mCE", "mRR", *ROBO3D_CORRUPTIONS):
+            pair = row.get(key)
+            cells.append(_cell(*pair) if isinstance(pair, tuple) else MISSING)  # type: ignore[arg-type]
+        present = [row[c] for c in ROBO3D_CORRUPTIONS if isinstance(row.get(c), tuple)]
+        average = [None if not present or any(p[i] is None for p in present)  # type: ignore[index]
+                   else sum(float(p[i]) for p in present) / len(present) for i in (0, 1)]  # type: ignore[index]
+        cells.append(_cell(average[0], average[1]) if present else MISSING)
+        body.append(cells)
+    header = list(ROBO3D_HEAD)
+    widths = [max(len(line[i]) for line in [header, *body]) for i in range(len(header))]
+    align = [":" + "-" * (w - 1) if i < 3 else "-" * (w - 1) + ":" for i, w in enumerate(widths)]
+
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))) + " |"
+
+    legend = ("mCE (lower is better), mRR and mIoU (%): each cell without / with temporal voting; a corruption "
+              "cell is its mIoU averaged over the severities run; Rain = wet ground; — : not run.")
+    return "\n".join([line(header), line(align), *(line(c) for c in body), "", legend]) + "\n"
