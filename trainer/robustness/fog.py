@@ -10,7 +10,7 @@ backscatter beta) returns, at range R,
 where xi is the transmitter/receiver overlap (0 below r_1 = 0.9 m, linear up to r_2 = 1 m, then 1)
 and H the step that keeps only fog in front of the target at r_0. For each r_0 in 0..200 m (0.1 m
 steps) `fog_table` takes the argmax over R (`fog_distance`) and the maximum divided by C_A P_0 beta
-(`fog_integral`, Simpson's rule over t). A point is then replaced by its fog return when that is the
+(`fog_integral`, the trapezoid rule over the fog's range; see `fog_table`). A point is then replaced by its fog return when that is the
 stronger echo: resp = fog_integral * I * r^2 * beta / beta_0 (beta_0 = gamma / pi, gamma = 1e-6; the
 hard target's C_A P_0 = I r^2 / beta_0), and if resp > the attenuated I the point moves along its
 ray to (fog_distance - c tau_h / 2) * r / d, d ~ U[r - 10, r + 10] (noise 10 m), takes intensity
@@ -42,7 +42,7 @@ R_1, R_2 = 0.9, 1.0
 C = 299_792_458.0
 R0_MAX, R0_STEP = 200.0, 0.1
 R_STEP = 0.02
-SIMPSON_INTERVALS = 100
+S_STEP = 0.02
 DISTANCE_NOISE = 10.0
 MEASURED_OFFSET = C * TAU_H / 2
 
@@ -52,35 +52,38 @@ def overlap(s: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.clip((s - R_1) / (R_2 - R_1), 0.0, 1.0)
 
 
-def _simpson_weights(n: int, h: float) -> NDArray[np.float64]:
-    w = np.ones(n + 1)
-    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
-    return w * h / 3.0
-
-
 def fog_table(alpha: float) -> dict[str, NDArray[np.float64]]:
     """(fog_distance, fog_integral) for r_0 = 0, 0.1, ..., 200 m (2001 rows); see the module docstring.
 
-    For each R (R_STEP grid) and Simpson node t_k the integrand is g[R, k]; the step H(r_0 - s) keeps the
-    nodes with s = R - c t_k / 2 <= r_0, i.e. k >= k_0(R, r_0), so P(R; r_0) is a suffix sum of g.
+    The integral is taken in the fog's range s = R - c t / 2 (dt = 2 ds / c), on nodes s_j = R - j h
+    (h = `S_STEP`) with the trapezoid rule; the step H(r_0 - s) cuts it at s = r_0, inside a segment in
+    general, so the cut segment counts in proportion. (Simpson's rule over t with H inside the
+    integrand, as the reference code does, is biased at that cut: its alternating weights make the
+    profile jump with R by several per cent.)
     """
-    t = np.linspace(0.0, 2 * TAU_H, SIMPSON_INTERVALS + 1)
-    weights = _simpson_weights(SIMPSON_INTERVALS, t[1] - t[0]) * np.sin(np.pi * t / (2 * TAU_H)) ** 2
+    nodes = int(round(C * TAU_H / S_STEP))
+    j = np.arange(nodes + 1)
     r_grid = np.arange(0.0, R0_MAX + C * TAU_H + R_STEP, R_STEP)
-    s = r_grid[:, None] - C * t[None, :] / 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        g = np.where(s > R_1, weights * np.exp(-2 * alpha * s) * overlap(s) / np.maximum(s, R_1) ** 2, 0.0)
-    suffix = np.concatenate([np.cumsum(g[:, ::-1], axis=1)[:, ::-1], np.zeros((g.shape[0], 1))], axis=1)
+    s = r_grid[:, None] - j[None, :] * S_STEP
+    pulse = np.sin(np.pi * j * S_STEP / (C * TAU_H)) ** 2  # sin^2(pi t / 2 tau_h) at t = 2 j h / c
+    g = np.where(s > R_1, pulse * np.exp(-2 * alpha * s) * overlap(s) / np.maximum(s, R_1) ** 2, 0.0)
+    segment = (g[:, :-1] + g[:, 1:]) / 2 * (2 * S_STEP / C)  # between s_j and s_{j+1}
+    suffix = np.concatenate([np.cumsum(segment[:, ::-1], axis=1)[:, ::-1], np.zeros((r_grid.size, 1))], axis=1)
     r0 = np.round(np.arange(0.0, R0_MAX + R0_STEP / 2, R0_STEP), 1)
-    node_step = C * (t[1] - t[0]) / 2
-    distance = np.zeros(r0.size)
-    integral = np.zeros(r0.size)
+    # Without the cut the profile peaks at R*; for r_0 >= R* the cut only lowers ranges beyond r_0 >= R*,
+    # so the answer is (R*, P(R*)) for every such r_0 and only the nearer targets need the loop.
+    free = int(np.argmax(suffix[:, 0]))
+    distance = np.full(r0.size, r_grid[free])
+    integral = np.full(r0.size, suffix[free, 0])
     rows = np.arange(r_grid.size)
-    for j, limit in enumerate(r0):
-        k0 = np.clip(np.ceil((r_grid - limit) / node_step - 1e-9), 0, SIMPSON_INTERVALS + 1).astype(np.int64)
-        profile = suffix[rows, k0]
+    for k in np.flatnonzero(r0 < r_grid[free]):
+        limit = r0[k]
+        cut = np.clip((r_grid - limit) / S_STEP, 0.0, float(nodes))
+        whole = np.minimum(np.ceil(cut - 1e-12).astype(np.int64), nodes)
+        part = np.maximum(whole - 1, 0)
+        profile = suffix[rows, whole] + np.where(whole > 0, (whole - cut) * segment[rows, part], 0.0)
         best = int(np.argmax(profile))
-        distance[j], integral[j] = r_grid[best], profile[best]
+        distance[k], integral[k] = r_grid[best], profile[best]
     return {"r0": r0, "fog_distance": distance, "fog_integral": integral}
 
 

@@ -222,14 +222,23 @@ def snow(points: NDArray[np.float32], labels: NDArray[np.uint8], rng: np.random.
     check_points(points, labels)
     if snowfall <= 0 or velocity <= 0:
         raise CorruptionError(f"snowfall and terminal velocity must be positive; got {snowfall}, {velocity}")
-    n = points.shape[0]
     flakes = snowflakes(snowfall, velocity, context.num_rings)
-    rotation = rng.uniform(-np.pi, np.pi, context.num_rings)
+    return scatter_in_snow(points, labels, flakes, rng.uniform(-np.pi, np.pi, context.num_rings), context)
+
+
+def scatter_in_snow(points: NDArray[np.float32], labels: NDArray[np.uint8], flakes: dict[str, NDArray[np.float64]],
+                    rotation: NDArray[np.float64], context: ScanContext) -> Corrupted:
+    """The deterministic heart of `snow`: the scan seen through ``flakes`` (`sample_snowflakes`' layout),
+    each channel's pattern turned by ``rotation[channel]`` radians."""
+    n = points.shape[0]
     r = ranges(points)
     channel = np.clip(points[:, RING].astype(np.int64), 0, context.num_rings - 1)
     intensity = points[:, INTENSITY].astype(np.float64)
     inside = r <= MAX_RANGE
     point, rho, ratio = _occluders(points, np.where(inside, r, 0.0), channel, rotation, flakes)
+    if point.size == 0:  # no beam meets a flake before its target
+        return Corrupted(points=np.ascontiguousarray(points, dtype=np.float32), labels=np.asarray(labels, dtype=np.uint8),
+                         source=np.arange(n, dtype=np.int64), moved=np.zeros(n, dtype=bool))
     order = np.argsort(point * (2 * MAX_RANGE) + rho, kind="stable")  # by (point, rho): rho < MAX_RANGE
     point, rho, ratio = point[order], rho[order], ratio[order]
     to_flake, to_target = _transmission(point, rho, ratio, n)
