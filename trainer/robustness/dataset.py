@@ -47,8 +47,8 @@ def scan_context(class_names: Sequence[str], dataset: str, *, min_ground_points:
     """The `ScanContext` of a dataset with learning classes ``class_names`` (ids 1..C)."""
     ids = {name: i + 1 for i, name in enumerate(class_names)}
     return ScanContext(num_rings=num_beams(dataset),
-                       ground_ids=tuple(ids[n] for n in GROUND_CLASSES if n in ids),
-                       echo_ids=tuple(ids[n] for n in ECHO_CLASSES if n in ids),
+                       ground_ids=tuple(sorted(ids[n] for n in GROUND_CLASSES if n in ids)),
+                       echo_ids=tuple(sorted(ids[n] for n in ECHO_CLASSES if n in ids)),
                        min_ground_points=min_ground_points)
 
 

@@ -212,7 +212,8 @@ def _noise_threshold(r: NDArray[np.float64], intensity: NDArray[np.float64], gro
     """NOISE_FLOOR x a 2nd-order fit of ground intensity against range, at every point; None: too few."""
     if int(ground.sum()) < max(context.min_ground_points, 3):
         return None
-    fit = np.polyfit(r[ground], intensity[ground], 2)
+    # 2nd order where the ground spans ranges; a constant where it all lies at one range
+    fit = np.polyfit(r[ground], intensity[ground], 2 if np.ptp(r[ground]) >= 1.0 else 0)
     return NOISE_FLOOR * np.clip(np.polyval(fit, r), 0.0, float(intensity[ground].max()))
 
 
