@@ -14,9 +14,9 @@ from tests.trainer.robustness.conftest import CAR, ROAD, context
 
 
 def _road(n: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """A flat road 1.8 m below the sensor, 4..40 m ahead; I / cos(theta) = 0.002 r + 0.1 exactly
+    """A flat road 1.8 m below the sensor, 4..80 m ahead; I / cos(theta) = 0.002 r + 0.1 exactly
     (so rho = 1 / 15 everywhere), on the 0..255 scale; plus 20 car points above it."""
-    r_xy = np.linspace(4.0, 40.0, n)
+    r_xy = np.linspace(4.0, 80.0, n)
     xyz = np.stack([r_xy, np.zeros(n), np.full(n, -1.8)], axis=1)
     r = np.linalg.norm(xyz, axis=1)
     cos_theta = 1.8 / r
