@@ -12,6 +12,13 @@ keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 11 min 04 s
 included; pretraining 200 steps in 408 s, each probe + evaluation ~45 s; linear probing mIoU 29.89
 pretrained vs 11.73 random init (30.73 / 12.17 with temporal voting at sigma 0.3 m).
 
+Robustness block: both probes are also scored on four nuScenes-C corruptions at the moderate severity
+(`DEMO_CORRUPTIONS`: fog, beam missing, crosstalk, cross-sensor; cheap to make, and each hits the
+model differently: ghost points near the sensor, lost rings, scattered noise, a sparser sensor),
+with CE against the random-init probe (the reference, so its own mCE is 100) and RR against each
+probe's clean score; mCE and mRR are over those four. Crosstalk's moderate share (0.04) is our
+choice (`superflow.trainer.robustness.table`).
+
 The output says which teacher the backbone was pretrained against: with the random-init demo teacher
 (no image weights can be downloaded here) the pretrained row shows what the losses learn from the
 (semantic) superpixels and the point clouds, not a paper result.
@@ -32,6 +39,7 @@ from superflow.trainer.downstream.model import DEMO_TEACHER
 from superflow.trainer.downstream.report import build_report
 from superflow.trainer.downstream.train import train_downstream
 from superflow.trainer.errors import TrainerError
+from superflow.trainer.robustness.evaluate import RobustnessResult, evaluate_robustness
 from superflow.trainer.settings import PretrainConfig
 
 logger = logging.getLogger(__name__)
@@ -47,6 +55,9 @@ PROBE = (
     "data.augment.flip_x=false", "data.augment.flip_y=false", "data.augment.scale=false",
 )
 RUNS = ("superflow-pp", "lp-random", "lp-pretrained", "report")
+DEMO_CORRUPTIONS: tuple[tuple[str, str], ...] = (
+    ("fog", "moderate"), ("beam_missing", "moderate"), ("crosstalk", "moderate"), ("cross_sensor", "moderate"),
+)
 
 
 @dataclass(frozen=True)
@@ -59,6 +70,7 @@ class DemoSettings:
     probe_overrides: tuple[str, ...] = ()
     progress: bool = True
     sweep: tuple[float, ...] = field(default=SWEEP)
+    robustness: tuple[tuple[str, str], ...] = field(default=DEMO_CORRUPTIONS)
 
 
 @dataclass(frozen=True)
@@ -71,6 +83,7 @@ class DemoResult:
     seconds: dict[str, float]
     teacher: str
     report_dir: Path
+    robustness: dict[str, RobustnessResult] = field(default_factory=dict)
 
     @property
     def margin(self) -> float:
@@ -103,11 +116,19 @@ def run_trainer_demo(data_dir: Path, workdir: Path, settings: DemoSettings = Dem
         tic = time.perf_counter()
         evaluations[name] = evaluate_model(trained.model_path, data_dir, sigma=DEFAULT_SIGMA, sweep=settings.sweep)
         seconds[f"{name} evaluate"] = time.perf_counter() - tic
+    robustness: dict[str, RobustnessResult] = {}
+    if settings.robustness:
+        for name in ("lp-random", "lp-pretrained"):  # the reference first: the pretrained run reads its scores
+            tic = time.perf_counter()
+            robustness[name] = evaluate_robustness(
+                workdir / name, data_dir, settings.robustness, sigma=DEFAULT_SIGMA, clean=evaluations[name],
+                reference=workdir / "lp-random" if name == "lp-pretrained" else None)
+            seconds[f"{name} robustness"] = time.perf_counter() - tic
     tic = time.perf_counter()
     report = build_report([workdir / "lp-random", workdir / "lp-pretrained"], workdir / "report")
     seconds["report"] = time.perf_counter() - tic
     return DemoResult(evaluations["lp-random"], evaluations["lp-pretrained"], report.text, seconds, teacher,
-                      workdir / "report")
+                      workdir / "report", robustness)
 
 
 def _prepare(workdir: Path, fresh: bool) -> None:
@@ -129,6 +150,7 @@ def format_demo(result: DemoResult) -> str:
     for name, scores in (("pretrained", result.pretrained), ("random init", result.random)):
         sweep = ", ".join(f"{s:g} m {100 * m:.2f}" for s, m in sorted(scores.sweep.items()))
         lines.append(f"temporal voting sweep, {name} (sigma: mIoU): no voting {100 * scores.miou:.2f}, {sweep}")
+    lines.extend(_robustness_lines(result))
     if result.teacher == DEMO_TEACHER:
         lines.append(f"teacher: {DEMO_TEACHER}, the random-init DEMO teacher (no image weights here): the pretrained "
                      "row measures what the losses learn from the superpixels and point clouds, not a paper result")
@@ -138,3 +160,25 @@ def format_demo(result: DemoResult) -> str:
                  + f"; trainer total {sum(result.seconds.values()):.0f} s")
     lines.append(f"report: {result.report_dir}")
     return "\n".join(lines)
+
+
+def _robustness_lines(result: DemoResult) -> list[str]:
+    """The robustness block's summary: mCE / mRR of both probes and each corruption's mIoU."""
+    pretrained, random = result.robustness.get("lp-pretrained"), result.robustness.get("lp-random")
+    if pretrained is None or random is None:
+        return []
+
+    def pair(scores: RobustnessResult, key: str) -> str:
+        values = [getattr(scores.scores[mode], key) if mode in scores.scores else None
+                  for mode in ("without_voting", "with_voting")]
+        return " / ".join("—" if v is None else f"{100 * v:.2f}" for v in values)
+
+    entries = ", ".join(f"{n.replace('_', ' ')}" for n, _ in pretrained.results)
+    severities = sorted({s for _, s in pretrained.results})
+    lines = [f"robustness ({entries} at {', '.join(severities)}; CE reference: the random-init probe; "
+             "without / with voting): pretrained mCE " + pair(pretrained, "mce") + ", mRR " + pair(pretrained, "mrr")
+             + "; random init (the reference: mCE 100) mRR " + pair(random, "mrr")]
+    cells = [f"{name.replace('_', ' ')} {100 * pretrained.results[(name, level)][0]:.2f} vs "
+             f"{100 * random.results[(name, level)][0]:.2f}" for name, level in pretrained.results]
+    lines.append("robustness mIoU, pretrained vs random init (without voting): " + ", ".join(cells))
+    return lines

@@ -20,6 +20,7 @@ from superflow.trainer.robustness.table import corrupt, scan_seed
 from tests.trainer.downstream.helpers import NO_AUGMENT, tiny_config, write_scans_folder
 
 SPEC = "beam_missing:1,crosstalk:heavy,cross_sensor:moderate"
+pytestmark = pytest.mark.slow  # trains two tiny models (~15 s) and evaluates them on corrupted scans
 
 
 @pytest.fixture(scope="module")
