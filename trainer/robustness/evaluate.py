@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
 
 from superflow.schemas.atomic import atomic_path
 from superflow.trainer.downstream.checkpoint import load_segmentation
