@@ -163,7 +163,8 @@ def evaluate_command(data_dir: Path, model_path: Path, sigma: float | None, no_v
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for results.md and the PNGs.")
 def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) -> None:
-    """The Table-2-shaped markdown table, per-class IoU bars and a BEV figure of evaluated runs."""
+    """The Table-2-shaped markdown table, per-class IoU bars and a BEV figure of evaluated runs; runs with
+    robustness.json (evaluate --corruptions) also fill a Robo3D-shaped table (mCE, mRR, eight corruptions)."""
     from superflow.schemas.errors import SuperFlowError
     from superflow.trainer.downstream.report import build_report
 
