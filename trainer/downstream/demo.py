@@ -122,7 +122,7 @@ def run_trainer_demo(data_dir: Path, workdir: Path, settings: DemoSettings = Dem
             tic = time.perf_counter()
             robustness[name] = evaluate_robustness(
                 workdir / name, data_dir, settings.robustness, sigma=DEFAULT_SIGMA, clean=evaluations[name],
-                reference=workdir / "lp-random" if name == "lp-pretrained" else None)
+                reference=workdir / "lp-random")
             seconds[f"{name} robustness"] = time.perf_counter() - tic
     tic = time.perf_counter()
     report = build_report([workdir / "lp-random", workdir / "lp-pretrained"], workdir / "report")
@@ -177,7 +177,7 @@ def _robustness_lines(result: DemoResult) -> list[str]:
     severities = sorted({s for _, s in pretrained.results})
     lines = [f"robustness ({entries} at {', '.join(severities)}; CE reference: the random-init probe; "
              "without / with voting): pretrained mCE " + pair(pretrained, "mce") + ", mRR " + pair(pretrained, "mrr")
-             + "; random init (the reference: mCE 100) mRR " + pair(random, "mrr")]
+             + "; random init (the reference) mCE " + pair(random, "mce") + ", mRR " + pair(random, "mrr")]
     cells = [f"{name.replace('_', ' ')} {100 * pretrained.results[(name, level)][0]:.2f} vs "
              f"{100 * random.results[(name, level)][0]:.2f}" for name, level in pretrained.results]
     lines.append("robustness mIoU, pretrained vs random init (without voting): " + ", ".join(cells))

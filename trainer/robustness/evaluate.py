@@ -130,7 +130,9 @@ def evaluate_robustness(
                     f", with voting {100 * scored.voted_miou:.2f}%" if scored.voted_miou is not None else "",
                     seconds[(name, severity)])
     reference_results = None
-    if reference is not None:
+    if reference is not None and _run_dir(reference).resolve() == _run_dir(model_path).resolve():
+        reference_results = results  # the reference itself: every CE is 1
+    elif reference is not None:
         reference_results = _reference_results(reference, data_dir, entries, seed=seed, sigma=sigma, voting=voting,
                                                val_scenes=scenes, device=device)
     result = RobustnessResult(

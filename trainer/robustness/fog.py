@@ -10,7 +10,8 @@ backscatter beta) returns, at range R,
 where xi is the transmitter/receiver overlap (0 below r_1 = 0.9 m, linear up to r_2 = 1 m, then 1)
 and H the step that keeps only fog in front of the target at r_0. For each r_0 in 0..200 m (0.1 m
 steps) `fog_table` takes the argmax over R (`fog_distance`) and the maximum divided by C_A P_0 beta
-(`fog_integral`, the trapezoid rule over the fog's range; see `fog_table`). A point is then replaced by its fog return when that is the
+(`fog_integral`, in seconds: t is in seconds, c = 299,792,458 m/s; the trapezoid rule over the
+fog's range, see `fog_table`). A point is then replaced by its fog return when that is the
 stronger echo: resp = fog_integral * I * r^2 * beta / beta_0 (beta_0 = gamma / pi, gamma = 1e-6; the
 hard target's C_A P_0 = I r^2 / beta_0), and if resp > the attenuated I the point moves along its
 ray to (fog_distance - c tau_h / 2) * r / d, d ~ U[r - 10, r + 10] (noise 10 m), takes intensity
@@ -19,8 +20,8 @@ resp (clipped to 255) and the ignore label. No point is added or removed. alpha 
 
 Our choices where the description leaves it open. A hard target's echo sin^2(pi (R - r_0) / (c tau_h))
 peaks at R = r_0 + c tau_h / 2, and the sensor reports r_0, so the argmax R of the fog profile is
-reported c tau_h / 2 = 3 m nearer (`MEASURED_OFFSET`): the same timing calibration for both echoes,
-and the fog return never lands behind its target. d is clipped to at least r / 2, so a point nearer
+reported c tau_h / 2 = 3 m nearer (`MEASURED_OFFSET`): the same timing calibration for both echoes
+(without it every fog return would sit ~3 m farther than the fog that makes it). d is clipped to at least r / 2, so a point nearer
 than 20 m cannot be thrown behind the sensor or to infinity (at most twice fog_distance).
 """
 
