@@ -17,7 +17,11 @@ Robustness block: both probes are also scored on four nuScenes-C corruptions at 
 model differently: ghost points near the sensor, lost rings, scattered noise, a sparser sensor),
 with CE against the random-init probe (the reference, so its own mCE is 100) and RR against each
 probe's clean score; mCE and mRR are over those four. Crosstalk's moderate share (0.04) is our
-choice (`superflow.trainer.robustness.table`).
+choice (`superflow.trainer.robustness.table`). Cost, measured 2026-12-17 on the default demo world's
+validation scene (40 scans, 675,661 points) with a random-init probe, on the 2-core machine under
+heavy load from other jobs: 195 s for one probe's four corruptions against 126 s for its clean
+evaluate with the sigma sweep, which the README times at 19 s on a quiet machine; so about
+19 x 195 / 126 = 29 s a probe, ~60 s for the block.
 
 The output says which teacher the backbone was pretrained against: with the random-init demo teacher
 (no image weights can be downloaded here) the pretrained row shows what the losses learn from the
