@@ -31,6 +31,7 @@ from superflow.pipeline.stages.features import pool_sample_features
 from superflow.pipeline.stages.project import point_pixel_pairs
 from superflow.pipeline.stages.sweeps import SweepCloud, dense_cloud
 from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
+from superflow.pipeline.stages.view_consistency import dominant_instance_classes, with_instance_classes
 from superflow.pipeline.superpixels import SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels import ground_truth as gt
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
@@ -149,20 +150,39 @@ def run_project(ctx: StageContext) -> StageResult:
 
 
 def run_unify(ctx: StageContext) -> StageResult:
-    """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point."""
+    """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point.
+
+    With semantic superpixels and `unify.view_consistency`, the minority instances of overlapping views
+    first take their dominant instance's class (`view_consistency.py`); the new class of every instance
+    is stored as `instance_class` (one array per camera), which sweeps and features apply in turn.
+    """
     semantic, num_classes = _semantics(ctx.config["superpixels"])
+    aligned = semantic and bool(ctx.config["unify.view_consistency"])
     out: dict[str, Any] = {}
     for token in ctx.samples:
         results = results_from_dict(ctx.inputs["superpixels"][token])
+        n = int(ctx.inputs["points"][token]["xyz"].shape[0])
+        pairs = pairs_from_dict(ctx.inputs["pairs"][token])
+        instance_class = dominant_instance_classes(n, pairs, results) if aligned else None
+        if instance_class is not None:
+            results = with_instance_classes(results, instance_class)
         table = superpixel_table(results, semantic=semantic, num_classes=num_classes,
                                  view_consistency=bool(ctx.config["unify.view_consistency"]))
-        n = int(ctx.inputs["points"][token]["xyz"].shape[0])
-        superpoint = assign_superpoints(n, pairs_from_dict(ctx.inputs["pairs"][token]), results, table)
+        superpoint = assign_superpoints(n, pairs, results, table)
         entry = table_to_dict(table)
         entry["superpoint"] = superpoint
         entry["point_count"] = point_counts(superpoint, len(table))
+        if instance_class is not None:
+            entry["instance_class"] = instance_class
         out[token] = entry
     return StageResult(outputs={"superpoints": out})
+
+
+def _aligned_results(superpixels: dict[str, Any], superpoints: dict[str, Any]) -> list:
+    """A sample's superpixels as `unify` left them: with its view-consistent classes where it stored any."""
+    results = results_from_dict(superpixels)
+    classes = superpoints.get("instance_class")
+    return with_instance_classes(results, classes) if classes is not None else results
 
 
 def run_sweeps(ctx: StageContext) -> StageResult:
@@ -181,7 +201,7 @@ def run_sweeps(ctx: StageContext) -> StageResult:
         except SuperFlowError as err:
             quarantined[token] = f"sweeps: {err}"
             continue
-        results = results_from_dict(ctx.inputs["superpixels"][token])
+        results = _aligned_results(ctx.inputs["superpixels"][token], ctx.inputs["superpoints"][token])
         table = table_from_dict(ctx.inputs["superpoints"][token])
         # The keyframe's own points were projected and assigned by project/unify: reuse their ids.
         dense = dense_cloud(keyframe, sweeps, cal.cameras(), results, table,
@@ -211,7 +231,7 @@ def run_features(ctx: StageContext) -> StageResult:
         except SuperFlowError as err:
             quarantined[token] = f"features: {err}"
             continue
-        results = results_from_dict(ctx.inputs["superpixels"][token])
+        results = _aligned_results(ctx.inputs["superpixels"][token], ctx.inputs["superpoints"][token])
         table = table_from_dict(ctx.inputs["superpoints"][token])
         pooled = pool_sample_features(teacher, images, results, table, align_corners=features.align_corners)
         out[token] = {"pooled": pooled.astype(np.float16)}
