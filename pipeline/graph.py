@@ -2,6 +2,7 @@
 
     dataset ─┬─ calibrate ──┬─ project ─┬─ unify ─┬─ sweeps ───┬─ write
              ├─ superpixels ┴───────────┘         └─ features ─┤
+    clusters ┘                                                 │
              └─ neighbours ────────────────────────────────────┘
 
 `build_graph` orders them by their inputs and outputs and refuses cycles and duplicate outputs. Each
@@ -9,11 +10,26 @@ stage's fingerprint covers its name, its version, its slice of the config (`conf
 inputs' fingerprints: change `superpixels.slic_fast.slic.n_segments` and superpixels, unify, sweeps,
 features and write become stale, while calibrate and project stay up to date; change `calibrate.dt_s`
 and only neighbours and write re-run.
+
+Dataset-level steps (`DATASET_STEPS`) are computed once per dataset, not per unit: `run_preprocess`
+brings each one up to date *before* the unit graph runs, and its artifact enters the graph as the
+external input of the same name. There is one, `clusters` (`pipeline/stages/clusters.py`): the k-means
+of `superpixels.backend=feature_clusters`, stored in `OUT/clusters/clusters.npz` (schema id + version,
+written atomically). Its fingerprint covers the step's name and version, its config slice, the dataset
+and the sampled images; it is stored in the artifact (reused when equal, refitted otherwise) and is the
+fingerprint of the "clusters" input, so a refit makes superpixels and everything downstream stale.
+For other backends the input is empty with a constant fingerprint, and nothing is fitted.
+
+Stage versions: unify, sweeps and features 2 (view consistency rewrites the minority instances'
+classes on the images, docs/VIEW_CONSISTENCY.md).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from superflow.pipeline.dag import Stage, StageGraph, build_graph
+from superflow.pipeline.stages import clusters
 from superflow.pipeline.stages.wrappers import (
     run_calibrate,
     run_features,
@@ -25,12 +41,31 @@ from superflow.pipeline.stages.wrappers import (
 )
 from superflow.pipeline.stages.write import run_write
 
-EXTERNAL_INPUTS = ("dataset", "shard_path")
+EXTERNAL_INPUTS = ("dataset", "shard_path", "clusters")
+
+
+@dataclass(frozen=True)
+class DatasetStep:
+    """A step run once per dataset before the unit graph (see the module docstring).
+
+    `config_keys` document its config slice (its fingerprint covers them); `consumers` are the stages
+    that read its artifact: the step is brought up to date only when a run needs one of them.
+    """
+
+    name: str
+    version: int
+    config_keys: tuple[str, ...]
+    consumers: tuple[str, ...]
+
+
+DATASET_STEPS: tuple[DatasetStep, ...] = (
+    DatasetStep(clusters.STEP_NAME, clusters.STEP_VERSION, clusters.CLUSTERS_CONFIG_KEYS, ("superpixels",)),
+)
 
 STAGES: tuple[Stage, ...] = (
     Stage("calibrate", 2, ("dataset",), ("calibration",), run_calibrate, config_keys=("dataset.cameras",)),
     Stage("neighbours", 1, ("dataset",), ("neighbours",), run_neighbours, config_keys=("calibrate.dt_s",)),
-    Stage("superpixels", 1, ("dataset",), ("superpixels",), run_superpixels,
+    Stage("superpixels", 1, ("dataset", "clusters"), ("superpixels",), run_superpixels,
           config_keys=("dataset.cameras", "superpixels")),
     Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
     Stage("unify", 2, ("superpixels", "points", "pairs"), ("superpoints",), run_unify,

@@ -4,6 +4,7 @@ Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
 
     OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
     OUT/config.yaml                                                          the resolved config
+    OUT/clusters/clusters.npz                                                feature_clusters k-means (dataset-level step)
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
 
 The work folder is what makes a run resumable: kill it at any moment, run it again, and only
@@ -23,7 +24,8 @@ from superflow.schemas.config import save_resolved_config
 from superflow.pipeline.dag import ArtifactStore, ExternalInput, RunOptions, RunSummary, make_units, run_pipeline
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
 from superflow.pipeline.dag.units import WorkUnit, limit_units
-from superflow.pipeline.graph import pipeline_graph
+from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
+from superflow.pipeline.stages.clusters import prepare_clusters
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.sources import DatasetSource, ShardPaths
 from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
@@ -85,12 +87,21 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     externals = {
         "dataset": ExternalInput(load=source.load, salt=source.salt()),
         "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
+        "clusters": prepare_clusters(config, out, units, dataset_salt=source.salt(),
+                                     fit=_step_needed("clusters", options)),
     }
     summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
                            externals=externals, options=options)
     selected = limit_units(units, options.limit)
     frames_written = write_frames(config, out, selected, dict(shards.paths))
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+
+
+def _step_needed(name: str, options: RunOptions) -> bool:
+    """Whether the run's stage selection needs a consumer of the dataset-level step `name`."""
+    step = next(s for s in DATASET_STEPS if s.name == name)
+    needed = pipeline_graph().select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
+    return any(c in needed for c in step.consumers)
 
 
 def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], shard_of: dict[str, str]) -> bool:

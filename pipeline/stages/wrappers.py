@@ -34,6 +34,8 @@ from superflow.pipeline.stages.unify import assign_superpoints, point_counts, su
 from superflow.pipeline.stages.view_consistency import dominant_instance_classes, with_instance_classes
 from superflow.pipeline.superpixels import SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels import ground_truth as gt
+from superflow.pipeline.superpixels.clusters import BACKEND_NAME as CLUSTERS_BACKEND
+from superflow.pipeline.superpixels.clusters import FeatureClustersBackend
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
 from superflow.schemas.errors import SuperFlowError
 
@@ -84,11 +86,14 @@ def _semantics(config: SuperpixelConfig) -> tuple[bool, int]:
     """(whether the backend gives classes, the size K of its class id space)."""
     if config.backend == gt.BACKEND_NAME:
         return True, gt.NUM_CLASSES
+    if config.backend == CLUSTERS_BACKEND:
+        return True, int(config.feature_clusters.k)
     backend = _backend(config)
     return bool(backend.semantic), int(getattr(backend, "num_classes", 0) or 0)
 
 
-def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...], config: SuperpixelConfig) -> list:
+def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...], config: SuperpixelConfig,
+                        clusters: Any = None) -> list:
     by_channel = {c.channel: c for c in record.cameras}
     cams = [by_channel[c] for c in channels]
     if config.backend == gt.BACKEND_NAME:
@@ -96,11 +101,17 @@ def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...
         return gt.ground_truth_superpixels(reader.dataroot, reader.version, [c.sample_data_token for c in cams],
                                            reader.labels16)
     images = [read_image(c.image_path, width=c.width, height=c.height) for c in cams]
+    if config.backend == CLUSTERS_BACKEND:
+        model, teacher = clusters  # the dataset's fitted centres (pipeline/stages/clusters.py)
+        return FeatureClustersBackend(_teacher(teacher), model.centroids).batch(images)
     return _backend(config).batch(images)
 
 
 def run_superpixels(ctx: StageContext) -> StageResult:
-    """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes."""
+    """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes.
+
+    `clusters` (an external input) is the dataset's fitted k-means for `feature_clusters`, else None.
+    """
     unit: UnitRecords = ctx.inputs["dataset"]
     config: SuperpixelConfig = ctx.config["superpixels"]
     channels = tuple(ctx.config["dataset.cameras"])
@@ -112,7 +123,7 @@ def run_superpixels(ctx: StageContext) -> StageResult:
             quarantined[token] = f"superpixels: {unit.errors.get(token, 'no record')}"
             continue
         try:
-            results = _sample_superpixels(unit, record, channels, config)
+            results = _sample_superpixels(unit, record, channels, config, ctx.inputs["clusters"])
         except SuperFlowError as err:
             quarantined[token] = f"superpixels: {err}"
             continue

@@ -4,7 +4,9 @@ Backends, chosen by name in `SuperpixelConfig.backend`:
     "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference);
     "slic_fast": coarse-to-fine SLIC, same parameters, ~25x faster on one core at higher boundary
         recall and ASA (benchmarks/bench_superpixels.py);
-    "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in onnx_backend).
+    "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in onnx_backend);
+    "feature_clusters": label-free semantic superpixels, the clusters of the teacher's patch features
+        (k-means fitted once per dataset by the pipeline's `clusters` step; see clusters.py).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.superpixels.clusters import FeatureClustersBackend, FeatureClustersConfig
 from superflow.pipeline.superpixels.onnx_backend import OnnxBackend, OnnxConfig
 from superflow.pipeline.superpixels.result import SuperpixelBackend, SuperpixelResult, result_from_labels
 from superflow.pipeline.superpixels.slic import (
@@ -34,12 +37,15 @@ class SuperpixelConfig:
         slic: parameters of the "slic" reference.
         slic_fast: parameters of the "slic_fast" path (its own `slic` field holds the SLIC ones).
         onnx: model settings, required when backend == "onnx".
+        feature_clusters: k-means settings of the "feature_clusters" backend (its teacher is
+            `features.teacher`).
     """
 
     backend: str = "slic_fast"
     slic: SlicConfig = SlicConfig()
     slic_fast: FastSlicConfig = FastSlicConfig()
     onnx: OnnxConfig | None = None
+    feature_clusters: FeatureClustersConfig = FeatureClustersConfig()
 
 
 def _make_onnx(config: SuperpixelConfig) -> SuperpixelBackend:
@@ -48,10 +54,19 @@ def _make_onnx(config: SuperpixelConfig) -> SuperpixelBackend:
     return OnnxBackend(config.onnx)
 
 
+def _make_feature_clusters(config: SuperpixelConfig) -> SuperpixelBackend:
+    # The centres are a dataset-level artifact, not a config value: the superpixels stage builds
+    # FeatureClustersBackend(teacher, centroids) from its "clusters" input.
+    raise SuperpixelError("backend 'feature_clusters' is built from the dataset's fitted clusters: run it through "
+                          "`superflow-pipeline run ... superpixels.backend=feature_clusters`, or in code build "
+                          "FeatureClustersBackend(teacher, centroids)")
+
+
 BACKENDS: dict[str, Callable[[SuperpixelConfig], SuperpixelBackend]] = {
     "slic": lambda config: SlicBackend(config.slic),
     "slic_fast": lambda config: FastSlicBackend(config.slic_fast),
     "onnx": _make_onnx,
+    "feature_clusters": _make_feature_clusters,
 }
 
 
@@ -66,6 +81,8 @@ def make_backend(config: SuperpixelConfig) -> SuperpixelBackend:
 
 __all__ = [
     "BACKENDS",
+    "FeatureClustersBackend",
+    "FeatureClustersConfig",
     "FastSlicBackend",
     "FastSlicConfig",
     "OnnxBackend",

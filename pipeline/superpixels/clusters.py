@@ -1,0 +1,126 @@
+"""The `feature_clusters` backend: label-free semantic superpixels from k-means on teacher patch features.
+
+No segmentation model: the frozen 2D teacher (DINOv2 for real use, the demo CNN in tests) is run on a
+sample of the dataset's images, its dense patch features are L2-normalised per patch and clustered
+once per dataset by k-means (`kmeans.py`; the dataset-level step is `pipeline/stages/clusters.py`).
+Each pixel of an image then takes the cluster of its *upsampled* patch feature, and instances are the
+8-connected components of each cluster. Cluster ids mean the same thing in every view and at every time
+step, so they are classes: the shards are semantic with `num_classes = k` and the temporal objectives
+apply.
+
+The assignment is exact and cheap: with unit patch features f and centres c_j, the nearest centre of
+a bilinearly interpolated feature f~ = sum_i w_i f_i (weights summing to 1) maximises
+s_j(f~) = 2 c_j . f~ - |c_j|^2, which is affine in f~, so s_j(f~) = sum_i w_i s_j(f_i): scoring the k
+centres at patch resolution and upsampling the k score maps (`semantic.upsampled_argmax`) gives the
+same class map as upsampling the D-dim features, without the D x H x W buffer. (The interpolated
+feature itself is not re-normalised, as with `cosine_scores`.)
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
+from superflow.pipeline.superpixels.semantic import components_per_class, upsampled_argmax
+from superflow.pipeline.teachers.base import Teacher
+
+logger = logging.getLogger(__name__)
+
+BACKEND_NAME = "feature_clusters"
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class FeatureClustersConfig:
+    """The `feature_clusters` backend's settings (the teacher is `features.teacher`).
+
+    Attributes:
+        k: number of clusters, the size of the class id space of the shards.
+        sample_images: camera images drawn (seeded, over all keyframes and cameras) to fit k-means on.
+        patches_per_image: patch features drawn per sampled image (all of them when the grid is smaller).
+        seed: seeds the image sample, the patch sample and k-means++.
+        max_iter: at most this many Lloyd iterations.
+        tol: Lloyd stops when no centre moves by more than tol x the features' RMS spread.
+    """
+
+    k: int = 16
+    sample_images: int = 48
+    patches_per_image: int = 512
+    seed: int = 0
+    max_iter: int = 50
+    tol: float = 1e-4
+
+    def check(self) -> None:
+        """Raise SuperpixelError naming the key when a setting is out of range."""
+        for key, value, low in (("k", self.k, 2), ("sample_images", self.sample_images, 1),
+                                ("patches_per_image", self.patches_per_image, 1), ("max_iter", self.max_iter, 1)):
+            if value < low:
+                raise SuperpixelError(f"superpixels.feature_clusters.{key} must be >= {low}, got {value}")
+        if self.k > int(np.iinfo(np.int16).max):
+            raise SuperpixelError(f"superpixels.feature_clusters.k={self.k} does not fit the int16 class ids")
+
+
+def patch_features(teacher: Teacher, images_rgb: Sequence[np.ndarray]) -> np.ndarray:
+    """The teacher's dense patch features of `images_rgb`, each patch L2-normalised.
+
+    Returns:
+        (B, E, h, w) float32, h = input height / stride, w = input width / stride.
+    """
+    if not images_rgb:
+        raise SuperpixelError("patch_features needs at least one image")
+    for image in images_rgb:
+        check_image(image)
+    with torch.no_grad():
+        features = teacher(torch.stack([teacher.preprocess(image) for image in images_rgb])).cpu()
+    features = features / features.norm(dim=1, keepdim=True).clamp_min(_EPS)
+    return features.numpy().astype(np.float32, copy=False)
+
+
+def centroid_scores(features: np.ndarray, centroids: np.ndarray) -> np.ndarray:
+    """(k, h, w) float32 scores 2 c_j . f - |c_j|^2 of one image's (E, h, w) patch features; the
+    argmax over j is the nearest centre, and the scores are affine in f (see the module docstring)."""
+    if features.ndim != 3 or centroids.ndim != 2 or features.shape[0] != centroids.shape[1]:
+        raise SuperpixelError(f"patch features (E, h, w) {features.shape} and centroids (k, E) {centroids.shape} "
+                              "must share E: the clusters were fitted with another teacher; re-run the pipeline")
+    dim, h, w = features.shape
+    c = centroids.astype(np.float32)
+    scores = 2.0 * (c @ features.reshape(dim, h * w)) - (c * c).sum(axis=1, keepdims=True)
+    return scores.reshape(-1, h, w)
+
+
+def cluster_result(features: np.ndarray, centroids: np.ndarray, height: int, width: int) -> SuperpixelResult:
+    """One image's semantic superpixels: class = cluster of the upsampled patch feature, instances =
+    8-connected components per class."""
+    class_map = upsampled_argmax(centroid_scores(features, centroids), height, width)
+    return result_from_labels(components_per_class(class_map), class_map)
+
+
+@dataclass(frozen=True)
+class FeatureClustersBackend:
+    """The backend Protocol over a teacher and fitted centres (built by the superpixels stage from the
+    dataset's clusters artifact, `pipeline/stages/clusters.py`)."""
+
+    teacher: Teacher
+    centroids: np.ndarray  # (k, E) float32
+
+    name = BACKEND_NAME
+    semantic = True
+
+    @property
+    def num_classes(self) -> int:
+        return int(self.centroids.shape[0])
+
+    def __call__(self, image_rgb: np.ndarray) -> SuperpixelResult:
+        return self.batch([image_rgb])[0]
+
+    def batch(self, images_rgb: Sequence[np.ndarray]) -> list[SuperpixelResult]:
+        """All of a sample's cameras in one teacher forward pass."""
+        features = patch_features(self.teacher, images_rgb)
+        return [cluster_result(f, self.centroids, image.shape[0], image.shape[1])
+                for f, image in zip(features, images_rgb)]

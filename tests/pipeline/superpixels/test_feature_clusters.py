@@ -1,0 +1,143 @@
+"""k-means, the cluster assignment of upsampled patch features, and the clusters artifact, on known answers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from superflow.pipeline.errors import StageError, SuperpixelError
+from superflow.pipeline.stages.clusters import (
+    ClusterModel,
+    fit_clusters,
+    read_cluster_model,
+    sample_images,
+    write_cluster_model,
+)
+from superflow.pipeline.superpixels import BACKENDS, SuperpixelConfig, make_backend
+from superflow.pipeline.superpixels.clusters import (
+    FeatureClustersBackend,
+    FeatureClustersConfig,
+    centroid_scores,
+    cluster_result,
+    patch_features,
+)
+from superflow.pipeline.superpixels.kmeans import fit_kmeans, nearest_centroid
+from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
+
+
+def _blobs(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Three tight, far-apart 2-D blobs of 50, 30 and 20 points; returns (points, true labels)."""
+    rng = np.random.default_rng(seed)
+    centres = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    labels = np.repeat([0, 1, 2], [50, 30, 20])
+    return centres[labels] + rng.normal(scale=0.1, size=(100, 2)), labels
+
+
+def test_kmeans_recovers_separated_blobs_and_is_seeded() -> None:
+    points, truth = _blobs()
+    fit = fit_kmeans(points, 3, seed=1)
+    labels, _ = nearest_centroid(points, fit.centroids)
+    # The same partition as the truth, up to a renaming of the clusters.
+    pairs = {(int(a), int(b)) for a, b in zip(truth, labels)}
+    assert len(pairs) == 3 and len({b for _, b in pairs}) == 3
+    for j in range(3):
+        np.testing.assert_allclose(fit.centroids[j], points[labels == j].mean(axis=0), atol=1e-5)
+    again = fit_kmeans(points, 3, seed=1)
+    np.testing.assert_array_equal(fit.centroids, again.centroids)
+    assert fit.centroids.dtype == np.float32 and fit.inertia < 100 * 2 * 0.1**2 * 3
+
+
+def test_kmeans_refuses_too_few_points_and_non_finite_features() -> None:
+    with pytest.raises(SuperpixelError, match="sample_images"):
+        fit_kmeans(np.zeros((2, 3)), 3, seed=0)
+    bad = np.zeros((5, 2))
+    bad[0, 0] = np.nan
+    with pytest.raises(SuperpixelError, match="non-finite"):
+        fit_kmeans(bad, 2, seed=0)
+
+
+def test_scores_at_patch_resolution_give_the_cluster_of_the_upsampled_feature() -> None:
+    rng = np.random.default_rng(3)
+    feats = rng.normal(size=(8, 5, 7)).astype(np.float32)
+    feats /= np.linalg.norm(feats, axis=0, keepdims=True)
+    centroids = rng.normal(size=(4, 8)).astype(np.float32)
+    result = cluster_result(feats, centroids, 20, 28)
+    # The reference: upsample the 8-dim features bilinearly, then take each pixel's nearest centre.
+    up = F.interpolate(torch.from_numpy(feats)[None], size=(20, 28), mode="bilinear", align_corners=False)[0]
+    pixels = up.numpy().reshape(8, -1).T
+    nearest, _ = nearest_centroid(pixels, centroids)
+    assert (result.class_map.ravel() == nearest).mean() > 0.995  # float rounding may flip a near tie
+    assert result.semantic and np.array_equal(result.segment_class[result.segments], result.class_map)
+    with pytest.raises(SuperpixelError, match="share E"):
+        centroid_scores(feats, centroids[:, :5])
+
+
+def test_instances_are_connected_components_of_each_cluster() -> None:
+    # Two unit features: the left and right thirds are cluster 0, the middle cluster 1.
+    feats = np.zeros((2, 1, 3), np.float32)
+    feats[0, 0, [0, 2]] = 1.0
+    feats[1, 0, 1] = 1.0
+    centroids = np.eye(2, dtype=np.float32)
+    result = cluster_result(feats, centroids, 4, 30)
+    assert result.class_map[:, 0].tolist() == [0] * 4 and result.class_map[:, 15].tolist() == [1] * 4
+    assert result.n_segments == 3 and sorted(result.segment_class.tolist()) == [0, 0, 1]
+
+
+@pytest.fixture(scope="module")
+def demo_teacher():
+    return build_teacher(TeacherConfig(name="demo", input_size=(32, 64)))
+
+
+def test_backend_runs_the_demo_teacher_with_shared_cluster_ids(demo_teacher) -> None:
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 256, size=(36, 70, 3), dtype=np.uint8) for _ in range(3)]
+    centroids, meta = fit_clusters(demo_teacher, images, FeatureClustersConfig(k=5, patches_per_image=20))
+    assert centroids.shape == (5, demo_teacher.feature_dim) and meta["patches"] == 3 * 20
+    backend = FeatureClustersBackend(demo_teacher, centroids)
+    results = backend.batch(images)
+    assert backend.semantic and backend.num_classes == 5 and len(results) == 3
+    feats = patch_features(demo_teacher, images[:1])
+    np.testing.assert_allclose(np.linalg.norm(feats, axis=1), 1.0, atol=1e-5)
+    assert np.array_equal(results[0].class_map, cluster_result(feats[0], centroids, 36, 70).class_map)
+    assert all(r.class_map.max() < 5 and r.segments.shape == (36, 70) for r in results)
+    # The same images and seed fit the same centres.
+    again, _ = fit_clusters(demo_teacher, images, FeatureClustersConfig(k=5, patches_per_image=20))
+    np.testing.assert_array_equal(centroids, again)
+
+
+def test_config_checks_and_backend_listing() -> None:
+    with pytest.raises(SuperpixelError, match="feature_clusters.k"):
+        FeatureClustersConfig(k=1).check()
+    assert "feature_clusters" in BACKENDS
+    with pytest.raises(SuperpixelError, match="fitted clusters"):
+        make_backend(SuperpixelConfig(backend="feature_clusters"))
+
+
+def test_image_sample_is_seeded_and_in_item_order() -> None:
+    items = [(f"t{i}", cam) for i in range(10) for cam in ("A", "B")]
+    first = sample_images(items, 5, seed=4)
+    assert first == sample_images(items, 5, seed=4) and len(set(first)) == 5
+    assert first == sorted(first, key=items.index)
+    assert sample_images(items, 50, seed=4) == items
+
+
+def test_artifact_write_then_read_and_bad_files(tmp_path: Path) -> None:
+    path = tmp_path / "clusters" / "clusters.npz"
+    model = ClusterModel(np.arange(6, dtype=np.float32).reshape(2, 3), {"fingerprint": "abc", "k": 2})
+    write_cluster_model(path, model)
+    back = read_cluster_model(path)
+    np.testing.assert_array_equal(back.centroids, model.centroids)
+    assert back.fingerprint == "abc" and back.meta["format_version"] == 1
+    assert [p.name for p in path.parent.iterdir()] == ["clusters.npz"]  # no temporary left
+    with pytest.raises(StageError, match="missing"):
+        read_cluster_model(tmp_path / "nope.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(StageError, match="junk.npz.*refit"):
+        read_cluster_model(tmp_path / "junk.npz")
+    np.savez(tmp_path / "old.npz", centroids=model.centroids, meta=np.array('{"format": "superflow.feature-clusters", "format_version": 0}'))
+    with pytest.raises(StageError, match="version 0"):
+        read_cluster_model(tmp_path / "old.npz")
