@@ -38,9 +38,12 @@ synth: install
 # linear probes, evaluation with temporal voting, report). Timings: see README.md.
 DEMO_DIR ?= data/demo
 DEMO_WORLD ?= --azimuth-steps 576
+# SUPERPIXELS: any semantic backend the temporal losses can train on; feature_clusters is the
+# label-free one (k-means on the demo teacher's patch features: make demo SUPERPIXELS=feature_clusters).
+SUPERPIXELS ?= synthetic_gt
 demo: install
 	@start=$$(date +%s); \
-	$(BIN)/superflow-pipeline demo --workdir $(DEMO_DIR) --superpixels synthetic_gt $(DEMO_WORLD) && \
+	$(BIN)/superflow-pipeline demo --workdir $(DEMO_DIR) --superpixels $(SUPERPIXELS) $(DEMO_WORLD) && \
 	$(BIN)/superflow-train demo --data $(DEMO_DIR)/shards --workdir $(DEMO_DIR)/trainer --fresh && \
 	echo "make demo: $$(( $$(date +%s) - start )) s in total"
 

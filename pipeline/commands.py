@@ -89,12 +89,15 @@ def validate_command(out: Path) -> None:
 @click.option("--workdir", default="data/demo", show_default=True, type=click.Path(file_okay=False, path_type=Path),
               help="Where the world and the shards go (reused by later runs).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Local worker processes.")
-@click.option("--superpixels", default=None, help="Superpixel backend, e.g. synthetic_gt [default: the pipeline's].")
+@click.option("--superpixels", default=None,
+              help="Superpixel backend, e.g. synthetic_gt or feature_clusters (label-free) [default: the pipeline's].")
 @click.option("--keyframes", default=None, type=click.IntRange(min=1), help="Keyframes per scene [default: the synth default].")
 @click.option("--azimuth-steps", default=None, type=click.IntRange(min=32), help="LiDAR firings per revolution.")
 @click.option("--image-size", default=None, help="Camera image size WIDTHxHEIGHT.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="A pipeline setting, e.g. --set superpixels.feature_clusters.k=24 (repeatable).")
 def demo_command(workdir: Path, workers: int, superpixels: str | None, keyframes: int | None,
-                 azimuth_steps: int | None, image_size: str | None) -> None:
+                 azimuth_steps: int | None, image_size: str | None, overrides: tuple[str, ...]) -> None:
     """Generate the default synthetic world, read it back, preprocess it and validate the shards."""
     from superflow.pipeline.demo import DemoPaths, run_pipeline_demo
     from superflow.pipeline.inspect import describe_output
@@ -110,7 +113,8 @@ def demo_command(workdir: Path, workers: int, superpixels: str | None, keyframes
         if image_size is not None:
             sizes["image_width"], sizes["image_height"] = parse_image_size(image_size)
         synth = SynthConfig(out=DemoPaths.under(workdir).world, skip_existing=True, **sizes)
-        world_text, result = run_pipeline_demo(workdir, synth=synth, workers=workers, superpixels=superpixels)
+        world_text, result = run_pipeline_demo(workdir, synth=synth, workers=workers, superpixels=superpixels,
+                                                 overrides=overrides)
         click.echo(world_text)
         click.echo(result.summary.format())
         report = validate_output(result.out)

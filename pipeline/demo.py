@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
 from superflow.pipeline.run import PreprocessResult, run_preprocess
-from superflow.pipeline.settings import DatasetConfig, PipelineConfig
+from superflow.pipeline.settings import PipelineConfig
+from superflow.schemas.config import resolve_config
 from superflow.pipeline.synth import SynthConfig, generate_world
 
 logger = logging.getLogger(__name__)
@@ -54,19 +55,22 @@ def describe_dataset(dataroot: Path, version: str, *, max_keyframes: int = 3) ->
 
 
 def run_pipeline_demo(workdir: Path, *, synth: SynthConfig | None = None, workers: int = 2,
-                      progress: bool = True, superpixels: str | None = None) -> tuple[str, PreprocessResult]:
+                      progress: bool = True, superpixels: str | None = None,
+                      overrides: tuple[str, ...] = ()) -> tuple[str, PreprocessResult]:
     """Generate (or reuse) the default world under `workdir`, summarise it, and preprocess it.
 
     `superpixels` names the superpixel backend (None: the pipeline default); the trainer half of
-    `make demo` passes "synthetic_gt", semantic superpixels the temporal losses can train on.
+    `make demo` passes "synthetic_gt", semantic superpixels the temporal losses can train on, or
+    "feature_clusters", the label-free ones (k-means on the demo teacher's patch features).
+    `overrides` are `key=value` pipeline settings applied last (e.g. superpixels.feature_clusters.k=24).
     """
     paths = DemoPaths.under(Path(workdir))
     config = synth or SynthConfig(out=paths.world, skip_existing=True)
     summary = generate_world(config)
     logger.info("world ready in %.1f s", summary.seconds)
     text = describe_dataset(paths.world, config.version)
-    pipeline_config = PipelineConfig(dataset=DatasetConfig(dataroot=str(paths.world), version=config.version))
-    if superpixels is not None:
-        pipeline_config = replace(pipeline_config, superpixels=replace(pipeline_config.superpixels, backend=superpixels))
+    base = (f"dataset.dataroot={paths.world}", f"dataset.version={config.version}")
+    backend = (f"superpixels.backend={superpixels}",) if superpixels is not None else ()
+    pipeline_config = resolve_config(PipelineConfig, None, base + backend + tuple(overrides))
     result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress))
     return text, result

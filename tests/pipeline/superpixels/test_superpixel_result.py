@@ -67,8 +67,8 @@ def test_registry_builds_backends_and_names_the_known_ones() -> None:
     backend = make_backend(SuperpixelConfig())
     assert isinstance(backend, FastSlicBackend) and isinstance(backend, SuperpixelBackend)
     assert backend.name == "slic_fast" and not backend.semantic
-    with pytest.raises(SuperpixelError, match=r"known: \['onnx', 'slic', 'slic_fast'\]"):
+    with pytest.raises(SuperpixelError, match=r"known: \['feature_clusters', 'onnx', 'slic', 'slic_fast'\]"):
         make_backend(SuperpixelConfig(backend="seem"))
     with pytest.raises(SuperpixelError, match="model_path"):
         make_backend(SuperpixelConfig(backend="onnx"))
-    assert sorted(BACKENDS) == ["onnx", "slic", "slic_fast"]
+    assert sorted(BACKENDS) == ["feature_clusters", "onnx", "slic", "slic_fast"]
