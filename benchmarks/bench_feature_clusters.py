@@ -31,7 +31,11 @@ import torch  # noqa: E402
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_image  # noqa: E402
 from superflow.pipeline.stages.clusters import fit_clusters, sample_images  # noqa: E402
 from superflow.pipeline.superpixels import FastSlicConfig, slic_fast  # noqa: E402
-from superflow.pipeline.superpixels.clusters import FeatureClustersBackend, FeatureClustersConfig  # noqa: E402
+from superflow.pipeline.superpixels.clusters import (  # noqa: E402
+    FeatureClustersBackend,
+    FeatureClustersConfig,
+    patch_features,
+)
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy  # noqa: E402
 from superflow.pipeline.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
 from superflow.pipeline.teachers.base import TorchTeacher  # noqa: E402
@@ -52,7 +56,7 @@ def _images(world: Path, keyframes: int) -> tuple[list[np.ndarray], list[np.ndar
             images.append(read_image(cam.image_path, width=cam.width, height=cam.height))
             gt = load_camera_gt(world, VERSION, cam.sample_data_token)
             truth.append(reader.labels16(gt.raw_class.ravel()).reshape(gt.raw_class.shape))
-            names.append(f"{record.token}/{cam.channel}")
+            names.append(f"{record.sample_token}/{cam.channel}")
     return images, truth, names
 
 
@@ -63,15 +67,27 @@ def _vits_random() -> TorchTeacher:
                         feature_dim=vit.embed_dim, stride=vit.patch_size, input_size=(224, 448))
 
 
-def _per_image(fn, images: list[np.ndarray], batch: int) -> float:
-    """Median seconds per image over batches of `batch` images (a sample's cameras in one call)."""
-    times = []
+def _clock() -> tuple[float, float]:
+    return time.process_time(), time.perf_counter()
+
+
+def _since(start: tuple[float, float]) -> tuple[float, float]:
+    """(CPU s, wall s) since `start`: CPU time is the headline, the machine is shared."""
+    cpu, wall = _clock()
+    return cpu - start[0], wall - start[1]
+
+
+def _per_image(fn, images: list[np.ndarray], batch: int) -> tuple[float, float]:
+    """Median (CPU, wall) seconds per image over batches of `batch` images (a sample's cameras in one call)."""
+    cpu, wall = [], []
     for start in range(0, len(images), batch):
         chunk = images[start:start + batch]
-        began = time.perf_counter()
+        began = _clock()
         fn(chunk)
-        times.append((time.perf_counter() - began) / len(chunk))
-    return statistics.median(times)
+        c, w = _since(began)
+        cpu.append(c / len(chunk))
+        wall.append(w / len(chunk))
+    return statistics.median(cpu), statistics.median(wall)
 
 
 def main() -> None:
@@ -96,21 +112,23 @@ def main() -> None:
     teachers = [("demo (random-init CNN, 224x448)", build_teacher(TeacherConfig(name="demo", input_size=(224, 448)))),
                 ("DINOv2 ViT-S/14 architecture, random weights, 224x448", _vits_random())]
     for label, teacher in teachers:
-        began = time.perf_counter()
+        began = _clock()
         centroids, meta = fit_clusters(teacher, fit_images, settings)
-        fit_s = time.perf_counter() - began
+        fit_cpu, fit_wall = _since(began)
         backend = FeatureClustersBackend(teacher, centroids)
-        per_image = _per_image(backend.batch, images, 6)
-        print(f"{label}:\n  fit {fit_s:.2f} s ({meta['patches']} patches, {meta['iterations']} Lloyd iterations)"
-              f"\n  per image {per_image * 1e3:.0f} ms (teacher + scores + upsampled argmax + components)")
+        cpu, wall = _per_image(backend.batch, images, 6)
+        teacher_cpu, _ = _per_image(lambda chunk: patch_features(teacher, chunk), images, 6)
+        print(f"{label}:\n  fit {fit_cpu:.2f} s CPU ({fit_wall:.2f} s wall; {meta['patches']} patches, "
+              f"{meta['iterations']} Lloyd iterations)"
+              f"\n  per image {cpu * 1e3:.0f} ms CPU ({wall * 1e3:.0f} ms wall), of which the teacher {teacher_cpu * 1e3:.0f} ms")
         if teacher.name == "demo-random-init":
             results = backend.batch(images)
             purity = statistics.mean(achievable_segmentation_accuracy(r.class_map.astype(np.int32), t.astype(np.int32))
                                      for r, t in zip(results, truth))
             segments = statistics.mean(r.n_segments for r in results)
             print(f"  cluster purity vs ground-truth classes {purity:.3f}; {segments:.0f} instances per image")
-    slic = _per_image(lambda chunk: [slic_fast(im, FastSlicConfig()) for im in chunk], images, 6)
-    print(f"slic_fast on the same images: per image {slic * 1e3:.0f} ms")
+    cpu, wall = _per_image(lambda chunk: [slic_fast(im, FastSlicConfig()) for im in chunk], images, 6)
+    print(f"slic_fast on the same images: per image {cpu * 1e3:.0f} ms CPU ({wall * 1e3:.0f} ms wall)")
 
 
 if __name__ == "__main__":

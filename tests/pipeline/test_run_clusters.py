@@ -1,6 +1,7 @@
 """End to end on the tiny world: `feature_clusters` fits its k-means once per dataset (the `clusters`
 dataset-level step), writes semantic shards with k shared ids, reuses the fit while the recipe holds and
-refits when k changes; `unify.view_consistency=false` keeps per-camera instances."""
+refits when k changes; view consistency rewrites the cluster maps where views overlap, and
+`unify.view_consistency=false` keeps per-camera instances."""
 
 from __future__ import annotations
 
@@ -11,7 +12,12 @@ import pyarrow.parquet as pq
 import pytest
 import zarr
 
+from superflow.pipeline.dag import ArtifactStore
 from superflow.pipeline.stages.clusters import CLUSTERS_FILE, read_cluster_model
+from superflow.pipeline.stages.codec import pairs_from_dict, results_from_dict
+from superflow.pipeline.stages.project import pixel_of
+from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
+from superflow.pipeline.stages.view_consistency import with_instance_classes
 from superflow.pipeline.validate import validate_output
 from tests.pipeline.run_helpers import run_sync
 
@@ -62,3 +68,36 @@ def test_view_consistency_off_keeps_cluster_instances_per_camera(tiny_world, tmp
     camera = shard["superpixels/camera"][:]
     assert camera.min() == 0 and camera.max() == 5  # per-camera instances, each with its cluster id
     assert shard["superpixels/class_id"][:].max() < 6
+
+
+def _disagreeing_points(results, pairs) -> int:
+    """Points whose cameras see them in instances of different classes."""
+    rows, cols = pixel_of(pairs.uv)
+    classes = np.array([results[c].class_map[r, k] for c, r, k in zip(pairs.camera, rows, cols)], np.int64)
+    seen: dict[int, set[int]] = {}
+    for point, cls in zip(pairs.point_index.tolist(), classes.tolist()):
+        seen.setdefault(point, set()).add(cls)
+    return sum(len(v) > 1 for v in seen.values())
+
+
+def test_view_consistency_rewrites_cluster_maps_where_views_overlap(tiny_world, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert run_sync(tiny_world, out, *CLUSTERS).summary.ok
+    store = ArtifactStore(out / "work")
+    unit = next(p.stem for p in (out / "work" / "stages" / "unify").glob("*.json"))
+    superpixels = store.read_outputs("superpixels", unit)["superpixels"]
+    superpoints = store.read_outputs("unify", unit)["superpoints"]
+    pairs_all = store.read_outputs("project", unit)["pairs"]
+    before = after = 0
+    for token, entry in superpoints.items():
+        results = results_from_dict(superpixels[token])
+        pairs = pairs_from_dict(pairs_all[token])
+        aligned = with_instance_classes(results, entry["instance_class"])
+        before += _disagreeing_points(results, pairs)
+        after += _disagreeing_points(aligned, pairs)
+        # Every keyframe point seen by a camera carries the class of its largest instance in the aligned maps.
+        table = superpixel_table(aligned, semantic=True, num_classes=6)
+        n = entry["superpoint"].shape[0]
+        np.testing.assert_array_equal(entry["superpoint"], assign_superpoints(n, pairs, aligned, table))
+        np.testing.assert_array_equal(entry["pixel_count"], table.pixel_count)
+    assert before > 0 and after < before

@@ -141,3 +141,14 @@ def test_artifact_write_then_read_and_bad_files(tmp_path: Path) -> None:
     np.savez(tmp_path / "old.npz", centroids=model.centroids, meta=np.array('{"format": "superflow.feature-clusters", "format_version": 0}'))
     with pytest.raises(StageError, match="version 0"):
         read_cluster_model(tmp_path / "old.npz")
+
+
+def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:
+    from superflow.pipeline.superpixels.clusters import cluster_map
+    from superflow.pipeline.superpixels.semantic import upsampled_argmax
+
+    rng = np.random.default_rng(5)
+    scores = rng.normal(size=(7, 6, 9)).astype(np.float32)
+    scores[3, 2, 4] = scores[1, 2, 4] = 10.0  # a tie: both take the lower cluster
+    np.testing.assert_array_equal(cluster_map(scores, 31, 45), upsampled_argmax(scores, 31, 45))
+    np.testing.assert_array_equal(cluster_map(scores[:1], 5, 5), np.zeros((5, 5), np.int16))
