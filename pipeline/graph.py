@@ -2,8 +2,8 @@
 
     dataset ─┬─ calibrate ──┬─ project ─┬─ unify ─┬─ sweeps ───┬─ write
              ├─ superpixels ┴───────────┘         └─ features ─┤
-    clusters ┘                                                 │
              └─ neighbours ────────────────────────────────────┘
+    clusters (dataset-level step, OUT/clusters/) ──> superpixels
 
 `build_graph` orders them by their inputs and outputs and refuses cycles and duplicate outputs. Each
 stage's fingerprint covers its name, its version, its slice of the config (`config_keys`) and its

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.dag import ExternalInput, WorkUnit
-from superflow.pipeline.dag.fingerprint import digest
+from superflow.pipeline.dag.fingerprint import config_slice, digest
 from superflow.pipeline.datasets.nuscenes import read_image
 from superflow.pipeline.errors import StageError
 from superflow.pipeline.superpixels.clusters import BACKEND_NAME, FeatureClustersConfig, patch_features
@@ -75,12 +75,11 @@ def sample_images(items: Sequence[tuple[str, str]], count: int, seed: int) -> li
 
 
 def clusters_fingerprint(config: Any, dataset_salt: str, sample: Sequence[tuple[str, str]]) -> str:
-    """The recipe's fingerprint (the teacher's device does not change the fit, so it is left out)."""
-    teacher = dataclasses.replace(config.features.teacher, device="")
-    return digest({"step": STEP_NAME, "version": STEP_VERSION, "dataset": dataset_salt,
-                   "config": {"dataset.cameras": config.dataset.cameras,
-                              "superpixels.feature_clusters": config.superpixels.feature_clusters,
-                              "features.teacher": teacher},
+    """The recipe's fingerprint: the step, its `CLUSTERS_CONFIG_KEYS` slice (the teacher's device does
+    not change the fit, so it is left out), the dataset and the sampled images."""
+    values = config_slice(config, CLUSTERS_CONFIG_KEYS, stage=STEP_NAME)
+    values["features.teacher"] = dataclasses.replace(values["features.teacher"], device="")
+    return digest({"step": STEP_NAME, "version": STEP_VERSION, "dataset": dataset_salt, "config": values,
                    "sample": [list(item) for item in sample]})
 
 

@@ -152,3 +152,22 @@ def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:
     scores[3, 2, 4] = scores[1, 2, 4] = 10.0  # a tie: both take the lower cluster
     np.testing.assert_array_equal(cluster_map(scores, 31, 45), upsampled_argmax(scores, 31, 45))
     np.testing.assert_array_equal(cluster_map(scores[:1], 5, 5), np.zeros((5, 5), np.int16))
+
+
+def test_recipe_fingerprint_covers_k_seed_sample_teacher_and_dataset_but_not_device() -> None:
+    from superflow.pipeline.settings import PipelineConfig
+    from superflow.pipeline.stages.clusters import clusters_fingerprint
+    from superflow.schemas.config import resolve_config
+
+    def fp(*overrides: str, salt: str = "nuscenes:v1", sample=(("t0", "CAM_FRONT"),)) -> str:
+        return clusters_fingerprint(resolve_config(PipelineConfig, None, overrides), salt, sample)
+
+    base = fp()
+    assert fp("features.teacher.device=cuda") == base
+    changed = [fp("superpixels.feature_clusters.k=8"), fp("superpixels.feature_clusters.seed=1"),
+               fp("superpixels.feature_clusters.sample_images=9"), fp("features.teacher.input_size=[56,112]"),
+               fp("features.teacher.name=dinov2_vits14"), fp(salt="nuscenes:v2"),
+               fp(sample=(("t1", "CAM_FRONT"),))]
+    assert base not in changed and len(set(changed)) == len(changed)
+    # Settings of other backends do not refit the clusters.
+    assert fp("superpixels.slic_fast.slic.n_segments=100") == base
