@@ -13,10 +13,17 @@ The rule, on a sample's per-camera semantic results and its point-to-pixel pairs
    camera, then the lower segment id. It is a total order.
 2. For every point seen by two or more cameras, the instance it lands in with the best rank is the
    point's dominant instance; every other instance it lands in is dominated by it.
-3. An instance dominated on at least one point takes the final class of the strongest instance that
-   dominates it; the others keep their class. A dominator always ranks before what it dominates, so
-   resolving instances in rank order makes chains (a small instance dominated by a medium one, itself
-   dominated by a large one) end in the largest one's class, independently of camera order.
+3. Each instance with at least one dominated point holds a vote over its shared points (those seen
+   by two or more cameras): each such point votes for the final class of its dominant instance (the
+   instance itself, with its own class, where it dominates). The instance takes the most voted other
+   class when that class has strictly more votes than its own class; otherwise it keeps its class. Among
+   other classes with equal votes, the one backed by the strongest dominator wins. So a car whose
+   overlap mostly lands on the (larger) car of the next view keeps its class even if a few boundary
+   points land on the road there, while an instance whose overlap is outvoted takes the dominant
+   class on all its pixels.
+4. Dominators rank before what they dominate, so resolving instances in rank order makes chains (a
+   small instance dominated by a medium one, itself dominated by a large one) end in the largest
+   one's class, independently of camera order.
 
 Segments, areas and instance ids are unchanged; only `class_map` and `segment_class` are rewritten.
 """
@@ -79,15 +86,34 @@ def dominant_instance_classes(
     # Rank -> instance id, so the dominant instance of each point is the one holding its best rank.
     by_rank = np.argsort(rank)
     dominant = by_rank[best_rank[points]]
-    dominated = dominant != hit
-    # The strongest dominator of each dominated instance: the best rank among its points' dominants.
-    strongest = np.full(rank.shape[0], rank.shape[0], dtype=np.int64)
-    np.minimum.at(strongest, hit[dominated], rank[dominant[dominated]])
+    # Only points seen by two or more cameras vote. Group their pairs by instance, instances in rank
+    # order and, within one, dominants strongest first (an instance's own pairs come last).
+    shared = np.bincount(points, minlength=num_points)[points] > 1
+    order = np.lexsort((rank[dominant[shared]], rank[hit[shared]]))
+    inst, dom = hit[shared][order], dominant[shared][order]
+    starts = np.flatnonzero(np.r_[True, inst[1:] != inst[:-1]]) if inst.size else np.zeros(0, np.int64)
+    ends = np.r_[starts[1:], inst.shape[0]].astype(np.int64)
     final = classes.copy()
-    for r in np.flatnonzero(strongest[by_rank] < rank.shape[0]):  # dominated instances, in rank order
-        instance = by_rank[r]
-        final[instance] = final[by_rank[strongest[instance]]]
+    for start, end in zip(starts, ends):
+        instance = inst[start]
+        if dom[start] == instance:
+            continue  # no point of it is dominated
+        # Dominators rank before the instance, so their final classes are already settled.
+        final[instance] = _vote(final[dom[start:end]], int(classes[instance]))
     return [final[offsets[c]:offsets[c + 1]] for c in range(len(results))]
+
+
+def _vote(votes: np.ndarray, own: int) -> int:
+    """The class an instance takes from its shared points' votes (in dominator strength order): the
+    most voted other class if it has strictly more votes than `own`; among tied others, the one backed
+    by the strongest instance (its first vote)."""
+    values, first, counts = np.unique(votes, return_index=True, return_counts=True)
+    own_votes = int(counts[values == own].sum())
+    others = values != own
+    if not others.any():
+        return own
+    best = max(np.flatnonzero(others), key=lambda i: (counts[i], -first[i]))
+    return int(values[best]) if counts[best] > own_votes else own
 
 
 def with_instance_classes(

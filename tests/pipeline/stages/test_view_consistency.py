@@ -89,20 +89,24 @@ def test_equal_areas_go_to_the_first_camera() -> None:
 
 def test_a_chain_ends_in_the_largest_instance_class() -> None:
     # Camera 0: a small instance (class 2, 4 px); camera 1: a medium one (class 3, 8 px); camera 2: a
-    # large one (class 4, 12 px). Point 0 is seen by cameras 0 and 1 only, point 1 by cameras 1 and 2.
-    # The medium instance is dominated by the large one, so the small one ends in class 4 too.
+    # large one (class 4, 12 px). Point 0 is seen by cameras 0 and 1 only, points 1 and 2 by cameras 1
+    # and 2. The medium instance is outvoted by the large one (2 votes to 1), so the small one, which
+    # follows the medium one's final class, ends in class 4 too.
     cams = [np.ones((H, W), np.int16) for _ in range(3)]
     cams[0][:, 7:] = 2
     cams[1][:, 6:] = 3
     cams[2][:, 5:] = 4
     results = [_result(c) for c in cams]
-    pairs = _pairs((0, 0, 0, 7), (0, 1, 0, 6), (1, 1, 0, 7), (1, 2, 0, 7))
-    classes = dominant_instance_classes(2, pairs, results)
+    pairs = _pairs((0, 0, 0, 7), (0, 1, 0, 6), (1, 1, 0, 7), (1, 2, 0, 7), (2, 1, 1, 7), (2, 2, 1, 7))
+    classes = dominant_instance_classes(3, pairs, results)
     assert [c.tolist() for c in classes] == [[1, 4], [1, 4], [1, 4]]
     # The same answer with the cameras listed in the opposite order (the rule does not depend on it).
     rev = [results[2], results[1], results[0]]
-    pairs_rev = _pairs((0, 2, 0, 7), (0, 1, 0, 6), (1, 1, 0, 7), (1, 0, 0, 7))
-    assert [c.tolist() for c in dominant_instance_classes(2, pairs_rev, rev)] == [[1, 4], [1, 4], [1, 4]]
+    pairs_rev = _pairs((0, 2, 0, 7), (0, 1, 0, 6), (1, 1, 0, 7), (1, 0, 0, 7), (2, 1, 1, 7), (2, 0, 1, 7))
+    assert [c.tolist() for c in dominant_instance_classes(3, pairs_rev, rev)] == [[1, 4], [1, 4], [1, 4]]
+    # With one vote each way the medium instance keeps class 3, and the small one follows it.
+    tie = _pairs((0, 0, 0, 7), (0, 1, 0, 6), (1, 1, 0, 7), (1, 2, 0, 7))
+    assert [c.tolist() for c in dominant_instance_classes(2, tie, results)] == [[1, 3], [1, 3], [1, 4]]
 
 
 def test_an_instance_dominated_by_two_takes_the_strongest_dominator_class() -> None:
@@ -125,3 +129,22 @@ def test_class_agnostic_results_are_refused() -> None:
         dominant_instance_classes(1, _pairs((0, 0, 0, 0)), results)
     with pytest.raises(StageError, match="instances"):
         with_instance_classes(_two_cameras(), [np.zeros(3, np.int16), np.zeros(2, np.int16)])
+
+
+def test_a_few_boundary_points_do_not_flip_an_instance_whose_overlap_agrees() -> None:
+    # Camera 0: a car (class 2, columns 6-7, 8 px). Camera 1: a larger car (class 2, columns 0-3,
+    # 16 px) beside a road (class 1, 16 px). Two shared points land on the car in both views, one
+    # boundary point lands on camera 1's road: the car keeps its class (2 votes car, 1 road).
+    c0 = np.ones((H, W), np.int16)
+    c0[:, 6:] = 2
+    c1 = np.ones((H, W), np.int16)
+    c1[:, :4] = 2
+    pairs = _pairs((0, 0, 0, 6), (0, 1, 0, 0), (1, 0, 1, 6), (1, 1, 1, 1), (2, 0, 2, 7), (2, 1, 2, 5))
+    results = [_result(c0), _result(c1)]
+    assert [c.tolist() for c in dominant_instance_classes(3, pairs, results)] == [[1, 2], [1, 2]]
+    # One car vote against one road vote: a tie keeps the instance's own class.
+    tie = _pairs((0, 0, 0, 6), (0, 1, 0, 0), (2, 0, 2, 7), (2, 1, 2, 5))
+    assert [c.tolist() for c in dominant_instance_classes(3, tie, results)] == [[1, 2], [1, 2]]
+    # Two road votes against one car vote: the whole car becomes road.
+    outvoted = _pairs((0, 0, 0, 6), (0, 1, 0, 0), (1, 0, 1, 6), (1, 1, 1, 5), (2, 0, 2, 7), (2, 1, 2, 6))
+    assert [c.tolist() for c in dominant_instance_classes(3, outvoted, results)] == [[1, 1], [1, 2]]
