@@ -110,6 +110,8 @@ def fit_clusters(teacher: Teacher, images: Sequence[np.ndarray], config: Feature
 def write_cluster_model(path: Path, model: ClusterModel) -> None:
     """Write the artifact atomically: a hidden temporary sibling, fsync, then rename over `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".tmp-*-{path.name}"):  # left by a fit killed mid-write
+        stale.unlink(missing_ok=True)
     tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
     meta = dict(model.meta, format=CLUSTERS_FORMAT, format_version=CLUSTERS_FORMAT_VERSION)
     try:
