@@ -66,11 +66,12 @@ def run_pipeline_demo(workdir: Path, *, synth: SynthConfig | None = None, worker
     """
     paths = DemoPaths.under(Path(workdir))
     config = synth or SynthConfig(out=paths.world, skip_existing=True)
-    summary = generate_world(config)
-    logger.info("world ready in %.1f s", summary.seconds)
-    text = describe_dataset(paths.world, config.version)
+    # The settings first: a bad override is refused before minutes of world generation.
     base = (f"dataset.dataroot={paths.world}", f"dataset.version={config.version}")
     backend = (f"superpixels.backend={superpixels}",) if superpixels is not None else ()
     pipeline_config = resolve_config(PipelineConfig, None, base + backend + tuple(overrides))
+    summary = generate_world(config)
+    logger.info("world ready in %.1f s", summary.seconds)
+    text = describe_dataset(paths.world, config.version)
     result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress))
     return text, result
