@@ -37,6 +37,7 @@ from superflow.pipeline.superpixels import ground_truth as gt
 from superflow.pipeline.superpixels.clusters import BACKEND_NAME as CLUSTERS_BACKEND
 from superflow.pipeline.superpixels.clusters import FeatureClustersBackend
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
+from superflow.pipeline.errors import StageError
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
@@ -102,6 +103,8 @@ def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...
                                            reader.labels16)
     images = [read_image(c.image_path, width=c.width, height=c.height) for c in cams]
     if config.backend == CLUSTERS_BACKEND:
+        if clusters is None:
+            raise StageError("feature_clusters: the dataset's clusters were not fitted; run the pipeline through run_preprocess")
         model, teacher = clusters  # the dataset's fitted centres (pipeline/stages/clusters.py)
         return FeatureClustersBackend(_teacher(teacher), model.centroids).batch(images)
     return _backend(config).batch(images)
