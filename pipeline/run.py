@@ -4,6 +4,7 @@ Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
 
     OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
     OUT/config.yaml                                                          the resolved config
+    OUT/clusters/clusters.npz                                                feature_clusters k-means (dataset-level step)
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
 
 The work folder is what makes a run resumable: kill it at any moment, run it again, and only
@@ -26,7 +27,8 @@ from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
 from superflow.pipeline.errors import disk_error
 from superflow.pipeline.dag.units import WorkUnit, limit_units
-from superflow.pipeline.graph import pipeline_graph
+from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
+from superflow.pipeline.stages.clusters import prepare_clusters
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.sources import DatasetSource, ShardPaths
 from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
@@ -116,7 +118,7 @@ def remove_interrupted_writes(out: Path) -> int:
 def _run_locked(config: PipelineConfig, out: Path, options: RunOptions) -> PreprocessResult:
     save_resolved_config(config, out / "config.yaml")
     units = plan_units(config)
-    externals, shards = run_externals(config, out, units)
+    externals, shards = run_externals(config, out, units, fit_clusters=_step_needed("clusters", options))
     summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
                            externals=externals, options=options, report_manifest=out / MANIFEST_FILE)
     selected = limit_units(units, options.limit)
@@ -124,16 +126,26 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions) -> Prepr
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
 
 
-def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...]) -> tuple[dict[str, ExternalInput], ShardPaths]:
+def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], *,
+                  fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
     """The graph's external inputs for a run into `out` (also what `validate` recomputes
-    fingerprints with), and where each unit's shard goes."""
+    fingerprints with), and where each unit's shard goes. With `fit_clusters` the dataset-level
+    `clusters` step is brought up to date first (a run does; `validate` only reads its recipe)."""
     source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
     shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(units)))
     externals = {
         "dataset": ExternalInput(load=source.load, fingerprint=source.fingerprint),
         "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
+        "clusters": prepare_clusters(config, out, units, dataset_salt=source.salt(), fit=fit_clusters),
     }
     return externals, shards
+
+
+def _step_needed(name: str, options: RunOptions) -> bool:
+    """Whether the run's stage selection needs a consumer of the dataset-level step `name`."""
+    step = next(s for s in DATASET_STEPS if s.name == name)
+    needed = pipeline_graph().select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
+    return any(c in needed for c in step.consumers)
 
 
 def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], shard_of: dict[str, str]) -> bool:

@@ -31,9 +31,13 @@ from superflow.pipeline.stages.features import pool_sample_features
 from superflow.pipeline.stages.project import point_pixel_pairs
 from superflow.pipeline.stages.sweeps import SweepCloud, dense_cloud
 from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
+from superflow.pipeline.stages.view_consistency import dominant_instance_classes, with_instance_classes
 from superflow.pipeline.superpixels import SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels import ground_truth as gt
+from superflow.pipeline.superpixels.clusters import BACKEND_NAME as CLUSTERS_BACKEND
+from superflow.pipeline.superpixels.clusters import FeatureClustersBackend
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
+from superflow.pipeline.errors import StageError
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
@@ -94,11 +98,14 @@ def _semantics(config: SuperpixelConfig) -> tuple[bool, int]:
     """(whether the backend gives classes, the size K of its class id space)."""
     if config.backend == gt.BACKEND_NAME:
         return True, gt.NUM_CLASSES
+    if config.backend == CLUSTERS_BACKEND:
+        return True, int(config.feature_clusters.k)
     backend = _backend(config)
     return bool(backend.semantic), int(getattr(backend, "num_classes", 0) or 0)
 
 
-def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...], config: SuperpixelConfig) -> list:
+def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...], config: SuperpixelConfig,
+                        clusters: Any = None) -> list:
     by_channel = {c.channel: c for c in record.cameras}
     cams = [by_channel[c] for c in channels]
     if config.backend == gt.BACKEND_NAME:
@@ -106,11 +113,19 @@ def _sample_superpixels(unit: UnitRecords, record: Any, channels: tuple[str, ...
         return gt.ground_truth_superpixels(reader.dataroot, reader.version, [c.sample_data_token for c in cams],
                                            reader.labels16)
     images = [read_image(c.image_path, width=c.width, height=c.height) for c in cams]
+    if config.backend == CLUSTERS_BACKEND:
+        if clusters is None:
+            raise StageError("feature_clusters: the dataset's clusters were not fitted; run the pipeline through run_preprocess")
+        model, teacher = clusters  # the dataset's fitted centres (pipeline/stages/clusters.py)
+        return FeatureClustersBackend(_teacher(teacher), model.centroids).batch(images)
     return _backend(config).batch(images)
 
 
 def run_superpixels(ctx: StageContext) -> StageResult:
-    """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes."""
+    """`superpixels`: per sample the per-camera superpixel maps, areas and (semantic) classes.
+
+    `clusters` (an external input) is the dataset's fitted k-means for `feature_clusters`, else None.
+    """
     unit: UnitRecords = ctx.inputs["dataset"]
     config: SuperpixelConfig = ctx.config["superpixels"]
     channels = tuple(ctx.config["dataset.cameras"])
@@ -119,7 +134,7 @@ def run_superpixels(ctx: StageContext) -> StageResult:
     for token in readable:
         record = unit.records[token]
         try:
-            results = _sample_superpixels(unit, record, channels, config)
+            results = _sample_superpixels(unit, record, channels, config, ctx.inputs["clusters"])
         except SuperFlowError as err:
             quarantined[token] = f"superpixels: {err}"
             continue
@@ -157,20 +172,39 @@ def run_project(ctx: StageContext) -> StageResult:
 
 
 def run_unify(ctx: StageContext) -> StageResult:
-    """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point."""
+    """`superpoints`: the sample's unified superpixel table and a superpoint id per keyframe point.
+
+    With semantic superpixels and `unify.view_consistency`, the minority instances of overlapping views
+    first take their dominant instance's class (`view_consistency.py`); the new class of every instance
+    is stored as `instance_class` (one array per camera), which sweeps and features apply in turn.
+    """
     semantic, num_classes = _semantics(ctx.config["superpixels"])
+    aligned = semantic and bool(ctx.config["unify.view_consistency"])
     out: dict[str, Any] = {}
     for token in ctx.samples:
         results = results_from_dict(ctx.inputs["superpixels"][token])
+        n = int(ctx.inputs["points"][token]["xyz"].shape[0])
+        pairs = pairs_from_dict(ctx.inputs["pairs"][token])
+        instance_class = dominant_instance_classes(n, pairs, results) if aligned else None
+        if instance_class is not None:
+            results = with_instance_classes(results, instance_class)
         table = superpixel_table(results, semantic=semantic, num_classes=num_classes,
                                  view_consistency=bool(ctx.config["unify.view_consistency"]))
-        n = int(ctx.inputs["points"][token]["xyz"].shape[0])
-        superpoint = assign_superpoints(n, pairs_from_dict(ctx.inputs["pairs"][token]), results, table)
+        superpoint = assign_superpoints(n, pairs, results, table)
         entry = table_to_dict(table)
         entry["superpoint"] = superpoint
         entry["point_count"] = point_counts(superpoint, len(table))
+        if instance_class is not None:
+            entry["instance_class"] = instance_class
         out[token] = entry
     return StageResult(outputs={"superpoints": out})
+
+
+def _aligned_results(superpixels: dict[str, Any], superpoints: dict[str, Any]) -> list:
+    """A sample's superpixels as `unify` left them: with its view-consistent classes where it stored any."""
+    results = results_from_dict(superpixels)
+    classes = superpoints.get("instance_class")
+    return with_instance_classes(results, classes) if classes is not None else results
 
 
 def run_sweeps(ctx: StageContext) -> StageResult:
@@ -189,7 +223,7 @@ def run_sweeps(ctx: StageContext) -> StageResult:
         except SuperFlowError as err:
             quarantined[token] = f"sweeps: {err}"
             continue
-        results = results_from_dict(ctx.inputs["superpixels"][token])
+        results = _aligned_results(ctx.inputs["superpixels"][token], ctx.inputs["superpoints"][token])
         table = table_from_dict(ctx.inputs["superpoints"][token])
         # The keyframe's own points were projected and assigned by project/unify: reuse their ids.
         dense = dense_cloud(keyframe, sweeps, cal.cameras(), results, table,
@@ -219,7 +253,7 @@ def run_features(ctx: StageContext) -> StageResult:
         except SuperFlowError as err:
             quarantined[token] = f"features: {err}"
             continue
-        results = results_from_dict(ctx.inputs["superpixels"][token])
+        results = _aligned_results(ctx.inputs["superpixels"][token], ctx.inputs["superpoints"][token])
         table = table_from_dict(ctx.inputs["superpoints"][token])
         pooled = pool_sample_features(teacher, images, results, table, align_corners=features.align_corners)
         out[token] = {"pooled": pooled.astype(np.float16)}
