@@ -10,7 +10,7 @@ import sys
 
 from superflow.pipeline.settings import PipelineConfig
 from superflow.schemas.config import config_reference
-from superflow.trainer.downstream.config import DownstreamConfig
+from superflow.trainer.downstream.config import DownstreamConfig, SemiConfig
 from superflow.trainer.settings import PretrainConfig
 
 SECTIONS = (
@@ -18,6 +18,7 @@ SECTIONS = (
     ("superflow-train pretrain", "superflow.trainer.settings.PretrainConfig", PretrainConfig()),
     ("superflow-train linear-probe / finetune", "superflow.trainer.downstream.config.DownstreamConfig",
      DownstreamConfig()),
+    ("superflow-train semi", "superflow.trainer.downstream.config.SemiConfig", SemiConfig()),
 )
 
 

@@ -180,5 +180,27 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
     click.echo(format_demo(result))
 
 
+@main.command("semi")
+@_train_options
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its newest checkpoint.")
+def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
+                 config_path: Path | None, overrides: tuple[str, ...], resume: bool) -> None:
+    """LaserMix semi-supervised fine-tuning with a mean teacher (model.pt = the teacher); OVERRIDES are key=value."""
+    from superflow.schemas.config import resolve_config
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.config import SemiConfig
+    from superflow.trainer.semi.train import train_semi
+
+    extra = (f"data.fraction={fraction}",) if fraction is not None else ()
+    try:
+        config = resolve_config(SemiConfig, config_path, (*overrides, *extra))
+        result = train_semi(config, data_dir, run_dir, init=init, split_file=split_file, resume=resume)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
+    click.echo(f"semi: {result.steps} steps, {len(result.selection.train)} labelled scans ({losses}); "
+               f"model (teacher): {result.model_path}")
+
+
 if __name__ == "__main__":
     main()

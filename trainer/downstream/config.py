@@ -199,3 +199,80 @@ def check_mode(config: DownstreamConfig, mode: str) -> None:
                 "switch augmentation off (data.augment.rotate_z=false data.augment.flip_x=false "
                 "data.augment.flip_y=false data.augment.scale=false) or set run.cache_features=false"
             )
+
+
+# --- LaserMix semi-supervised fine-tuning (`superflow-train semi`, `trainer.semi`) -----------------------
+
+# Per-dataset LaserMix defaults (ROBUSTNESS.md section 2, configs/lasermix/): pitch range in degrees
+# (down, up), pseudo-label confidence threshold, mean-teacher MSE weight. The MSE weight is their
+# MinkUNet-18 value for SemanticKITTI and the (only published) Cylinder3D value for nuScenes.
+SEMI_DATASET_DEFAULTS: dict[str, tuple[tuple[float, float], float, float]] = {
+    "nuscenes": ((-30.0, 10.0), 0.95, 500.0),
+    "semantickitti": ((-25.0, 3.0), 0.9, 200.0),
+}
+
+
+@dataclass(frozen=True)
+class SemiSlice:
+    """LaserMix mixing, pseudo labels, mean teacher and loss weights; None = the dataset's default.
+
+    Attributes:
+        num_areas: the number of pitch areas is drawn uniformly from these each step.
+        pitch_deg: (down, up) pitch range in degrees; None = by dataset (`SEMI_DATASET_DEFAULTS`).
+        pseudo_threshold: teacher softmax confidence below which a pseudo label is ignored; None = by dataset.
+        mt_weight: weight of the mean-teacher MSE (mean over points and classes); None = by dataset.
+        sup_weight, unsup_weight: weights of the supervised and the mix loss.
+        ema_momentum: teacher = (1 - m) teacher + m student, every step, parameters only.
+        checkpoint_every: steps between resumable checkpoints (``<run>/checkpoints/``).
+        keep_last: checkpoints kept.
+    """
+
+    num_areas: tuple[int, ...] = (3, 4, 5, 6)
+    pitch_deg: tuple[float, float] | None = None
+    pseudo_threshold: float | None = None
+    mt_weight: float | None = None
+    sup_weight: float = 1.0
+    unsup_weight: float = 1.0
+    ema_momentum: float = 0.01
+    checkpoint_every: int = 200
+    keep_last: int = 2
+
+    def __post_init__(self) -> None:
+        if not self.num_areas or any(a < 1 for a in self.num_areas):
+            raise ConfigError(f"semi.num_areas must be a non-empty list of ints >= 1, got {list(self.num_areas)}")
+        if self.pitch_deg is not None and not (len(self.pitch_deg) == 2 and self.pitch_deg[0] < self.pitch_deg[1]):
+            raise ConfigError(f"semi.pitch_deg must be [down, up] degrees with down < up, got {self.pitch_deg}")
+        if self.pseudo_threshold is not None and not 0.0 <= self.pseudo_threshold <= 1.0:
+            raise ConfigError(f"semi.pseudo_threshold must lie in [0, 1], got {self.pseudo_threshold}")
+        if min(self.sup_weight, self.unsup_weight, self.mt_weight or 0.0) < 0:
+            raise ConfigError("semi.sup_weight, semi.unsup_weight and semi.mt_weight must be >= 0")
+        if not 0.0 < self.ema_momentum <= 1.0:
+            raise ConfigError(f"semi.ema_momentum must lie in (0, 1], got {self.ema_momentum}")
+        if self.checkpoint_every < 1 or self.keep_last < 1:
+            raise ConfigError("semi.checkpoint_every and semi.keep_last must be >= 1")
+
+    def resolved(self, dataset: str) -> tuple[tuple[float, float], float, float]:
+        """(pitch_deg, pseudo_threshold, mt_weight), the unset ones from the dataset's LaserMix defaults.
+
+        Args:
+            dataset: the data folder's dataset name (frames.parquet ``dataset``, e.g. ``nuscenes/v1.0-mini``).
+        """
+        if self.pitch_deg is not None and self.pseudo_threshold is not None and self.mt_weight is not None:
+            return self.pitch_deg, self.pseudo_threshold, self.mt_weight
+        family = dataset.split("/")[0].lower()
+        if family not in SEMI_DATASET_DEFAULTS:
+            raise ConfigError(
+                f"dataset {dataset!r} has no LaserMix defaults (known: {sorted(SEMI_DATASET_DEFAULTS)}); "
+                "set semi.pitch_deg=[down,up] semi.pseudo_threshold=... semi.mt_weight=... explicitly"
+            )
+        pitch, threshold, weight = SEMI_DATASET_DEFAULTS[family]
+        return (self.pitch_deg or pitch,
+                threshold if self.pseudo_threshold is None else self.pseudo_threshold,
+                weight if self.mt_weight is None else self.mt_weight)
+
+
+@dataclass(frozen=True)
+class SemiConfig(DownstreamConfig):
+    """`superflow-train semi`: the fine-tuning config (backbone, optimiser, CE + Lovasz) plus ``semi.*``."""
+
+    semi: SemiSlice = field(default_factory=SemiSlice)

@@ -166,7 +166,7 @@ def _fit(model: SegmentationModel, config: DownstreamConfig, mode: str, index: S
     last_step = min(total_steps, config.run.max_steps or total_steps)
     optimizer, scheduler = build_optimization(model, config, total_steps)
     use_lovasz = config.loss.uses_lovasz(mode)
-    log = _MetricsCsv(run_dir / "metrics.csv")
+    log = MetricsCsv(run_dir / "metrics.csv")
     window: dict[str, list[float]] = {}
     logger.info("%s: %d training scans, %d steps per epoch, %d of %d steps, lovasz %s", mode, len(tokens),
                 steps_per_epoch, last_step, total_steps, use_lovasz)
@@ -221,19 +221,33 @@ def _accumulate(window: dict[str, list[float]], terms: dict[str, Tensor], logits
         window.setdefault("accuracy", []).append(float(correct))
 
 
-class _MetricsCsv:
-    """``metrics.csv``: one row per logged window, written and flushed at once."""
+class MetricsCsv:
+    """``metrics.csv``: one row per logged window, written and flushed at once.
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
+    Args:
+        path: the file.
+        columns: its header (default: linear probing / fine-tuning's `METRIC_COLUMNS`).
+        resume_at: continuing a run from the checkpoint of this step: the rows up to it are kept, later
+            ones (logged after that checkpoint, to be redone) dropped; None starts a new file.
+    """
+
+    def __init__(self, path: Path, columns: tuple[str, ...] = METRIC_COLUMNS, *, resume_at: int | None = None) -> None:
+        self.path, self.columns = path, tuple(columns)
+        kept: list[list[str]] = []
+        if resume_at is not None and path.is_file():
+            with path.open(newline="", encoding="utf-8") as handle:
+                rows = list(csv.reader(handle))
+            if rows and tuple(rows[0]) != self.columns:
+                raise CheckpointError(f"{path}: columns {rows[0]} differ from {list(self.columns)}; move it away to resume")
+            kept = [row for row in rows[1:] if row and int(row[0]) <= resume_at]
         with path.open("w", newline="", encoding="utf-8") as handle:
-            csv.writer(handle).writerow(METRIC_COLUMNS)
+            csv.writer(handle).writerows([list(self.columns), *kept])
 
     def append(self, **row: float | int | None) -> None:
-        unknown = set(row) - set(METRIC_COLUMNS)
+        unknown = set(row) - set(self.columns)
         if unknown:
-            raise KeyError(f"metrics row has unknown columns {sorted(unknown)}; known: {METRIC_COLUMNS}")
+            raise KeyError(f"metrics row has unknown columns {sorted(unknown)}; known: {self.columns}")
         cells = ["" if row.get(k) is None else (str(row[k]) if isinstance(row[k], int) else f"{row[k]:.6g}")
-                 for k in METRIC_COLUMNS]
+                 for k in self.columns]
         with self.path.open("a", newline="", encoding="utf-8") as handle:
             csv.writer(handle).writerow(cells)
