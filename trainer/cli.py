@@ -202,5 +202,29 @@ def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: float | Non
                f"model (teacher): {result.model_path}")
 
 
+@main.command("similarity")
+@click.option("--model", "backbone", required=True, type=click.Path(exists=True, path_type=Path),
+              help="An exported backbone: RUN/backbone.pt (or the pretraining run folder).")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A pipeline shard folder (pairs, superpixels, teacher features).")
+@click.option("--sample", "token", required=True, help="Sample token (frames.parquet sample_token).")
+@click.option("--point", default=None, type=click.IntRange(min=0),
+              help="Query point (row of the sample's points) [default: near the front-most camera's centre].")
+@click.option("--image", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="The query camera's image of this sample, drawn under the points [default: black canvas].")
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False, path_type=Path), help="PNG to write.")
+def similarity_command(backbone: Path, data_dir: Path, token: str, point: int | None, image: Path | None,
+                       out_path: Path) -> None:
+    """Cosine similarity of 3D backbone features to a query point, beside the 2D teacher's (per superpixel)."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.similarity import similarity_figure
+
+    try:
+        maps, path = similarity_figure(backbone, data_dir, token, out_path, point=point, image=image)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(f"similarity of point {maps.query} (camera {maps.camera}, {len(maps.point_index)} points): {path}")
+
+
 if __name__ == "__main__":
     main()

@@ -1,0 +1,86 @@
+"""Draw `SimilarityMaps` as one PNG: the 3D backbone panel beside the 2D teacher panel (OpenCV + numpy).
+
+Each panel is the query camera's image (``--image FILE``, when the user supplies the camera's picture:
+the shards do not store images or their paths) or a black canvas of the image's size, with every
+projected point drawn as a small disc coloured by its similarity (OpenCV's JET map over [-1, 1]: blue
+= -1, red = +1) and the query point marked by a white cross. As `trainer.eval.report.plot_bev`, it
+rasterises with numpy + OpenCV (a runtime dependency; matplotlib is a test-only one).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from superflow.trainer.errors import TrainerError
+from superflow.trainer.similarity.maps import SimilarityMaps
+
+logger = logging.getLogger(__name__)
+
+POINT_RADIUS_PX = 2
+_TITLE_BAND_PX = 36
+
+
+def similarity_colors(similarity: NDArray[np.floating]) -> NDArray[np.uint8]:
+    """(K, 3) RGB colours of similarities in [-1, 1] through OpenCV's JET map (NaN -> grey)."""
+    import cv2
+
+    sim = np.asarray(similarity, dtype=np.float64)
+    level = np.round((np.clip(np.nan_to_num(sim, nan=-1.0), -1.0, 1.0) + 1.0) * 127.5).astype(np.uint8)
+    bgr = cv2.applyColorMap(level.reshape(-1, 1), cv2.COLORMAP_JET).reshape(-1, 3)
+    rgb = bgr[:, ::-1].copy()
+    rgb[np.isnan(sim)] = 128
+    return rgb
+
+
+def _panel(maps: SimilarityMaps, similarity: NDArray[np.float64], background: NDArray[np.uint8] | None,
+           title: str) -> NDArray[np.uint8]:
+    import cv2
+
+    width, height = maps.image_size
+    canvas = np.zeros((height, width, 3), np.uint8) if background is None else background.copy()
+    drawn = ~np.isnan(similarity)
+    colors = similarity_colors(similarity)
+    order = np.flatnonzero(drawn)[np.argsort(similarity[drawn], kind="stable")]  # most similar on top
+    for k in order:
+        u, v = (int(round(float(c))) for c in maps.uv[k])
+        cv2.circle(canvas, (u, v), POINT_RADIUS_PX, tuple(int(c) for c in colors[k]), -1, cv2.LINE_AA)
+    qu, qv = (int(round(float(c))) for c in maps.query_uv)
+    cv2.drawMarker(canvas, (qu, qv), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
+    band = np.full((_TITLE_BAND_PX, width, 3), 255, np.uint8)
+    cv2.putText(band, title, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    panel = np.concatenate([band, canvas], axis=0)
+    panel[:, -1] = 255
+    return panel
+
+
+def load_camera_image(path: str | os.PathLike[str], image_size: tuple[int, int]) -> NDArray[np.uint8]:
+    """An RGB camera image of exactly ``image_size`` (width, height): the pairs' pixels refer to it."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise TrainerError(f"--image {path}: not a readable image file")
+    if (image.shape[1], image.shape[0]) != tuple(image_size):
+        raise TrainerError(f"--image {path} is {image.shape[1]}x{image.shape[0]}, the camera's image is "
+                           f"{image_size[0]}x{image_size[1]}: pass that camera's full-resolution image of this sample")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def draw_similarity(maps: SimilarityMaps, path: str | os.PathLike[str], *, teacher: str,
+                    image: NDArray[np.uint8] | None = None) -> Path:
+    """Write the two-panel PNG (3D backbone | 2D teacher per superpixel); returns its path."""
+    import cv2
+
+    left = _panel(maps, maps.sim3d, image, f"3D backbone, point {maps.query} (cosine, blue -1 .. red +1)")
+    right = _panel(maps, maps.sim2d, image, f"2D teacher {teacher}, per superpixel")
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate([left, right], axis=1), cv2.COLOR_RGB2BGR)):
+        raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
+    logger.info("wrote similarity map %s (camera %d, %d points)", final, maps.camera, len(maps.point_index))
+    return final
