@@ -2,8 +2,10 @@
 
 Each panel is the query camera's image (``--image FILE``, when the user supplies the camera's picture:
 the shards do not store images or their paths) or a black canvas of the image's size, with every
-projected point drawn as a small disc coloured by its similarity (OpenCV's JET map over [-1, 1]: blue
-= -1, red = +1) and the query point marked by a white cross. As `trainer.eval.report.plot_bev`, it
+projected point drawn as a small disc coloured by its similarity and the query point marked by a white
+cross. Colours are OpenCV's JET map stretched over each panel's own [min, max] (blue = least, red = most
+similar, as in the paper's heat maps; both ends are printed in the title): cosines of untrained or
+demo features often all lie near 1, where a fixed [-1, 1] scale would paint everything red. As `trainer.eval.report.plot_bev`, it
 rasterises with numpy + OpenCV (a runtime dependency; matplotlib is a test-only one).
 """
 
@@ -25,12 +27,21 @@ POINT_RADIUS_PX = 2
 _TITLE_BAND_PX = 36
 
 
+def similarity_range(similarity: NDArray[np.floating]) -> tuple[float, float]:
+    """(min, max) of the finite similarities ((0, 1) when there is none)."""
+    finite = np.asarray(similarity, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+
+
 def similarity_colors(similarity: NDArray[np.floating]) -> NDArray[np.uint8]:
-    """(K, 3) RGB colours of similarities in [-1, 1] through OpenCV's JET map (NaN -> grey)."""
+    """(K, 3) RGB colours through OpenCV's JET map over [min, max] of ``similarity`` (NaN -> grey)."""
     import cv2
 
     sim = np.asarray(similarity, dtype=np.float64)
-    level = np.round((np.clip(np.nan_to_num(sim, nan=-1.0), -1.0, 1.0) + 1.0) * 127.5).astype(np.uint8)
+    low, high = similarity_range(sim)
+    unit = (np.nan_to_num(sim, nan=low) - low) / max(high - low, 1e-12)
+    level = np.round(np.clip(unit, 0.0, 1.0) * 255.0).astype(np.uint8)
     bgr = cv2.applyColorMap(level.reshape(-1, 1), cv2.COLORMAP_JET).reshape(-1, 3)
     rgb = bgr[:, ::-1].copy()
     rgb[np.isnan(sim)] = 128
@@ -52,7 +63,10 @@ def _panel(maps: SimilarityMaps, similarity: NDArray[np.float64], background: ND
     qu, qv = (int(round(float(c))) for c in maps.query_uv)
     cv2.drawMarker(canvas, (qu, qv), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
     band = np.full((_TITLE_BAND_PX, width, 3), 255, np.uint8)
-    cv2.putText(band, title, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    low, high = similarity_range(similarity)
+    cv2.putText(band, title, (6, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(band, f"cos {low:.3f} (blue) .. {high:.3f} (red)", (6, 31), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                (0, 0, 0), 1, cv2.LINE_AA)
     panel = np.concatenate([band, canvas], axis=0)
     panel[:, -1] = 255
     return panel
@@ -76,8 +90,8 @@ def draw_similarity(maps: SimilarityMaps, path: str | os.PathLike[str], *, teach
     """Write the two-panel PNG (3D backbone | 2D teacher per superpixel); returns its path."""
     import cv2
 
-    left = _panel(maps, maps.sim3d, image, f"3D backbone, point {maps.query} (cosine, blue -1 .. red +1)")
-    right = _panel(maps, maps.sim2d, image, f"2D teacher {teacher}, per superpixel")
+    left = _panel(maps, maps.sim3d, image, f"3D backbone, point {maps.query}")
+    right = _panel(maps, maps.sim2d, image, f"2D teacher {teacher} (superpixels)")
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate([left, right], axis=1), cv2.COLOR_RGB2BGR)):

@@ -104,3 +104,12 @@ def test_cli_similarity(shards: tuple[Fixture, Path], tmp_path: Path) -> None:
     bad = CliRunner().invoke(main, ["similarity", "--model", str(backbone), "--data",
                                     str(fixture.root), "--sample", "nope", "--out", str(tmp_path / "t.png")])
     assert bad.exit_code != 0 and "not an ok sample" in bad.output
+
+
+def test_colours_stretch_over_the_panel_range_and_grey_out_nan() -> None:
+    from superflow.trainer.similarity.render import similarity_colors
+
+    rgb = similarity_colors(np.array([0.9, 0.95, 1.0, np.nan]))
+    assert rgb[0, 2] > 100 and rgb[0, 0] < 50  # the least similar is blue (JET low end)
+    assert rgb[2, 0] > 100 and rgb[2, 2] < 50  # the most similar is red
+    assert rgb[3].tolist() == [128, 128, 128]
