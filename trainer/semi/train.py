@@ -170,6 +170,8 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
         resume: continue from ``<run>/checkpoints/`` (a fresh start when there is none).
     """
     data_dir, run_dir = Path(data_dir), Path(run_dir)
+    if config.run.cache_features:
+        raise ConfigError("run.cache_features is for linear-probe only (a frozen backbone); semi fine-tunes it")
     if (run_dir / MODEL_FILE).exists():
         raise CheckpointError(f"{run_dir} already holds {MODEL_FILE}: the run is finished; choose another --out")
     checkpoint = latest_checkpoint(run_dir)

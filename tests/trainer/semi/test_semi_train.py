@@ -43,6 +43,7 @@ def test_batch_tokens_cover_unlabelled_once_per_epoch_and_cycle_labelled() -> No
     assert batch_tokens(lab, unl, step=4, batch=2, seed=0) == batch_tokens(lab, unl, step=4, batch=2, seed=0)
 
 
+@pytest.mark.slow
 def test_semi_run_writes_teacher_model_and_metrics(scans_dir: Path, tmp_path: Path) -> None:
     run = tmp_path / "semi"
     result = train_semi(_config(), scans_dir, run, init="random")
@@ -66,6 +67,7 @@ def test_semi_run_writes_teacher_model_and_metrics(scans_dir: Path, tmp_path: Pa
     assert 0.0 <= evaluated.miou <= 1.0
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(scans_dir: Path, tmp_path: Path) -> None:
     whole = train_semi(_config(), scans_dir, tmp_path / "whole", init="random")
     part = tmp_path / "part"
@@ -89,7 +91,7 @@ def test_semi_refuses_a_fully_labelled_split_and_a_changed_config(scans_dir: Pat
     with pytest.raises(ConfigError, match="unlabelled"):
         train_semi(_config("data.fraction=1.0"), scans_dir, tmp_path / "full", init="random")
     part = tmp_path / "part"
-    train_semi(_config("run.max_steps=3"), scans_dir, part, init="random")
+    train_semi(_config("run.max_steps=2", "semi.checkpoint_every=1"), scans_dir, part, init="random")
     (part / "model.pt").unlink()
     with pytest.raises(CheckpointError, match="semi"):
         train_semi(_config("semi.mt_weight=5"), scans_dir, part, init="random", resume=True)
@@ -99,3 +101,19 @@ def test_unknown_dataset_needs_explicit_lasermix_settings(scans_dir: Path, tmp_p
     config = resolve_config(SemiConfig, None, [*TINY, "data.fraction=0.01"])
     with pytest.raises(ConfigError, match="semi.pitch_deg"):
         train_semi(config, scans_dir, tmp_path / "x", init="random")
+
+
+def test_cli_semi_runs_and_reports_errors(scans_dir: Path, tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from superflow.trainer.cli import main
+
+    args = ["semi", "--data", str(scans_dir), "--out", str(tmp_path / "run"), "--init", "random", "--fraction", "0.01",
+            *[o for o in SEMI if not o.startswith("data.fraction")], "run.max_steps=1"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert "semi: 1 steps, 1 labelled scans" in result.output and (tmp_path / "run" / "model.pt").is_file()
+    again = CliRunner().invoke(main, [*args, "--resume"])
+    assert again.exit_code != 0 and "already holds model.pt" in again.output
+    cached = CliRunner().invoke(main, [*args[:4], str(tmp_path / "other"), *args[5:], "run.cache_features=true"])
+    assert cached.exit_code != 0 and "linear-probe only" in cached.output
