@@ -29,11 +29,14 @@ import logging
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import Tensor
+from torch.optim import AdamW
+from torch.optim.lr_scheduler import OneCycleLR
 
 from superflow.schemas.config import config_to_dict, save_resolved_config
 from superflow.schemas.errors import ConfigError
@@ -192,49 +195,14 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     save_resolved_config(config, run_dir / "config.yaml")
     total_steps = config.optim.epochs * math.ceil(len(unlabelled) / config.data.batch_size)
     optimizer, scheduler = build_optimization(student, config, total_steps)
-    start = 0
-    if checkpoint is not None:
-        state = load_semi_checkpoint(checkpoint)
-        check_resumable(state["config"], config_to_dict(config), checkpoint)
-        student.load_state_dict(state["student"])
-        teacher.load_state_dict(state["teacher"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        restore_rng(state["rng"])
-        start = int(state["step"])
-        logger.info("resuming %s from step %d", run_dir, start)
+    parts = _Parts(student, teacher, optimizer, scheduler)
+    start = _restore(checkpoint, parts, config) if checkpoint is not None else 0
     last = min(total_steps, config.run.max_steps or total_steps)
     logger.info("semi: %d labelled + %d unlabelled scans, pitch %s deg, threshold %g, mt weight %g, steps %d..%d of %d",
                 len(labelled), len(unlabelled), pitch_deg, threshold, mt_weight, start, last, total_steps)
     log = MetricsCsv(run_dir / "metrics.csv", SEMI_COLUMNS, resume_at=start if checkpoint is not None else None)
-    reader = ScanReader(index)
-    window: dict[str, list[float]] = {}
-    losses: dict[str, float] = {}
-    per_epoch = math.ceil(len(unlabelled) / config.data.batch_size)
-    student.train()
-    teacher.train()  # batch statistics, as the student; its running statistics are its own (no EMA)
-    for step in range(start, last):
-        lab, unl = batch_tokens(labelled, unlabelled, step=step, batch=config.data.batch_size, seed=config.run.seed)
-        rng = np.random.default_rng([config.run.seed, step, 3])
-        sup = collate_scans([reader.read(t) for t in lab], augment=config.data.augment, rng=rng).to(device)
-        uns = collate_scans([reader.read(t) for t in unl], augment=config.data.augment, rng=rng).to(device)
-        areas = int(rng.choice(np.asarray(config.semi.num_areas)))
-        terms, diagnostics = semi_step(student, teacher, sup, uns, config=config, num_areas=areas, pitch_deg=pitch_deg,
-                                       threshold=threshold, mt_weight=mt_weight)
-        _optimizer_step(terms["total"], optimizer, scheduler, config.optim.grad_clip_norm, step + 1)
-        ema_update(teacher, student, config.semi.ema_momentum)
-        for name, value in terms.items():
-            window.setdefault(f"loss_{name}", []).append(float(value.detach()))
-        for name, value in diagnostics.items():
-            window.setdefault(name, []).append(value)
-        done = step + 1
-        if done % config.run.log_every == 0 or done == last:
-            losses = {k: float(np.mean(v)) for k, v in window.items()}
-            lrs = scheduler.get_last_lr()
-            log.append(step=done, epoch=step // per_epoch, lr_head=lrs[0], lr_backbone=lrs[1], **losses)
-            window = {}
-        if done % config.semi.checkpoint_every == 0 and done < last:
-            _save(run_dir, done, student, teacher, optimizer, scheduler, config)
+    losses = _fit(parts, config, ScanReader(index), labelled, unlabelled, steps=(start, last), device=device,
+                  resolved=(pitch_deg, threshold, mt_weight), log=log, run_dir=run_dir)
     teacher.eval()
     data = {
         "root": str(data_dir), "dataset": index.dataset, "val_scenes": list(selection.val_scenes),
@@ -247,11 +215,70 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     return DownstreamResult(run_dir, path, last, losses, selection, record)
 
 
-def _save(run_dir: Path, step: int, student: SegmentationModel, teacher: SegmentationModel,
-          optimizer: torch.optim.Optimizer, scheduler: torch.optim.lr_scheduler.LRScheduler, config: SemiConfig) -> None:
+@dataclass(eq=False)
+class _Parts:
+    """What a checkpoint saves and restores."""
+
+    student: SegmentationModel
+    teacher: SegmentationModel
+    optimizer: AdamW
+    scheduler: OneCycleLR
+
+
+def _fit(parts: _Parts, config: SemiConfig, reader: ScanReader, labelled: Sequence[str], unlabelled: Sequence[str], *,
+         steps: tuple[int, int], device: torch.device, resolved: tuple[tuple[float, float], float, float],
+         log: MetricsCsv, run_dir: Path) -> dict[str, float]:
+    """Steps ``steps[0]..steps[1] - 1`` (module docstring); returns the last logged window's means."""
+    pitch_deg, threshold, mt_weight = resolved
+    start, last = steps
+    window: dict[str, list[float]] = {}
+    losses: dict[str, float] = {}
+    per_epoch = math.ceil(len(unlabelled) / config.data.batch_size)
+    parts.student.train()
+    parts.teacher.train()  # batch statistics, as the student; its running statistics are its own (no EMA)
+    for step in range(start, last):
+        lab, unl = batch_tokens(labelled, unlabelled, step=step, batch=config.data.batch_size, seed=config.run.seed)
+        rng = np.random.default_rng([config.run.seed, step, 3])
+        sup = collate_scans([reader.read(t) for t in lab], augment=config.data.augment, rng=rng).to(device)
+        uns = collate_scans([reader.read(t) for t in unl], augment=config.data.augment, rng=rng).to(device)
+        areas = int(rng.choice(np.asarray(config.semi.num_areas)))
+        terms, diagnostics = semi_step(parts.student, parts.teacher, sup, uns, config=config, num_areas=areas,
+                                       pitch_deg=pitch_deg, threshold=threshold, mt_weight=mt_weight)
+        _optimizer_step(terms["total"], parts.optimizer, parts.scheduler, config.optim.grad_clip_norm, step + 1)
+        ema_update(parts.teacher, parts.student, config.semi.ema_momentum)
+        for name, value in terms.items():
+            window.setdefault(f"loss_{name}", []).append(float(value.detach()))
+        for name, number in diagnostics.items():
+            window.setdefault(name, []).append(number)
+        done = step + 1
+        if done % config.run.log_every == 0 or done == last:
+            losses = {k: float(np.mean(v)) for k, v in window.items()}
+            lrs = parts.scheduler.get_last_lr()
+            log.append(step=done, epoch=step // per_epoch, lr_head=lrs[0], lr_backbone=lrs[1], **losses)
+            window = {}
+        if done % config.semi.checkpoint_every == 0 and done < last:
+            _save(run_dir, done, parts, config)
+    return losses
+
+
+def _restore(checkpoint: Path, parts: _Parts, config: SemiConfig) -> int:
+    """Load the checkpoint into ``parts`` (and the RNGs); returns its step."""
+    state = load_semi_checkpoint(checkpoint)
+    check_resumable(state["config"], config_to_dict(config), checkpoint)
+    parts.student.load_state_dict(state["student"])
+    parts.teacher.load_state_dict(state["teacher"])
+    parts.optimizer.load_state_dict(state["optimizer"])
+    parts.scheduler.load_state_dict(state["scheduler"])
+    restore_rng(state["rng"])
+    logger.info("resuming from %s (step %d)", checkpoint, int(state["step"]))
+    return int(state["step"])
+
+
+def _save(run_dir: Path, step: int, parts: _Parts, config: SemiConfig) -> None:
     state = {
         "format": SEMI_CHECKPOINT_FORMAT, "format_version": SEMI_CHECKPOINT_VERSION, "step": step,
-        "student": student.state_dict(), "teacher": teacher.state_dict(), "optimizer": optimizer.state_dict(),
-        "scheduler": scheduler.state_dict(), "rng": capture_rng(), "config": config_to_dict(config),
+        "student": parts.student.state_dict(), "teacher": parts.teacher.state_dict(),
+        "optimizer": parts.optimizer.state_dict(), "scheduler": parts.scheduler.state_dict(), "rng": capture_rng(),
+        "config": config_to_dict(config),
     }
-    save_checkpoint(state, run_dir, keep_last=config.semi.keep_last, modules=[student, teacher])
+    save_checkpoint(state, run_dir, keep_last=config.semi.keep_last, modules=[parts.student, parts.teacher])
