@@ -26,6 +26,7 @@ Keys::
     loss.*                 lovasz (null = on for fine-tuning, off for linear probing), ce_weight,
                            lovasz_weight
     run.*                  seed, device, max_steps, log_every, progress, cache_features
+    semi.*                 `SemiConfig` only (``superflow-train semi``): LaserMix and mean-teacher settings
 
 ``run.cache_features`` (linear probing only, augmentation off): the frozen backbone's features are
 computed once per training scan and reused every epoch, so only the head runs per step. The result
