@@ -6,7 +6,11 @@ Reference (`slic_reference`): `skimage.segmentation.slic` on the full image with
 
 Fast path (`slic_fast`), three steps:
   1. shrink the image by `downscale` (area averaging) and run the same skimage SLIC there, with sigma
-     divided by the factor so the smoothing covers the same part of the scene;
+     divided by the factor so the smoothing covers the same part of the scene, but with the
+     connectivity step of `slic_connect` instead of skimage's: on a coarse image a superpixel is a
+     dozen pixels wide, texture or noise leaves its label in small pieces, and skimage's chained
+     merges then collapse the whole image into one segment (1600x900 JPEG noise: 1 segment against
+     the reference's ~79; now ~89);
   2. upsample the labels (nearest neighbour): each boundary now sits on the coarse grid, often a cell
      or two from where full-resolution SLIC would put it;
   3. refine (`slic_refine`): every pixel of a cell with another label within `refine_reach` cells
@@ -32,6 +36,7 @@ from skimage.segmentation import slic as _skimage_slic
 
 from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
+from superflow.pipeline.superpixels.slic_connect import enforce_connectivity
 from superflow.pipeline.superpixels.slic_refine import cluster_centres, refine_labels, smooth
 
 logger = logging.getLogger(__name__)
@@ -107,8 +112,9 @@ def effective_downscale(height: int, width: int, config: FastSlicConfig) -> int:
     return max(1, min(config.downscale, int(step // config.min_coarse_step)))
 
 
-def _run_skimage(image_rgb: np.ndarray, config: SlicConfig, sigma: float) -> np.ndarray:
-    """skimage SLIC, (H, W) int64 labels starting at 0."""
+def _run_skimage(image_rgb: np.ndarray, config: SlicConfig, sigma: float, *, connect: bool = True) -> np.ndarray:
+    """skimage SLIC, (H, W) int64 labels starting at 0; `connect=False` skips skimage's
+    connectivity step (its labels may then come in several pieces)."""
     return _skimage_slic(
         image_rgb,
         n_segments=config.n_segments,
@@ -117,7 +123,14 @@ def _run_skimage(image_rgb: np.ndarray, config: SlicConfig, sigma: float) -> np.
         max_num_iter=config.max_num_iter,
         start_label=0,
         channel_axis=-1,
+        enforce_connectivity=connect,
     )
+
+
+def _run_connected(image_rgb: np.ndarray, config: SlicConfig, sigma: float) -> np.ndarray:
+    """skimage SLIC followed by the connectivity step that cannot collapse (`slic_connect`)."""
+    labels = _run_skimage(image_rgb, config, sigma, connect=False)
+    return enforce_connectivity(labels, config.n_segments)
 
 
 def slic_reference(image_rgb: np.ndarray, config: SlicConfig = SlicConfig()) -> SuperpixelResult:
@@ -149,10 +162,10 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
     height, width = image_rgb.shape[:2]
     factor = effective_downscale(height, width, config)
     if factor == 1:
-        return result_from_labels(_run_skimage(image_rgb, config.slic, config.slic.sigma))
+        return result_from_labels(_run_connected(image_rgb, config.slic, config.slic.sigma))
     small = cv2.resize(image_rgb, (round(width / factor), round(height / factor)), interpolation=cv2.INTER_AREA)
     # The same blur in scene terms: sigma shrinks with the image.
-    coarse = _run_skimage(small, config.slic, config.slic.sigma * small.shape[1] / width).astype(np.int32)
+    coarse = _run_connected(small, config.slic, config.slic.sigma * small.shape[1] / width)
     if not config.refine:
         return result_from_labels(cv2.resize(coarse, (width, height), interpolation=cv2.INTER_NEAREST_EXACT))
     full = (height, width)

@@ -87,8 +87,13 @@ def test_small_images_fall_back_to_full_resolution() -> None:
     config = FastSlicConfig(slic=SlicConfig(n_segments=30))
     assert effective_downscale(40, 60, config) == 1  # 8.9 px step: no room to shrink
     assert effective_downscale(900, 1600, FastSlicConfig()) == 8
-    image, _ = _blocks(40, 60, 3)
-    np.testing.assert_array_equal(slic_fast(image, config).segments, slic_reference(image, config.slic).segments)
+    image, truth = _blocks(40, 60, 3)
+    # Full-resolution SLIC, with the connectivity step that cannot collapse instead of skimage's.
+    fast, reference = slic_fast(image, config), slic_reference(image, config.slic)
+    _assert_valid(fast, (40, 60))
+    assert abs(fast.n_segments - reference.n_segments) <= 0.2 * reference.n_segments
+    asa = achievable_segmentation_accuracy
+    assert asa(fast.segments, truth) >= asa(reference.segments, truth) - 0.02
 
 
 def test_backends_batch_images_of_different_sizes() -> None:
