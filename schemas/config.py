@@ -7,7 +7,9 @@ Rules, checked when the config is resolved rather than when a value is first use
 - a value of the wrong type raises `ConfigError` naming the key, the expected type and the value;
 - override values are strings parsed by the field's type: `int`, `float`, `bool` (true/false, yes/no,
   on/off, 1/0), `str`, `pathlib.Path`, `Literal[...]`, `Optional[X]` (`null`, `none` or `~` give
-  None), and `tuple[...]`/`list[...]` written `[a, b]` or `a,b` (no quoting: items cannot hold commas).
+  None), and `tuple[...]`/`list[...]` written `[a, b]` or `a,b` (no quoting: items cannot hold commas);
+- a union of several types (`bool | Literal["auto"]`) tries its members in the order written and takes
+  the first that accepts the value (so `true` is the bool and `auto` the literal).
 
 It lives in `schemas` because the resolved config saved beside every output is part of the declared
 contract, and because both halves need it: the pipeline and the trainer import `schemas`, never each
@@ -207,6 +209,8 @@ def _parse_text(text: str, hint: Any, key: str) -> Any:
         if text.lower() in _NONE:
             return None
         return _parse_text(text, _strip_none(hint), key)
+    if _is_union(hint):
+        return _first_member(lambda member, where: _parse_text(text, member, where), args, text, key)
     if hint is bool:
         lowered = text.lower()
         if lowered in _TRUE or lowered in _FALSE:
@@ -254,6 +258,8 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
         return value
     if _is_optional(hint):
         return None if value is None else _coerce(value, _strip_none(hint), key)
+    if _is_union(hint):
+        return _first_member(lambda member, where: _coerce(value, member, where), typing.get_args(hint), value, key)
     if _is_dataclass_type(hint):
         if isinstance(value, hint):
             return value
@@ -304,11 +310,27 @@ def _is_optional(hint: Any) -> bool:
     return typing.get_origin(hint) in (Union, types.UnionType) and type(None) in typing.get_args(hint)
 
 
+def _is_union(hint: Any) -> bool:
+    return typing.get_origin(hint) in (Union, types.UnionType)
+
+
 def _strip_none(hint: Any) -> Any:
-    rest = [a for a in typing.get_args(hint) if a is not type(None)]
-    if len(rest) != 1:
-        raise ConfigError(f"unions other than Optional[X] are not supported in configs: {hint!r}")
-    return rest[0]
+    rest = tuple(a for a in typing.get_args(hint) if a is not type(None))
+    return rest[0] if len(rest) == 1 else Union[rest]  # noqa: UP007 (a runtime union of several members)
+
+
+def _first_member(convert: Any, members: tuple[Any, ...], value: Any, key: str) -> Any:
+    """`convert(member, key)` for the first union member that accepts the value; else one error
+    listing every member."""
+    for member in members:
+        if _is_dataclass_type(member):
+            raise ConfigError(f"config key {key!r}: a union may not hold a dataclass section ({member.__name__})")
+        try:
+            return convert(member, key)
+        except ConfigError:
+            continue
+    names = " or ".join(_type_name(m) for m in members)
+    raise ConfigError(f"config key {key!r} expects {names}, got {value!r}")
 
 
 def _is_dataclass_type(hint: Any) -> bool:
@@ -333,6 +355,8 @@ def _plain(value: Any) -> Any:
 
 
 def _type_name(hint: Any) -> str:
+    if _is_union(hint) and not _is_optional(hint):
+        return " | ".join(_type_name(member) for member in typing.get_args(hint))
     return hint.__name__ if isinstance(hint, type) else str(hint).replace("typing.", "")
 
 

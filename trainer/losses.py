@@ -64,6 +64,33 @@ def superpoint_pooling(point_features: Tensor, superpoint_ids: Tensor, num_super
     return sums / counts.clamp(min=1).unsqueeze(1).to(sums.dtype), counts
 
 
+def superpoint_embeddings(
+    point_embeddings: Tensor, superpoint_ids: Tensor, num_superpoints: int, *, normalize: str = "point"
+) -> tuple[Tensor, Tensor]:
+    """Unit superpoint embeddings from C-d point embeddings, normalised where ``loss.normalize`` says.
+
+    ``"point"`` (SLidR, paper Sec. 3): every point's embedding is L2-normalised, the superpoint takes
+    their mean, and the mean is normalised again (a mean of unit vectors is shorter than 1 by the
+    spread of its points; SLidR leaves it so, which scales Eq. 2's logits per superpoint; we keep the
+    dot products cosine similarities). ``"pooled"``: the raw embeddings are averaged and the mean is
+    normalised.
+
+    Args:
+        point_embeddings: (N, C) float point embeddings (after the point head).
+        superpoint_ids: (N,) int64 in ``[-1, num_superpoints)``, as in `superpoint_pooling`.
+        num_superpoints: M.
+        normalize: ``"point"`` or ``"pooled"``.
+    Returns:
+        ``(q, counts)``: (M, C) unit rows (zero rows where no point falls) and (M,) int64 counts.
+    """
+    if normalize == "point":
+        point_embeddings = F.normalize(point_embeddings, dim=1)
+    elif normalize != "pooled":
+        raise TrainerError(f"loss.normalize must be 'point' or 'pooled', got {normalize!r}")
+    pooled, counts = superpoint_pooling(point_embeddings, superpoint_ids, num_superpoints)
+    return F.normalize(pooled, dim=1), counts
+
+
 def batch_superpoint_ids(local_ids: Tensor, sample_index: Tensor, ids_per_sample: int) -> Tensor:
     """Give every sample its own id range: ``local + sample * ids_per_sample`` in int64 (-1 stays -1).
 

@@ -18,7 +18,7 @@ Example::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from superflow.schemas.errors import ConfigError
@@ -27,6 +27,8 @@ from superflow.trainer.models import BACKBONES
 from superflow.trainer.sparse import VoxelSpec
 
 Negatives = Literal["batch", "sample", "gathered"]
+Switch = bool | Literal["auto"]
+Normalize = Literal["point", "pooled"]
 AmpMode = Literal["auto", "off", "bf16", "fp16"]
 
 # Keys that only change how a run is observed or where it stops, never what it computes: a resumed
@@ -89,27 +91,37 @@ class LossConfig:
     Attributes:
         temperature: tau of every contrastive term (Eq. 2, 5, 6, 7).
         spatial, d2s, itl, ctl: switch the spatial (Eq. 5), dense-to-sparse (Eq. 4), intra-sensor
-            temporal (Eq. 6) and cross-sensor temporal (Eq. 7) objectives on or off.
+            temporal (Eq. 6) and cross-sensor temporal (Eq. 7) objectives on or off. ``itl`` and
+            ``ctl`` default to ``"auto"``: on when the shards hold semantic superpixels (class ids
+            shared over views and time, which Eq. 6 and 7 pool by) and data.temporal is on, off
+            otherwise, with one log line saying why (`with_temporal`). An explicit ``true`` on
+            class-agnostic shards is an error.
         *_weight: the term's factor in the total loss.
         negatives: ``"batch"`` every valid row of the local batch (the peers' choice); ``"sample"``
             only rows of the anchor's own sample; ``"gathered"`` the keys of every DDP rank.
+        normalize: where the point features are L2-normalised before the per-superpoint mean.
+            ``"point"`` (SLidR's and the paper's way): every point's embedding is normalised, the
+            superpoint takes their mean, and the mean is normalised again so that Eq. 2 compares
+            unit vectors (a cosine similarity); ``"pooled"``: raw point embeddings are averaged and
+            only the mean is normalised (the superpixel side is pooled the same way in both modes).
     """
 
     temperature: float = 0.07
     spatial: bool = True
     d2s: bool = True
-    itl: bool = True
-    ctl: bool = True
+    itl: Switch = "auto"
+    ctl: Switch = "auto"
     spatial_weight: float = 1.0
     d2s_weight: float = 1.0
     itl_weight: float = 1.0
     ctl_weight: float = 1.0
     negatives: Negatives = "batch"
+    normalize: Normalize = "point"
 
     def __post_init__(self) -> None:
         if self.temperature <= 0:
             raise ConfigError(f"loss.temperature must be > 0, got {self.temperature}")
-        if not (self.spatial or self.d2s or self.itl or self.ctl):
+        if not (self.spatial or self.d2s or self.itl is not False or self.ctl is not False):
             raise ConfigError("every objective is off; turn at least one of loss.spatial/d2s/itl/ctl on")
         weights = (self.spatial_weight, self.d2s_weight, self.itl_weight, self.ctl_weight)
         if min(weights) < 0:
@@ -117,8 +129,34 @@ class LossConfig:
 
     @property
     def uses_image_head(self) -> bool:
-        """Whether any term reads the 2D embeddings (otherwise the 2D head gets no gradient)."""
+        """Whether any term reads the 2D embeddings (otherwise the 2D head gets no gradient).
+
+        Raises:
+            ConfigError: while ``loss.ctl`` is still ``"auto"`` (resolve it with `with_temporal`).
+        """
+        if self.ctl == "auto":
+            raise ConfigError("loss.ctl is still 'auto'; resolve it against the data (LossConfig.with_temporal) first")
         return self.spatial or self.ctl
+
+    def with_temporal(self, semantic: bool, temporal: bool) -> tuple[LossConfig, str | None]:
+        """This config with ``"auto"`` in loss.itl / loss.ctl resolved against the data.
+
+        Args:
+            semantic: whether the shards' superpixels carry class ids shared over views and time.
+            temporal: whether data.temporal is on (frames at t - dt and t + dt are loaded).
+
+        Returns:
+            (the config with plain bools, the reason the auto terms were turned off or None).
+        """
+        auto = [name for name in ("itl", "ctl") if getattr(self, name) == "auto"]
+        if not auto:
+            return self, None
+        on = semantic and temporal
+        resolved = replace(self, **{name: on for name in auto})
+        if on:
+            return resolved, None
+        why = "the shards' superpixels are class-agnostic" if not semantic else "data.temporal is off"
+        return resolved, f"{' and '.join(f'loss.{name}' for name in auto)} (auto) off: {why}"
 
 
 def check_schedule(optim: Any) -> None:
@@ -225,7 +263,8 @@ class PretrainConfig:
     def __post_init__(self) -> None:
         if self.loss.d2s and not self.data.dense:
             raise ConfigError("loss.d2s needs the dense cloud: set data.dense=true, or loss.d2s=false")
-        temporal = [name for name, on in (("loss.itl", self.loss.itl), ("loss.ctl", self.loss.ctl)) if on]
+        # Only an explicit true needs the frames: "auto" turns itself off without them.
+        temporal = [name for name, on in (("loss.itl", self.loss.itl), ("loss.ctl", self.loss.ctl)) if on is True]
         if temporal and not self.data.temporal:
             raise ConfigError(
                 f"{' and '.join(temporal)} need the frames at t - dt and t + dt: set data.temporal=true, "

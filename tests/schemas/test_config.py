@@ -219,3 +219,35 @@ def test_config_keys_lists_dotted_leaves() -> None:
 def test_non_dataclass_is_rejected() -> None:
     with pytest.raises(ConfigError, match="dataclass"):
         resolve_config(dict)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Switches:
+    itl: bool | Literal["auto"] = "auto"
+    mode: int | Literal["all"] = 3
+    limit: Optional[int | Literal["all"]] = None
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [
+        ([], Switches()),
+        (["itl=true", "mode=all", "limit=all"], Switches(itl=True, mode="all", limit="all")),
+        (["itl=off", "mode=7", "limit=5"], Switches(itl=False, mode=7, limit=5)),
+        (["itl=auto", "limit=null"], Switches()),
+    ],
+)
+def test_union_overrides_take_the_first_member_that_accepts(overrides: list[str], expected: Switches) -> None:
+    assert resolve_config(Switches, None, overrides) == expected
+
+
+def test_union_yaml_values_and_errors_name_every_member(tmp_path: Path) -> None:
+    cfg = resolve_config(Switches, write(tmp_path, "itl: false\nmode: all\n"))
+    assert cfg == Switches(itl=False, mode="all")
+    with pytest.raises(ConfigError, match=r"'itl' expects bool or Literal\['auto'\], got 'maybe'"):
+        resolve_config(Switches, None, ["itl=maybe"])
+    with pytest.raises(ConfigError, match="'mode' expects int or"):
+        resolve_config(Switches, write(tmp_path, "mode: 2.5\n"))
+    # The saved config round-trips: a bool stays a bool, the literal a string.
+    saved = save_resolved_config(Switches(itl=True, mode="all"), tmp_path / "out.yaml")
+    assert resolve_config(Switches, saved) == Switches(itl=True, mode="all")

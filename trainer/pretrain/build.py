@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import torch
@@ -33,19 +33,46 @@ logger = logging.getLogger(__name__)
 
 SEMANTIC_HINT = (
     "the temporal objectives (loss.itl, loss.ctl) need semantic superpixels: one class id space shared "
-    "by t - dt, t and t + dt. Preprocess with a semantic superpixel backend "
-    "(`superflow-pipeline run --force` with superpixels.backend=onnx), or set loss.itl=false loss.ctl=false"
+    "by t - dt, t and t + dt. Preprocess again with a semantic superpixel backend: "
+    "superpixels.backend=onnx with a model from `superflow-pipeline export-vfm` "
+    "(or superpixels.backend=feature_clusters, label-free), then `superflow-pipeline run --force`"
 )
 
 
-def check_data(config: PretrainConfig, summary: DataSummary) -> None:
-    """Refuse, before any step, objectives the data cannot feed."""
-    temporal = [name for name, on in (("loss.itl", config.loss.itl), ("loss.ctl", config.loss.ctl)) if on]
-    if temporal and not (summary.semantic and summary.superpixels_per_sample is not None):
+def resolve_for_data(config: PretrainConfig, summary: DataSummary) -> PretrainConfig:
+    """The config with loss.itl / loss.ctl ``"auto"`` resolved against the data (one log line when
+    they go off), after refusing, before any step, objectives the data cannot feed.
+
+    Raises:
+        ConfigError: an explicit ``loss.itl=true`` / ``loss.ctl=true`` on class-agnostic shards, or
+            nothing left to train once the auto terms are off.
+    """
+    semantic = summary.semantic and summary.superpixels_per_sample is not None
+    explicit = [name for name, on in (("loss.itl", config.loss.itl), ("loss.ctl", config.loss.ctl)) if on is True]
+    if explicit and not semantic:
         raise ConfigError(
-            f"{', '.join(temporal)} on, but the superpixels of this data are class-agnostic "
-            f"(backend {summary.superpixel_backend!r}); " + SEMANTIC_HINT
+            f"{', '.join(explicit)}=true, but the superpixels of this data are class-agnostic "
+            f"(backend {summary.superpixel_backend!r}); " + SEMANTIC_HINT + "; or set "
+            + " ".join(f"{name}=auto" for name in explicit)
         )
+    try:
+        loss, why = config.loss.with_temporal(semantic, config.data.temporal)
+    except ConfigError as exc:
+        raise ConfigError(
+            f"{exc}: loss.itl/loss.ctl=auto are off for this data (backend {summary.superpixel_backend!r}, "
+            f"data.temporal={config.data.temporal}); turn loss.spatial or loss.d2s on"
+        ) from exc
+    if why is not None:
+        hint = SEMANTIC_HINT if not semantic else "set data.temporal=true to load t - dt and t + dt"
+        logger.warning("%s (superpixel backend %r); training without them. %s",
+                       why, summary.superpixel_backend, hint)
+    resolved = replace(config, loss=loss)
+    check_data(resolved, summary)
+    return resolved
+
+
+def check_data(config: PretrainConfig, summary: DataSummary) -> None:
+    """Warn, before any step, about data that makes an objective trivial or a teacher a smoke test."""
     if config.loss.d2s and summary.num_sweeps == 0:
         logger.warning("the shards hold no previous sweep: the dense cloud equals the keyframe, so D2S is trivial")
     if summary.teacher == "demo-random-init":
@@ -86,6 +113,7 @@ def build_model(config: PretrainConfig, summary: DataSummary) -> PretrainModel:
         voxel=config.model.voxel_spec(),
         use_image=config.loss.uses_image_head,
         use_dense=config.loss.d2s,
+        normalize=config.loss.normalize,
     )
 
 

@@ -8,9 +8,12 @@ the head here is a Linear(E, C) on those rows: ``K = normalize(W A_S F + b)``.
 Departure (docs/FEATURES.md, section 3): we L2-normalise once, *after* pooling and the head; SLidR
 normalises every pixel before pooling, which would need the full feature map at every step.
 
-3D side (H_{omega_p}): a Linear(D, C) per point, average-pooled per superpoint, then L2-normalised.
-A mean of affine maps is the affine map of the mean, so we pool the D-d backbone features first and
-apply the Linear to the M pooled rows instead of the N points: the same value for far less work.
+3D side (H_{omega_p}): a Linear(D, C) per point, then ``loss.normalize``:
+``"point"`` (the default, SLidR's and the paper's order): each point's C-d embedding is L2-normalised,
+averaged per superpoint, and the mean normalised again (`superflow.trainer.losses.superpoint_embeddings`);
+``"pooled"``: averaged per superpoint, then normalised. In ``"pooled"`` mode a mean of affine maps is
+the affine map of the mean, so we pool the D-d backbone features first and apply the Linear to the M
+pooled rows instead of the N points: the same value for far less work.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.losses import superpoint_pooling
+from superflow.trainer.losses import superpoint_embeddings, superpoint_pooling
 
 
 class ImageHead(nn.Module):
@@ -47,16 +50,21 @@ class ImageHead(nn.Module):
 
 
 class PointHead(nn.Module):
-    """Linear(D, C) on per-point backbone features, pooled per superpoint, then L2 normalisation.
+    """Linear(D, C) on per-point backbone features, pooled per superpoint with L2 normalisation.
 
     Args:
         in_dim: D, the backbone's output width (96 for MinkUNet-18/34).
         embed_dim: C.
+        normalize: ``"point"`` (normalise each point, average, normalise the mean) or ``"pooled"``
+            (average, then normalise); see the module docstring.
     """
 
-    def __init__(self, in_dim: int, embed_dim: int) -> None:
+    def __init__(self, in_dim: int, embed_dim: int, normalize: str = "point") -> None:
         super().__init__()
+        if normalize not in ("point", "pooled"):
+            raise TrainerError(f"loss.normalize must be 'point' or 'pooled', got {normalize!r}")
         self.proj = nn.Linear(in_dim, embed_dim)
+        self.normalize = normalize
 
     def forward(self, point_features: Tensor, superpoint: Tensor, num_superpoints: int) -> tuple[Tensor, Tensor]:
         """Superpoint embeddings Q.
@@ -70,6 +78,8 @@ class PointHead(nn.Module):
             per superpoint.
         """
         # Pool in float32 whatever the autocast dtype: a superpoint can hold thousands of points.
+        if self.normalize == "point":
+            return superpoint_embeddings(self.proj(point_features.float()).float(), superpoint, num_superpoints)
         pooled, counts = superpoint_pooling(point_features.float(), superpoint, num_superpoints)
         q = self.proj(pooled).float()
         # A superpoint without points would otherwise get the bias as its embedding.

@@ -42,9 +42,9 @@ from superflow.trainer.pretrain.build import (
     build_model,
     build_optimizer,
     build_scheduler,
-    check_data,
     check_resumable,
     preflight_shards,
+    resolve_for_data,
     restore_training_state,
     training_state,
 )
@@ -104,7 +104,7 @@ def _pretrain(
     index = load_index(data_dir)
     preflight_shards(index)
     summary = describe_data(data_dir, index=index)
-    check_data(config, summary)
+    config = resolve_for_data(config, summary)
     saved = _open_run(run_dir, config, resume, ctx)
     seed_everything(config.run.seed)
     model = build_model(config, summary).to(ctx.device)

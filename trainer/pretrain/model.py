@@ -92,6 +92,7 @@ class PretrainModel(nn.Module):
         voxel: the voxel grid.
         use_image: compute the 2D embeddings (some objective needs them).
         use_dense: run the dense cloud (dense-to-sparse objective on).
+        normalize: ``loss.normalize`` of the point head (``"point"`` or ``"pooled"``).
     """
 
     def __init__(
@@ -104,10 +105,11 @@ class PretrainModel(nn.Module):
         voxel: VoxelSpec,
         use_image: bool,
         use_dense: bool,
+        normalize: str = "point",
     ) -> None:
         super().__init__()
         self.backbone = MinkUNet(architecture, in_channels)
-        self.point_head = PointHead(self.backbone.out_channels, embed_dim)
+        self.point_head = PointHead(self.backbone.out_channels, embed_dim, normalize)
         self.image_head = ImageHead(feature_dim, embed_dim)
         self.in_channels = in_channels
         self.voxel = voxel

@@ -76,3 +76,13 @@ def test_bad_config_and_missing_data_exit_non_zero(semantic_data: Path, tmp_path
     assert bad_key.exit_code == 1 and "unknown config key 'optim.learning_rate'" in bad_key.output
     missing = invoke("--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "run"), *tiny_args())
     assert missing.exit_code == 1 and "superflow-pipeline run" in missing.output
+
+
+def test_pretrain_defaults_train_on_class_agnostic_shards(slic_data: Path, tmp_path: Path) -> None:
+    # `make preprocess` writes slic_fast (class-agnostic) shards; pretrain with no loss switch set.
+    run = tmp_path / "run"
+    result = invoke("--data", str(slic_data), "--out", str(run), *tiny_args("run.max_steps=2"))
+    assert result.exit_code == 0, result.output
+    assert (run / "backbone.pt").is_file() and load_backbone(run / "backbone.pt")[1].pretrain["steps"] == 2
+    refused = invoke("--data", str(slic_data), "--out", str(tmp_path / "refused"), *tiny_args("loss.ctl=true"))
+    assert refused.exit_code != 0 and "class-agnostic" in refused.output

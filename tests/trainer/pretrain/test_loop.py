@@ -59,11 +59,38 @@ def test_each_switch_combination_runs(semantic_data: Path, tmp_path: Path, overr
     assert all(row[f"loss_{t}"] == "" for t in off)
 
 
-def test_temporal_objectives_are_refused_on_class_agnostic_superpixels(slic_data: Path, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="semantic superpixel backend"):
-        pretrain(tiny_config("loss.d2s=false", "data.dense=false"), slic_data, tmp_path / "run")
+def test_explicit_temporal_objectives_are_refused_on_class_agnostic_superpixels(slic_data: Path, tmp_path: Path) -> None:
+    for switch in ("loss.itl=true", "loss.ctl=true"):
+        with pytest.raises(ConfigError, match=f"{switch}.*class-agnostic.*export-vfm"):
+            pretrain(tiny_config(switch, "run.max_steps=2"), slic_data, tmp_path / "run")
+    assert not (tmp_path / "run" / "backbone.pt").exists()
     baseline = tiny_config("loss.itl=false", "loss.ctl=false", "run.max_steps=2")
     assert pretrain(baseline, slic_data, tmp_path / "run").steps == 2  # SLIC ids are fine for Eq. 5 and 4
+
+
+def test_auto_temporal_objectives_go_off_on_class_agnostic_superpixels(
+    slic_data: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    run = tmp_path / "run"
+    with caplog.at_level("WARNING", logger="superflow.trainer.pretrain.build"):
+        result = pretrain(tiny_config("run.max_steps=2"), slic_data, run)
+    assert result.steps == 2 and set(result.losses) == {"spatial", "d2s", "total"}
+    assert result.backbone == run / "backbone.pt" and result.backbone.is_file()
+    lines = [r.getMessage() for r in caplog.records if "(auto) off" in r.getMessage()]
+    assert len(lines) == 1 and "class-agnostic" in lines[0] and "export-vfm" in lines[0]
+    # The run folder records what ran, so a resume or a re-run with its config.yaml does the same.
+    assert "itl: false" in (run / "config.yaml").read_text()
+
+
+def test_auto_temporal_objectives_stay_on_for_semantic_superpixels(semantic_data: Path, tmp_path: Path) -> None:
+    result = pretrain(tiny_config("run.max_steps=2"), semantic_data, tmp_path / "run")
+    assert set(result.losses) == {"spatial", "d2s", "itl", "ctl", "total"}
+    assert "itl: true" in (tmp_path / "run" / "config.yaml").read_text()
+    # Without the neighbouring frames auto turns them off too, while an explicit true is refused.
+    off = pretrain(tiny_config("run.max_steps=2", "data.temporal=false"), semantic_data, tmp_path / "off")
+    assert set(off.losses) == {"spatial", "d2s", "total"}
+    with pytest.raises(ConfigError, match="data.temporal=true"):
+        tiny_config("loss.itl=true", "data.temporal=false")
 
 
 @pytest.mark.parametrize("stop", [3, 6])  # mid-epoch (3 of 6 batches consumed) and at an epoch end

@@ -16,7 +16,12 @@ def test_defaults_follow_the_paper() -> None:
     m = cfg.model
     assert (m.backbone, m.voxel, m.voxel_size, m.embed_dim) == ("minkunet34", "cubic", 0.1, 64)
     assert cfg.loss.temperature == 0.07
-    assert cfg.loss.spatial and cfg.loss.d2s and cfg.loss.itl and cfg.loss.ctl
+    # The temporal terms are on wherever the data can feed them (semantic superpixels, data.temporal).
+    assert cfg.loss.spatial and cfg.loss.d2s and cfg.loss.itl == cfg.loss.ctl == "auto"
+    assert cfg.loss.with_temporal(semantic=True, temporal=True)[0].itl is True
+    off, why = cfg.loss.with_temporal(semantic=False, temporal=True)
+    assert (off.itl, off.ctl) == (False, False) and why is not None and "class-agnostic" in why
+    assert cfg.loss.normalize == "point"  # SLidR's order: normalise per point, then pool
     loss = cfg.loss
     assert (loss.spatial_weight, loss.d2s_weight, loss.itl_weight, loss.ctl_weight) == (1.0, 1.0, 1.0, 1.0)
     o = cfg.optim
