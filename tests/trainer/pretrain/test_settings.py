@@ -50,7 +50,8 @@ def test_yaml_then_overrides_and_round_trip(tmp_path: Path) -> None:
         (["model.backbone=resnet"], "unknown"),
         (["loss.spatial=false", "loss.d2s=false", "loss.itl=false", "loss.ctl=false"], "every objective is off"),
         (["data.dense=false"], "loss.d2s needs the dense cloud"),
-        (["data.temporal=false"], "set data.temporal=true"),
+        (["data.temporal=false", "loss.ctl=true"], "set data.temporal=true"),  # auto alone turns itself off
+        (["loss.normalize=pixel"], "must be one of point, pooled"),
         (["run.device=tpu"], "run.device"),
     ],
 )
