@@ -18,6 +18,7 @@ from superflow.trainer.losses import (
     cross_sensor_temporal_loss,
     dense_to_sparse_loss,
     spatial_loss,
+    superpoint_embeddings,
     superpoint_pooling,
     temporal_loss,
     valid_pairs,
@@ -205,3 +206,47 @@ def test_gather_negatives_across_two_gloo_ranks(tmp_path: Path) -> None:
         torch.testing.assert_close(got["loss"], expected.detach())
         torch.testing.assert_close(got["gq"], q.grad)
         torch.testing.assert_close(got["gk"], k_local.grad)
+
+
+# --- loss.normalize: where the point embeddings are normalised ------------------------------------
+def _two_superpoints() -> tuple[torch.Tensor, torch.Tensor]:
+    """Superpoint 0: a long (3, 0) and a short (0, 1) point; superpoint 1: (0, 2); one point in none."""
+    points = torch.tensor([[3.0, 0.0], [0.0, 1.0], [0.0, 2.0], [5.0, 5.0]])
+    return points, torch.tensor([0, 0, 1, -1])
+
+
+def test_point_normalisation_averages_unit_vectors_then_renormalises() -> None:
+    points, ids = _two_superpoints()
+    q, counts = superpoint_embeddings(points, ids, 3, normalize="point")
+    # mean of (1, 0) and (0, 1) = (0.5, 0.5), re-normalised to (1, 1) / sqrt 2: both points weigh alike.
+    half = 2.0 ** -0.5
+    torch.testing.assert_close(q, torch.tensor([[half, half], [0.0, 1.0], [0.0, 0.0]]))
+    assert counts.tolist() == [2, 1, 0]
+
+
+def test_pooled_normalisation_lets_the_longer_point_dominate() -> None:
+    points, ids = _two_superpoints()
+    q, _ = superpoint_embeddings(points, ids, 3, normalize="pooled")
+    # mean of (3, 0) and (0, 1) = (1.5, 0.5) -> (3, 1) / sqrt 10.
+    torch.testing.assert_close(q[0], torch.tensor([3.0, 1.0]) / 10.0**0.5)
+    torch.testing.assert_close(q[1:], torch.tensor([[0.0, 1.0], [0.0, 0.0]]))
+
+
+def test_both_modes_give_unit_rows_and_a_known_spatial_loss() -> None:
+    points, ids = _two_superpoints()
+    keys = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    valid = torch.tensor([True, True])
+    for mode, first in (("point", torch.tensor([1.0, 1.0]) / 2**0.5), ("pooled", torch.tensor([3.0, 1.0]) / 10**0.5)):
+        q, _ = superpoint_embeddings(points, ids, 2, normalize=mode)
+        torch.testing.assert_close(q.norm(dim=1), torch.ones(2))
+        # Eq. 2 by hand: row 0 logits <q0, k> / tau, row 1 logits (0, 1) / tau.
+        tau = 0.5
+        row0 = -torch.log_softmax(first @ keys.T / tau, dim=0)[0]
+        row1 = -torch.log_softmax(torch.tensor([0.0, 1.0]) / tau, dim=0)[1]
+        torch.testing.assert_close(contrastive_loss(q, keys, valid, tau, normalize=False), (row0 + row1) / 2)
+
+
+def test_unknown_normalisation_is_refused() -> None:
+    points, ids = _two_superpoints()
+    with pytest.raises(TrainerError, match="loss.normalize"):
+        superpoint_embeddings(points, ids, 2, normalize="pixel")
