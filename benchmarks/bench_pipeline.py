@@ -20,9 +20,14 @@ left out, and so is the fact that its loader repeats the projection every epoch:
 Quality: boundary recall (r = 2 px) and achievable segmentation accuracy of both methods' superpixels
 against the world's ground-truth raw-class maps (and, as a stricter check, class x object-id maps).
 
+`--source photos`: the same world with six real photographs (scikit-image's astronaut, coffee, chelsea,
+rocket, immunohistochemistry, gravel) as the camera images of every sample (`photo_world.py`), in its
+own folder (default /tmp/superflow_bench_photo_world). Photographs have no ground truth: quality is the
+segment count and the explained colour variation of both methods' superpixels.
+
 Usage:
     .venv/bin/python benchmarks/bench_pipeline.py [--samples 4] [--image-size 1600x900]
-        [--world /tmp/superflow_bench_world] [--repeats 3] [--cores 16]
+        [--source synth|photos] [--world DIR] [--repeats 3] [--cores 16]
 """
 
 from __future__ import annotations
@@ -49,6 +54,9 @@ from typing import Any  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from skimage.segmentation import slic  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
+from photo_world import PHOTOS, ensure_photo_world, explained_variation  # noqa: E402 (benchmarks/)
 
 from superflow.pipeline.dag import ArtifactStore, RunOptions, StageContext, WorkUnit  # noqa: E402
 from superflow.pipeline.dag.fingerprint import config_slice  # noqa: E402
@@ -283,6 +291,32 @@ def quality(world: Path, reader: NuScenesReader, maps: dict[str, list[np.ndarray
     return {k: statistics.fmean(v) for k, v in scores.items()}
 
 
+def photo_quality(reader: NuScenesReader, maps: dict[str, list[np.ndarray]],
+                  channels: tuple[str, ...]) -> dict[str, float]:
+    """Segment counts (mean, min, max) and mean explained colour variation over all images."""
+    counts: list[int] = []
+    variation: list[float] = []
+    for token, segments in maps.items():
+        cameras = {c.channel: c for c in reader.keyframe(token).cameras}
+        for channel, seg in zip(channels, segments):
+            seg = np.asarray(seg, dtype=np.int64)
+            counts.append(int(np.unique(seg).size))
+            variation.append(explained_variation(read_image(cameras[channel].image_path), seg))
+    return {"segments": statistics.fmean(counts), "min": min(counts), "max": max(counts),
+            "ev": statistics.fmean(variation)}
+
+
+def print_photo_quality(base: dict[str, float], ours: dict[str, float], images: int) -> None:
+    print(f"\nsuperpixel quality on the photographs, {images} images (no ground truth: segment counts and "
+          "explained colour variation, higher is better)")
+    print(f"{'method':22s} {'segments':>9s} {'min':>5s} {'max':>5s} {'EV':>8s}")
+    for name, q in (("skimage SLIC (SLidR)", base), ("ours (slic_fast)", ours)):
+        print(f"{name:22s} {q['segments']:9.1f} {q['min']:5.0f} {q['max']:5.0f} {q['ev']:8.4f}")
+    better = ours["ev"] >= base["ev"] and ours["min"] > 1
+    print(f"ours - baseline: EV {ours['ev'] - base['ev']:+.4f}, segments {ours['segments'] - base['segments']:+.1f} "
+          f"-> {'equal or better' if better else 'WORSE'}")
+
+
 # ----- report -------------------------------------------------------------------------------------
 def _duration(seconds: float) -> str:
     hours = seconds / 3600
@@ -388,7 +422,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=4, help="keyframes in the world (one scene)")
     parser.add_argument("--image-size", default="1600x900", help="camera WIDTHxHEIGHT")
-    parser.add_argument("--world", type=Path, default=Path("/tmp/superflow_bench_world"), help="world cache folder")
+    parser.add_argument("--source", choices=("synth", "photos"), default="synth",
+                        help="camera images: the synthetic world's renders, or six photographs (photo_world.py)")
+    parser.add_argument("--world", type=Path, default=None,
+                        help="world cache folder (default /tmp/superflow_bench_world, or ..._photo_world)")
     parser.add_argument("--repeats", type=int, default=3, help="timed passes of the pipeline (median per stage)")
     parser.add_argument("--cores", type=int, default=16, help="N for the N-core projection")
     args = parser.parse_args(argv)
@@ -398,7 +435,12 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     width, height = parse_image_size(args.image_size)
-    world = ensure_world(args.world, args.samples, width, height)
+    if args.source == "photos":
+        folder = args.world or Path("/tmp/superflow_bench_photo_world")
+        world = ensure_photo_world(folder, lambda p: ensure_world(p, args.samples, width, height), width, height)
+        print(f"camera images: the photographs {', '.join(PHOTOS)}", flush=True)
+    else:
+        world = ensure_world(args.world or Path("/tmp/superflow_bench_world"), args.samples, width, height)
     config = pipeline_config(world, args.samples)
     channels = tuple(config.dataset.cameras)
     reader = NuScenesReader(world, VERSION, n_sweeps=config.sweeps.num_sweeps)
@@ -431,8 +473,9 @@ def main(argv: list[str] | None = None) -> int:
         while len(runs) < args.repeats:
             runs.append(time_stages(config, scratch / f"run{len(runs)}", len(tokens)))
             aparts.append(time_stages(single, scratch / f"apart{len(aparts)}", len(tokens)))
-        q_ours = quality(world, reader, stored_superpixels(scratch / "run0", config, len(tokens)), channels)
-        q_base = quality(world, reader, {t: b.segments for t, b in zip(tokens, baseline)}, channels)
+        measure = quality if args.source == "synth" else (lambda _, *rest: photo_quality(*rest))
+        q_ours = measure(world, reader, stored_superpixels(scratch / "run0", config, len(tokens)), channels)
+        q_base = measure(world, reader, {t: b.segments for t, b in zip(tokens, baseline)}, channels)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -443,7 +486,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{engine_wall / ours.samples:.3f} s/sample wall with planning, manifest and frames (wall clock, first run)")
     print_stages(ours, cpu, wall)
     print_headline(cpu, wall, len(channels))
-    print_quality(q_base, q_ours, len(channels) * len(tokens))
+    if args.source == "synth":
+        print_quality(q_base, q_ours, len(channels) * len(tokens))
+    else:
+        print_photo_quality(q_base, q_ours, len(channels) * len(tokens))
     print_projection(cpu, args.cores)
     return 0
 

@@ -58,7 +58,7 @@ def make_config(args: argparse.Namespace, sweeps: int, batch: int, workers: int)
     return resolve_config(PretrainConfig, None, [
         f"model.backbone={args.backbone}", f"model.width_scale={args.width_scale}", f"data.batch_size={batch}",
         f"data.num_workers={workers}", f"data.max_dense_sweeps={sweeps}", "data.shuffle_buffer=0",
-        f"run.device={args.device}",
+        f"run.device={args.device}", "loss.itl=true", "loss.ctl=true",  # all four terms, as measured before "auto"
     ])
 
 

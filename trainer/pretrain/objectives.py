@@ -122,7 +122,15 @@ def cross_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor
 
 
 def pretrain_objectives(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor], config: LossConfig) -> LossTerms:
-    """Every switched-on term and the weighted total ``sum_term weight_term * L_term``."""
+    """Every switched-on term and the weighted total ``sum_term weight_term * L_term``.
+
+    Raises:
+        TrainerError: loss.itl or loss.ctl still ``"auto"`` (the loop resolves them against the data
+            first: `superflow.trainer.pretrain.build.resolve_for_data`).
+    """
+    if "auto" in (config.itl, config.ctl):
+        raise TrainerError("loss.itl/loss.ctl are still 'auto'; resolve them against the data first "
+                           "(superflow.trainer.pretrain.build.resolve_for_data)")
     terms: dict[str, Tensor] = {}
     if config.spatial:
         terms["spatial"] = spatial_objective(emb, config)

@@ -88,7 +88,9 @@ def test_temporal_terms_refuse_frames_with_other_id_spaces() -> None:
 
 def test_total_is_the_weighted_sum_of_switched_on_terms() -> None:
     emb = random_step(7)
-    cfg = LossConfig(spatial_weight=0.5, d2s_weight=2.0, itl=False, ctl_weight=3.0)
+    cfg = LossConfig(spatial_weight=0.5, d2s_weight=2.0, itl=False, ctl=True, ctl_weight=3.0)
+    with pytest.raises(TrainerError, match="still 'auto'"):  # the loop resolves auto against the data first
+        pretrain_objectives(emb, NO_FALLBACK, LossConfig())
     terms = pretrain_objectives(emb, NO_FALLBACK, cfg)
     assert terms.itl is None
     expected = 0.5 * terms.spatial + 2.0 * terms.d2s + 3.0 * terms.ctl
