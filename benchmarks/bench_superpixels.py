@@ -11,10 +11,13 @@ Sources of images with ground truth:
     blocky  rendered street-like scenes of flat shapes with texture, noise and a light gradient
             (default; truth = the painted shape ids);
     synth   the six cameras of one keyframe of `superflow.pipeline.synth` (ray-cast world; truth =
-            (raw class, object id) pairs; generating the world takes ~20 s).
+            (raw class, object id) pairs; generating the world takes ~20 s);
+    photos  six photographs scikit-image ships (`photo_world.PHOTOS`, resized) and a JPEG of uniform
+            random noise: no ground truth, so BR/ASA/UE print as nan and the explained colour
+            variation (EV) and the segment count are the quality figures.
 
 Usage:
-    .venv/bin/python benchmarks/bench_superpixels.py [--images 6] [--source blocky|synth] [--check]
+    .venv/bin/python benchmarks/bench_superpixels.py [--images 6] [--source blocky|synth|photos] [--check]
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
+from photo_world import PHOTOS, explained_variation, photograph  # noqa: E402
 
 from superflow.pipeline.superpixels import FastSlicConfig, SlicConfig, slic_fast, slic_reference  # noqa: E402
 from superflow.pipeline.superpixels.quality import (  # noqa: E402
@@ -152,7 +158,17 @@ def synth_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.
         yield record["filename"].split("/")[1], cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), segments
 
 
-def _measure(method: Method, image: np.ndarray, truth: np.ndarray, repeat: int) -> dict[str, float]:
+def photo_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.ndarray, np.ndarray | None]]:
+    """The photographs of `photo_world.PHOTOS`, then a JPEG of uniform noise; no ground truth."""
+    for name in PHOTOS[:count]:
+        yield name, photograph(name, width, height), None
+    if count > len(PHOTOS):
+        noise = np.random.default_rng(0).integers(0, 256, (height, width, 3), dtype=np.uint8)
+        ok, jpeg = cv2.imencode(".jpg", noise)
+        yield "jpeg-noise", np.ascontiguousarray(cv2.imdecode(jpeg, cv2.IMREAD_COLOR)[:, :, ::-1]), None
+
+
+def _measure(method: Method, image: np.ndarray, truth: np.ndarray | None, repeat: int) -> dict[str, float]:
     """Quality of one result and the best of `repeat` timings, wall-clock and CPU (this process):
     on a shared machine other load stretches wall time but barely the CPU time."""
     wall = cpu = float("inf")
@@ -161,14 +177,16 @@ def _measure(method: Method, image: np.ndarray, truth: np.ndarray, repeat: int) 
         result = method(image)
         cpu = min(cpu, time.process_time() - start_cpu)
         wall = min(wall, time.perf_counter() - start_wall)
+    nan = float("nan")
     return {
         "seconds": wall,
         "cpu_seconds": cpu,
-        "boundary_recall": boundary_recall(result.segments, truth, tolerance=2),
-        "asa": achievable_segmentation_accuracy(result.segments, truth),
-        "undersegmentation": undersegmentation_error(result.segments, truth),
+        "boundary_recall": nan if truth is None else boundary_recall(result.segments, truth, tolerance=2),
+        "asa": nan if truth is None else achievable_segmentation_accuracy(result.segments, truth),
+        "undersegmentation": nan if truth is None else undersegmentation_error(result.segments, truth),
         "segments": float(result.n_segments),
         "boundary_density": float(boundary_map(result.segments).mean()),
+        "explained_variation": explained_variation(image, result.segments),
     }
 
 
@@ -186,7 +204,8 @@ def run(
             warmed = True
         for name, method in methods.items():
             rows[name].append(_measure(method, image, truth, repeat))
-        print(f"  {label}: " + ", ".join(f"{n} {rows[n][-1]['seconds'] * 1e3:.0f} ms" for n in methods), flush=True)
+        print(f"  {label}: " + ", ".join(f"{n} {rows[n][-1]['seconds'] * 1e3:.0f} ms "
+                                         f"{rows[n][-1]['segments']:.0f} segments" for n in methods), flush=True)
     return rows
 
 
@@ -198,7 +217,8 @@ def summarise(rows: dict[str, list[dict[str, float]]], reference: str) -> dict[s
             "median_ms": 1e3 * statistics.median(e["seconds"] for e in entries),
             "median_cpu_ms": 1e3 * statistics.median(e["cpu_seconds"] for e in entries),
         }
-        for key in ("boundary_recall", "asa", "undersegmentation", "segments", "boundary_density"):
+        for key in ("boundary_recall", "asa", "undersegmentation", "segments", "boundary_density",
+                    "explained_variation"):
             summary[name][key] = statistics.fmean(e[key] for e in entries)
     for name in summary:
         summary[name]["speedup"] = summary[reference]["median_ms"] / summary[name]["median_ms"]
@@ -209,7 +229,7 @@ def summarise(rows: dict[str, list[dict[str, float]]], reference: str) -> dict[s
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--images", type=int, default=6, help="number of images")
-    parser.add_argument("--source", choices=("blocky", "synth"), default="blocky")
+    parser.add_argument("--source", choices=("blocky", "synth", "photos"), default="blocky")
     parser.add_argument("--height", type=int, default=900)
     parser.add_argument("--width", type=int, default=1600)
     parser.add_argument("--downscale", type=int, default=FastSlicConfig().downscale, help="fast-path shrink factor")
@@ -227,23 +247,28 @@ def main(argv: list[str] | None = None) -> int:
         "slic_fast": lambda image: slic_fast(image, fast),
         "slic_fast_no_refine": lambda image: slic_fast(image, blocky),
     }
-    source = blocky_images if args.source == "blocky" else synth_images
+    source = {"blocky": blocky_images, "synth": synth_images, "photos": photo_images}[args.source]
     print(f"{args.images} {args.source} images at {args.width}x{args.height}, single thread; SLIC {slic}; "
           f"fast path downscale={args.downscale}; best of {args.repeat} timing(s) per image")
     summary = summarise(run(methods, source(args.images, args.height, args.width), args.repeat), "skimage_slic")
 
     print(f"\n{'method':20s} {'wall ms':>8s} {'cpu ms':>8s} {'speed-up':>14s} {'BR@2px':>7s} {'ASA':>7s} {'UE':>7s} "
-          f"{'segments':>8s} {'bnd dens':>8s}")
+          f"{'segments':>8s} {'bnd dens':>8s} {'EV':>7s}")
     for name, s in summary.items():
         speed = f"{s['speedup']:.1f}x/{s['cpu_speedup']:.1f}x"
         print(f"{name:20s} {s['median_ms']:8.1f} {s['median_cpu_ms']:8.1f} {speed:>14s} {s['boundary_recall']:7.4f} "
-              f"{s['asa']:7.4f} {s['undersegmentation']:7.4f} {s['segments']:8.1f} {s['boundary_density']:8.4f}")
+              f"{s['asa']:7.4f} {s['undersegmentation']:7.4f} {s['segments']:8.1f} {s['boundary_density']:8.4f} "
+              f"{s['explained_variation']:7.4f}")
     ref, new = summary["skimage_slic"], summary["slic_fast"]
-    ok = new["cpu_speedup"] >= 20 and new["boundary_recall"] >= ref["boundary_recall"] and new["asa"] >= ref["asa"]
+    if args.source == "photos":  # no ground truth: explained variation stands in for BR and ASA
+        ok = new["cpu_speedup"] >= 20 and new["explained_variation"] >= ref["explained_variation"]
+    else:
+        ok = new["cpu_speedup"] >= 20 and new["boundary_recall"] >= ref["boundary_recall"] and new["asa"] >= ref["asa"]
     print(f"\nslic_fast vs skimage: {new['speedup']:.1f}x faster (wall), {new['cpu_speedup']:.1f}x (CPU), "
           f"BR {new['boundary_recall'] - ref['boundary_recall']:+.4f}, ASA {new['asa'] - ref['asa']:+.4f}, "
-          f"boundary density {new['boundary_density'] - ref['boundary_density']:+.4f} -> "
-          f"{'meets' if ok else 'MISSES'} the >= 20x (CPU) at >= BR and ASA target")
+          f"boundary density {new['boundary_density'] - ref['boundary_density']:+.4f}, "
+          f"EV {new['explained_variation'] - ref['explained_variation']:+.4f} -> "
+          f"{'meets' if ok else 'MISSES'} the >= 20x (CPU) at >= {'EV' if args.source == 'photos' else 'BR and ASA'} target")
     if args.json is not None:
         args.json.write_text(json.dumps(summary, indent=2))
     return 0 if ok or not args.check else 1

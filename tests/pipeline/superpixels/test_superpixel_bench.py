@@ -37,3 +37,25 @@ def test_benchmark_runs_and_writes_its_summary(bench, tmp_path: Path, capsys: py
     assert summary["skimage_slic"]["speedup"] == 1.0
     assert 0.0 < summary["slic_fast"]["asa"] <= 1.0
     assert "slic_fast vs skimage" in capsys.readouterr().out
+
+
+def test_photo_source_measures_explained_variation_without_truth(bench, tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    # 7 images: the six photographs, then the JPEG noise that used to collapse the fast path.
+    assert bench.main(["--images", "7", "--source", "photos", "--height", "90", "--width", "160",
+                       "--json", str(out)]) == 0
+    summary = json.loads(out.read_text())
+    for name in ("skimage_slic", "slic_fast"):
+        assert 0.0 < summary[name]["explained_variation"] < 1.0 and summary[name]["segments"] > 1
+    assert np.isnan(summary["slic_fast"]["asa"])
+
+
+def test_explained_variation_known_answers(bench) -> None:
+    image = np.zeros((4, 6, 3), dtype=np.uint8)
+    image[:, 3:] = 200
+    halves = np.repeat((np.arange(6) >= 3)[None, :], 4, axis=0).astype(np.int64)
+    assert bench.explained_variation(image, halves) == 1.0  # the segments are the two colours
+    assert bench.explained_variation(image, np.zeros((4, 6), dtype=np.int64)) == 0.0  # one segment explains nothing
+    columns = np.repeat(np.arange(6)[None, :] // 2, 4, axis=0)  # (0,0,1,1,2,2): the middle pair straddles the edge
+    # Middle segment mean 100 against the image mean 100: it explains nothing of its 8 pixels' 8 * 100^2.
+    assert abs(bench.explained_variation(image, columns) - 2 / 3) < 1e-12
