@@ -55,9 +55,6 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from skimage.segmentation import slic  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
-from photo_world import PHOTOS, ensure_photo_world, explained_variation  # noqa: E402 (benchmarks/)
-
 from superflow.pipeline.dag import ArtifactStore, RunOptions, StageContext, WorkUnit  # noqa: E402
 from superflow.pipeline.dag.fingerprint import config_slice  # noqa: E402
 from superflow.pipeline.dag.stage import normalize_result  # noqa: E402
@@ -294,6 +291,7 @@ def quality(world: Path, reader: NuScenesReader, maps: dict[str, list[np.ndarray
 def photo_quality(reader: NuScenesReader, maps: dict[str, list[np.ndarray]],
                   channels: tuple[str, ...]) -> dict[str, float]:
     """Segment counts (mean, min, max) and mean explained colour variation over all images."""
+    from photo_world import explained_variation
     counts: list[int] = []
     variation: list[float] = []
     for token, segments in maps.items():
@@ -436,6 +434,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     width, height = parse_image_size(args.image_size)
     if args.source == "photos":
+        # Imported here, not at the top: bench_memory.py imports this module and measures its imports.
+        sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
+        from photo_world import PHOTOS, ensure_photo_world
+
         folder = args.world or Path("/tmp/superflow_bench_photo_world")
         world = ensure_photo_world(folder, lambda p: ensure_world(p, args.samples, width, height), width, height)
         print(f"camera images: the photographs {', '.join(PHOTOS)}", flush=True)
