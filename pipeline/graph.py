@@ -65,7 +65,7 @@ DATASET_STEPS: tuple[DatasetStep, ...] = (
 STAGES: tuple[Stage, ...] = (
     Stage("calibrate", 2, ("dataset",), ("calibration",), run_calibrate, config_keys=("dataset.cameras",)),
     Stage("neighbours", 1, ("dataset",), ("neighbours",), run_neighbours, config_keys=("calibrate.dt_s",)),
-    Stage("superpixels", 1, ("dataset", "clusters"), ("superpixels",), run_superpixels,
+    Stage("superpixels", 2, ("dataset", "clusters"), ("superpixels",), run_superpixels,
           config_keys=("dataset.cameras", "superpixels")),
     Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
     Stage("unify", 2, ("superpixels", "points", "pairs"), ("superpoints",), run_unify,

@@ -17,7 +17,7 @@ from tests.pipeline.run_helpers import invoke
     ("calibrate.dt_s=inf", "'calibrate.dt_s' must be a finite number"),
     ("calibrate.dt_s=-0.5", "calibrate.dt_s must be > 0 seconds"),
     ("calibrate.dt_s=0", "calibrate.dt_s must be > 0 seconds"),
-    ("superpixels.backend=slick", "unknown superpixels.backend 'slick'; known backends: onnx, slic, slic_fast, synthetic_gt"),
+    ("superpixels.backend=slick", "unknown superpixels.backend 'slick'; known backends: feature_clusters, onnx, slic, slic_fast, synthetic_gt"),
 ])
 def test_bad_values_are_refused_on_read(override: str, message: str) -> None:
     with pytest.raises(ConfigError, match=__import__("re").escape(message)):
