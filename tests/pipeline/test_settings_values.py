@@ -25,8 +25,8 @@ def test_bad_values_are_refused_on_read(override: str, message: str) -> None:
 
 
 def test_every_backend_is_listed_and_accepted() -> None:
-    assert set(SUPERPIXEL_BACKENDS) == {"slic", "slic_fast", "onnx", "synthetic_gt"}
-    for backend in ("slic", "slic_fast", "synthetic_gt"):
+    assert set(SUPERPIXEL_BACKENDS) == {"slic", "slic_fast", "onnx", "feature_clusters", "synthetic_gt"}
+    for backend in ("slic", "slic_fast", "feature_clusters", "synthetic_gt"):
         assert resolve_config(PipelineConfig, None, [f"superpixels.backend={backend}"]).superpixels.backend == backend
 
 
