@@ -18,6 +18,9 @@ of `superpixels.backend=feature_clusters`, stored in `OUT/clusters/clusters.npz`
 written atomically). Its fingerprint covers the step's name and version, its config slice, the dataset
 and the sampled images; it is stored in the artifact (reused when equal, refitted otherwise) and is the
 fingerprint of the "clusters" input, so a refit makes superpixels and everything downstream stale.
+The model files the stages read through their config (`superpixel_model`: the ONNX superpixel model,
+its sidecar and text embeddings; `teacher_weights`: the teacher's checkpoint) are inputs too, by size
+and mtime_ns: re-exporting a model to the same path re-runs superpixels (or features) and what follows.
 For other backends the input is empty with a constant fingerprint, and nothing is fitted.
 
 Stage versions: unify, sweeps and features 2 (view consistency rewrites the minority instances'
@@ -41,7 +44,7 @@ from superflow.pipeline.stages.wrappers import (
 )
 from superflow.pipeline.stages.write import run_write
 
-EXTERNAL_INPUTS = ("dataset", "shard_path", "clusters")
+EXTERNAL_INPUTS = ("dataset", "shard_path", "clusters", "superpixel_model", "teacher_weights")
 
 
 @dataclass(frozen=True)
@@ -65,14 +68,14 @@ DATASET_STEPS: tuple[DatasetStep, ...] = (
 STAGES: tuple[Stage, ...] = (
     Stage("calibrate", 2, ("dataset",), ("calibration",), run_calibrate, config_keys=("dataset.cameras",)),
     Stage("neighbours", 1, ("dataset",), ("neighbours",), run_neighbours, config_keys=("calibrate.dt_s",)),
-    Stage("superpixels", 2, ("dataset", "clusters"), ("superpixels",), run_superpixels,
+    Stage("superpixels", 2, ("dataset", "clusters", "superpixel_model"), ("superpixels",), run_superpixels,
           config_keys=("dataset.cameras", "superpixels")),
     Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
     Stage("unify", 2, ("superpixels", "points", "pairs"), ("superpoints",), run_unify,
           config_keys=("superpixels", "unify.view_consistency")),
     Stage("sweeps", 2, ("dataset", "calibration", "points", "superpixels", "superpoints"), ("dense",), run_sweeps,
           config_keys=("sweeps.num_sweeps",)),
-    Stage("features", 2, ("dataset", "superpixels", "superpoints"), ("features",), run_features,
+    Stage("features", 2, ("dataset", "superpixels", "superpoints", "teacher_weights"), ("features",), run_features,
           config_keys=("dataset.cameras", "features")),
     Stage("write", 3, ("dataset", "shard_path", "calibration", "neighbours", "points", "pairs", "superpoints", "dense",
                        "features"),

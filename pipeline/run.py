@@ -30,7 +30,7 @@ from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
 from superflow.pipeline.stages.clusters import prepare_clusters
 from superflow.pipeline.settings import PipelineConfig
-from superflow.pipeline.sources import DatasetSource, ShardPaths
+from superflow.pipeline.sources import DatasetSource, ModelFiles, ShardPaths, superpixel_model_files, teacher_files
 from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
 from superflow.schemas.atomic import stale_temporaries
 from superflow.schemas.errors import ConfigError
@@ -137,8 +137,14 @@ def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...]
         "dataset": ExternalInput(load=source.load, fingerprint=source.fingerprint),
         "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
         "clusters": prepare_clusters(config, out, units, dataset_salt=source.salt(), fit=fit_clusters),
+        "superpixel_model": _model_input(superpixel_model_files(config)),
+        "teacher_weights": _model_input(teacher_files(config)),
     }
     return externals, shards
+
+
+def _model_input(files: ModelFiles) -> ExternalInput:
+    return ExternalInput(load=files.load, fingerprint=files.fingerprint)
 
 
 def _step_needed(name: str, options: RunOptions) -> bool:

@@ -128,3 +128,45 @@ class ShardPaths:
 
     def fingerprint(self, unit: WorkUnit) -> str:
         return dict(self.paths)[unit.unit_id]
+
+
+@dataclass(frozen=True)
+class ModelFiles:
+    """Model files a stage reads through its config (an ONNX superpixel model, its sidecar and text
+    embeddings; a teacher checkpoint). `load` gives nothing: the stage opens them itself. The
+    fingerprint is each file's size and mtime_ns, so re-exporting a model to the same path re-runs the
+    stages that use it, as a repaired data file does; the path itself is in the stage's config slice.
+    """
+
+    paths: tuple[str, ...]
+
+    def load(self, unit: WorkUnit) -> None:
+        return None
+
+    def fingerprint(self, unit: WorkUnit) -> str:
+        stats = []
+        for path in self.paths:
+            try:
+                st = os.stat(path)
+                stats.append((path, int(st.st_size), int(st.st_mtime_ns)))
+            except OSError:
+                stats.append((path, None, None))
+        return digest(stats)
+
+
+def superpixel_model_files(config: Any) -> ModelFiles:
+    """The files the `onnx` superpixel backend reads: model, sidecar (when present) and text embeddings."""
+    onnx = config.superpixels.onnx
+    if config.superpixels.backend != "onnx" or onnx is None:
+        return ModelFiles(())
+    model = Path(onnx.model_path)
+    paths = [str(model), str(model.with_name(model.name + ".json"))]  # onnx_sidecar.sidecar_path's rule
+    if onnx.text_embeddings:
+        paths.append(str(onnx.text_embeddings))
+    return ModelFiles(tuple(paths))
+
+
+def teacher_files(config: Any) -> ModelFiles:
+    """The teacher's weights file (DINOv2/ResNet checkpoint or ONNX teacher), when it has one."""
+    checkpoint = config.features.teacher.checkpoint
+    return ModelFiles((str(checkpoint),) if checkpoint else ())

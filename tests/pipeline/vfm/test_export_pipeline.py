@@ -7,6 +7,7 @@ nothing, but they are semantic (shared by every view and time step), so all four
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
 from pathlib import Path
 
@@ -15,6 +16,10 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
+from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.run import WORK_DIR, plan_units
+from superflow.pipeline.settings import PipelineConfig
+from superflow.schemas.config import resolve_config
 from superflow.trainer.cli import main as train_main
 from tests.pipeline.run_helpers import cli_args, invoke, read_shard
 from tests.trainer.pretrain.pretrain_helpers import tiny_args
@@ -55,3 +60,28 @@ def test_make_preprocess_maps_vfm_to_the_two_overrides() -> None:
                           "VERSION=v1.0-mini", "VFM=/models/vfm.onnx"], capture_output=True, text=True, check=True)
     line = next(x for x in dry.stdout.splitlines() if "superflow-pipeline run" in x)
     assert "superpixels.backend=onnx superpixels.onnx.model_path=/models/vfm.onnx" in line
+
+
+def test_a_re_exported_model_re_runs_superpixels_and_not_projection(
+    segformer_export: tuple[Path, str], tiny_world: object, tmp_path: Path
+) -> None:
+    model = tmp_path / "vfm.onnx"
+    model.write_bytes(segformer_export[0].read_bytes())
+    sidecar = segformer_export[0].with_name(segformer_export[0].name + ".json")
+    (tmp_path / "vfm.onnx.json").write_bytes(sidecar.read_bytes())
+    out = tmp_path / "shards"
+    args = cli_args(tiny_world, out, "superpixels.backend=onnx", f"superpixels.onnx.model_path={model}")
+    assert invoke(args).exit_code == 0
+    store = ArtifactStore(out / WORK_DIR)
+    unit = plan_units(resolve_config(PipelineConfig, out / "config.yaml", []))[0].unit_id
+
+    def finished(stage: str) -> float:
+        return store.read_sidecar(stage, unit).finished_at
+
+    before = {stage: finished(stage) for stage in ("project", "superpixels", "features")}
+    stat = model.stat()
+    os.utime(model, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))  # the same path, exported again
+    assert invoke(args).exit_code == 0
+    assert finished("project") == before["project"]
+    assert finished("superpixels") > before["superpixels"]
+    assert finished("features") > before["features"]  # downstream of the new superpixels
