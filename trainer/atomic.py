@@ -1,13 +1,17 @@
-"""Atomic `torch.save`: a reader never sees a partial checkpoint, model or exported backbone."""
+"""Atomic writes of the trainer's outputs: a reader never sees a partial checkpoint, model, exported
+backbone or JSON document (evaluations, robustness scores, label splits)."""
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from superflow.schemas.atomic import atomic_path
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> Path:
@@ -29,4 +33,12 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> Path:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return final
+
+
+def atomic_write_json(document: Any, path: str | os.PathLike[str]) -> Path:
+    """Write `document` as indented JSON (one trailing newline) through a temporary sibling and a rename."""
+    final = Path(path)
+    with atomic_path(final) as tmp:
+        tmp.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
     return final

@@ -49,6 +49,7 @@ import torch
 from numpy.typing import NDArray
 
 from superflow.schemas.atomic import atomic_path
+from superflow.trainer.atomic import atomic_write_json
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.downstream.batching import collate_scans
 from superflow.trainer.downstream.checkpoint import MODEL_FILE, SegmentationInfo, load_segmentation
@@ -287,8 +288,7 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
         "mean_votes": result.mean_votes,
         "sigma_sweep": [{"sigma": s, "miou": _nan_to_none(m)} for s, m in sorted(result.sweep.items())],
     }
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    atomic_write_json(document, path)
     logger.info("wrote %s", path)
     return path
 

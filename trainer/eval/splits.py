@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from superflow.schemas.atomic import atomic_path
+from superflow.trainer.atomic import atomic_write_json
 from superflow.schemas.errors import ArtifactNotFoundError, ConfigError, SchemaError, SchemaVersionError
 from superflow.trainer.errors import TrainerError
 
@@ -166,8 +166,7 @@ def write_splits(path: str | os.PathLike[str], splits: LabelSplits) -> Path:
         "splits": {repr(float(fraction)): list(tokens) for fraction, tokens in splits.splits.items()},
     }
     final = Path(path)
-    with atomic_path(final) as tmp:
-        tmp.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    atomic_write_json(document, final)
     logger.info("wrote label splits %s (%s)", final, ", ".join(f"{f:g}: {len(t)}" for f, t in splits.splits.items()))
     return final
 

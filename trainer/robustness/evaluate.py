@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 
-from superflow.schemas.atomic import atomic_path
+from superflow.trainer.atomic import atomic_write_json
 from superflow.trainer.downstream.checkpoint import load_segmentation
 from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
@@ -218,8 +218,7 @@ def write_robustness_json(path: Path, result: RobustnessResult, *, model: Path, 
         "results": rows,
         "metrics": {key: _scores_json(scores) for key, scores in result.scores.items()},
     }
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    atomic_write_json(document, path)
     logger.info("wrote %s", path)
     return path
 
