@@ -33,9 +33,9 @@ logger = logging.getLogger(__name__)
 
 SEMANTIC_HINT = (
     "the temporal objectives (loss.itl, loss.ctl) need semantic superpixels: one class id space shared "
-    "by t - dt, t and t + dt. Preprocess again with a semantic superpixel backend: "
-    "superpixels.backend=onnx with a model from `superflow-pipeline export-vfm` "
-    "(or superpixels.backend=feature_clusters, label-free), then `superflow-pipeline run --force`"
+    "by t - dt, t and t + dt. Run `superflow-pipeline run` again with a semantic superpixel backend: "
+    "superpixels.backend=onnx with a model from `superflow-pipeline export-vfm`, or "
+    "superpixels.backend=feature_clusters (label-free); the stages that depend on it are redone"
 )
 
 
