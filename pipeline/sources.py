@@ -28,6 +28,7 @@ from superflow.pipeline.datasets.nuscenes import NuScenesReader
 from superflow.pipeline.datasets.nuscenes.inputs import file_stat
 from superflow.pipeline.records import KeyframeRecord
 from superflow.pipeline.settings import DatasetConfig
+from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
 from superflow.pipeline.synth.ground_truth import camera_gt_paths, gt_root
 from superflow.schemas.errors import ConfigError, SuperFlowError
 
@@ -159,8 +160,7 @@ def superpixel_model_files(config: Any) -> ModelFiles:
     onnx = config.superpixels.onnx
     if config.superpixels.backend != "onnx" or onnx is None:
         return ModelFiles(())
-    model = Path(onnx.model_path)
-    paths = [str(model), str(model.with_name(model.name + ".json"))]  # onnx_sidecar.sidecar_path's rule
+    paths = [str(onnx.model_path), str(sidecar_path(onnx.model_path))]
     if onnx.text_embeddings:
         paths.append(str(onnx.text_embeddings))
     return ModelFiles(tuple(paths))
