@@ -2,7 +2,8 @@
 
 Declarations live in `shards` (the Zarr training shards) and `index_tables` (frames and manifest
 Parquet tables), all listed in `catalog.ALL_SPECS`; `tables` and `groups` write and read them with
-validation on both sides. `docs/SHARDS.md` is generated from these declarations by `document`.
+validation on both sides; `packing.pack_group` and `frames.FrameRow` build what writers pass to them.
+`docs/SHARDS.md` is generated from these declarations by `document`.
 """
 
 from superflow.schemas.atomic import atomic_path, stale_temporaries
@@ -23,8 +24,10 @@ from superflow.schemas.errors import (
     SchemaVersionError,
     SuperFlowError,
 )
+from superflow.schemas.frames import FrameRow, frames_columns
 from superflow.schemas.groups import group_dims, open_group, read_rows, sample_slice, verify_group, write_group
 from superflow.schemas.index_tables import FRAMES, MANIFEST, QUARANTINED_PREFIX, STATUS_OK
+from superflow.schemas.packing import pack_group, split_group
 from superflow.schemas.scans import SCANS, SCANS_DIR, scans_relpath
 from superflow.schemas.shards import SHARD, SHARD_DIR, shard_relpath
 from superflow.schemas.spec import (
@@ -62,6 +65,7 @@ __all__ = [
     "ConfigError",
     "CorruptChunkError",
     "DimSpec",
+    "FrameRow",
     "GroupSpec",
     "SchemaError",
     "SchemaVersionError",
@@ -71,8 +75,10 @@ __all__ = [
     "atomic_path",
     "check_table_file",
     "class_id",
+    "frames_columns",
     "group_dims",
     "open_group",
+    "pack_group",
     "read_rows",
     "read_table",
     "read_tables",
@@ -80,6 +86,7 @@ __all__ = [
     "scans_relpath",
     "shard_relpath",
     "spec_by_id",
+    "split_group",
     "stale_temporaries",
     "verify_group",
     "write_group",
