@@ -16,6 +16,7 @@ import pyarrow as pa
 
 from superflow.schemas.constants import CAMERA_CHANNELS, CLASS_NAMES
 from superflow.schemas.errors import SchemaError
+from superflow.schemas.frames import FrameRow, frames_columns
 from superflow.schemas.groups import write_group
 from superflow.schemas.index_tables import FRAMES, MANIFEST, STATUS_OK
 from superflow.schemas.shards import SHARD, shard_relpath
@@ -142,11 +143,12 @@ def write_synthetic_output(
     """Write a small, mutually consistent output directory: shards, frames.parquet and manifest.parquet.
 
     Frames agree with the shards (shard path, index, counts, pose, neighbours, teacher); values inside
-    the arrays are random. Returns {"shards": [arrays of shard 0, ...], "frames": frame columns}.
+    the arrays are random. Returns {"shards": [arrays of shard 0, ...], "frames": `frames_columns` of
+    the rows (global_from_lidar as an (n, 16) float64 array)}.
     """
     root = Path(root)
     written: list[dict[str, np.ndarray]] = []
-    frames: dict[str, list[Any]] = {c.name: [] for c in FRAMES.columns}
+    rows: list[FrameRow] = []
     for index in range(shards):
         tokens = [f"sample-{index:05d}-{i:03d}" for i in range(samples_per_shard)]
         arrays, attrs = random_group_data(
@@ -168,7 +170,8 @@ def write_synthetic_output(
         arrays["calib/timestamp_us"] = start_us + 500_000 * np.arange(samples_per_shard, dtype=np.int64)
         write_group(root / shard_relpath(index), SHARD, arrays, attrs)
         written.append(arrays)
-        _append_frames(frames, arrays, attrs, shard_relpath(index))
+        rows.extend(_frame_rows(arrays, attrs, shard_relpath(index), first_scene=len(rows)))
+    frames = frames_columns(rows)
     write_table(root / FRAMES.path, FRAMES, frames)
     manifest = {
         "sample_token": frames["sample_token"],
@@ -182,31 +185,30 @@ def write_synthetic_output(
     return {"shards": written, "frames": frames}
 
 
-def _append_frames(
-    frames: dict[str, list[Any]], arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any], shard: str
-) -> None:
+def _frame_rows(
+    arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any], shard: str, *, first_scene: int
+) -> list[FrameRow]:
+    """One row per sample of a shard; scene names count on from `first_scene` (the rows so far)."""
     tokens = list(attrs["sample_tokens"])
-    counts = {
-        "num_points": np.diff(arrays["points/offsets"]),
-        "num_dense_points": np.diff(arrays["dense/offsets"]),
-        "num_superpixels": np.diff(arrays["superpixels/offsets"]),
-    }
-    for i, token in enumerate(tokens):
-        row = {
-            "sample_token": token,
-            "scene_token": f"scene-of-{shard}",
-            "scene_name": f"scene-{len(frames['sample_token']):04d}",
-            "dataset": attrs["dataset"],
-            "timestamp_us": int(arrays["calib/timestamp_us"][i]),
-            "shard": shard,
-            "index_in_shard": i,
-            "prev_sample_token": tokens[i - 1] if i > 0 else None,
-            "next_sample_token": tokens[i + 1] if i + 1 < len(tokens) else None,
-            **{name: int(c[i]) for name, c in counts.items()},
-            "global_from_lidar": arrays["calib/global_from_lidar"][i].ravel().tolist(),
-            "superpixel_backend": attrs["superpixel_backend"],
-            "teacher": attrs["teacher"],
-            "status": STATUS_OK,
-        }
-        for name, value in row.items():
-            frames[name].append(value)
+    points, dense, superpixels = (np.diff(arrays[f"{sub}/offsets"]) for sub in ("points", "dense", "superpixels"))
+    return [
+        FrameRow(
+            sample_token=token,
+            scene_token=f"scene-of-{shard}",
+            scene_name=f"scene-{first_scene + i:04d}",
+            dataset=attrs["dataset"],
+            timestamp_us=int(arrays["calib/timestamp_us"][i]),
+            shard=shard,
+            index_in_shard=i,
+            prev_sample_token=tokens[i - 1] if i > 0 else None,
+            next_sample_token=tokens[i + 1] if i + 1 < len(tokens) else None,
+            num_points=int(points[i]),
+            num_dense_points=int(dense[i]),
+            num_superpixels=int(superpixels[i]),
+            global_from_lidar=arrays["calib/global_from_lidar"][i],
+            superpixel_backend=attrs["superpixel_backend"],
+            teacher=attrs["teacher"],
+            status=STATUS_OK,
+        )
+        for i, token in enumerate(tokens)
+    ]

@@ -2,7 +2,8 @@
 
 `superflow.schemas.write_synthetic_output` writes class-agnostic (SLIC) shards with random values,
 which the temporal objectives must refuse. This writer makes folders every objective can train on,
-written with the schemas writers (so they pass the same validation as the pipeline's):
+packed with `pack_group` and `FrameRow` and written with the schemas writers (so they pass the same
+validation as the pipeline's):
 
 * one scene per shard, keyframes 0.5 s apart, ``prev``/``next`` neighbours inside the shard;
 * a LiDAR-like keyframe cloud: 32 beams hitting a ground plane (the last class) or a wall 15-40 m away
@@ -19,12 +20,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, FRAMES, MANIFEST, SHARD, STATUS_OK, shard_relpath
-from superflow.schemas import write_group, write_table
+from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, FRAMES, MANIFEST, NUM_CAMERAS, SHARD, STATUS_OK
+from superflow.schemas import FrameRow, frames_columns, pack_group, shard_relpath, write_group, write_table
 from superflow.schemas.errors import ConfigError
 
 BACKEND = "synthetic-semantic"
@@ -64,14 +64,15 @@ def write_semantic_output(
     root = Path(root)
     rng = np.random.default_rng(seed)
     prototypes = rng.standard_normal((num_classes, feature_dim)).astype(np.float32)
-    frames: dict[str, list[Any]] = {c.name: [] for c in FRAMES.columns}
+    rows: list[FrameRow] = []
     for index in range(shards):
+        start_us = 1_600_000_000_000_000 + index * 3_600_000_000
         samples = [
-            _sample(rng, prototypes, points_per_sample, sweeps, position=2.5 * i) for i in range(samples_per_shard)
+            _sample(rng, prototypes, points_per_sample, sweeps, position=2.5 * i,
+                    timestamp_us=start_us + _KEYFRAME_DT_US * i)
+            for i in range(samples_per_shard)
         ]
         tokens = [f"synth-{index:04d}-{i:03d}" for i in range(samples_per_shard)]
-        start_us = 1_600_000_000_000_000 + index * 3_600_000_000
-        arrays = _shard_arrays(samples, start_us)
         attrs = {
             "dataset": "synthetic-semantic",
             "sample_tokens": tokens,
@@ -83,8 +84,9 @@ def write_semantic_output(
             "feature_dim": feature_dim,
             "config_fingerprint": f"synthetic-{seed}",
         }
-        write_group(root / shard_relpath(index), SHARD, arrays, attrs)
-        _append_frames(frames, arrays, tokens, shard_relpath(index), index)
+        write_group(root / shard_relpath(index), SHARD, pack_group(SHARD, samples), attrs)
+        rows.extend(_frame_rows(samples, tokens, shard_relpath(index), index))
+    frames = frames_columns(rows)
     write_table(root / FRAMES.path, FRAMES, frames)
     n = len(frames["sample_token"])
     manifest = {
@@ -122,8 +124,9 @@ def _keyframe(rng: np.random.Generator, n: int, num_classes: int) -> tuple[np.nd
 
 
 def _sample(
-    rng: np.random.Generator, prototypes: np.ndarray, n: int, sweeps: int, *, position: float
+    rng: np.random.Generator, prototypes: np.ndarray, n: int, sweeps: int, *, position: float, timestamp_us: int
 ) -> dict[str, np.ndarray]:
+    """One sample's SHARD arrays ("subgroup/name" -> its rows or its calib entry), for `pack_group`."""
     num_classes, feature_dim = prototypes.shape
     xyz, cls = _keyframe(rng, n, num_classes)
     absent = int(rng.integers(0, num_classes - 1))  # no point and no pixel for this class
@@ -167,55 +170,42 @@ def _sample(
         "superpixels/pixel_count": pixel_count,
         "superpixels/point_count": point_count,
         "features/pooled": pooled,
-        "global_from_lidar": global_from_lidar,
+        **_calib(global_from_lidar, timestamp_us),
     }
 
 
-def _shard_arrays(samples: list[dict[str, np.ndarray]], start_us: int) -> dict[str, np.ndarray]:
-    """Concatenate per-sample arrays and add offsets and calibration (rows = samples)."""
-    s = len(samples)
-    arrays: dict[str, np.ndarray] = {}
-    for key in samples[0]:
-        if key != "global_from_lidar":
-            arrays[key] = np.concatenate([sample[key] for sample in samples])
-    for group, key in (("points", "points/xyz"), ("dense", "dense/xyz"), ("pairs", "pairs/point_index"),
-                       ("superpixels", "superpixels/class_id")):
-        sizes = [sample[key].shape[0] for sample in samples]
-        arrays[f"{group}/offsets"] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    arrays["features/offsets"] = arrays["superpixels/offsets"].copy()
+def _calib(global_from_lidar: np.ndarray, timestamp_us: int) -> dict[str, np.ndarray]:
+    """One sample's calib/ entries: identity camera extrinsics, a nuScenes-like pinhole, the given pose."""
     intrinsics = np.array([[1260.0, 0.0, 800.0], [0.0, 1260.0, 450.0], [0.0, 0.0, 1.0]])
-    arrays["calib/cam_from_lidar"] = np.tile(np.eye(4), (s, 6, 1, 1))
-    arrays["calib/intrinsics"] = np.tile(intrinsics, (s, 6, 1, 1))
-    arrays["calib/image_size"] = np.tile(np.array(_IMAGE_WH, np.int32), (s, 6, 1))
-    arrays["calib/global_from_lidar"] = np.stack([sample["global_from_lidar"] for sample in samples])
-    arrays["calib/timestamp_us"] = start_us + _KEYFRAME_DT_US * np.arange(s, dtype=np.int64)
-    return arrays
-
-
-def _append_frames(
-    frames: dict[str, list[Any]], arrays: dict[str, np.ndarray], tokens: list[str], shard: str, scene: int
-) -> None:
-    counts = {
-        "num_points": np.diff(arrays["points/offsets"]),
-        "num_dense_points": np.diff(arrays["dense/offsets"]),
-        "num_superpixels": np.diff(arrays["superpixels/offsets"]),
+    return {
+        "calib/cam_from_lidar": np.tile(np.eye(4), (NUM_CAMERAS, 1, 1)),
+        "calib/intrinsics": np.tile(intrinsics, (NUM_CAMERAS, 1, 1)),
+        "calib/image_size": np.tile(np.array(_IMAGE_WH, np.int32), (NUM_CAMERAS, 1)),
+        "calib/global_from_lidar": global_from_lidar,
+        "calib/timestamp_us": np.int64(timestamp_us),
     }
-    for i, token in enumerate(tokens):
-        row = {
-            "sample_token": token,
-            "scene_token": f"synthetic-scene-{scene:04d}",
-            "scene_name": f"scene-{scene:04d}",
-            "dataset": "synthetic-semantic",
-            "timestamp_us": int(arrays["calib/timestamp_us"][i]),
-            "shard": shard,
-            "index_in_shard": i,
-            "prev_sample_token": tokens[i - 1] if i > 0 else None,
-            "next_sample_token": tokens[i + 1] if i + 1 < len(tokens) else None,
-            **{name: int(c[i]) for name, c in counts.items()},
-            "global_from_lidar": arrays["calib/global_from_lidar"][i].ravel().tolist(),
-            "superpixel_backend": BACKEND,
-            "teacher": TEACHER,
-            "status": STATUS_OK,
-        }
-        for name, value in row.items():
-            frames[name].append(value)
+
+
+def _frame_rows(samples: list[dict[str, np.ndarray]], tokens: list[str], shard: str, scene: int) -> list[FrameRow]:
+    """The frames.parquet rows of one shard (one scene): neighbours inside the shard, counts per sample."""
+    return [
+        FrameRow(
+            sample_token=token,
+            scene_token=f"synthetic-scene-{scene:04d}",
+            scene_name=f"scene-{scene:04d}",
+            dataset="synthetic-semantic",
+            timestamp_us=int(sample["calib/timestamp_us"]),
+            shard=shard,
+            index_in_shard=i,
+            prev_sample_token=tokens[i - 1] if i > 0 else None,
+            next_sample_token=tokens[i + 1] if i + 1 < len(tokens) else None,
+            num_points=len(sample["points/xyz"]),
+            num_dense_points=len(sample["dense/xyz"]),
+            num_superpixels=len(sample["superpixels/class_id"]),
+            global_from_lidar=sample["calib/global_from_lidar"],
+            superpixel_backend=BACKEND,
+            teacher=TEACHER,
+            status=STATUS_OK,
+        )
+        for i, (token, sample) in enumerate(zip(tokens, samples, strict=True))
+    ]
