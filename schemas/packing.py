@@ -129,21 +129,23 @@ def _check_keys(
 
 
 def _tail(
-    path: str, arr: ArraySpec, bound: Mapping[str, int], data: np.ndarray | None, index: int | None
+    path: str, arr: ArraySpec, bound: Mapping[str, int], probe: np.ndarray | None, index: int | None,
+    given: tuple[int, ...] = (),
 ) -> tuple[int, ...]:
-    """The declared trailing dims as sizes: literals, bound symbols, else the data's own size."""
+    """The declared trailing dims as sizes: literals; a symbol from a full-rank `probe` (the value as
+    rows), else as bound. `given` is the value's own shape, for the message."""
     sizes: list[int] = []
-    rank = len(arr.shape)
+    full_rank = probe is not None and probe.ndim == len(arr.shape)
     for axis, dim in enumerate(arr.shape[1:], start=1):
         name, plus = parse_dim(dim)
         if name is None:
             sizes.append(plus)
+        elif full_rank:
+            sizes.append(int(probe.shape[axis]))  # type: ignore[union-attr]
         elif name in bound:
             sizes.append(bound[name] + plus)
-        elif data is not None and data.ndim == rank:
-            sizes.append(int(data.shape[axis]))
         else:
-            where = f"sample {index} gives shape {data.shape}" if data is not None else "there are no samples"
+            where = f"sample {index} gives shape {given}" if probe is not None else "there are no samples"
             raise SchemaError(
                 f"array {path} {format_shape(arr.shape)}: cannot tell dim {dim!r} ({where}); "
                 f"pass dims={{{name!r}: ...}} to pack_group"
@@ -154,25 +156,33 @@ def _tail(
 def _fit(
     path: str, arr: ArraySpec, value: np.ndarray, index: int, bound: dict[str, int], *, rows: bool
 ) -> np.ndarray:
-    """One sample's value cast to the declared dtype and shaped (rows, *tail) or (*tail); binds symbols."""
+    """One sample's value cast to the declared dtype and shaped (rows, *tail) or (*tail); binds symbols.
+
+    A value of the array's full rank must have the declared trailing dims as they are; any other value
+    is reshaped to them (so a flat (16,) pose fills a (4, 4) entry, but a (6, 2) block never becomes
+    (4, 3)).
+    """
     data = np.asarray(value, dtype=arr.dtype)
     probe = data if rows else data[np.newaxis]  # a per-sample entry has the rank of one row of the array
-    tail = _tail(path, arr, bound, probe, index)
+    tail = _tail(path, arr, bound, probe, index, data.shape)
+    declared = f"{'(rows, ' if rows else '('}{', '.join(map(str, tail))})"
+    full_rank = probe.ndim == len(arr.shape)
     try:
+        if full_rank and probe.shape[1:] != tail:
+            raise ValueError
         fitted = data.reshape(-1, *tail) if rows else data.reshape(tail)
     except ValueError:
         raise SchemaError(
             f"array {path} {format_shape(arr.shape)}: sample {index} gives shape {data.shape}, which does not "
-            f"fit {'(rows, ' if rows else '('}{', '.join(map(str, tail))})"
+            f"fit {declared}"
         ) from None
     for dim, size in zip(arr.shape[1:], tail, strict=True):
         name, plus = parse_dim(dim)
-        if name is not None:
-            if bound.setdefault(name, size - plus) != size - plus:
-                raise SchemaError(
-                    f"array {path}: sample {index} gives {name}={size - plus}, but {name}={bound[name]} "
-                    "is already bound (by dims= or an earlier sample or array)"
-                )
+        if name is not None and bound.setdefault(name, size - plus) != size - plus:
+            raise SchemaError(
+                f"array {path}: sample {index} gives {name}={size - plus}, but {name}={bound[name]} "
+                "is already bound (by dims= or an earlier sample or array)"
+            )
     return fitted
 
 
