@@ -8,6 +8,7 @@ re-run), then columns, types and nulls (SchemaError naming the column).
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -199,7 +200,8 @@ def _numpy_column(col: ColumnSpec, values: np.ndarray, where: str) -> np.ndarray
     if pa.types.is_fixed_size_list(col.type):
         size = col.type.list_size
         item = np.dtype(col.type.value_type.to_pandas_dtype())
-        rows = values.reshape(len(values), -1) if values.ndim >= 2 else values
+        # An explicit width, not -1: numpy cannot infer -1 for zero rows.
+        rows = values.reshape(len(values), math.prod(values.shape[1:])) if values.ndim >= 2 else values
         if rows.ndim != 2 or rows.shape[1] != size or rows.dtype != item:
             raise SchemaError(
                 f"{where}: column {col.name!r} needs (R, {size}) {item} values, "
