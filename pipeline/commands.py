@@ -15,7 +15,8 @@ logger = logging.getLogger(__name__)
 
 
 @click.command("run")
-@click.option("--dataset", default="nuscenes", show_default=True, help="Dataset adapter (nuscenes; the synthetic world uses it too).")
+@click.option("--dataset", default="nuscenes", show_default=True, type=click.Choice(["nuscenes", "semantickitti"]),
+              help="Dataset adapter (the synthetic world is nuscenes; semantickitti writes the scans layout).")
 @click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False, resolve_path=True),
               help="Dataset root folder (saved absolute in OUT/config.yaml, so inspect works from anywhere).")
 @click.option("--version", "version", default="v1.0-trainval", show_default=True, help="Table folder, e.g. v1.0-mini.")

@@ -22,19 +22,23 @@ logger = logging.getLogger(__name__)
 @click.option("--split", default=None, type=click.Choice(["train", "valid", "test"]),
               help="SemanticKITTI official split [default: every sequence present].")
 @click.option("--max-scans-per-shard", default=200, show_default=True, type=click.IntRange(min=1),
-              help="Cap on scans per scans group.")
+              help="Cap on scans per scans group (units.max_scans).")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Output folder: frames.parquet, scans/scan-NNNNN.zarr, config.yaml.")
 def scans_command(dataset: str, dataroot: Path, version: str | None, split: str | None,
                   max_scans_per_shard: int, out: Path) -> None:
-    """Write labelled, camera-free scans for downstream training and evaluation."""
+    """Write labelled, camera-free scans for downstream training and evaluation.
+
+    An alias of `superflow-pipeline run --dataset D --dataroot R --out O output.layout=scans`, which
+    also takes --limit, --force, --strict, --scheduler and every other run option.
+    """
     from superflow.pipeline.scans import write_scans
 
     try:
-        write_scans(dataset, dataroot, out, version=version, split=split,  # type: ignore[arg-type]
-                    max_scans_per_shard=max_scans_per_shard)
+        result = write_scans(dataset, dataroot, out, version=version, split=split, max_scans_per_shard=max_scans_per_shard)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
+    click.echo(result.summary.format())
     click.echo(f"wrote scans of {dataset} to {out}")
 
 

@@ -1,50 +1,67 @@
-"""The pipeline's stages, listed explicitly in one place, with their declared inputs and outputs.
+"""The method, as one list: the stages that turn a dataset into training shards, in order.
 
-    dataset ─┬─ calibrate ──┬─ project ─┬─ unify ─┬─ sweeps ───┬─ write
-             ├─ superpixels ┴───────────┘         └─ features ─┤
-             └─ neighbours ────────────────────────────────────┘
-    clusters (dataset-level step, OUT/clusters/) ──> superpixels
+Each line is one stage: its name, its version, its pure core (a function of typed inputs to typed
+outputs, `superflow.pipeline.dag.typed`), what it outputs and the config keys it depends on. A core's
+parameters name its inputs: outputs of earlier stages, or the run's inputs (read on the worker by the
+input side, `superflow.pipeline.ingest` and `superflow.pipeline.models`):
 
-`build_graph` orders them by their inputs and outputs and refuses cycles and duplicate outputs. Each
-stage's fingerprint covers its name, its version, its slice of the config (`config_keys`) and its
-inputs' fingerprints: change `superpixels.slic_fast.slic.n_segments` and superpixels, unify, sweeps,
-features and write become stale, while calibrate and project stay up to date; change `calibrate.dt_s`
-and only neighbours and write re-run.
+    record, scan, sweeps, images        the dataset, per sample, through its adapter
+    segmenter, teacher                  the superpixel backend and the frozen 2D teacher
+    shard_path                          where the unit's shard goes
 
-Dataset-level steps (`DATASET_STEPS`) are computed once per dataset, not per unit: `run_preprocess`
-brings each one up to date *before* the unit graph runs, and its artifact enters the graph as the
-external input of the same name. There is one, `clusters` (`pipeline/stages/clusters.py`): the k-means
-of `superpixels.backend=feature_clusters`, stored in `OUT/clusters/clusters.npz` (schema id + version,
-written atomically). Its fingerprint covers the step's name and version, its config slice, the dataset
-and the sampled images; it is stored in the artifact (reused when equal, refitted otherwise) and is the
-fingerprint of the "clusters" input, so a refit makes superpixels and everything downstream stale.
-The model files the stages read through their config (`superpixel_model`: the ONNX superpixel model,
-its sidecar and text embeddings; `teacher_weights`: the teacher's checkpoint) are inputs too, by size
-and mtime_ns: re-exporting a model to the same path re-runs superpixels (or features) and what follows.
-For other backends the input is empty with a constant fingerprint, and nothing is fitted.
+    record ─ calibrate ─┬──────────── project ─┬─ unify ─┬─ sweeps ───┬─ write ─> shard, frames
+    images ─ superpixels ┴──── (teacher maps) ─┼─────────┴─ features ─┤
+    record ─ neighbours ───────────────────────┴──────────────────────┘
 
-Stage versions: unify, sweeps and features 2 (view consistency rewrites the minority instances'
-classes on the images, docs/VIEW_CONSISTENCY.md).
+Every stage's fingerprint covers its name, version, config slice and its inputs' fingerprints: change
+`superpixels.slic_fast.slic.n_segments` and superpixels, unify, sweeps, features and write become
+stale while calibrate and project stay up to date; change `calibrate.dt_s` and only neighbours and
+write re-run. "shard" leaves the store: the run's sink writes it under OUT/shards/.
+
+Dataset-level steps (`DATASET_STEPS`) run once per dataset, before the unit graph: `clusters`, the
+k-means of `superpixels.backend=feature_clusters` (`stages/clusters.py`, `dataset_steps.py`), which
+reaches the superpixels stage inside its `segmenter` input.
+
+A camera-free dataset (SemanticKITTI, or `layout=scans`) runs `SCAN_STAGES`: its labelled scans are
+packed into `superflow.scans` groups for downstream training and evaluation, through the same engine.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from superflow.pipeline.dag import Stage, StageGraph, build_graph
+from superflow.pipeline.dag import Stage, StageGraph, build_graph, sample_stage, unit_stage
 from superflow.pipeline.stages import clusters
-from superflow.pipeline.stages.wrappers import (
-    run_calibrate,
-    run_features,
-    run_neighbours,
-    run_project,
-    run_superpixels,
-    run_sweeps,
-    run_unify,
-)
-from superflow.pipeline.stages.write import run_write
+from superflow.pipeline.stages.calibrate import calibrate_sample, find_neighbours
+from superflow.pipeline.stages.features import pool_features
+from superflow.pipeline.stages.project import project_sample
+from superflow.pipeline.stages.scans import check_scan, write_scans
+from superflow.pipeline.stages.superpixels import segment_sample
+from superflow.pipeline.stages.sweeps import aggregate_sweeps
+from superflow.pipeline.stages.unify import unify_sample
+from superflow.pipeline.stages.write import write_shard
 
-EXTERNAL_INPUTS = ("dataset", "shard_path", "clusters", "superpixel_model", "teacher_weights")
+RUN_INPUTS = ("record", "scan", "sweeps", "images", "segmenter", "teacher", "shard_path")
+RUN_OUTPUTS = ("shard",)  # written by the run's sink, not stored
+
+STAGES: tuple[Stage, ...] = (
+    sample_stage("calibrate", 2, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
+    unit_stage("neighbours", 2, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
+    sample_stage("superpixels", 3, segment_sample, outputs=("superpixels", "teacher_maps"),
+                 config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),
+    sample_stage("project", 2, project_sample, outputs=("points", "pairs")),
+    sample_stage("unify", 3, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
+    sample_stage("sweeps", 3, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
+    sample_stage("features", 3, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
+    unit_stage("write", 4, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path",),
+               config_keys=("dataset.name", "dataset.version", "dataset.cameras", "superpixels.backend")),
+)
+
+SCAN_STAGES: tuple[Stage, ...] = (
+    sample_stage("points", 1, check_scan, outputs=("points",), unit_inputs=("dataset_info",)),
+    unit_stage("write", 1, write_scans, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info")),
+)
+SCAN_INPUTS = ("record", "scan", "dataset_info", "shard_path")
 
 
 @dataclass(frozen=True)
@@ -65,29 +82,14 @@ DATASET_STEPS: tuple[DatasetStep, ...] = (
     DatasetStep(clusters.STEP_NAME, clusters.STEP_VERSION, clusters.CLUSTERS_CONFIG_KEYS, ("superpixels",)),
 )
 
-STAGES: tuple[Stage, ...] = (
-    Stage("calibrate", 2, ("dataset",), ("calibration",), run_calibrate, config_keys=("dataset.cameras",)),
-    Stage("neighbours", 1, ("dataset",), ("neighbours",), run_neighbours, config_keys=("calibrate.dt_s",)),
-    Stage("superpixels", 2, ("dataset", "clusters", "superpixel_model"), ("superpixels",), run_superpixels,
-          config_keys=("dataset.cameras", "superpixels")),
-    Stage("project", 1, ("dataset", "calibration"), ("points", "pairs"), run_project),
-    Stage("unify", 2, ("superpixels", "points", "pairs"), ("superpoints",), run_unify,
-          config_keys=("superpixels", "unify.view_consistency")),
-    Stage("sweeps", 2, ("dataset", "calibration", "points", "superpixels", "superpoints"), ("dense",), run_sweeps,
-          config_keys=("sweeps.num_sweeps",)),
-    Stage("features", 2, ("dataset", "superpixels", "superpoints", "teacher_weights"), ("features",), run_features,
-          config_keys=("dataset.cameras", "features")),
-    Stage("write", 3, ("dataset", "shard_path", "calibration", "neighbours", "points", "pairs", "superpoints", "dense",
-                       "features"),
-          ("frames",), run_write, config_keys=("dataset.name", "dataset.version", "dataset.cameras", "superpixels.backend")),
-)
+
+def pipeline_graph(layout: str = "shards") -> StageGraph:
+    """The checked, ordered graph of `STAGES` (layout "shards") or `SCAN_STAGES` (layout "scans")."""
+    if layout == "scans":
+        return build_graph(SCAN_STAGES, external_inputs=SCAN_INPUTS, external_outputs=RUN_OUTPUTS)
+    return build_graph(STAGES, external_inputs=RUN_INPUTS, external_outputs=RUN_OUTPUTS)
 
 
-def pipeline_graph() -> StageGraph:
-    """The checked, ordered graph of `STAGES`."""
-    return build_graph(STAGES, external_inputs=EXTERNAL_INPUTS)
-
-
-def stage_names() -> tuple[str, ...]:
+def stage_names(layout: str = "shards") -> tuple[str, ...]:
     """The stage names in run order (what `--stage` accepts)."""
-    return pipeline_graph().names
+    return pipeline_graph(layout).names

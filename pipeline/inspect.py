@@ -17,11 +17,9 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.dag import ArtifactStore
-from superflow.pipeline.datasets.nuscenes import read_image
+from superflow.pipeline.datasets.catalog import open_adapter
 from superflow.pipeline.errors import MissingRecordError
 from superflow.pipeline.settings import PipelineConfig
-from superflow.pipeline.sources import open_reader
-from superflow.pipeline.stages.codec import results_from_dict
 from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME
 from superflow.pipeline.visualize import CameraView, sample_mosaic, write_png
 from superflow.schemas import FRAMES, QUARANTINED_PREFIX, SHARD, STATUS_OK, open_group, read_rows, read_table, sample_slice
@@ -178,7 +176,9 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) 
     config = resolve_config(PipelineConfig, config_path)
     ds = config.dataset
     token = row["sample_token"]
-    record = open_reader(ds.name, ds.dataroot, ds.version, config.sweeps.num_sweeps).keyframe(token)
+    adapter = open_adapter(ds.name, ds.dataroot, ds.version, num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes,
+                           split=ds.split)
+    record = adapter.record(token)
     by_channel = {c.channel: c for c in record.cameras}
     segments = _superpixel_maps(out, token)
     i = int(row["index_in_shard"])
@@ -191,7 +191,7 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) 
     views = []
     for c, channel in enumerate(ds.cameras):
         mine = camera == c
-        views.append(CameraView(channel=channel, image_rgb=read_image(by_channel[channel].image_path),
+        views.append(CameraView(channel=channel, image_rgb=adapter.image(by_channel[channel]),
                                 segments=segments[c] if segments is not None else None,
                                 uv=uv[mine], superpoint=superpoint[mine]))
     title = f"{token}  {row['scene_name']}  t={row['timestamp_us']} us  superpixels {row['num_superpixels']}"
@@ -214,7 +214,7 @@ def _superpixel_maps(out: Path, token: str) -> list[np.ndarray] | None:
             logger.warning("cannot read the superpixel maps of %s: %s", token, err)
             return None
         if token in stored:
-            return [r.segments for r in results_from_dict(stored[token])]
+            return [r.segments for r in stored[token].results]
     logger.warning("no superpixel maps of sample %s under %s; the PNG shows points only", token, folder)
     return None
 

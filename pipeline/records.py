@@ -1,4 +1,4 @@
-"""The typed records a dataset adapter yields. Nothing downstream of an adapter knows a dataset's layout.
+"""The typed records and arrays a dataset adapter yields. Nothing downstream of an adapter knows a dataset's layout.
 
 Conventions (see also `superflow.pipeline.geometry`):
 - Rigid transforms are named `target_from_source`, 4x4 float64, composed with `@`.
@@ -75,3 +75,61 @@ class KeyframeRecord:
     next_sample_token: str
     prev_timestamp_us: int
     next_timestamp_us: int
+
+
+@dataclass(frozen=True)
+class SceneRecord:
+    """One scene (nuScenes scene, SemanticKITTI sequence): its name and its samples in time order."""
+
+    name: str
+    sample_tokens: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """One LiDAR sweep with its labels, in its own LiDAR frame.
+
+    Attributes:
+        xyz: (N, 3) float32, metres.
+        intensity: (N,) float32, reflectance as the sensor reports it.
+        ring: (N,) uint8 beam index (0 where the format has none).
+        label: (N,) uint8 learning class 1..K, 0 = ignore (all 0 where the sample has no labels).
+    """
+
+    xyz: np.ndarray
+    intensity: np.ndarray
+    ring: np.ndarray
+    label: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.xyz.shape[0])
+
+
+@dataclass(frozen=True)
+class CameraTruth:
+    """Annotation maps of one camera image, where a dataset has them (the synthetic world does).
+
+    Attributes:
+        class_map: (H, W) int16 learning class per pixel (0 = ignore, sky).
+        instance: (H, W) int32 object id per pixel, 0 for stuff.
+    """
+
+    class_map: np.ndarray
+    instance: np.ndarray
+
+
+@dataclass(frozen=True)
+class CameraImages:
+    """A sample's camera images in shard order: (H, W, 3) uint8 RGB each, and the cameras' annotation
+    maps where the superpixel backend reads them (else None)."""
+
+    rgb: tuple[np.ndarray, ...]
+    truth: tuple[CameraTruth, ...] | None = None
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """What a scans group records of its dataset: the name outputs store and the learning classes."""
+
+    name: str
+    class_names: tuple[str, ...]

@@ -3,6 +3,7 @@
 Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
 
     OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
+    OUT/scans/scan-NNNNN.zarr                                                (layout scans: camera-free)
     OUT/config.yaml                                                          the resolved config
     OUT/clusters/clusters.npz                                                feature_clusters k-means (dataset-level step)
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
@@ -19,19 +20,34 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from superflow.schemas.config import save_resolved_config
-from superflow.pipeline.dag import ArtifactStore, ExternalInput, RunOptions, RunSummary, make_units, run_pipeline
+from superflow.pipeline.dag import ArtifactStore, ExternalInput, ExternalOutput, RunOptions, RunSummary, make_units, run_pipeline
 from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
 from superflow.pipeline.errors import disk_error
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
-from superflow.pipeline.stages.clusters import prepare_clusters
+from superflow.pipeline.dataset_steps import prepare_clusters
+from superflow.pipeline.datasets.adapter import DatasetAdapter
+from superflow.pipeline.ingest import DatasetInputs
+from superflow.pipeline.models import ModelInputs
 from superflow.pipeline.settings import PipelineConfig
-from superflow.pipeline.sources import DatasetSource, ModelFiles, ShardPaths, superpixel_model_files, teacher_files
-from superflow.schemas import CAMERA_CHANNELS, FRAMES, MANIFEST, NUM_CAMERAS, QUARANTINED_PREFIX, shard_relpath, write_table
+from superflow.pipeline.stages.write import GroupContent
+from superflow.pipeline.superpixels import reads_truth
+from superflow.schemas import (
+    CAMERA_CHANNELS,
+    FRAMES,
+    MANIFEST,
+    NUM_CAMERAS,
+    SCANS_DIR,
+    FrameRow,
+    frames_columns,
+    scans_relpath,
+    shard_relpath,
+    spec_by_id,
+    write_group,
+    write_table,
+)
 from superflow.schemas.atomic import stale_temporaries
 from superflow.schemas.errors import ConfigError
 
@@ -50,23 +66,46 @@ class PreprocessResult:
     frames_written: bool
 
 
-def plan_units(config: PipelineConfig) -> tuple[WorkUnit, ...]:
+def open_dataset(config: PipelineConfig, *, truth: bool | None = None) -> DatasetInputs:
+    """The run's dataset input side (`truth`: read the cameras' annotation maps; default: when the
+    superpixel backend reads them)."""
+    return DatasetInputs(config.dataset, config.sweeps.num_sweeps,
+                         truth=reads_truth(config.superpixels) if truth is None else truth)
+
+
+def resolve_layout(config: PipelineConfig, adapter: DatasetAdapter | None = None) -> str:
+    """"shards" or "scans": `output.layout`, or for "auto" shards exactly when the dataset has cameras.
+
+    Raises:
+        ConfigError: training shards asked of a camera-free dataset.
+    """
+    adapter = adapter or open_dataset(config).adapter()
+    layout = config.output.layout
+    if layout == "auto":
+        return "shards" if adapter.has_cameras else "scans"
+    if layout == "shards" and not adapter.has_cameras:
+        raise ConfigError(f"dataset {config.dataset.name!r} has no cameras, so it cannot make training shards; "
+                          "use output.layout=scans (labelled scans for downstream training and evaluation)")
+    return layout
+
+
+def plan_units(config: PipelineConfig, layout: str | None = None) -> tuple[WorkUnit, ...]:
     """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
-    source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
-    scenes = source.reader().scenes()
-    if config.dataset.scenes:
-        wanted = set(config.dataset.scenes)
-        scenes = tuple(s for s in scenes if s.name in wanted)
-    return make_units(((s.name, s.sample_tokens) for s in scenes), max_samples=config.units.max_samples)
+    adapter = open_dataset(config).adapter()
+    layout = layout or resolve_layout(config, adapter)
+    size = config.units.max_scans if layout == "scans" else config.units.max_samples
+    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=size)
 
 
-def preflight(config: PipelineConfig) -> None:
+def preflight(config: PipelineConfig, layout: str) -> None:
     """Refuse, before any work, what would otherwise quarantine every sample one by one.
 
     Raises:
         ConfigError: the cameras are not the six of the shard schema, or the teacher or superpixel
             model file does not exist.
     """
+    if layout == "scans":
+        return
     if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
         raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
                           f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
@@ -88,12 +127,13 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     Raises:
         DiskError: the output folder cannot be written (read-only, full, no permission): one line.
     """
-    preflight(config)
+    layout = resolve_layout(config)
+    preflight(config, layout)
     out = Path(out).absolute()
     try:
         with output_lock(out):
             remove_interrupted_writes(out)
-            return _run_locked(config, out, options)
+            return _run_locked(config, out, options, layout)
     except OSError as exc:
         logger.debug("OSError under %s", out, exc_info=True)
         raise disk_error(exc, f"writing the output folder {out}") from None
@@ -102,7 +142,7 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
 def remove_interrupted_writes(out: Path) -> int:
     """Delete the hidden temporaries a killed run left in OUT and OUT/shards. Only with the lock held."""
     removed = 0
-    for folder in (out, out / SHARDS_DIR):
+    for folder in (out, out / SHARDS_DIR, out / SCANS_DIR):
         if folder.is_dir():
             for path in stale_temporaries(folder):
                 if path.is_dir() and not path.is_symlink():
@@ -115,40 +155,41 @@ def remove_interrupted_writes(out: Path) -> int:
     return removed
 
 
-def _run_locked(config: PipelineConfig, out: Path, options: RunOptions) -> PreprocessResult:
+def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: str) -> PreprocessResult:
     save_resolved_config(config, out / "config.yaml")
-    units = plan_units(config)
-    externals, shards = run_externals(config, out, units, fit_clusters=_step_needed("clusters", options))
-    summary = run_pipeline(pipeline_graph(), units, config=config, out_dir=out / WORK_DIR,
-                           externals=externals, options=options, report_manifest=out / MANIFEST_FILE)
+    units = plan_units(config, layout)
+    externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=_step_needed("clusters", options, layout))
+    summary = run_pipeline(pipeline_graph(layout), units, config=config, out_dir=out / WORK_DIR, externals=externals,
+                           sinks={"shard": ExternalOutput(write=GroupSink(str(out)).write)}, options=options,
+                           report_manifest=out / MANIFEST_FILE)
     selected = limit_units(units, options.limit)
     frames_written = write_frames(config, out, selected, dict(shards.paths))
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
 
 
-def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], *,
+def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], *, layout: str = "shards",
                   fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
-    """The graph's external inputs for a run into `out` (also what `validate` recomputes
-    fingerprints with), and where each unit's shard goes. With `fit_clusters` the dataset-level
-    `clusters` step is brought up to date first (a run does; `validate` only reads its recipe)."""
-    source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
-    shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(units)))
-    externals = {
-        "dataset": ExternalInput(load=source.load, fingerprint=source.fingerprint),
-        "shard_path": ExternalInput(load=shards.load, fingerprint=shards.fingerprint),
-        "clusters": prepare_clusters(config, out, units, dataset_salt=source.salt(), fit=fit_clusters),
-        "superpixel_model": _model_input(superpixel_model_files(config)),
-        "teacher_weights": _model_input(teacher_files(config)),
-    }
+    """The graph's inputs for a run into `out` (also what `validate` recomputes fingerprints with),
+    and where each unit's group goes. With `fit_clusters` the dataset-level `clusters` step is brought
+    up to date first (a run does; `validate` only reads its recipe)."""
+    dataset = open_dataset(config)
+    relpath = scans_relpath if layout == "scans" else shard_relpath
+    shards = ShardPaths(tuple((u.unit_id, relpath(i)) for i, u in enumerate(units)))
+    externals = dataset.externals()
+    externals["shard_path"] = ExternalInput(load=shards.load, fingerprint=shards.fingerprint)
+    if layout == "scans":
+        externals["dataset_info"] = ExternalInput(load=dataset.info, fingerprint=dataset.info_fingerprint)
+        return {name: externals[name] for name in ("record", "scan", "dataset_info", "shard_path")}, shards
+    recipe = prepare_clusters(config, out, units, dataset, fit=fit_clusters)
+    models = ModelInputs(config.superpixels, config.features.teacher, recipe.path, recipe.recipe)
+    externals.update(models.externals())
     return externals, shards
 
 
-def _model_input(files: ModelFiles) -> ExternalInput:
-    return ExternalInput(load=files.load, fingerprint=files.fingerprint)
-
-
-def _step_needed(name: str, options: RunOptions) -> bool:
+def _step_needed(name: str, options: RunOptions, layout: str) -> bool:
     """Whether the run's stage selection needs a consumer of the dataset-level step `name`."""
+    if layout == "scans":
+        return False
     step = next(s for s in DATASET_STEPS if s.name == name)
     needed = pipeline_graph().select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
     return any(c in needed for c in step.consumers)
@@ -158,6 +199,9 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
     """Merge the units' frame rows (and a row per quarantined sample) into frames.parquet and the
     engine's per-stage records into manifest.parquet. Returns False when `write` has not run yet."""
     store = ArtifactStore(out / WORK_DIR)
+    scans = any(p.startswith(SCANS_DIR) for p in shard_of.values())
+    dataset_name = open_dataset(config).adapter().name if scans else f"{config.dataset.name}/{config.dataset.version}"
+    backend = "" if scans else config.superpixels.backend
     engine_manifest = read_manifest(out / WORK_DIR / MANIFEST_FILE).to_pylist()
     reasons: dict[str, str] = {}
     for row in engine_manifest:
@@ -165,7 +209,7 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
             # The stage wrappers already start their reasons with the stage name; do not repeat it.
             reason = row["reason"] or ""
             reasons[row["sample_token"]] = reason if reason.startswith(f"{row['stage']}:") else f"{row['stage']}: {reason}"
-    rows: list[dict[str, Any]] = []
+    rows: list[FrameRow] = []
     for unit in units:
         sidecar = store.read_sidecar("write", unit.unit_id)
         if sidecar is None:
@@ -174,12 +218,15 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
         # A unit whose samples were all quarantined upstream stores no write output: its rows are all
         # quarantined ones, and the other units' frames must still be written.
         written = store.read_outputs("write", unit.unit_id)["frames"] if sidecar.has_data else []
-        by_token = {r["sample_token"]: r for r in written}
+        by_token = {r.sample_token: r for r in written}
         for token in unit.samples:
-            rows.append(by_token[token] if token in by_token else _quarantined_row(config, unit, token, reasons))
-    columns = {c.name: [r[c.name] for r in rows] for c in FRAMES.columns}
-    columns["global_from_lidar"] = np.asarray(columns["global_from_lidar"], dtype=np.float64).reshape(len(rows), 16)
-    write_table(out / "frames.parquet", FRAMES, columns)
+            if token in by_token:
+                rows.append(by_token[token])
+            else:
+                reason = reasons.get(token, "skipped: an upstream stage quarantined it")
+                rows.append(FrameRow.quarantined(token, reason, dataset=dataset_name, scene_name=unit.scene,
+                                                 superpixel_backend=backend))
+    write_table(out / "frames.parquet", FRAMES, frames_columns(rows))
     manifest = {
         "sample_token": [r["sample_token"] for r in engine_manifest],
         "stage": [r["stage"] for r in engine_manifest],
@@ -193,13 +240,29 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
     return True
 
 
-def _quarantined_row(config: PipelineConfig, unit: WorkUnit, token: str, reasons: dict[str, str]) -> dict[str, Any]:
-    reason = reasons.get(token, "skipped: an upstream stage quarantined it")
-    return {
-        "sample_token": token, "scene_token": "", "scene_name": unit.scene,
-        "dataset": f"{config.dataset.name}/{config.dataset.version}", "timestamp_us": 0,
-        "shard": "", "index_in_shard": -1, "prev_sample_token": None, "next_sample_token": None,
-        "num_points": 0, "num_dense_points": 0, "num_superpixels": 0,
-        "global_from_lidar": np.eye(4).reshape(16).tolist(), "superpixel_backend": config.superpixels.backend,
-        "teacher": "", "status": QUARANTINED_PREFIX + reason.replace("\n", " "),
-    }
+@dataclass(frozen=True)
+class ShardPaths:
+    """Where each unit's group goes: `load(unit) -> "shards/shard-00003.zarr"` (relative to OUT).
+
+    Groups are numbered by unit order over the whole dataset, so `--limit` keeps the names stable.
+    The fingerprint is the relative path: moving the output folder invalidates nothing.
+    """
+
+    paths: tuple[tuple[str, str], ...]  # (unit_id, relative path)
+
+    def load(self, unit: WorkUnit) -> str:
+        return dict(self.paths)[unit.unit_id]
+
+    def fingerprint(self, unit: WorkUnit) -> str:
+        return dict(self.paths)[unit.unit_id]
+
+
+@dataclass(frozen=True)
+class GroupSink:
+    """Writes the "shard" output, a `GroupContent`, under the output root (atomically, by its spec)."""
+
+    root: str
+
+    def write(self, unit: WorkUnit, content: GroupContent | None) -> None:
+        if content is not None:
+            write_group(Path(self.root) / content.path, spec_by_id(content.spec_id), content.arrays, content.attrs)

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from superflow.pipeline.superpixels import BACKENDS, SuperpixelConfig
-from superflow.pipeline.superpixels.ground_truth import BACKEND_NAME as GROUND_TRUTH_BACKEND
+from superflow.pipeline.superpixels import BACKEND_NAMES, SuperpixelConfig
 from superflow.pipeline.teachers.catalog import TeacherConfig
 from superflow.schemas.constants import CAMERA_CHANNELS
 from superflow.schemas.errors import ConfigError
 
-# Every name `superpixels.backend` accepts: the image backends, then the synthetic world's ground truth.
-SUPERPIXEL_BACKENDS = (*sorted(BACKENDS), GROUND_TRUTH_BACKEND)
+SUPERPIXEL_BACKENDS = BACKEND_NAMES  # every name `superpixels.backend` accepts
+LAYOUTS = ("auto", "shards", "scans")
 
 
 @dataclass(frozen=True)
@@ -24,10 +23,12 @@ class DatasetConfig:
     """Which dataset to read.
 
     Attributes:
-        name: the adapter ("nuscenes"; the synthetic world is written in the nuScenes format).
+        name: the adapter: "nuscenes" (the synthetic world is written in the nuScenes format) or
+            "semantickitti" (`superflow.pipeline.datasets.catalog`).
         dataroot: the dataset's root folder.
-        version: the table folder, e.g. v1.0-trainval, v1.0-mini.
-        scenes: only these scene names (empty: all).
+        version: the nuScenes table folder, e.g. v1.0-trainval, v1.0-mini (unused by SemanticKITTI).
+        scenes: only these scene names (nuScenes scenes, SemanticKITTI sequences; empty: all).
+        split: SemanticKITTI's official split "train" | "valid" | "test" (empty: every sequence).
         cameras: camera channels, in shard order.
     """
 
@@ -35,6 +36,7 @@ class DatasetConfig:
     dataroot: str = "data/synthetic"
     version: str = "v1.0-trainval"
     scenes: tuple[str, ...] = ()
+    split: str = ""
     cameras: tuple[str, ...] = CAMERA_CHANNELS
 
 
@@ -80,9 +82,23 @@ class FeaturesConfig:
 
 @dataclass(frozen=True)
 class UnitsConfig:
-    """max_samples: keyframes per work unit (a time-ordered chunk of one scene) and per shard."""
+    """max_samples: keyframes per work unit (a time-ordered chunk of one scene) and per shard;
+    max_scans: the same for the scans layout (scans are light: fewer, larger groups)."""
 
     max_samples: int = 40
+    max_scans: int = 200
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """layout: "shards" (training shards: needs cameras), "scans" (labelled camera-free scans for
+    downstream training and evaluation), or "auto": shards when the dataset has cameras, else scans."""
+
+    layout: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"output.layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,7 @@ class PipelineConfig:
     sweeps: SweepsConfig = SweepsConfig()
     features: FeaturesConfig = FeaturesConfig()
     units: UnitsConfig = field(default_factory=UnitsConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
         # Checked when the config is read, not when the superpixels stage first builds a backend.

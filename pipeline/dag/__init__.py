@@ -6,7 +6,8 @@ The whole public API::
     Stage, StageContext, StageResult        what a stage is, sees and returns      (stage.py)
     WorkUnit, make_units, chunk_scene       the per-scene chunks every stage runs on (units.py)
     build_graph, StageGraph                 ordering and checks                     (graph.py)
-    ExternalInput                           inputs no stage produces, e.g. "dataset" (plan.py)
+    ExternalInput, ExternalOutput           inputs no stage produces, outputs that leave the store (plan.py)
+    sample_stage, unit_stage                typed stage cores as Stages                (typed.py)
     run_pipeline, RunOptions, RunSummary    one call that runs it all              (engine.py)
     ArtifactStore, read_manifest            reading results back                    (store.py, manifest.py)
 """
@@ -14,9 +15,10 @@ The whole public API::
 from superflow.pipeline.dag.engine import RunOptions, run_pipeline
 from superflow.pipeline.dag.graph import Selection, StageGraph, build_graph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, MANIFEST_SCHEMA, read_manifest
-from superflow.pipeline.dag.plan import ExternalInput, Plan, make_plan
+from superflow.pipeline.dag.plan import ExternalInput, ExternalOutput, Plan, make_plan
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED, Stage, StageContext, StageResult
 from superflow.pipeline.dag.store import ArtifactStore, SampleState, Sidecar
+from superflow.pipeline.dag.typed import sample_stage, unit_stage
 from superflow.pipeline.dag.summary import QuarantinedSample, RunSummary, StageSummary
 from superflow.pipeline.dag.units import WorkUnit, chunk_scene, limit_units, make_units
 
@@ -28,6 +30,7 @@ __all__ = [
     "STATUS_SKIPPED",
     "ArtifactStore",
     "ExternalInput",
+    "ExternalOutput",
     "Plan",
     "QuarantinedSample",
     "RunOptions",
@@ -47,5 +50,7 @@ __all__ = [
     "make_plan",
     "make_units",
     "read_manifest",
+    "sample_stage",
+    "unit_stage",
     "run_pipeline",
 ]

@@ -1,5 +1,10 @@
-"""Pickle-free storage of a stage's outputs: a tree of dicts, lists and tuples whose leaves are numpy
-arrays or JSON scalars, written as one `.npz` archive.
+"""Pickle-free storage of a stage's outputs: a tree of dicts, lists, tuples and dataclasses whose leaves
+are numpy arrays or JSON scalars, written as one `.npz` archive.
+
+Typed outputs are stored generically, field by field: a dataclass instance becomes its class's import
+path plus its fields, and is rebuilt from them on reading without running `__post_init__` (the stage
+that made it validated it). Only dataclasses of the `superflow.` packages are rebuilt, so reading an
+archive imports nothing else.
 
 The archive holds `__tree__.npy` (the tree as UTF-8 JSON in a uint8 array, with each array replaced by
 a reference) and one `<n>.npy` member per array, so `numpy.load(path)` can open it too. Members carry a
@@ -9,6 +14,9 @@ uninterrupted one byte for byte. Object arrays are refused because reading them 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import importlib
 import json
 import zipfile
 from pathlib import Path
@@ -22,7 +30,9 @@ TREE_MEMBER = "__tree__.npy"
 _ARRAY_TAG = "__ndarray__"
 _SCALAR_TAG = "__npscalar__"
 _TUPLE_TAG = "__tuple__"
-_TAGS = frozenset({_ARRAY_TAG, _SCALAR_TAG, _TUPLE_TAG})
+_DATACLASS_TAG = "__dataclass__"
+_TAGS = frozenset({_ARRAY_TAG, _SCALAR_TAG, _TUPLE_TAG, _DATACLASS_TAG})
+_TRUSTED_PREFIX = "superflow."
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip can hold; any constant would do
 
 
@@ -44,13 +54,17 @@ def encode_tree(tree: Any) -> tuple[bytes, list[np.ndarray]]:
             if bad:
                 raise StageError(f"output {where} has a key {bad[0]!r}; dict keys must be str and not one of {sorted(_TAGS)}")
             return {k: walk(v, f"{where}.{k}") for k, v in node.items()}
+        if dataclasses.is_dataclass(node) and not isinstance(node, type):
+            kind = type(node)
+            fields = {f.name: walk(getattr(node, f.name), f"{where}.{f.name}") for f in dataclasses.fields(node)}
+            return {_DATACLASS_TAG: f"{kind.__module__}:{kind.__qualname__}", "fields": fields}
         if isinstance(node, tuple):
             return {_TUPLE_TAG: [walk(v, f"{where}[{i}]") for i, v in enumerate(node)]}
         if isinstance(node, list):
             return [walk(v, f"{where}[{i}]") for i, v in enumerate(node)]
         if node is None or isinstance(node, (bool, int, float, str)):
             return node
-        raise StageError(f"output {where} is a {type(node).__name__}; store dicts, lists, tuples, numpy arrays and JSON scalars only")
+        raise StageError(f"output {where} is a {type(node).__name__}; store dataclasses, dicts, lists, tuples, numpy arrays and JSON scalars only")
 
     skeleton = walk(tree, "outputs")
     return json.dumps(skeleton, separators=(",", ":")).encode("utf-8"), arrays
@@ -67,12 +81,38 @@ def decode_tree(skeleton: bytes, arrays: list[np.ndarray]) -> Any:
                 return arrays[node[_SCALAR_TAG]][()]
             if len(node) == 1 and _TUPLE_TAG in node:
                 return tuple(walk(v) for v in node[_TUPLE_TAG])
+            if _DATACLASS_TAG in node:
+                return _rebuild(node[_DATACLASS_TAG], {k: walk(v) for k, v in node["fields"].items()})
             return {k: walk(v) for k, v in node.items()}
         if isinstance(node, list):
             return [walk(v) for v in node]
         return node
 
     return walk(json.loads(skeleton.decode("utf-8")))
+
+
+@functools.lru_cache(maxsize=None)
+def _dataclass_type(path: str) -> type:
+    module_name, _, qualname = path.partition(":")
+    if not module_name.startswith(_TRUSTED_PREFIX):
+        raise StageError(f"stored output names the type {path!r}, outside the superflow packages; refusing to import it")
+    node: Any = importlib.import_module(module_name)
+    for part in qualname.split("."):
+        node = getattr(node, part, None)
+    if not (isinstance(node, type) and dataclasses.is_dataclass(node)):
+        raise StageError(f"stored output names the type {path!r}, which is not a dataclass in this code; re-run the stage")
+    return node
+
+
+def _rebuild(path: str, fields: dict[str, Any]) -> Any:
+    kind = _dataclass_type(path)
+    names = {f.name for f in dataclasses.fields(kind)}
+    if set(fields) != names:
+        raise StageError(f"stored {path} has fields {sorted(fields)}, this code declares {sorted(names)}; re-run the stage")
+    obj = object.__new__(kind)
+    for name, value in fields.items():
+        object.__setattr__(obj, name, value)
+    return obj
 
 
 def write_tree(handle: Any, tree: Any, *, compress: bool = False) -> None:

@@ -29,7 +29,7 @@ from typing import Any, Optional
 from superflow.pipeline.dag.executor import check_scheduler, execute_plan
 from superflow.pipeline.dag.graph import StageGraph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, current_sidecars, manifest_table, write_manifest
-from superflow.pipeline.dag.plan import ACTION_RUN, ExternalInput, Plan, make_plan
+from superflow.pipeline.dag.plan import ACTION_RUN, ExternalInput, ExternalOutput, Plan, make_plan
 from superflow.pipeline.dag.stage import STATUS_QUARANTINED
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.summary import RunSummary, summarize
@@ -65,13 +65,14 @@ def run_pipeline(
     config: Any,
     out_dir: str | Path,
     externals: Mapping[str, ExternalInput] | None = None,
+    sinks: Mapping[str, ExternalOutput] | None = None,
     options: RunOptions = RunOptions(),
     report_manifest: str | Path | None = None,
 ) -> RunSummary:
     """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
 
     `config` is the resolved run config (a dataclass or a mapping); each stage sees the values at its
-    `config_keys`. Raises StageError for a malformed selection, a crashing stage, or (with
+    `config_keys`. `sinks` write the graph's external outputs (see `plan.ExternalOutput`). Raises StageError for a malformed selection, a crashing stage, or (with
     `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
     Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
     `report_manifest` is the manifest the summary and the warning point people to (default: the
@@ -80,6 +81,10 @@ def run_pipeline(
     started = time.time()
     check_scheduler(options.scheduler)
     externals = dict(externals or {})
+    sinks = dict(sinks or {})
+    missing = sorted(graph.external_outputs - set(sinks))
+    if missing:
+        raise StageError(f"external outputs {missing} are declared in the graph but no sink is given to the run")
     store = ArtifactStore(Path(out_dir), compress=options.compress)
     units = limit_units(units, options.limit)
     selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
@@ -96,6 +101,7 @@ def run_pipeline(
         workers=options.workers,
         strict=options.strict,
         progress=options.progress,
+        sinks=sinks,
     )
     sidecars = _selection_sidecars(plan, store)
     summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)

@@ -19,7 +19,7 @@ import dask
 from dask.callbacks import Callback
 
 from superflow.pipeline.dag.fingerprint import canonical
-from superflow.pipeline.dag.plan import ExternalInput, Plan, PlannedTask
+from superflow.pipeline.dag.plan import ExternalInput, ExternalOutput, Plan, PlannedTask
 from superflow.pipeline.dag.store import ArtifactStore
 from superflow.pipeline.dag.task import TaskReport, TaskSpec, execute_task
 from superflow.pipeline.errors import StageError
@@ -50,6 +50,7 @@ def execute_plan(
     workers: int = 2,
     strict: bool = False,
     progress: bool = True,
+    sinks: Mapping[str, ExternalOutput] | None = None,
 ) -> list[TaskReport]:
     """Run every task of `plan` whose action is "run"; returns their reports in completion order.
 
@@ -63,7 +64,8 @@ def execute_plan(
     if not to_run:
         return []
     in_process = scheduler in ("threads", "sync")
-    delayeds = _dask_graph(plan, to_run, store=store, externals=externals, strict=strict, single_thread=not in_process)
+    delayeds = _dask_graph(plan, to_run, store=store, externals=externals, strict=strict, single_thread=not in_process,
+                           sinks=dict(sinks or {}))
     bars = _Progress(to_run, enabled=progress)
     try:
         if scheduler in LOCAL_SCHEDULERS:
@@ -81,6 +83,7 @@ def _dask_graph(
     externals: Mapping[str, ExternalInput],
     strict: bool,
     single_thread: bool,
+    sinks: Mapping[str, ExternalOutput],
 ) -> list[Any]:
     graph = plan.graph
     nodes: dict[tuple[str, str], Any] = {}
@@ -101,6 +104,7 @@ def _dask_graph(
             store=store,
             strict=strict,
             single_thread=single_thread,
+            sinks={name: sinks[name] for name in stage.outputs if name in graph.external_outputs},
         )
         deps = [nodes[(up, task.unit.unit_id)] for up in upstream if (up, task.unit.unit_id) in nodes]
         nodes[(task.stage, task.unit.unit_id)] = run_fn(spec, *deps, dask_key_name=f"{task.stage}/{task.unit.unit_id}")

@@ -34,6 +34,7 @@ class StageGraph:
     stages: tuple[Stage, ...]
     external_inputs: frozenset[str]
     producers: Mapping[str, str]  # artifact name -> name of the stage that outputs it (do not mutate)
+    external_outputs: frozenset[str] = frozenset()  # outputs written by a sink, not stored (see plan.ExternalOutput)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -96,10 +97,13 @@ class StageGraph:
         return frozenset(seen)
 
 
-def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = ()) -> StageGraph:
+def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (),
+                external_outputs: Collection[str] = ()) -> StageGraph:
     """Check `stages` and order them so every stage comes after the producers of its inputs.
 
     `external_inputs` are the inputs no stage produces (for example "dataset"); the engine loads them.
+    `external_outputs` are outputs that leave the store through a sink (for example the shard); no
+    stage may read them.
     Ties keep the order in which `stages` are listed. Raises StageError on duplicate stage names,
     an artifact output by two stages (or also declared external), an input nobody provides, or a cycle.
     """
@@ -123,8 +127,16 @@ def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (
             if name not in producers and name not in externals:
                 known = sorted(producers) + sorted(externals)
                 raise StageError(f"stage {stage.name!r} reads {name!r}, which no stage outputs and is not an external input; known artifacts: {', '.join(known) or '(none)'}")
+    sinks = frozenset(external_outputs)
+    for stage in stages:
+        read = sinks & set(stage.inputs)
+        if read:
+            raise StageError(f"stage {stage.name!r} reads {sorted(read)}, which leave the store through a sink; read another output")
+    unknown = sorted(sinks - set(producers))
+    if unknown:
+        raise StageError(f"external outputs {unknown} are produced by no stage")
     ordered = _topological_order(stages, producers)
-    return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers))
+    return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers), external_outputs=sinks)
 
 
 def _topological_order(stages: Sequence[Stage], producers: Mapping[str, str]) -> tuple[Stage, ...]:

@@ -29,18 +29,30 @@ class ExternalInput:
     """An input that no stage produces (for example "dataset"), loaded per unit on the worker.
 
     `load(unit)` returns the value a stage sees in `ctx.inputs`; it may raise a SuperFlowError (such as
-    DataFileError), which quarantines the unit. `fingerprint(unit)` must change whenever what `load`
+    DataFileError), which quarantines the unit. With `per_sample`, the stage sees `load` bound to the
+    unit instead, and calls it per sample (`inputs[name](token)`): a large input (a sample's images) is
+    then read when it is needed and dropped after, and a SuperFlowError quarantines only that sample. `fingerprint(unit)` must change whenever what `load`
     returns would; the default hashes the unit's sample tokens and `salt` (say, the dataset version).
     Both callables travel to worker processes, so they must be picklable (module-level functions or
     bound methods of picklable objects).
     """
 
-    load: Callable[[WorkUnit], Any]
+    load: Callable[..., Any]
     fingerprint: Callable[[WorkUnit], str] | None = None
     salt: str = ""
+    per_sample: bool = False  # load(unit, token) -> the sample's value, called once per sample on demand
 
     def fingerprint_of(self, unit: WorkUnit) -> str:
         return self.fingerprint(unit) if self.fingerprint is not None else unit_fingerprint(unit, self.salt)
+
+
+@dataclass(frozen=True)
+class ExternalOutput:
+    """An output that leaves the engine's store (for example the training shard): `write(unit, value)`
+    puts it in its final place. The stage declares it in its outputs like any other; the engine hands
+    the value to `write` instead of storing it. `write` must be atomic and picklable, as `load` is."""
+
+    write: Callable[[WorkUnit, Any], None]
 
 
 @dataclass(frozen=True)

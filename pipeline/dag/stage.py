@@ -52,6 +52,17 @@ StageFn = Callable[[StageContext], "StageResult | Mapping[str, Any]"]
 
 
 @dataclass(frozen=True)
+class SampleLoader:
+    """A per-sample external input bound to its unit: `loader(token)` reads that sample's value."""
+
+    load: Callable[[WorkUnit, str], Any]
+    unit: WorkUnit
+
+    def __call__(self, token: str) -> Any:
+        return self.load(self.unit, token)
+
+
+@dataclass(frozen=True)
 class Stage:
     """One node of the stage graph.
 

@@ -13,11 +13,20 @@ import sys
 import time
 import traceback
 from collections.abc import Mapping
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from superflow.pipeline.dag.plan import ExternalInput
-from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED, Stage, StageContext, normalize_result
+from superflow.pipeline.dag.plan import ExternalInput, ExternalOutput
+from superflow.pipeline.dag.stage import (
+    STATUS_OK,
+    STATUS_QUARANTINED,
+    STATUS_SKIPPED,
+    SampleLoader,
+    Stage,
+    StageContext,
+    normalize_result,
+)
 from superflow.pipeline.dag.store import ArtifactStore, SampleState, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
 from superflow.pipeline.errors import StageError, disk_error
@@ -40,6 +49,7 @@ class TaskSpec:
     store: ArtifactStore
     strict: bool
     single_thread: bool  # in a worker process: pin torch to one thread
+    sinks: Mapping[str, ExternalOutput] = dataclasses.field(default_factory=dict)  # outputs that leave the store
 
 
 @dataclass(frozen=True)
@@ -83,7 +93,7 @@ def _execute_task(spec: TaskSpec) -> TaskReport:
         inputs = _load_upstream(spec)
         try:
             for name, external in spec.externals.items():
-                inputs[name] = external.load(spec.unit)
+                inputs[name] = SampleLoader(external.load, spec.unit) if external.per_sample else external.load(spec.unit)
             inputs = {name: inputs[name] for name in spec.stage.inputs}
             ctx = StageContext(unit=spec.unit, samples=active, inputs=inputs, config=spec.config)
             raw = spec.stage.run(ctx)
@@ -103,7 +113,11 @@ def _execute_task(spec: TaskSpec) -> TaskReport:
     if spec.strict and quarantined:
         token, reason = next(iter(quarantined.items()))
         raise StageError(f"strict run stopped: stage {spec.stage.name!r} quarantined sample {token!r} of unit {spec.unit.unit_id!r}: {reason}")
-    has_data = outputs is not None and bool(spec.stage.outputs)
+    if outputs is not None and spec.sinks:
+        for name, sink in spec.sinks.items():
+            sink.write(spec.unit, outputs[name])
+        outputs = {name: value for name, value in outputs.items() if name not in spec.sinks}
+    has_data = outputs is not None and bool(outputs)
     if has_data:
         spec.store.write_outputs(spec.stage.name, spec.unit.unit_id, outputs)  # type: ignore[arg-type]
     else:

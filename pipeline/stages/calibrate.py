@@ -8,7 +8,7 @@ lags, and its temporal neighbours: the keyframes of the same scene nearest to t 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,3 +96,43 @@ def temporal_neighbours(timestamps_us: np.ndarray, dt_s: float) -> tuple[np.ndar
     prev[prev == np.arange(n)] = -1
     nxt[nxt == np.arange(n)] = -1
     return prev, nxt
+
+
+@dataclass(frozen=True)
+class CalibrateSettings:
+    """cameras: the camera channels in shard order (`dataset.cameras`)."""
+
+    cameras: tuple[str, ...]
+
+
+def calibrate_sample(record: KeyframeRecord, settings: CalibrateSettings) -> Calibration:
+    """Stage `calibrate`: the keyframe's geometry, cameras in shard order."""
+    return calibrate(record, settings.cameras)
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """A keyframe's temporal neighbours at t - dt and t + dt ("" where there is none)."""
+
+    prev: str
+    next: str
+
+
+@dataclass(frozen=True)
+class NeighbourSettings:
+    """dt_s: the temporal span of the triplet (`calibrate.dt_s`)."""
+
+    dt_s: float
+
+
+def find_neighbours(samples: tuple[str, ...], record: Mapping[str, KeyframeRecord],
+                    settings: NeighbourSettings) -> dict[str, Neighbours]:
+    """Stage `neighbours`: per sample the tokens of the keyframes nearest to t - dt and t + dt.
+
+    A stage of its own, so that changing `calibrate.dt_s` re-runs only this and `write`. A sample whose
+    record could not be read is not among `samples` and is nobody's neighbour.
+    """
+    times = np.array([record[t].timestamp_us for t in samples], dtype=np.int64)
+    prev, nxt = temporal_neighbours(times, float(settings.dt_s))
+    return {token: Neighbours(samples[prev[i]] if prev[i] >= 0 else "", samples[nxt[i]] if nxt[i] >= 0 else "")
+            for i, token in enumerate(samples)}

@@ -10,10 +10,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from superflow.pipeline.geometry import project_to_image
+from superflow.pipeline.records import LidarScan
+
+if TYPE_CHECKING:  # calibrate imports this module for CameraGeometry
+    from superflow.pipeline.stages.calibrate import Calibration
 
 
 @dataclass(frozen=True)
@@ -89,3 +94,8 @@ def pixel_of(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cols = np.floor(uv[:, 0]).astype(np.int64)
     rows = np.floor(uv[:, 1]).astype(np.int64)
     return rows, cols
+
+
+def project_sample(scan: LidarScan, calibration: Calibration) -> tuple[LidarScan, PixelPairs]:
+    """Stage `project`: the keyframe cloud as it is stored (`points`) and its point-to-pixel `pairs`."""
+    return scan, point_pixel_pairs(scan.xyz, calibration.cameras())

@@ -12,14 +12,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from superflow.pipeline.errors import StageError
 from superflow.pipeline.geometry import transform_points
 from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
-from superflow.pipeline.stages.unify import SuperpixelTable, assign_superpoints
+from superflow.pipeline.records import LidarScan
+from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, aligned_results, assign_superpoints
 from superflow.pipeline.superpixels.result import SuperpixelResult
+
+if TYPE_CHECKING:  # for type checking only: calibrate imports project, superpixels imports torch
+    from superflow.pipeline.stages.calibrate import Calibration
+    from superflow.pipeline.stages.superpixels import SampleSuperpixels
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class DenseCloud:
     intensity: np.ndarray
     time_lag_s: np.ndarray
     superpoint: np.ndarray
+    num_sweeps: int = 0
 
 
 def dense_cloud(
@@ -94,4 +101,16 @@ def dense_cloud(
         intensity=np.concatenate(intensity).astype(np.float32),
         time_lag_s=np.concatenate(lags),
         superpoint=superpoint,
+        num_sweeps=len(sweeps),
     )
+
+
+def aggregate_sweeps(points: LidarScan, sweeps: tuple[SweepCloud, ...], calibration: Calibration,
+                     superpixels: SampleSuperpixels, superpoints: Superpoints) -> DenseCloud:
+    """Stage `sweeps`: keyframe + its K previous sweeps in the keyframe frame, with superpoints.
+
+    The keyframe's own points were projected and assigned by project/unify: their ids are reused.
+    """
+    keyframe = np.column_stack([points.xyz, points.intensity, points.ring.astype(np.float32)]).astype(np.float32)
+    return dense_cloud(keyframe, sweeps, calibration.cameras(), aligned_results(superpixels, superpoints),
+                       superpoints.table, keyframe_superpoint=superpoints.superpoint)

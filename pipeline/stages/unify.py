@@ -27,12 +27,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from superflow.pipeline.errors import StageError
 from superflow.pipeline.stages.project import PixelPairs, pixel_of
+from superflow.pipeline.stages.view_consistency import dominant_instance_classes, with_instance_classes
+from superflow.pipeline.records import LidarScan
 from superflow.pipeline.superpixels.result import SuperpixelResult
+
+if TYPE_CHECKING:  # for type checking only: the superpixels stage imports torch
+    from superflow.pipeline.stages.superpixels import SampleSuperpixels
 
 
 @dataclass(frozen=True)
@@ -151,3 +157,55 @@ def point_counts(superpoints: np.ndarray, num_superpixels: int) -> np.ndarray:
     """(M,) int32 number of points per superpoint id (points with -1 are not counted)."""
     valid = superpoints[superpoints >= 0].astype(np.int64)
     return np.bincount(valid, minlength=num_superpixels).astype(np.int32)
+
+
+@dataclass(frozen=True)
+class Superpoints:
+    """A sample's unified superpixel table and the superpoint of each keyframe point.
+
+    Attributes:
+        table: the unified id space (row m describes superpixel m).
+        superpoint: (N,) int32 id per keyframe point, -1 where no camera sees it.
+        point_count: (M,) int32 points per id.
+        instance_class: per camera the view-consistent class of each instance (semantic superpixels
+            with view consistency), else None; `aligned_results` applies it.
+    """
+
+    table: SuperpixelTable
+    superpoint: np.ndarray
+    point_count: np.ndarray
+    instance_class: tuple[np.ndarray, ...] | None
+
+
+@dataclass(frozen=True)
+class UnifySettings:
+    """view_consistency: `unify.view_consistency`."""
+
+    view_consistency: bool
+
+
+def aligned_results(superpixels: SampleSuperpixels, superpoints: Superpoints) -> list[SuperpixelResult]:
+    """A sample's superpixels as `unify` left them: with its view-consistent classes where it set any."""
+    results = list(superpixels.results)
+    if superpoints.instance_class is None:
+        return results
+    return with_instance_classes(results, list(superpoints.instance_class))
+
+
+def unify_sample(superpixels: SampleSuperpixels, points: LidarScan, pairs: PixelPairs,
+                 settings: UnifySettings) -> Superpoints:
+    """Stage `unify`: the sample's unified superpixel table and a superpoint id per keyframe point.
+
+    With semantic superpixels and view consistency, the minority instances of overlapping views first
+    take their dominant instance's class (`view_consistency.py`); sweeps and features apply the same.
+    """
+    results = list(superpixels.results)
+    semantic = superpixels.semantic
+    instance_class = None
+    if semantic and settings.view_consistency:
+        instance_class = tuple(dominant_instance_classes(len(points), pairs, results))
+        results = with_instance_classes(results, list(instance_class))
+    table = superpixel_table(results, semantic=semantic, num_classes=superpixels.num_classes,
+                             view_consistency=settings.view_consistency)
+    superpoint = assign_superpoints(len(points), pairs, results, table)
+    return Superpoints(table, superpoint, point_counts(superpoint, len(table)), instance_class)

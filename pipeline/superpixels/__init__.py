@@ -6,15 +6,22 @@ Backends, chosen by name in `SuperpixelConfig.backend`:
         recall and ASA (benchmarks/bench_superpixels.py);
     "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in onnx_backend);
     "feature_clusters": label-free semantic superpixels, the clusters of the teacher's patch features
-        (k-means fitted once per dataset by the pipeline's `clusters` step; see clusters.py).
+        (k-means fitted once per dataset by the pipeline's `clusters` step; see clusters.py);
+    "synthetic_gt": a dataset's own per-camera annotation maps (the synthetic world's), an oracle.
+
+The superpixels stage sees every backend as a `Segmenter` (`make_segmenter`): a sample's camera
+images in, one result per camera out.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.records import CameraImages
+from superflow.pipeline.superpixels import ground_truth
 from superflow.pipeline.superpixels.clusters import FeatureClustersBackend, FeatureClustersConfig
 from superflow.pipeline.superpixels.onnx_backend import OnnxBackend, OnnxConfig
 from superflow.pipeline.superpixels.result import SuperpixelBackend, SuperpixelResult, result_from_labels
@@ -70,6 +77,58 @@ BACKENDS: dict[str, Callable[[SuperpixelConfig], SuperpixelBackend]] = {
 }
 
 
+@dataclass(frozen=True)
+class ImageSegmenter:
+    """A backend that segments the RGB images, all of a sample's cameras in one batch."""
+
+    backend: Any  # a SuperpixelBackend
+
+    @property
+    def semantic(self) -> bool:
+        return bool(self.backend.semantic)
+
+    @property
+    def num_classes(self) -> int:
+        return int(getattr(self.backend, "num_classes", 0) or 0)
+
+    def segment(self, images: CameraImages) -> list[SuperpixelResult]:
+        return self.backend.batch(list(images.rgb))
+
+
+@dataclass(frozen=True)
+class TruthSegmenter:
+    """`synthetic_gt`: superpixels from the cameras' annotation maps (`ground_truth.py`)."""
+
+    semantic = True
+    num_classes = ground_truth.NUM_CLASSES
+
+    def segment(self, images: CameraImages) -> list[SuperpixelResult]:
+        if images.truth is None:
+            raise SuperpixelError("synthetic_gt needs the cameras' annotation maps, which were not loaded")
+        return ground_truth.ground_truth_superpixels(images.truth)
+
+
+# Every name `superpixels.backend` accepts.
+BACKEND_NAMES = (*sorted(BACKENDS), ground_truth.BACKEND_NAME)
+
+
+def reads_truth(config: SuperpixelConfig) -> bool:
+    """Whether the backend reads the cameras' annotation maps instead of (only) their pixels."""
+    return config.backend == ground_truth.BACKEND_NAME
+
+
+def make_segmenter(config: SuperpixelConfig, *, teacher: Any = None, centroids: Any = None) -> ImageSegmenter | TruthSegmenter:
+    """The backend named by `config.backend`, as the superpixels stage sees it. `feature_clusters`
+    needs the teacher and the dataset's fitted centres (`pipeline/stages/clusters.py`)."""
+    if config.backend == ground_truth.BACKEND_NAME:
+        return TruthSegmenter()
+    if config.backend == "feature_clusters":
+        if teacher is None or centroids is None:
+            raise SuperpixelError("feature_clusters: the dataset's clusters were not fitted; run the pipeline through run_preprocess")
+        return ImageSegmenter(FeatureClustersBackend(teacher, centroids))
+    return ImageSegmenter(make_backend(config))
+
+
 def make_backend(config: SuperpixelConfig) -> SuperpixelBackend:
     """Build the backend named by `config.backend`; an unknown name raises with the known ones."""
     try:
@@ -81,6 +140,11 @@ def make_backend(config: SuperpixelConfig) -> SuperpixelBackend:
 
 __all__ = [
     "BACKENDS",
+    "BACKEND_NAMES",
+    "ImageSegmenter",
+    "TruthSegmenter",
+    "make_segmenter",
+    "reads_truth",
     "FeatureClustersBackend",
     "FeatureClustersConfig",
     "FastSlicBackend",

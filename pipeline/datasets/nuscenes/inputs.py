@@ -1,6 +1,6 @@
 """What one keyframe's record is made of: the table rows it reads and the data files it names.
 
-This is the input side of a work unit's fingerprint (`superflow.pipeline.sources`): a repaired table
+This is the input side of a work unit's fingerprint (`superflow.pipeline.ingest`): a repaired table
 row or data file changes it, so a plain re-run redoes exactly the units that read it. Unlike the
 reader, it never raises for a bad or missing row: it records what is there (a missing row as None),
 so the fingerprint of a broken record is defined too, and changes when the record is repaired.

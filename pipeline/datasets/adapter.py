@@ -1,0 +1,73 @@
+"""The dataset adapter protocol: what the engine needs from a dataset, and the typed arrays it loads.
+
+An adapter turns one dataset on disk into records (`KeyframeRecord`, `superflow.pipeline.records`)
+and loads their arrays. Nothing else in the pipeline knows a dataset's layout: the stage cores are
+pure functions of records and arrays, and the engine's input side (`superflow.pipeline.ingest`) is
+the only caller of the loaders. Adding a dataset is one adapter module, one entry in
+`superflow.pipeline.datasets.catalog.ADAPTERS`, and its tests (docs/ADDING_A_DATASET.md).
+
+Loaders raise the project's `DatasetError` family (naming the file and what to do); the engine then
+quarantines the one sample that needed it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from superflow.pipeline.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
+
+__all__ = ["CameraTruth", "DatasetAdapter", "LidarScan", "SceneRecord"]
+
+
+class DatasetAdapter(Protocol):
+    """One dataset on disk, seen as scenes of samples. See the module docstring."""
+
+    @property
+    def name(self) -> str:
+        """What outputs store as their dataset, e.g. "nuscenes/v1.0-trainval", "semantickitti"."""
+        ...
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        """Name of learning class i + 1 (label 0 is ignore)."""
+        ...
+
+    @property
+    def has_cameras(self) -> bool:
+        """Whether records carry cameras (training shards need them; scans do not)."""
+        ...
+
+    def scenes(self) -> tuple[SceneRecord, ...]:
+        """Every selected scene, sorted by name, each with its samples in time order."""
+        ...
+
+    def record(self, token: str) -> KeyframeRecord:
+        """The record of one sample; no array is loaded."""
+        ...
+
+    def scan(self, record: KeyframeRecord) -> LidarScan:
+        """The sample's LiDAR sweep and labels."""
+        ...
+
+    def sweep(self, sweep: SweepFrame) -> np.ndarray:
+        """(Ns, 5) float32 (x, y, z, intensity, ring) of a previous sweep, in its own LiDAR frame."""
+        ...
+
+    def image(self, camera: CameraFrame) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of one camera image."""
+        ...
+
+    def camera_truth(self, camera: CameraFrame) -> CameraTruth:
+        """The camera image's annotation maps; DataFileError where the dataset has none."""
+        ...
+
+    def input_stamp(self, token: str) -> Any:
+        """A JSON-able description of everything `record(token)` and the loaders read for the sample
+        (table rows, file sizes and mtimes); it must change whenever one of them does."""
+        ...
+
+    def dataset_stamp(self) -> Any:
+        """A JSON-able description of dataset-wide inputs (a category table, a label map)."""
+        ...
