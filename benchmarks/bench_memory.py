@@ -79,7 +79,7 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     from superflow.pipeline.dag import RunOptions
     from superflow.pipeline.graph import stage_names
     from superflow.pipeline.run import run_preprocess
-    from superflow.pipeline.stages.wrappers import _backend, _teacher
+    from superflow.pipeline.models import ModelInputs
 
     mode = spec["mode"]
     if mode == "world":
@@ -90,8 +90,9 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     _pin_threads()
     config = pipeline_config(Path(spec["world"]), int(spec["unit_samples"]))
     if mode == "floor":
-        _backend(config.superpixels)
-        _teacher(config.features.teacher)
+        models = ModelInputs(config.superpixels, config.features.teacher)
+        models.segmenter(None)  # type: ignore[arg-type]
+        models.teacher(None)  # type: ignore[arg-type]
     else:
         stage = None if mode == "all" else mode
         options = RunOptions(scheduler="sync", progress=False, stage=stage, limit=spec.get("limit"),

@@ -46,7 +46,6 @@ import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -55,7 +54,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from skimage.segmentation import slic  # noqa: E402
 
-from superflow.pipeline.dag import ArtifactStore, RunOptions, StageContext, WorkUnit  # noqa: E402
+from superflow.pipeline.dag import ArtifactStore, RunOptions, StageContext  # noqa: E402
 from superflow.pipeline.dag.fingerprint import config_slice  # noqa: E402
 from superflow.pipeline.dag.stage import normalize_result  # noqa: E402
 from superflow.pipeline.dag.units import limit_units  # noqa: E402
@@ -63,13 +62,11 @@ from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_image  # n
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, load_tables  # noqa: E402
 from superflow.pipeline.geometry import rotation_from_quaternion  # noqa: E402
 from superflow.pipeline.graph import STAGES  # noqa: E402
-from superflow.pipeline.run import WORK_DIR, plan_units, run_preprocess  # noqa: E402
+from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
+from superflow.pipeline.run import WORK_DIR, GroupSink, plan_units, run_externals, run_preprocess  # noqa: E402
 from superflow.pipeline.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
-from superflow.pipeline.sources import DatasetSource, ShardPaths  # noqa: E402
-from superflow.pipeline.stages.codec import results_from_dict  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
 from superflow.pipeline.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
-from superflow.schemas import shard_relpath  # noqa: E402
 
 NUSCENES_KEYFRAMES = 34_149
 NUSCENES_IMAGES = 204_894
@@ -134,17 +131,17 @@ def _now() -> tuple[float, float]:
 
 
 def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
-    """Run every stage on every unit as the engine's task does (load the inputs from the work store and
-    the external loaders, run the stage wrapper, store its outputs), timing each part with the wall
-    clock and with this process's CPU time: on a shared machine the CPU time is the steadier figure.
-    Only the first `limit` samples are run, as `RunOptions.limit` would."""
+    """Run every stage on every unit as the engine's task does (load the upstream outputs from the work
+    store, run the stage: its core reads the run's inputs through the input side, so "run" includes
+    decoding the images; store its outputs, the shard through the run's sink), timing each part with
+    the wall clock and with this process's CPU time: on a shared machine the CPU time is the steadier
+    figure. Only the first `limit` samples are run, as `RunOptions.limit` would."""
     shutil.rmtree(out, ignore_errors=True)
     all_units = plan_units(config)
     units = limit_units(all_units, limit)
     store = ArtifactStore(out / WORK_DIR)
-    source = DatasetSource(config.dataset, config.sweeps.num_sweeps)
-    shards = ShardPaths(str(out), tuple((u.unit_id, shard_relpath(i)) for i, u in enumerate(all_units)))
-    externals: dict[str, Callable[[WorkUnit], Any]] = {"dataset": source.load, "shard_path": shards.load}
+    externals, _ = run_externals(config, out, all_units)
+    sink = GroupSink(str(out))
     producer = {name: stage.name for stage in STAGES for name in stage.outputs}
     totals = {s.name: {p: [0.0, 0.0] for p in PARTS} for s in STAGES}
     for unit in units:
@@ -154,7 +151,8 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
             inputs: dict[str, Any] = {}
             for name in stage.inputs:
                 if name in externals:
-                    inputs[name] = externals[name](unit)
+                    ext = externals[name]
+                    inputs[name] = SampleLoader(ext.load, unit) if ext.per_sample else ext.load(unit)
                 else:
                     if producer[name] not in loaded:
                         loaded[producer[name]] = store.read_outputs(producer[name], unit.unit_id)
@@ -166,9 +164,12 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
             if result.quarantined:
                 raise SystemExit(f"stage {stage.name} quarantined samples: {dict(result.quarantined)}")
             marks.append(_now())
-            store.write_outputs(stage.name, unit.unit_id, result.outputs)
+            outputs = dict(result.outputs)
+            if "shard" in outputs:
+                sink.write(unit, outputs.pop("shard"))
+            store.write_outputs(stage.name, unit.unit_id, outputs)
             marks.append(_now())
-            del ctx, inputs, loaded, result
+            del ctx, inputs, loaded, result, outputs
             for part, (a, b) in zip(PARTS, zip(marks, marks[1:])):
                 totals[stage.name][part][0] += b[0] - a[0]
                 totals[stage.name][part][1] += b[1] - a[1]
@@ -202,7 +203,7 @@ def stored_superpixels(out: Path, config: PipelineConfig, limit: int) -> dict[st
     maps: dict[str, list[np.ndarray]] = {}
     for unit in limit_units(plan_units(config), limit):
         for token, entry in store.read_outputs("superpixels", unit.unit_id)["superpixels"].items():
-            maps[token] = [r.segments for r in results_from_dict(entry)]
+            maps[token] = [r.segments for r in entry.results]
     return maps
 
 

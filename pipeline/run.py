@@ -24,7 +24,7 @@ from superflow.schemas.config import save_resolved_config
 from superflow.pipeline.dag import ArtifactStore, ExternalInput, ExternalOutput, RunOptions, RunSummary, make_units, run_pipeline
 from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
-from superflow.pipeline.errors import disk_error
+from superflow.pipeline.errors import DatasetError, disk_error
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
 from superflow.pipeline.dataset_steps import prepare_clusters
@@ -139,6 +139,19 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
         raise disk_error(exc, f"writing the output folder {out}") from None
 
 
+def remove_stale_groups(out: Path, current: set[str]) -> int:
+    """Delete the groups under OUT/shards and OUT/scans that no unit of this run writes: an earlier run
+    over more scenes (or another split) left them, and frames.parquet no longer lists them."""
+    removed = 0
+    for folder in (SHARDS_DIR, SCANS_DIR):
+        for path in sorted((out / folder).glob("*.zarr")) if (out / folder).is_dir() else ():
+            if f"{folder}/{path.name}" not in current and path.is_dir():
+                logger.info("removing %s, left by an earlier run", path)
+                shutil.rmtree(path)
+                removed += 1
+    return removed
+
+
 def remove_interrupted_writes(out: Path) -> int:
     """Delete the hidden temporaries a killed run left in OUT and OUT/shards. Only with the lock held."""
     removed = 0
@@ -156,14 +169,20 @@ def remove_interrupted_writes(out: Path) -> int:
 
 
 def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: str) -> PreprocessResult:
-    save_resolved_config(config, out / "config.yaml")
     units = plan_units(config, layout)
+    if not units:
+        raise DatasetError(f"{config.dataset.dataroot}: no samples to write for dataset {config.dataset.name!r} "
+                           f"(scenes {list(config.dataset.scenes) or 'all'}, split {config.dataset.split or 'all'}); "
+                           "check dataset.scenes and dataset.split")
+    save_resolved_config(config, out / "config.yaml")
     externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=_step_needed("clusters", options, layout))
     summary = run_pipeline(pipeline_graph(layout), units, config=config, out_dir=out / WORK_DIR, externals=externals,
                            sinks={"shard": ExternalOutput(write=GroupSink(str(out)).write)}, options=options,
                            report_manifest=out / MANIFEST_FILE)
     selected = limit_units(units, options.limit)
     frames_written = write_frames(config, out, selected, dict(shards.paths))
+    if frames_written and options.limit is None:
+        remove_stale_groups(out, {p for _, p in shards.paths})
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
 
 

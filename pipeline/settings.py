@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from superflow.pipeline.superpixels import BACKEND_NAMES, SuperpixelConfig
-from superflow.pipeline.teachers.catalog import TeacherConfig
+from superflow.pipeline.superpixels.settings import BACKEND_NAMES, SuperpixelConfig
+from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.schemas.constants import CAMERA_CHANNELS
 from superflow.schemas.errors import ConfigError
 

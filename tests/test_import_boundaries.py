@@ -7,6 +7,8 @@ function body or behind `TYPE_CHECKING` is caught too.
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -63,3 +65,55 @@ def test_imported_modules_sees_every_import_form() -> None:
     )
     names = imported_modules(source, package="superflow.schemas")
     assert names == {"superflow.trainer.losses", "superflow.pipeline", "superflow.trainer", "superflow.schemas"}
+
+
+# ----- inside the pipeline: stage cores are pure, the synthetic world stays out of production -----
+STAGE_CORE_FORBIDDEN = (
+    "superflow.pipeline.datasets", "superflow.pipeline.ingest", "superflow.pipeline.models",
+    "superflow.pipeline.dataset_steps", "superflow.pipeline.run", "superflow.pipeline.synth",
+    "superflow.schemas.groups", "superflow.schemas.tables", "superflow.schemas.atomic",
+    "zarr", "pyarrow", "cv2", "os", "shutil", "pathlib", "io", "tempfile", "zipfile", "pickle",
+)
+# Where the synthetic world may be imported: its own package, and the commands that generate it.
+SYNTH_USERS = ("pipeline/synth/", "pipeline/demo.py", "pipeline/cli.py", "pipeline/commands.py", "pipeline/commands_scans.py")
+
+
+def _imports(path: Path) -> set[str]:
+    relative = path.relative_to(ROOT / "pipeline").with_suffix("")
+    return imported_modules(path.read_text(), package=".".join(("superflow.pipeline", *relative.parts[:-1])))
+
+
+def _calls_open(path: Path) -> bool:
+    return any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "open"
+               for n in ast.walk(ast.parse(path.read_text())))
+
+
+def test_stage_cores_read_no_dataset_and_no_file() -> None:
+    found = []
+    for path in sorted((ROOT / "pipeline" / "stages").glob("*.py")):
+        bad = sorted(n for n in _imports(path) if n == "os" or n.startswith(tuple(f for f in STAGE_CORE_FORBIDDEN if f != "os")))
+        bad += ["open()"] if _calls_open(path) else []
+        found += [f"{path.relative_to(ROOT)}: {name}" for name in bad]
+    assert found == []
+
+
+def test_no_production_module_imports_the_synthetic_world() -> None:
+    found = []
+    for path in sorted((ROOT / "pipeline").rglob("*.py")):
+        rel = str(path.relative_to(ROOT))
+        if rel.startswith(SYNTH_USERS):
+            continue
+        found += [f"{rel}: {n}" for n in _imports(path) if n.startswith("superflow.pipeline.synth")]
+    assert found == []
+
+
+def test_settings_import_no_implementation() -> None:
+    """The config layer is dataclasses only: reading a config loads no backend, network or dataset."""
+    allowed = ("superflow.pipeline.superpixels.settings", "superflow.pipeline.teachers.settings",
+               "superflow.pipeline.errors", "superflow.schemas")
+    names = {n for n in _imports(ROOT / "pipeline" / "settings.py") if n.startswith("superflow.")}
+    assert sorted(n for n in names if not n.startswith(allowed)) == []
+    code = ("import sys, superflow.pipeline.settings as s; s.PipelineConfig(); "
+            "print(sorted(m for m in ('torch', 'cv2', 'skimage', 'onnxruntime') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

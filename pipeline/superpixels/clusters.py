@@ -29,42 +29,13 @@ import torch
 from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
 from superflow.pipeline.superpixels.semantic import components_per_class, upsampled_argmax
+from superflow.pipeline.superpixels.settings import FeatureClustersConfig
 from superflow.pipeline.teachers.base import Teacher
 
 logger = logging.getLogger(__name__)
 
 BACKEND_NAME = "feature_clusters"
 _EPS = 1e-12
-
-
-@dataclass(frozen=True)
-class FeatureClustersConfig:
-    """The `feature_clusters` backend's settings (the teacher is `features.teacher`).
-
-    Attributes:
-        k: number of clusters, the size of the class id space of the shards.
-        sample_images: camera images drawn (seeded, over all keyframes and cameras) to fit k-means on.
-        patches_per_image: patch features drawn per sampled image (all of them when the grid is smaller).
-        seed: seeds the image sample, the patch sample and k-means++.
-        max_iter: at most this many Lloyd iterations.
-        tol: Lloyd stops when no centre moves by more than tol x the features' RMS spread.
-    """
-
-    k: int = 16
-    sample_images: int = 48
-    patches_per_image: int = 512
-    seed: int = 0
-    max_iter: int = 50
-    tol: float = 1e-4
-
-    def check(self) -> None:
-        """Raise SuperpixelError naming the key when a setting is out of range."""
-        for key, value, low in (("k", self.k, 2), ("sample_images", self.sample_images, 1),
-                                ("patches_per_image", self.patches_per_image, 1), ("max_iter", self.max_iter, 1)):
-            if value < low:
-                raise SuperpixelError(f"superpixels.feature_clusters.{key} must be >= {low}, got {value}")
-        if self.k > int(np.iinfo(np.int16).max):
-            raise SuperpixelError(f"superpixels.feature_clusters.k={self.k} does not fit the int16 class ids")
 
 
 def patch_features(teacher: Teacher, images_rgb: Sequence[np.ndarray]) -> np.ndarray:

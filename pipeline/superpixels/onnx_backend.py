@@ -47,6 +47,7 @@ from superflow.pipeline.superpixels.onnx_contract import ModelContract, inspect_
 from superflow.pipeline.superpixels.onnx_sidecar import SIDECAR_NUM_CLASSES, Sidecar, read_sidecar, sidecar_path
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image
 from superflow.pipeline.superpixels.semantic import cosine_scores, semantic_result
+from superflow.pipeline.superpixels.settings import OnnxConfig
 
 logger = logging.getLogger(__name__)
 
@@ -54,44 +55,6 @@ logger = logging.getLogger(__name__)
 _PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-
-
-@dataclass(frozen=True)
-class OnnxConfig:
-    """Where the model is and how to run it.
-
-    Attributes:
-        model_path: the ``.onnx`` file.
-        text_embeddings: ``.npy`` (K, D) float text-prompt embeddings; required for an
-            ``embeddings`` model, rejected for a ``logits`` model.
-        providers: onnxruntime execution providers in order of preference, or None for the fastest
-            available among TensorRT, CUDA, CPU.
-        input_size: (H, W) fed to a model whose spatial size is dynamic; None feeds each image at its
-            native size. Ignored (with a check) when the model's size is fixed.
-        batch_size: images per forward pass (capped by a fixed batch dimension in the model).
-        mean, std: per-channel RGB normalisation of pixel / 255; None takes the sidecar's, else the
-            ImageNet values.
-        threads: onnxruntime intra-op threads (0 lets onnxruntime choose).
-    """
-
-    model_path: str
-    text_embeddings: str | None = None
-    providers: tuple[str, ...] | None = None
-    input_size: tuple[int, int] | None = None
-    batch_size: int = 6
-    mean: tuple[float, float, float] | None = None
-    std: tuple[float, float, float] | None = None
-    threads: int = 0
-
-    def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.threads < 0:
-            raise SuperpixelError(f"batch_size must be >= 1 and threads >= 0, got {self}")
-        if self.input_size is not None and (len(self.input_size) != 2 or min(self.input_size) < 1):
-            raise SuperpixelError(f"input_size must be (H, W) with positive sides, got {self.input_size}")
-        bad_mean = self.mean is not None and len(self.mean) != 3
-        bad_std = self.std is not None and (len(self.std) != 3 or min(self.std) <= 0)
-        if bad_mean or bad_std:
-            raise SuperpixelError(f"mean and std need 3 values each, std > 0; got {self.mean}, {self.std}")
 
 
 def resolve_providers(requested: tuple[str, ...] | None) -> list[str]:

@@ -36,74 +36,11 @@ from skimage.segmentation import slic as _skimage_slic
 
 from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
+from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig
 from superflow.pipeline.superpixels.slic_connect import enforce_connectivity
 from superflow.pipeline.superpixels.slic_refine import cluster_centres, refine_labels, smooth
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class SlicConfig:
-    """SLIC parameters; defaults are SLidR's (`superpixel_segmenter.py`, full image).
-
-    Attributes:
-        n_segments: approximate number of superpixels per image (skimage keeps fewer after its grid
-            rounding and connectivity step: about 100-115 on a 1600x900 street image).
-        compactness: m, the weight of space against Lab colour (higher is squarer).
-        sigma: Gaussian smoothing in pixels of the full image, applied before clustering.
-        max_num_iter: k-means iterations.
-    """
-
-    n_segments: int = 150
-    compactness: float = 6.0
-    sigma: float = 3.0
-    max_num_iter: int = 10
-
-    def __post_init__(self) -> None:
-        if self.n_segments < 1 or self.max_num_iter < 1:
-            raise SuperpixelError(f"n_segments and max_num_iter must be >= 1, got {self}")
-        if self.compactness <= 0 or self.sigma < 0:
-            raise SuperpixelError(f"compactness must be > 0 and sigma >= 0, got {self}")
-
-
-@dataclass(frozen=True)
-class FastSlicConfig:
-    """The coarse-to-fine fast path.
-
-    Attributes:
-        slic: the SLIC parameters, given at full resolution as for the reference.
-        downscale: integer shrink factor of step 1 (1 runs the reference at full resolution); with
-            reach 2 the refinement recovers what a factor of 8 loses, and 8 halves the coarse cost
-            of 6.
-        min_coarse_step: smallest grid step (pixels between seeds) allowed on the coarse image; on
-            small images the factor drops so that SLIC still sees each superpixel as a patch of at
-            least this width (1600x900 with 150 segments has a 98 px step: factors up to 12 pass).
-        refine: whether step 3 runs (False leaves the blocky upsampled labels).
-        refine_reach: how many coarse cells a boundary may move in step 3 (coarse SLIC often puts a
-            boundary more than one cell from the edge full-resolution SLIC finds).
-        half_resolution_pass: make the long moves on a half-size image, then settle the last pixels
-            at full resolution (needs downscale >= 4); much cheaper than a wide full-resolution band.
-        refine_sigma: Gaussian smoothing (pixels) of the full image for the last refinement pass;
-            it keeps noise and texture from flipping single pixels along boundaries (at 0 the
-            boundary density doubles and inflates boundary recall; 1.5 keeps it at or below the
-            reference's density).
-    """
-
-    slic: SlicConfig = SlicConfig()
-    downscale: int = 8
-    min_coarse_step: float = 8.0
-    refine: bool = True
-    refine_reach: int = 2
-    half_resolution_pass: bool = True
-    refine_sigma: float = 1.5
-
-    def __post_init__(self) -> None:
-        if self.refine_reach < 1:
-            raise SuperpixelError(f"refine_reach must be >= 1 cell, got {self.refine_reach}")
-        if self.downscale < 1:
-            raise SuperpixelError(f"downscale must be an integer >= 1, got {self.downscale}")
-        if self.min_coarse_step <= 0 or self.refine_sigma < 0:
-            raise SuperpixelError(f"min_coarse_step must be > 0 and refine_sigma >= 0, got {self}")
 
 
 def effective_downscale(height: int, width: int, config: FastSlicConfig) -> int:

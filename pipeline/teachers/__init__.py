@@ -1,46 +1,49 @@
 """Frozen 2D teachers (DINOv2 ViT-S/B/L-14, ResNet-50, ONNX, a labelled random-init demo) and the
-superpixel pooling of their feature maps. The maths is written up in docs/FEATURES.md."""
+superpixel pooling of their feature maps. The maths is written up in docs/FEATURES.md.
 
-from superflow.pipeline.teachers.base import IMAGENET_MEAN, IMAGENET_STD, Teacher, TorchTeacher, imagenet_preprocess
-from superflow.pipeline.teachers.catalog import TEACHERS, TeacherConfig, build_teacher
-from superflow.pipeline.teachers.checkpoints import load_teacher_weights, read_checkpoint
-from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME, DemoCNN
-from superflow.pipeline.teachers.extract import sample_pooled_features
-from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher, export_onnx
-from superflow.pipeline.teachers.pooling import (
-    PooledFeatures,
-    bilinear_axis_weights,
-    pooled_features,
-    pooled_features_views,
-    superpixel_weights,
-)
-from superflow.pipeline.teachers.resnet import ResNet, ResNetConfig
-from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer, VitConfig
+The package imports nothing until a name is asked for (`TeacherConfig` loads only `settings.py`), so
+the config layer and worker start-up do not pay for torch.
+"""
 
-__all__ = [
-    "DEMO_TEACHER_NAME",
-    "IMAGENET_MEAN",
-    "IMAGENET_STD",
-    "TEACHERS",
-    "VIT_CONFIGS",
-    "DemoCNN",
-    "DinoVisionTransformer",
-    "OnnxTeacher",
-    "PooledFeatures",
-    "ResNet",
-    "ResNetConfig",
-    "Teacher",
-    "TeacherConfig",
-    "TorchTeacher",
-    "VitConfig",
-    "bilinear_axis_weights",
-    "build_teacher",
-    "export_onnx",
-    "imagenet_preprocess",
-    "load_teacher_weights",
-    "pooled_features",
-    "pooled_features_views",
-    "read_checkpoint",
-    "sample_pooled_features",
-    "superpixel_weights",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# name -> the module of this package that defines it
+_EXPORTS = {
+    "IMAGENET_MEAN": "base",
+    "IMAGENET_STD": "base",
+    "Teacher": "base",
+    "TorchTeacher": "base",
+    "imagenet_preprocess": "base",
+    "TEACHERS": "catalog",
+    "TeacherConfig": "settings",
+    "build_teacher": "catalog",
+    "load_teacher_weights": "checkpoints",
+    "read_checkpoint": "checkpoints",
+    "DEMO_TEACHER_NAME": "demo",
+    "DemoCNN": "demo",
+    "sample_pooled_features": "extract",
+    "OnnxTeacher": "onnx_teacher",
+    "export_onnx": "onnx_teacher",
+    "PooledFeatures": "pooling",
+    "bilinear_axis_weights": "pooling",
+    "pooled_features": "pooling",
+    "pooled_features_views": "pooling",
+    "superpixel_weights": "pooling",
+    "ResNet": "resnet",
+    "ResNetConfig": "resnet",
+    "VIT_CONFIGS": "vit",
+    "DinoVisionTransformer": "vit",
+    "VitConfig": "vit",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from superflow.pipeline.errors import CheckpointError
 from superflow.pipeline.teachers.base import Teacher, TorchTeacher
+from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.pipeline.teachers.checkpoints import load_teacher_weights
 from superflow.pipeline.teachers.demo import DEMO_FEATURE_DIM, DEMO_STRIDE, DEMO_TEACHER_NAME, DemoCNN
 from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher
@@ -20,26 +21,6 @@ from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class TeacherConfig:
-    """Which teacher to build and how.
-
-    Attributes:
-        name: a key of TEACHERS.
-        checkpoint: the weights file (.pth) for dinov2_* and resnet50, the .onnx file for "onnx"; unused
-            by "demo".
-        input_size: (H, W) of the network input; a multiple of the teacher's stride (14 for DINOv2).
-        resnet_out_layer: which ResNet stage gives the features ("layer1".."layer4").
-        device: torch device of the torch teachers ("cpu", "cuda", "cuda:1").
-    """
-
-    name: str = "dinov2_vitb14"
-    checkpoint: str | None = None
-    input_size: tuple[int, int] = (224, 448)
-    resnet_out_layer: str = "layer4"
-    device: str = "cpu"
 
 
 def _require_checkpoint(config: TeacherConfig) -> str:

@@ -22,7 +22,7 @@ from superflow.pipeline.cli import main
 from superflow.pipeline.dag import RunOptions, RunSummary
 from superflow.pipeline.run import PreprocessResult, run_preprocess
 from superflow.pipeline.settings import PipelineConfig
-from superflow.pipeline.sources import open_reader
+from superflow.pipeline.datasets.catalog import open_adapter
 from superflow.schemas import SHARD
 from superflow.schemas.config import resolve_config
 
@@ -75,7 +75,7 @@ def copy_output(src: Path, dst: Path) -> Path:
 
 def keyframe_tokens(world: Any) -> list[str]:
     """The world's keyframe tokens in time order (its single scene)."""
-    scenes = open_reader("nuscenes", str(world.dataroot), world.version, 2).scenes()
+    scenes = open_adapter("nuscenes", str(world.dataroot), world.version, num_sweeps=2).scenes()
     return [t for s in scenes for t in s.sample_tokens]
 
 

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from superflow.pipeline.inspect import describe_output
-from superflow.pipeline.sources import open_reader
+from superflow.pipeline.datasets.catalog import open_adapter
 from superflow.pipeline.validate import validate_output
 from superflow.schemas import QUARANTINED_PREFIX
 from tests.conftest import TinyWorld
@@ -30,7 +30,7 @@ def bad_world(tmp_path_factory: pytest.TempPathFactory, tiny_world) -> BadWorld:
     shutil.copytree(tiny_world.dataroot, root)
     world = TinyWorld(dataroot=root, version=tiny_world.version)
     token = keyframe_tokens(world)[2]
-    record = open_reader("nuscenes", str(root), world.version, 2).keyframe(token)
+    record = open_adapter("nuscenes", str(root), world.version, num_sweeps=2).record(token)
     jpeg = next(c.image_path for c in record.cameras if c.channel == "CAM_BACK")
     data = jpeg.read_bytes()
     jpeg.write_bytes(data[: len(data) // 2])

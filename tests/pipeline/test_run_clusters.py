@@ -13,8 +13,7 @@ import pytest
 import zarr
 
 from superflow.pipeline.dag import ArtifactStore
-from superflow.pipeline.stages.clusters import CLUSTERS_FILE, read_cluster_model
-from superflow.pipeline.stages.codec import pairs_from_dict, results_from_dict
+from superflow.pipeline.dataset_steps import CLUSTERS_FILE, read_cluster_model
 from superflow.pipeline.stages.project import pixel_of
 from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
 from superflow.pipeline.stages.view_consistency import with_instance_classes
@@ -90,14 +89,14 @@ def test_view_consistency_rewrites_cluster_maps_where_views_overlap(tiny_world, 
     pairs_all = store.read_outputs("project", unit)["pairs"]
     before = after = 0
     for token, entry in superpoints.items():
-        results = results_from_dict(superpixels[token])
-        pairs = pairs_from_dict(pairs_all[token])
-        aligned = with_instance_classes(results, entry["instance_class"])
+        results = list(superpixels[token].results)
+        pairs = pairs_all[token]
+        aligned = with_instance_classes(results, list(entry.instance_class))
         before += _disagreeing_points(results, pairs)
         after += _disagreeing_points(aligned, pairs)
         # Every keyframe point seen by a camera carries the class of its largest instance in the aligned maps.
         table = superpixel_table(aligned, semantic=True, num_classes=6)
-        n = entry["superpoint"].shape[0]
-        np.testing.assert_array_equal(entry["superpoint"], assign_superpoints(n, pairs, aligned, table))
-        np.testing.assert_array_equal(entry["pixel_count"], table.pixel_count)
+        n = entry.superpoint.shape[0]
+        np.testing.assert_array_equal(entry.superpoint, assign_superpoints(n, pairs, aligned, table))
+        np.testing.assert_array_equal(entry.table.pixel_count, table.pixel_count)
     assert before > 0 and after < before

@@ -1,4 +1,5 @@
-"""write_scans: both datasets feed one camera-free artifact whose points equal the adapters' own."""
+"""Scans through the one engine: both datasets feed one camera-free artifact whose points equal the
+adapters' own, with the engine's resume, quarantine and fingerprints."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
 from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
 from superflow.pipeline.datasets.semantickitti import CLASS_NAMES, SemanticKittiReader
 from superflow.pipeline.errors import DatasetError
-from superflow.pipeline.scans import ScansConfig, plan_shards, write_scans
+from superflow.pipeline.commands import run as run_command
+from superflow.pipeline.scans import write_scans
+from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.synth.kitti import SyntheticKitti, write_synthetic_kitti
 from superflow.schemas import FRAMES, open_group, read_table
 from superflow.schemas.config import resolve_config
@@ -41,18 +44,8 @@ def _stored(out: Path, row: dict) -> dict[str, np.ndarray]:
     return out_arrays
 
 
-def test_plan_shards() -> None:
-    assert plan_shards([3, 2], 5) == [[(0, 0, 3), (1, 0, 2)]]
-    assert plan_shards([3, 3], 5) == [[(0, 0, 3)], [(1, 0, 3)]]
-    # A long scene is cut into near-equal chunks, not a full one and a tiny tail.
-    assert plan_shards([250], 200) == [[(0, 0, 125)], [(0, 125, 250)]]
-    assert plan_shards([0, 1], 4) == [[(1, 0, 1)]]
-    with pytest.raises(ConfigError, match=">= 1"):
-        plan_shards([1], 0)
-
-
 def test_semantickitti_scans_equal_the_reader(kitti: SyntheticKitti, tmp_path: Path) -> None:
-    out = write_scans("semantickitti", kitti.root, tmp_path / "out", max_scans_per_shard=4)
+    out = write_scans("semantickitti", kitti.root, tmp_path / "out", max_scans_per_shard=4).out
     rows = _frames(out)
     reader = SemanticKittiReader(kitti.root)
     scans = [s for seq in ("00", "08") for s in reader.scans(seq)]
@@ -74,8 +67,8 @@ def test_semantickitti_scans_equal_the_reader(kitti: SyntheticKitti, tmp_path: P
         assert row["prev_sample_token"] == (scan.prev_token or None)
         assert row["next_sample_token"] == (scan.next_token or None)
     assert open_group(out / rows[0]["shard"], SCANS).attrs["class_names"] == list(CLASS_NAMES)
-    config = resolve_config(ScansConfig, out / "config.yaml")
-    assert (config.dataset, config.split, config.max_scans_per_shard) == ("semantickitti", None, 4)
+    config = resolve_config(PipelineConfig, out / "config.yaml")
+    assert (config.dataset.name, config.dataset.split, config.units.max_scans) == ("semantickitti", "", 4)
 
 
 def test_split_cap_and_rerun(kitti: SyntheticKitti, tmp_path: Path) -> None:
@@ -89,12 +82,12 @@ def test_split_cap_and_rerun(kitti: SyntheticKitti, tmp_path: Path) -> None:
     rows = _frames(out)
     assert [r["sample_token"] for r in rows] == ["08_000000", "08_000001", "08_000002"]
     assert sorted(p.name for p in (out / "scans").iterdir()) == ["scan-00000.zarr"]  # stale groups removed
-    with pytest.raises(DatasetError, match="no scans to write"):
+    with pytest.raises(DatasetError, match="no samples to write"):
         write_scans("semantickitti", kitti.root, tmp_path / "empty", split="test")
 
 
 def test_nuscenes_scans_equal_the_reader(tiny_world, tmp_path: Path) -> None:
-    out = write_scans("nuscenes", tiny_world.dataroot, tmp_path / "out", version=tiny_world.version)
+    out = write_scans("nuscenes", tiny_world.dataroot, tmp_path / "out", version=tiny_world.version).out
     reader = NuScenesReader(tiny_world.dataroot, tiny_world.version)
     records = list(reader.keyframes())
     rows = _frames(out)
@@ -119,13 +112,13 @@ def test_nuscenes_scans_equal_the_reader(tiny_world, tmp_path: Path) -> None:
 
 
 def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="known: \\['nuscenes', 'semantickitti'\\]"):
+    with pytest.raises(ConfigError, match="known datasets: nuscenes, semantickitti"):
         write_scans("waymo", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="no versions"):
         write_scans("semantickitti", kitti.root, tmp_path / "a", version="v1.0-mini")
     with pytest.raises(ConfigError, match="unknown SemanticKITTI split"):
         write_scans("semantickitti", kitti.root, tmp_path / "a", split="val")
-    with pytest.raises(ConfigError, match="scene lists are not bundled"):
+    with pytest.raises(ConfigError, match="nuScenes splits are scene lists"):
         write_scans("nuscenes", tiny_world.dataroot, tmp_path / "a", version=tiny_world.version, split="train")
     assert not (tmp_path / "a").exists()
 
@@ -142,3 +135,39 @@ def test_commands(tmp_path: Path) -> None:
     result = runner.invoke(scans_command, ["--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
                                            "--version", "v1", "--out", str(tmp_path / "o")])
     assert result.exit_code != 0 and "no versions" in result.output
+
+
+def test_scans_resume_quarantine_and_repair(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    """A bad label file quarantines its scan only; the other groups are kept; repairing it re-runs only
+    its unit (no --force)."""
+    root = tmp_path / "kitti"
+    import shutil
+
+    shutil.copytree(kitti.root, root)
+    label = root / "sequences" / "08" / "labels" / "000001.label"
+    good = label.read_bytes()
+    label.write_bytes(good[:-4])  # one point short: a DataFileError naming the file
+    out = tmp_path / "out"
+    result = write_scans("semantickitti", root, out)
+    rows = _frames(out)
+    bad = [r for r in rows if r["status"] != "ok"]
+    assert [r["sample_token"] for r in bad] == ["08_000001"] and "000001.label" in bad[0]["status"]
+    assert not result.summary.ok and len(rows) == 6
+    label.write_bytes(good)
+    again = write_scans("semantickitti", root, out)
+    assert again.summary.ok and all(r["status"] == "ok" for r in _frames(out))
+    ran = {s.stage: s.units_run for s in again.summary.stages}
+    assert ran == {"points": 1, "write": 1}  # only sequence 08's unit: 00 was up to date
+
+
+def test_run_command_writes_scans_for_a_camera_free_dataset(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    result = CliRunner().invoke(run_command, ["--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
+                                              str(tmp_path / "o"), "--scheduler", "sync", "--limit", "4",
+                                              "--no-progress"])
+    assert result.exit_code == 0, result.output
+    rows = _frames(tmp_path / "o")
+    assert [r["sample_token"] for r in rows] == ["00_000000", "00_000001", "00_000002", "08_000000"]
+    assert {r["shard"] for r in rows} == {"scans/scan-00000.zarr", "scans/scan-00001.zarr"}
+    refused = CliRunner().invoke(run_command, ["--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
+                                               str(tmp_path / "p"), "output.layout=shards"])
+    assert refused.exit_code != 0 and "has no cameras" in refused.output

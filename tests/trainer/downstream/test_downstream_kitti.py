@@ -15,7 +15,7 @@ from tests.trainer.downstream.helpers import NO_AUGMENT, TINY
 
 def test_semantickitti_scans_train_and_evaluate_with_19_classes(tmp_path: Path) -> None:
     kitti = write_synthetic_kitti(tmp_path / "kitti", sequences=("00", "08"), scans_per_sequence=3, azimuth_steps=180)
-    scans = write_scans("semantickitti", kitti.root, tmp_path / "scans")
+    scans = write_scans("semantickitti", kitti.root, tmp_path / "scans").out
     run = tmp_path / "lp"
     args = ["linear-probe", "--data", str(scans), "--out", str(run), "--init", "random", *TINY,
             "optim.epochs=1", "data.val_scenes=[08]", *NO_AUGMENT]

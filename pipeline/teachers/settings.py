@@ -1,0 +1,25 @@
+"""The teacher's settings: a plain frozen dataclass, importable without building any network."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """Which teacher to build and how.
+
+    Attributes:
+        name: a key of TEACHERS.
+        checkpoint: the weights file (.pth) for dinov2_* and resnet50, the .onnx file for "onnx"; unused
+            by "demo".
+        input_size: (H, W) of the network input; a multiple of the teacher's stride (14 for DINOv2).
+        resnet_out_layer: which ResNet stage gives the features ("layer1".."layer4").
+        device: torch device of the torch teachers ("cpu", "cuda", "cuda:1").
+    """
+
+    name: str = "dinov2_vitb14"
+    checkpoint: str | None = None
+    input_size: tuple[int, int] = (224, 448)
+    resnet_out_layer: str = "layer4"
+    device: str = "cpu"
