@@ -74,7 +74,10 @@ DEFAULT_UNIT_SAMPLES = UnitsConfig().max_samples
 VERSION = "v1.0-trainval"
 WORLD_MARKER = "bench_world.json"
 IMAGE_STAGES = ("superpixels",)
-TEACHER_STAGES = ("features",)
+# The superpixels stage also runs the teacher on the images it decoded; the harness times the teacher's
+# share separately ("teacher"), so "superpixels" is decoding + segmenting, the part SLidR also runs.
+TEACHER = "teacher"
+TEACHER_STAGES = (TEACHER, "features")
 # Every other stage (calibrate, project, unify, sweeps, write, ...): "projection + sweeps + write".
 GEOMETRY_STAGES = tuple(s.name for s in STAGES if s.name not in IMAGE_STAGES + TEACHER_STAGES)
 
@@ -144,6 +147,7 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
     sink = GroupSink(str(out))
     producer = {name: stage.name for stage in STAGES for name in stage.outputs}
     totals = {s.name: {p: [0.0, 0.0] for p in PARTS} for s in STAGES}
+    totals[TEACHER] = {p: [0.0, 0.0] for p in PARTS}
     for unit in units:
         for stage in STAGES:
             marks = [_now()]
@@ -153,6 +157,8 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
                 if name in externals:
                     ext = externals[name]
                     inputs[name] = SampleLoader(ext.load, unit) if ext.per_sample else ext.load(unit)
+                    if name == TEACHER:
+                        inputs[name] = TimedTeacher(inputs[name])
                 else:
                     if producer[name] not in loaded:
                         loaded[producer[name]] = store.read_outputs(producer[name], unit.unit_id)
@@ -169,12 +175,42 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
                 sink.write(unit, outputs.pop("shard"))
             store.write_outputs(stage.name, unit.unit_id, outputs)
             marks.append(_now())
+            if isinstance(inputs.get(TEACHER), TimedTeacher):  # carve the teacher's share out of the stage's run
+                for clock in (0, 1):
+                    totals[TEACHER]["run"][clock] += inputs[TEACHER].seconds[clock]
+                    totals[stage.name]["run"][clock] -= inputs[TEACHER].seconds[clock]
             del ctx, inputs, loaded, result, outputs
             for part, (a, b) in zip(PARTS, zip(marks, marks[1:])):
                 totals[stage.name][part][0] += b[0] - a[0]
                 totals[stage.name][part][1] += b[1] - a[1]
     seconds = {s: {p: (v[0], v[1]) for p, v in parts.items()} for s, parts in totals.items()}
     return StageTimes(seconds, sum(len(u.samples) for u in units), len(units))
+
+
+class TimedTeacher:
+    """A teacher that adds up the (wall, CPU) seconds spent in it (preprocess and forward pass)."""
+
+    def __init__(self, teacher: Any) -> None:
+        self.teacher = teacher
+        self.seconds = [0.0, 0.0]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.teacher, name)
+
+    def _timed(self, fn: Any, *args: Any) -> Any:
+        wall, cpu = _now()
+        try:
+            return fn(*args)
+        finally:
+            wall2, cpu2 = _now()
+            self.seconds[0] += wall2 - wall
+            self.seconds[1] += cpu2 - cpu
+
+    def preprocess(self, image: Any) -> Any:
+        return self._timed(self.teacher.preprocess, image)
+
+    def __call__(self, batch: Any) -> Any:
+        return self._timed(self.teacher, batch)
 
 
 def median_times(runs: list[StageTimes]) -> StageTimes:
@@ -374,7 +410,7 @@ def print_headline(cpu: Figures, wall: Figures, cameras: int) -> None:
         ("ratio baseline / ours", lambda f: f.baseline / f.ours(ours_stages)),
         (f"ratio at {DEFAULT_UNIT_SAMPLES}-sample units", lambda f: f.baseline / f.ours(ours_stages, True)),
         ("superpixels alone: ratio", lambda f: f.baseline_superpixels / f.stage["superpixels"]),
-        ("features s (demo teacher)", lambda f: f.ours(TEACHER_STAGES)),
+        ("teacher + features s (demo teacher)", lambda f: f.ours(TEACHER_STAGES)),
         ("projection + sweeps + write ms", lambda f: 1e3 * f.ours(GEOMETRY_STAGES)),
         (f"  at {DEFAULT_UNIT_SAMPLES}-sample units ms", lambda f: 1e3 * f.ours(GEOMETRY_STAGES, True)),
         ("  project + sweeps + write alone ms", lambda f: 1e3 * f.ours(("project", "sweeps", "write"), True)),

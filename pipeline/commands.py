@@ -9,13 +9,14 @@ from pathlib import Path
 
 import click
 
+from superflow.pipeline.datasets.catalog import ADAPTER_NAMES
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
 
 
 @click.command("run")
-@click.option("--dataset", default="nuscenes", show_default=True, type=click.Choice(["nuscenes", "semantickitti"]),
+@click.option("--dataset", default="nuscenes", show_default=True, type=click.Choice(ADAPTER_NAMES),
               help="Dataset adapter (the synthetic world is nuscenes; semantickitti writes the scans layout).")
 @click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False, resolve_path=True),
               help="Dataset root folder (saved absolute in OUT/config.yaml, so inspect works from anywhere).")

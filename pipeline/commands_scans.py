@@ -8,13 +8,14 @@ from pathlib import Path
 
 import click
 
+from superflow.pipeline.datasets.catalog import ADAPTER_NAMES
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
 
 
 @click.command("scans")
-@click.option("--dataset", "dataset", required=True, type=click.Choice(["semantickitti", "nuscenes"]),
+@click.option("--dataset", "dataset", required=True, type=click.Choice(ADAPTER_NAMES),
               help="Dataset adapter.")
 @click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Dataset root (SemanticKITTI: the folder holding sequences/ or dataset/sequences/).")

@@ -9,41 +9,49 @@ since been repaired.
 from __future__ import annotations
 
 import functools
-import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.schemas.errors import ConfigError
 
-# (name, what it reads, its layout): the `dataset.name` values. Training shards need cameras.
-ADAPTERS: tuple[tuple[str, str], ...] = (
-    ("nuscenes", "nuScenes v1.0 tables + lidarseg (and the synthetic world, written in that format)"),
-    ("semantickitti", "SemanticKITTI sequences (velodyne, labels, calib, poses, times); camera-free"),
+@dataclass(frozen=True)
+class AdapterEntry:
+    """One adapter: its `dataset.name`, what it reads, and the index files its constructor reads
+    (globs under the dataroot, `{version}` standing for `dataset.version`): when one of them changes,
+    a cached adapter is opened again."""
+
+    name: str
+    description: str
+    index_files: tuple[str, ...]
+
+
+ADAPTERS: tuple[AdapterEntry, ...] = (
+    AdapterEntry("nuscenes", "nuScenes v1.0 tables + lidarseg (and the synthetic world, written in that format)",
+                 ("{version}/*.json",)),
+    AdapterEntry("semantickitti", "SemanticKITTI sequences (velodyne, labels, calib, poses, times); camera-free",
+                 ("sequences/*/calib.txt", "sequences/*/poses.txt", "sequences/*/times.txt",
+                  "dataset/sequences/*/calib.txt", "dataset/sequences/*/poses.txt", "dataset/sequences/*/times.txt")),
 )
-ADAPTER_NAMES = tuple(name for name, _ in ADAPTERS)
-
-
-def _stats(folder: Path, suffixes: tuple[str, ...]) -> tuple[tuple[str, int, int], ...]:
-    out = []
-    for root, _, files in os.walk(folder):
-        if root.count(os.sep) - str(folder).count(os.sep) > 2:
-            continue
-        for name in sorted(files):
-            if name.endswith(suffixes):
-                st = os.stat(os.path.join(root, name))
-                out.append((os.path.relpath(os.path.join(root, name), folder), int(st.st_size), int(st.st_mtime_ns)))
-    return tuple(sorted(out))
+ADAPTER_NAMES = tuple(entry.name for entry in ADAPTERS)
 
 
 def index_signature(name: str, dataroot: str, version: str) -> tuple[tuple[str, int, int], ...]:
-    """(file, size, mtime_ns) of the files an adapter indexes when it opens (not the data files)."""
+    """(file, size, mtime_ns) of the index files of adapter `name` (see `AdapterEntry`)."""
+    entry = next((e for e in ADAPTERS if e.name == name), None)
+    if entry is None:
+        return ()
+    out = []
+    root = Path(dataroot)
     try:
-        if name == "nuscenes":
-            return _stats(Path(dataroot) / version, (".json",))
-        return _stats(Path(dataroot), ("calib.txt", "poses.txt", "times.txt"))
-    except OSError:
+        for pattern in entry.index_files:
+            for path in sorted(root.glob(pattern.format(version=version))):
+                st = path.stat()
+                out.append((str(path.relative_to(root)), int(st.st_size), int(st.st_mtime_ns)))
+    except (OSError, ValueError):
         return ()  # the adapter itself says what is wrong with the folder
+    return tuple(out)
 
 
 def open_adapter(name: str, dataroot: str, version: str, *, num_sweeps: int = 0, scenes: tuple[str, ...] = (),

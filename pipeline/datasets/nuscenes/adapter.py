@@ -10,11 +10,12 @@ import numpy as np
 
 from superflow.pipeline.datasets.adapter import CameraTruth, LidarScan, SceneRecord
 from superflow.pipeline.datasets.nuscenes.camera_truth import camera_gt_paths, gt_root, load_camera_labels
-from superflow.pipeline.datasets.nuscenes.inputs import file_stat
+from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg, read_points
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.errors import DataFileError
 from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.schemas.errors import ConfigError
 
 
 class NuScenesAdapter:
@@ -25,6 +26,11 @@ class NuScenesAdapter:
     def __init__(self, dataroot: Path | str, version: str, *, num_sweeps: int, scenes: tuple[str, ...] = ()) -> None:
         self.reader = NuScenesReader(dataroot, version, n_sweeps=num_sweeps)
         self._wanted = frozenset(scenes)
+        unknown = sorted(self._wanted - {s.name for s in self.reader.scenes()})
+        if unknown:
+            known = ", ".join(s.name for s in self.reader.scenes()[:5])
+            raise ConfigError(f"dataset.scenes names {unknown}, which {self.reader.dataroot}/{version} does not have "
+                              f"(first known: {known})")
         self._truth = gt_root(self.reader.dataroot, version).is_dir()
 
     @property

@@ -8,12 +8,12 @@ so the fingerprint of a broken record is defined too, and changes when the recor
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.nuscenes.io import resolve_in_dataroot
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, Record
 from superflow.pipeline.errors import PathOutsideDatarootError
@@ -32,16 +32,6 @@ class SampleInputs:
         Relative paths: moving the whole dataroot (mtimes kept) invalidates nothing.
         """
         return [file_stat(path, dataroot) for path in self.files]
-
-
-def file_stat(path: Path, dataroot: Path) -> tuple[str, int | None, int | None]:
-    """(path relative to `dataroot`, size, mtime_ns), or (path, None, None) when it cannot be stat'ed."""
-    name = os.path.relpath(path, dataroot)
-    try:
-        st = os.stat(path)
-    except OSError:
-        return name, None, None
-    return name, int(st.st_size), int(st.st_mtime_ns)
 
 
 def sample_inputs(tables: NuScenesTables, dataroot: Path, sample_token: str, *, n_sweeps: int,

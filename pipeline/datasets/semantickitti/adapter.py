@@ -9,11 +9,12 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.datasets.adapter import CameraTruth, LidarScan, SceneRecord
-from superflow.pipeline.datasets.nuscenes.inputs import file_stat
+from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP
 from superflow.pipeline.datasets.semantickitti.reader import KittiScan, SemanticKittiReader
 from superflow.pipeline.errors import DataFileError, MissingRecordError
 from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.schemas.errors import ConfigError
 
 _SEQUENCE_FILES = ("calib.txt", "poses.txt", "times.txt")
 
@@ -27,6 +28,10 @@ class SemanticKittiAdapter:
         self.reader = SemanticKittiReader(dataroot)
         sequences = self.reader.sequences(split or None)
         if scenes:
+            unknown = sorted(set(scenes) - set(sequences))
+            if unknown:
+                raise ConfigError(f"dataset.scenes names sequences {unknown}, which {self.reader.root / 'sequences'} "
+                                  f"does not hold{' in split ' + split if split else ''} (present: {list(sequences)})")
             sequences = tuple(s for s in sequences if s in set(scenes))
         self._scans: dict[str, KittiScan] = {}
         self._scenes = []
