@@ -30,9 +30,11 @@ from superflow.pipeline.dag.executor import check_scheduler, execute_plan
 from superflow.pipeline.dag.graph import StageGraph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, current_sidecars, manifest_table, write_manifest
 from superflow.pipeline.dag.plan import ACTION_RUN, ExternalInput, Plan, make_plan
+from superflow.pipeline.dag.pool import WorkerPool, pool_modules
 from superflow.pipeline.dag.stage import STATUS_QUARANTINED
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.summary import RunSummary, summarize
+from superflow.pipeline.dag.timing import run_timing
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.errors import StageError
 
@@ -83,7 +85,12 @@ def run_pipeline(
     store = ArtifactStore(Path(out_dir), compress=options.compress)
     units = limit_units(units, options.limit)
     selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
+    # The worker processes start now and import the stage modules while the driver plans.
+    pool = WorkerPool(pool_modules((graph.stage(n) for n in selection.needed), externals)) if options.scheduler == "processes" else None
+    if pool is not None:
+        pool.start()
     plan = make_plan(graph, units, config=config, store=store, externals=externals, selection=selection, force=options.force)
+    planned = time.time()
     if options.strict:
         _refuse_recorded_quarantines(plan)
     for name in selection.needed:
@@ -96,9 +103,12 @@ def run_pipeline(
         workers=options.workers,
         strict=options.strict,
         progress=options.progress,
+        pool=pool,
     )
     sidecars = _selection_sidecars(plan, store)
-    summary = summarize(plan, reports, sidecars, wall_s=time.time() - started)
+    finished = time.time()
+    timing = run_timing(started_at=started, planned_at=planned, pool_ready_at=pool.ready_at if pool else None, reports=reports, finished_at=finished)
+    summary = summarize(plan, reports, sidecars, wall_s=finished - started, timing=timing)
     summary = replace(summary, manifest=str(report_manifest or store.root / MANIFEST_FILE))
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)

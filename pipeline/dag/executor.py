@@ -2,7 +2,8 @@
 (stage, unit) tasks that also run.
 
 Schedulers: "processes" (default: a local pool of worker processes, each limited to one BLAS/OpenMP
-thread so that `workers` processes use `workers` cores), "threads", "sync" (one thread, in order:
+thread so that `workers` processes use `workers` cores; forked from a preloaded forkserver, see
+`pool.py`), "threads", "sync" (one thread, in order:
 for debugging and tests), or the address of a running dask distributed scheduler ("tcp://HOST:PORT"),
 which gets the same graph. Tasks return `TaskReport`s; outputs go to disk, never through dask.
 """
@@ -10,9 +11,7 @@ which gets the same graph. Tasks return `TaskReport`s; outputs go to disk, never
 from __future__ import annotations
 
 import logging
-import os
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import dask
@@ -20,6 +19,7 @@ from dask.callbacks import Callback
 
 from superflow.pipeline.dag.fingerprint import canonical
 from superflow.pipeline.dag.plan import ExternalInput, Plan, PlannedTask
+from superflow.pipeline.dag.pool import WorkerPool
 from superflow.pipeline.dag.store import ArtifactStore
 from superflow.pipeline.dag.task import TaskReport, TaskSpec, execute_task
 from superflow.pipeline.errors import StageError
@@ -30,9 +30,6 @@ logger = logging.getLogger(__name__)
 
 LOCAL_SCHEDULERS = {"processes": "processes", "threads": "threads", "sync": "synchronous"}
 REMOTE_PREFIXES = ("tcp://", "tls://", "inproc://", "ws://", "wss://")
-# Inherited by the worker processes the local pool spawns. Distributed workers started by a nanny
-# get the same limits from dask's own `distributed.nanny.pre-spawn-environ` defaults.
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 
 
 def check_scheduler(scheduler: str) -> None:
@@ -50,8 +47,13 @@ def execute_plan(
     workers: int = 2,
     strict: bool = False,
     progress: bool = True,
+    pool: WorkerPool | None = None,
 ) -> list[TaskReport]:
     """Run every task of `plan` whose action is "run"; returns their reports in completion order.
+
+    `pool` is the process pool for the "processes" scheduler, started by the caller so that its
+    workers import while the driver plans (one is made here otherwise); it gets at most
+    min(workers, tasks) processes, and is closed when this returns.
 
     Raises StageError from the first failing task (a crash, or any quarantine when `strict`); tasks
     already finished keep their outputs and sidecars.
@@ -66,6 +68,12 @@ def execute_plan(
     delayeds = _dask_graph(plan, to_run, store=store, externals=externals, strict=strict, single_thread=not in_process)
     bars = _Progress(to_run, enabled=progress)
     try:
+        if scheduler == "processes":
+            pool = pool or WorkerPool(())
+            try:
+                return _run_local(delayeds, "processes", workers, bars, executor=pool.open(min(workers, len(to_run))))
+            finally:
+                pool.close()
         if scheduler in LOCAL_SCHEDULERS:
             return _run_local(delayeds, LOCAL_SCHEDULERS[scheduler], workers, bars)
         return _run_distributed(delayeds, scheduler, bars)
@@ -107,7 +115,7 @@ def _dask_graph(
     return list(nodes.values())
 
 
-def _run_local(delayeds: list[Any], scheduler: str, workers: int, bars: _Progress) -> list[TaskReport]:
+def _run_local(delayeds: list[Any], scheduler: str, workers: int, bars: _Progress, executor: Any = None) -> list[TaskReport]:
     reports: list[TaskReport] = []
 
     def posttask(key: Any, result: Any, dsk: Any, state: Any, worker_id: Any) -> None:
@@ -116,8 +124,10 @@ def _run_local(delayeds: list[Any], scheduler: str, workers: int, bars: _Progres
             bars.update(result)
 
     # chunksize=1: tasks are coarse (a whole unit), so batching them would only starve workers.
-    with _single_thread_environment(enabled=scheduler == "processes"), Callback(posttask=posttask):
-        dask.compute(*delayeds, scheduler=scheduler, num_workers=workers, optimize_graph=False, chunksize=1)
+    # With `executor` (the process pool) dask takes its size from it and leaves closing it to us.
+    extra = {"pool": executor} if executor is not None else {"num_workers": workers}
+    with Callback(posttask=posttask):
+        dask.compute(*delayeds, scheduler=scheduler, optimize_graph=False, chunksize=1, **extra)
     return reports
 
 
@@ -142,24 +152,6 @@ def _run_distributed(delayeds: list[Any], address: str, bars: _Progress) -> list
     finally:
         client.close()
     return reports
-
-
-@contextmanager
-def _single_thread_environment(*, enabled: bool) -> Iterator[None]:
-    """Set the thread-count variables while the pool spawns its workers, then restore the driver's."""
-    if not enabled:
-        yield
-        return
-    saved = {name: os.environ.get(name) for name in _THREAD_VARS}
-    os.environ.update({name: "1" for name in _THREAD_VARS})
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
 
 
 class _Progress:

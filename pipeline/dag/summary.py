@@ -2,7 +2,8 @@
 
 Counts of ok/quarantined/skipped samples cover the whole selection (units computed now and units
 already up to date), so a re-run that has nothing to do still reports the quarantines on record and
-the CLI can exit non-zero consistently. Times and throughput cover only the work done in this run.
+the CLI can exit non-zero consistently. Times and throughput cover only the work done in this run;
+`timing` splits the run's wall time into start-up (planning, workers), work and wrap-up (`timing.py`).
 """
 
 from __future__ import annotations
@@ -10,11 +11,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Optional
 
 from superflow.pipeline.dag.plan import ACTION_RUN, Plan
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED
 from superflow.pipeline.dag.store import Sidecar
 from superflow.pipeline.dag.task import TaskReport
+from superflow.pipeline.dag.timing import RunTiming
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +58,7 @@ class RunSummary:
     quarantined: tuple[QuarantinedSample, ...]
     wall_s: float
     manifest: str = "manifest.parquet"
+    timing: Optional[RunTiming] = None  # where wall_s went; set by run_pipeline
 
     @property
     def ok(self) -> bool:
@@ -85,6 +89,8 @@ class RunSummary:
             )
         by_sample = self.quarantined_samples
         lines.append(f"total wall time {self.wall_s:.2f} s; {len(by_sample)} quarantined sample(s)")
+        if self.timing is not None:
+            lines.append(self.timing.format())
         for token, entries in list(by_sample.items())[:max_reasons]:
             first = entries[0]
             also = f" (also in {', '.join(q.stage for q in entries[1:])})" if len(entries) > 1 else ""
@@ -94,7 +100,13 @@ class RunSummary:
         return "\n".join(lines)
 
 
-def summarize(plan: Plan, reports: Sequence[TaskReport], sidecars: Mapping[tuple[str, str], Sidecar], wall_s: float) -> RunSummary:
+def summarize(
+    plan: Plan,
+    reports: Sequence[TaskReport],
+    sidecars: Mapping[tuple[str, str], Sidecar],
+    wall_s: float,
+    timing: RunTiming | None = None,
+) -> RunSummary:
     """Combine the plan, this run's reports and the selection's sidecars into a RunSummary."""
     by_stage: dict[str, list[TaskReport]] = {}
     for report in reports:
@@ -126,4 +138,4 @@ def summarize(plan: Plan, reports: Sequence[TaskReport], sidecars: Mapping[tuple
                 wall_s=(max(r.finished_at for r in runs) - min(r.started_at for r in runs)) if runs else 0.0,
             )
         )
-    return RunSummary(stages=tuple(stages), quarantined=tuple(quarantined), wall_s=wall_s)
+    return RunSummary(stages=tuple(stages), quarantined=tuple(quarantined), wall_s=wall_s, timing=timing)

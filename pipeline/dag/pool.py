@@ -1,0 +1,131 @@
+"""The local process pool of the "processes" scheduler, started early and cheaply.
+
+A spawned worker is a fresh interpreter that re-imports the driver's main module and then, when it
+unpickles its first task, every module of the stage functions (torch, cv2, onnxruntime, ...): seconds
+per worker, paid again by each of them, before any work. Here the workers come from a *forkserver*
+instead: one server process imports those modules once (`preload`), and every worker is a fork of
+it, ready in milliseconds. The server is a clean single-threaded process, so forking it is safe where
+forking the driver (with its threads, and possibly torch's OpenMP pool) would not be.
+
+`WorkerPool.start` launches the server without waiting for it, so its imports overlap the driver's
+planning; `open` then makes the executor, with no more processes than there are tasks (extra
+processes fork on demand only when dask has that many tasks ready). The workers run with one
+BLAS/OpenMP thread each: the variables are set when the server starts, and every fork inherits them.
+
+The server outlives the run and is reused by later runs of the same driver process (its preloaded
+modules are fixed by the first one). Where "forkserver" does not exist (Windows) the pool spawns.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from functools import partial
+from typing import Any
+
+from dask.multiprocessing import initialize_worker_process
+
+logger = logging.getLogger(__name__)
+
+# Inherited by the worker processes. Distributed workers started by a nanny get the same limits from
+# dask's own `distributed.nanny.pre-spawn-environ` defaults.
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+
+def callable_module(fn: Any) -> str | None:
+    """The module a (possibly partial or bound) callable lives in: what a worker imports to unpickle it."""
+    while isinstance(fn, partial):
+        fn = fn.func
+    module = getattr(fn, "__module__", None)
+    return module if isinstance(module, str) and module not in ("__main__", "builtins") else None
+
+
+def worker_modules(callables: Iterable[Any]) -> tuple[str, ...]:
+    """The sorted, distinct modules of `callables` (stage functions, external loaders)."""
+    return tuple(sorted({m for m in map(callable_module, callables) if m is not None}))
+
+
+def start_method() -> str:
+    return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+@contextmanager
+def single_thread_environment() -> Iterator[None]:
+    """Set the thread-count variables while worker processes start, then restore the driver's."""
+    saved = {name: os.environ.get(name) for name in THREAD_VARS}
+    os.environ.update({name: "1" for name in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class WorkerPool:
+    """The process pool of one run: `start()` early, `open(n)` when the plan is known, `close()` at the end.
+
+    `started_at` is when the pool was asked for, `ready_at` when its first worker had started (after
+    the preloaded imports) and could take a task; both are `time.time()` stamps for the run summary.
+    """
+
+    def __init__(self, modules: Iterable[str]) -> None:
+        self.modules = tuple(modules)
+        self.method = start_method()
+        self.started_at: float | None = None
+        self.ready_at: float | None = None
+        self.executor: ProcessPoolExecutor | None = None
+        self._context = multiprocessing.get_context(self.method)
+
+    def start(self) -> None:
+        """Launch the forkserver (non-blocking): it imports the modules while the driver plans."""
+        self.started_at = time.time()
+        if self.method != "forkserver":
+            return
+        from multiprocessing import forkserver
+
+        # "__main__" first: it is what spawn would re-import too, and a child forked from a server that
+        # has it needs not run the main module again.
+        self._context.set_forkserver_preload(["__main__", *self.modules])
+        with single_thread_environment():
+            forkserver.ensure_running()
+
+    def open(self, processes: int) -> ProcessPoolExecutor:
+        """The executor, with at most `processes` workers; waits until one of them is up."""
+        if self.started_at is None:
+            self.start()
+        with single_thread_environment():  # for "spawn", where each worker inherits the driver's environment
+            self.executor = ProcessPoolExecutor(
+                max(1, processes), mp_context=self._context, initializer=partial(initialize_worker_process, user_initializer=_pin_threads)
+            )
+            pid = self.executor.submit(os.getpid).result()
+        self.ready_at = time.time()
+        logger.debug("worker pool (%s, up to %d processes) ready in %.2f s, first worker %d",
+                     self.method, processes, self.ready_at - (self.started_at or self.ready_at), pid)
+        return self.executor
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(wait=True, cancel_futures=True)
+            self.executor = None
+
+
+def _pin_threads() -> None:
+    """Worker initializer: one thread for the libraries the worker already has (a forkserver's)."""
+    os.environ.update({name: "1" for name in THREAD_VARS})
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+def pool_modules(stages: Iterable[Any], externals: Mapping[str, Any]) -> tuple[str, ...]:
+    """What the workers of a run import: the modules of its stage functions and external loaders."""
+    return worker_modules([*(s.run for s in stages), *(e.load for e in externals.values())])
