@@ -14,6 +14,8 @@ BLAS/OpenMP thread each: the variables are set when the server starts, and every
 
 The server outlives the run and is reused by later runs of the same driver process (its preloaded
 modules are fixed by the first one). Where "forkserver" does not exist (Windows) the pool spawns.
+A command line can start the server even earlier, before its own heavy imports, with
+`prestart_workers(["superflow.pipeline.graph"])`: the server's imports then overlap the driver's.
 """
 
 from __future__ import annotations
@@ -88,15 +90,7 @@ class WorkerPool:
     def start(self) -> None:
         """Launch the forkserver (non-blocking): it imports the modules while the driver plans."""
         self.started_at = time.time()
-        if self.method != "forkserver":
-            return
-        from multiprocessing import forkserver
-
-        # "__main__" first: it is what spawn would re-import too, and a child forked from a server that
-        # has it needs not run the main module again.
-        self._context.set_forkserver_preload(["__main__", *self.modules])
-        with single_thread_environment():
-            forkserver.ensure_running()
+        prestart_workers(self.modules)
 
     def open(self, processes: int) -> ProcessPoolExecutor:
         """The executor, with at most `processes` workers; waits until one of them is up."""
@@ -116,6 +110,23 @@ class WorkerPool:
         if self.executor is not None:
             self.executor.shutdown(wait=True, cancel_futures=True)
             self.executor = None
+
+
+def prestart_workers(modules: Iterable[str]) -> None:
+    """Start the forkserver the worker processes fork from, preloading `modules`, without waiting.
+
+    A no-op where there is no forkserver or it already runs (its first preload list stays). Meant to
+    be called before the driver imports those modules itself: the two imports then overlap.
+    """
+    if start_method() != "forkserver":
+        return
+    from multiprocessing import forkserver
+
+    # "__main__" first: spawn would re-import it too, and a child forked from a server that has it
+    # need not run the main module again.
+    multiprocessing.get_context("forkserver").set_forkserver_preload(["__main__", *modules])
+    with single_thread_environment():
+        forkserver.ensure_running()
 
 
 def _pin_threads() -> None:
