@@ -20,8 +20,9 @@ worker process. It also prints the interpreter's bare start and the import time 
 worker needs (`python -X importtime`, cumulative, the heaviest libraries), and the run summary's own
 start-up line (present from the commit that added it).
 
-`--python` picks the interpreter (and the `superflow-pipeline` beside it): run it once with another
-checkout's venv to compare before and after. `--prestart` adds a "processes" pass whose driver starts the
+`--python` picks the interpreter (and the `superflow-pipeline` beside it), for another checkout's venv.
+Before/after on one checkout: `git checkout BASE -- pipeline/dag/engine.py pipeline/dag/executor.py
+pipeline/dag/summary.py`, run, `git checkout HEAD -- ...` (how the figures in the commit were taken). `--prestart` adds a "processes" pass whose driver starts the
 workers' forkserver before its own imports (`superflow.pipeline.dag.pool.prestart_workers`).
 
 Usage:
@@ -78,7 +79,7 @@ def one_pass(command: list[str], world: Path, out: Path, scheduler: str, env: di
     args = ["run", "--dataset", "nuscenes", "--dataroot", str(world), "--version", "v1.0-trainval", "--out", str(out),
             "--workers", "2", "--scheduler", scheduler, "--no-progress"]
     launched = time.time()
-    proc = subprocess.run([*command, *args], capture_output=True, text=True, env=env, check=False)
+    proc = subprocess.run([*command, *args], capture_output=True, text=True, env=env, check=False, cwd=out.parent)
     ended = time.time()
     if proc.returncode != 0:
         raise SystemExit(f"run failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
@@ -107,10 +108,13 @@ def medians(passes: list[dict[str, float | str]]) -> dict[str, float]:
 def import_profile(python: str, env: dict[str, str], modules: str) -> tuple[float, float, dict[str, float]]:
     """(bare interpreter start s, wall s to import `modules`, cumulative import s of the heavy libraries)."""
     started = time.time()
-    subprocess.run([python, "-c", "pass"], check=True, env=env)
+    cwd = tempfile.gettempdir()  # not a checkout: `-c` puts the working directory on sys.path
+    subprocess.run([python, "-c", "pass"], check=True, env=env, cwd=cwd)
     bare = time.time() - started
     started = time.time()
-    proc = subprocess.run([python, "-X", "importtime", "-c", f"import {modules}"], capture_output=True, text=True, env=env, check=True)
+    proc = subprocess.run([python, "-X", "importtime", "-c", f"import {modules}"], capture_output=True, text=True, env=env, check=False, cwd=cwd)
+    if proc.returncode != 0:
+        raise SystemExit(f"`import {modules}` failed:\n{proc.stderr[-2000:]}")
     wall = time.time() - started
     heavy: dict[str, float] = {}
     for line in proc.stderr.splitlines():

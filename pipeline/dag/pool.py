@@ -97,9 +97,10 @@ class WorkerPool:
         if self.started_at is None:
             self.start()
         with single_thread_environment():  # for "spawn", where each worker inherits the driver's environment
-            self.executor = ProcessPoolExecutor(
-                max(1, processes), mp_context=self._context, initializer=partial(initialize_worker_process, user_initializer=_pin_threads)
-            )
+            # A forked worker inherits the *server's* environment, from whenever it started: hand it the
+            # driver's as it is now, as spawn would.
+            initializer = partial(initialize_worker_process, user_initializer=partial(_init_worker, dict(os.environ)))
+            self.executor = ProcessPoolExecutor(max(1, processes), mp_context=self._context, initializer=initializer)
             pid = self.executor.submit(os.getpid).result()
         self.ready_at = time.time()
         logger.debug("worker pool (%s, up to %d processes) ready in %.2f s, first worker %d",
@@ -129,9 +130,10 @@ def prestart_workers(modules: Iterable[str]) -> None:
         forkserver.ensure_running()
 
 
-def _pin_threads() -> None:
-    """Worker initializer: one thread for the libraries the worker already has (a forkserver's)."""
-    os.environ.update({name: "1" for name in THREAD_VARS})
+def _init_worker(environ: Mapping[str, str]) -> None:
+    """Worker initializer: the driver's environment (thread variables at 1), and one torch thread."""
+    os.environ.clear()
+    os.environ.update(environ)
     torch = sys.modules.get("torch")
     if torch is not None and torch.get_num_threads() != 1:
         torch.set_num_threads(1)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import dag_toy_stages
-from dag_toy_stages import DATASET, ToyConfig, toy_graph, toy_units
+from dag_toy_stages import CALLS_ENV, DATASET, ToyConfig, toy_graph, toy_units
 from superflow.pipeline.dag import ArtifactStore, RunOptions, RunSummary, run_pipeline
 from superflow.pipeline.dag.pool import callable_module, pool_modules, start_method, worker_modules
 from superflow.pipeline.dag.timing import RunTiming
@@ -73,6 +73,17 @@ def test_timing_figures_from_known_stamps() -> None:
     # A pool ready before the plan (its start-up overlapped planning) costs no waiting.
     early = RunTiming(started_at=0.0, planned_at=2.0, pool_ready_at=1.0, first_task_at=2.5, last_task_at=3.0, finished_at=3.0)
     assert early.workers_s == 0 and early.dispatch_s == pytest.approx(0.5)
+
+
+def test_workers_see_the_environment_the_driver_has_now(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The first run starts the forkserver (if no earlier test did); a variable set after that must
+    # still reach the workers forked from it, as it would reach freshly spawned ones.
+    run(tmp_path / "first", "processes")
+    calls = tmp_path / "calls.txt"
+    monkeypatch.setenv(CALLS_ENV, str(calls))
+    run(tmp_path / "second", "processes")
+    expected = sorted(f"{stage} {u.unit_id}" for stage in ("double", "total", "report") for u in UNITS)
+    assert sorted(calls.read_text().splitlines()) == expected
 
 
 class _Loader:
