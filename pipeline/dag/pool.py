@@ -27,11 +27,14 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from functools import partial
 from typing import Any
 
 from dask.multiprocessing import initialize_worker_process
+
+from superflow.pipeline.errors import StageError
 
 logger = logging.getLogger(__name__)
 
@@ -101,7 +104,15 @@ class WorkerPool:
             # driver's as it is now, as spawn would.
             initializer = partial(initialize_worker_process, user_initializer=partial(_init_worker, dict(os.environ)))
             self.executor = ProcessPoolExecutor(max(1, processes), mp_context=self._context, initializer=initializer)
-            pid = self.executor.submit(os.getpid).result()
+            try:
+                pid = self.executor.submit(os.getpid).result()
+            except BrokenProcessPool as exc:
+                self.close()
+                raise StageError(
+                    f"the worker processes ({self.method}) could not start: a script that runs the pipeline must "
+                    "call it under `if __name__ == \"__main__\":` (the workers import the main module), and the "
+                    "stage functions must be importable module-level functions; or use scheduler=threads or sync"
+                ) from exc
         self.ready_at = time.time()
         logger.debug("worker pool (%s, up to %d processes) ready in %.2f s, first worker %d",
                      self.method, processes, self.ready_at - (self.started_at or self.ready_at), pid)

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -98,3 +101,18 @@ def test_the_workers_preload_the_modules_of_the_stages_and_loaders() -> None:
     assert worker_modules([dag_toy_stages.run_double, dag_toy_stages.run_total, _Loader().load]) == tuple(sorted(("dag_toy_stages", __name__)))
     assert pool_modules(toy_graph().stages, {"dataset": DATASET}) == ("dag_toy_stages",)
     assert start_method() == ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+
+
+def test_an_unguarded_script_gets_a_clear_error_not_a_broken_pool(tmp_path: Path) -> None:
+    script = tmp_path / "unguarded.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from dag_toy_stages import DATASET, ToyConfig, toy_graph, toy_units
+        from superflow.pipeline.dag import RunOptions, run_pipeline
+        run_pipeline(toy_graph(), toy_units(1, 2, 2), config=ToyConfig(), out_dir={str(tmp_path / "out")!r},
+                     externals={{"dataset": DATASET}}, options=RunOptions(progress=False))
+    """))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
+    assert proc.returncode != 0
+    assert "StageError: the worker processes" in proc.stderr and 'if __name__ == "__main__":' in proc.stderr
