@@ -20,9 +20,11 @@ A command line can start the server even earlier, before its own heavy imports, 
 
 from __future__ import annotations
 
+import atexit
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping
@@ -137,8 +139,30 @@ def prestart_workers(modules: Iterable[str]) -> None:
     # "__main__" first: spawn would re-import it too, and a child forked from a server that has it
     # need not run the main module again.
     multiprocessing.get_context("forkserver").set_forkserver_preload(["__main__", *modules])
+    before = _server_pid()
     with single_thread_environment():
         forkserver.ensure_running()
+    started = _server_pid()
+    if started is not None and started != before:
+        atexit.register(_stop_server, started)
+
+
+def _server_pid() -> int | None:
+    from multiprocessing import forkserver
+
+    pid = getattr(forkserver._forkserver, "_forkserver_pid", None)  # no public accessor
+    return pid if isinstance(pid, int) else None
+
+
+def _stop_server(pid: int) -> None:
+    """At the driver's exit: end the server at once. Left alone it would notice the exit and shut its
+    interpreter down (torch and all, most of a second) while holding the driver's stdout and stderr,
+    so that a pipe reading them (`| tee`, a CI log) waits for it. Its workers are gone already."""
+    if _server_pid() == pid:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except OSError:
+            pass
 
 
 def _init_worker(environ: Mapping[str, str]) -> None:
