@@ -12,9 +12,9 @@ Example::
 A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
 running it again. Two runs must not write to the same `out_dir` at once: hold `lock.output_lock` on it
 (as `superflow.pipeline.run.run_preprocess` does) around the call. The default "processes"
-scheduler spawns worker processes, which re-import the main module: a script calling `run_pipeline`
-must do so under `if __name__ == "__main__":`, and stage functions must be importable module-level
-functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
+scheduler starts worker processes (forked from a server that preloads the stage modules and the main
+module, `pool.py`), which import the main module: a script calling `run_pipeline` must do so under
+`if __name__ == "__main__":`, and stage functions must be importable module-level functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
 """
 
 from __future__ import annotations
