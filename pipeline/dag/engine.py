@@ -14,7 +14,8 @@ running it again. Two runs must not write to the same `out_dir` at once: hold `l
 (as `superflow.pipeline.run.run_preprocess` does) around the call. The default "processes"
 scheduler starts worker processes (forked from a server that preloads the stage modules and the main
 module, `pool.py`), which import the main module: a script calling `run_pipeline` must do so under
-`if __name__ == "__main__":`, and stage functions must be importable module-level functions. Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
+`if __name__ == "__main__":`, and stage functions must be importable module-level functions.
+Saving the resolved config beside the outputs is the caller's job (`save_resolved_config`).
 """
 
 from __future__ import annotations
