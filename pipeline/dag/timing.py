@@ -67,6 +67,8 @@ class RunTiming:
         return self.finished_at - (self.last_task_at if self.last_task_at is not None else self.finished_at)
 
     def format(self) -> str:
+        if self.first_task_at is None:
+            return f"no task to run: planning {self.planning_s:.2f} s; wrap-up {self.wall_s - self.planning_s:.2f} s"
         workers = f"workers {self.workers_s:.2f} s, " if self.pool_ready_at is not None else ""
         return (
             f"start-up {self.startup_s:.2f} s before the first task (planning {self.planning_s:.2f} s, {workers}"

@@ -65,6 +65,7 @@ def test_a_run_with_nothing_to_do_is_all_startup(tmp_path: Path) -> None:
     assert timing.pool_ready_at is None  # no task, so no worker was waited for
     assert timing.work_s == 0 and timing.wrapup_s == 0
     check_adds_up(timing, summary.wall_s)
+    assert summary.format().splitlines()[-1].startswith(f"no task to run: planning {timing.planning_s:.2f} s; wrap-up ")
 
 
 def test_timing_figures_from_known_stamps() -> None:
