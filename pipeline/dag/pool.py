@@ -111,9 +111,10 @@ class WorkerPool:
             except BrokenProcessPool as exc:
                 self.close()
                 raise StageError(
-                    f"the worker processes ({self.method}) could not start: a script that runs the pipeline must "
-                    "call it under `if __name__ == \"__main__\":` (the workers import the main module), and the "
-                    "stage functions must be importable module-level functions; or use scheduler=threads or sync"
+                    f"the worker processes ({self.method}) could not start; their error is printed above. The usual "
+                    "cause: a script that runs the pipeline must call it under `if __name__ == \"__main__\":` (the "
+                    "workers import the main module), and the stage functions must be importable module-level "
+                    "functions; scheduler=threads or sync needs neither"
                 ) from exc
         self.ready_at = time.time()
         logger.debug("worker pool (%s, up to %d processes) ready in %.2f s, first worker %d",
