@@ -32,7 +32,7 @@ from superflow.pipeline.stages.clusters import (
     fit_clusters,
     sample_images,
 )
-from superflow.pipeline.superpixels.clusters import BACKEND_NAME, FeatureClustersConfig
+from superflow.pipeline.superpixels.settings import FEATURE_CLUSTERS, FeatureClustersConfig
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
@@ -98,7 +98,7 @@ def prepare_clusters(config: Any, out: Path, units: Sequence[WorkUnit], dataset:
                      fit: bool = True) -> ClustersRecipe:
     """Bring `OUT/clusters/clusters.npz` up to date (when `fit` and the backend needs it). `units` are all
     the dataset's units (before `--limit`), so a limited run fits the same clusters as a full one."""
-    if config.superpixels.backend != BACKEND_NAME:
+    if config.superpixels.backend != FEATURE_CLUSTERS:
         return ClustersRecipe(path=None, recipe="")
     settings: FeatureClustersConfig = config.superpixels.feature_clusters
     settings.check()

@@ -42,6 +42,10 @@ from superflow.pipeline.stages.unify import unify_sample
 from superflow.pipeline.stages.write import write_shard
 
 RUN_INPUTS = ("record", "scan", "sweeps", "images", "segmenter", "teacher", "shard_path")
+# What the stage cores import lazily (the driver builds the graph without them): the workers' server
+# imports them once, before the first task, so no worker pays for torch on its first sample.
+WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow.pipeline.teachers.catalog",
+                  "superflow.pipeline.teachers.pooling", "superflow.pipeline.stages.superpixels")
 RUN_OUTPUTS = ("shard",)  # written by the run's sink, not stored
 
 STAGES: tuple[Stage, ...] = (

@@ -22,9 +22,9 @@ from typing import Any
 
 from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.pipeline.dag.fingerprint import digest
-from superflow.pipeline.superpixels import SuperpixelConfig
+from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
-from superflow.pipeline.teachers.catalog import TeacherConfig
+from superflow.pipeline.teachers.settings import TeacherConfig
 
 MODEL_INPUTS = ("segmenter", "teacher")
 

@@ -26,14 +26,14 @@ from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
 from superflow.pipeline.errors import DatasetError, disk_error
 from superflow.pipeline.dag.units import WorkUnit, limit_units
-from superflow.pipeline.graph import DATASET_STEPS, pipeline_graph
+from superflow.pipeline.graph import DATASET_STEPS, WORKER_IMPORTS, pipeline_graph
 from superflow.pipeline.dataset_steps import prepare_clusters
 from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.pipeline.ingest import DatasetInputs
 from superflow.pipeline.models import ModelInputs
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.stages.write import GroupContent
-from superflow.pipeline.superpixels import reads_truth
+from superflow.pipeline.superpixels.settings import reads_truth
 from superflow.schemas import (
     CAMERA_CHANNELS,
     FRAMES,
@@ -177,7 +177,8 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: 
     save_resolved_config(config, out / "config.yaml")
     externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=_step_needed("clusters", options, layout))
     summary = run_pipeline(pipeline_graph(layout), units, config=config, out_dir=out / WORK_DIR, externals=externals,
-                           sinks={"shard": ExternalOutput(write=GroupSink(str(out)).write)}, options=options,
+                           sinks={"shard": ExternalOutput(write=GroupSink(str(out)).write)},
+                           preload=WORKER_IMPORTS if layout == "shards" else (), options=options,
                            report_manifest=out / MANIFEST_FILE)
     selected = limit_units(units, options.limit)
     frames_written = write_frames(config, out, selected, dict(shards.paths))

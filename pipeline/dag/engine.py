@@ -69,13 +69,15 @@ def run_pipeline(
     out_dir: str | Path,
     externals: Mapping[str, ExternalInput] | None = None,
     sinks: Mapping[str, ExternalOutput] | None = None,
+    preload: Sequence[str] = (),
     options: RunOptions = RunOptions(),
     report_manifest: str | Path | None = None,
 ) -> RunSummary:
     """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
 
     `config` is the resolved run config (a dataclass or a mapping); each stage sees the values at its
-    `config_keys`. `sinks` write the graph's external outputs (see `plan.ExternalOutput`). Raises StageError for a malformed selection, a crashing stage, or (with
+    `config_keys`. `sinks` write the graph's external outputs (see `plan.ExternalOutput`); `preload`
+    names modules the worker processes import before their first task (what the stages import lazily). Raises StageError for a malformed selection, a crashing stage, or (with
     `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
     Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
     `report_manifest` is the manifest the summary and the warning point people to (default: the
@@ -92,7 +94,8 @@ def run_pipeline(
     units = limit_units(units, options.limit)
     selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
     # The worker processes start now and import the stage modules while the driver plans.
-    pool = WorkerPool(pool_modules((graph.stage(n) for n in selection.needed), externals)) if options.scheduler == "processes" else None
+    modules = (*pool_modules((graph.stage(n) for n in selection.needed), externals), *preload)
+    pool = WorkerPool(modules) if options.scheduler == "processes" else None
     if pool is not None:
         pool.start()
     plan = make_plan(graph, units, config=config, store=store, externals=externals, selection=selection, force=options.force)

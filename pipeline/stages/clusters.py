@@ -25,15 +25,17 @@ import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import config_slice, digest
 from superflow.pipeline.errors import StageError
-from superflow.pipeline.superpixels.clusters import FeatureClustersConfig, patch_features
+from superflow.pipeline.superpixels.settings import FeatureClustersConfig
 from superflow.pipeline.superpixels.kmeans import fit_kmeans
-from superflow.pipeline.teachers.base import Teacher
+
+if TYPE_CHECKING:  # torch is imported where a fit runs
+    from superflow.pipeline.teachers.base import Teacher
 
 STEP_NAME = "clusters"
 STEP_VERSION = 1
@@ -77,6 +79,8 @@ def fit_clusters(teacher: Teacher, images: Sequence[np.ndarray], config: Feature
     Returns:
         ((k, E) float32 centres, meta: images, patches, iterations, inertia, fit_s).
     """
+    from superflow.pipeline.superpixels.clusters import patch_features
+
     config.check()
     started = time.perf_counter()
     rng = np.random.default_rng(config.seed)

@@ -12,11 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps
 from superflow.pipeline.stages.unify import Superpoints, aligned_results, image_id_map
-from superflow.pipeline.teachers.pooling import pooled_features_views
 
 
 @dataclass(frozen=True)
@@ -42,6 +40,10 @@ class FeatureSettings:
 def pool_features(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
                   settings: FeatureSettings) -> SampleFeatures:
     """The sample's teacher features averaged over each of its unified superpixels."""
+    import torch  # here, not at the top: the driver imports this module only to build the graph
+
+    from superflow.pipeline.teachers.pooling import pooled_features_views
+
     results = aligned_results(superpixels, superpoints)
     id_maps = [image_id_map(result, superpoints.table, c) for c, result in enumerate(results)]
     with torch.no_grad():

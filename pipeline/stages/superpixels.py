@@ -10,14 +10,15 @@ the teacher are built by the run's input side (`superflow.pipeline.models`) from
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import torch
 
 from superflow.pipeline.records import CameraImages
 from superflow.pipeline.superpixels.result import SuperpixelResult
-from superflow.pipeline.teachers.base import Teacher
+
+if TYPE_CHECKING:  # the teacher (and torch) is imported on the worker, by the input side
+    from superflow.pipeline.teachers.base import Teacher
 
 
 class Segmenter(Protocol):
@@ -65,6 +66,8 @@ def _narrow(segments: np.ndarray) -> np.ndarray:
 
 def segment_sample(images: CameraImages, segmenter: Segmenter, teacher: Teacher) -> tuple[SampleSuperpixels, TeacherMaps]:
     """The sample's superpixels and its teacher feature maps (all cameras in one teacher batch)."""
+    import torch  # here, not at the top: the driver imports this module only to build the graph
+
     results = tuple(SuperpixelResult.trusted(_narrow(r.segments), r.instance_area, class_map=r.class_map,
                                              segment_class=r.segment_class) for r in segmenter.segment(images))
     with torch.no_grad():

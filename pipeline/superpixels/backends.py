@@ -71,11 +71,6 @@ class TruthSegmenter:
         return ground_truth.ground_truth_superpixels(images.truth)
 
 
-def reads_truth(config: SuperpixelConfig) -> bool:
-    """Whether the backend reads the cameras' annotation maps instead of (only) their pixels."""
-    return config.backend == ground_truth.BACKEND_NAME
-
-
 def make_segmenter(config: SuperpixelConfig, *, teacher: Any = None, centroids: Any = None) -> ImageSegmenter | TruthSegmenter:
     """The backend named by `config.backend`, as the superpixels stage sees it. `feature_clusters`
     needs the teacher and the dataset's fitted centres (`pipeline/stages/clusters.py`)."""

@@ -14,6 +14,8 @@ from superflow.pipeline.errors import SuperpixelError
 
 # Every name `superpixels.backend` accepts (the factory: `superflow.pipeline.superpixels.make_segmenter`).
 BACKEND_NAMES = ("feature_clusters", "onnx", "slic", "slic_fast", "synthetic_gt")
+FEATURE_CLUSTERS = "feature_clusters"
+SYNTHETIC_GT = "synthetic_gt"
 
 
 @dataclass(frozen=True)
@@ -166,3 +168,8 @@ class SuperpixelConfig:
     slic_fast: FastSlicConfig = FastSlicConfig()
     onnx: OnnxConfig | None = None
     feature_clusters: FeatureClustersConfig = FeatureClustersConfig()
+
+
+def reads_truth(config: SuperpixelConfig) -> bool:
+    """Whether the backend reads the cameras' annotation maps instead of (only) their pixels."""
+    return config.backend == SYNTHETIC_GT
