@@ -2,7 +2,8 @@
 
 from setuptools import find_packages, setup
 
-_ROOTS = {"superflow.schemas": "schemas", "superflow.pipeline": "pipeline", "superflow.trainer": "trainer"}
+_ROOTS = {"superflow.schemas": "schemas", "superflow.pipeline": "pipeline", "superflow.trainer": "trainer",
+          "superflow.synth": "synth"}
 
 
 def _packages() -> tuple[list[str], dict[str, str]]:

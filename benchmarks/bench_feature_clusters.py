@@ -37,7 +37,7 @@ from superflow.pipeline.superpixels.clusters import (  # noqa: E402
     patch_features,
 )
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy  # noqa: E402
-from superflow.pipeline.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
+from superflow.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
 from superflow.pipeline.teachers.base import TorchTeacher  # noqa: E402
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher  # noqa: E402
 from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer  # noqa: E402

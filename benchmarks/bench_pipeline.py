@@ -1,6 +1,6 @@
 """Benchmark: the preprocessing pipeline per stage, against a SLidR-style baseline, at real sizes.
 
-World: `superflow.pipeline.synth` at nuScenes sizes (six 1600x900 cameras, 32-beam LiDAR at ~32k
+World: `superflow.synth` at nuScenes sizes (six 1600x900 cameras, 32-beam LiDAR at ~32k
 points a sweep), one scene of `--samples` keyframes, generated once into `--world` and reused.
 
 Ours: every stage wrapper timed directly, unit by unit, doing what the engine's task does (read the
@@ -66,7 +66,7 @@ from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
 from superflow.pipeline.run import WORK_DIR, GroupSink, plan_units, run_externals, run_preprocess  # noqa: E402
 from superflow.pipeline.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
-from superflow.pipeline.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
+from superflow.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
 
 NUSCENES_KEYFRAMES = 34_149
 NUSCENES_IMAGES = 204_894
@@ -159,10 +159,8 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
                     inputs[name] = SampleLoader(ext.load, unit) if ext.per_sample else ext.load(unit)
                     if name == TEACHER:
                         inputs[name] = TimedTeacher(inputs[name])
-                else:
-                    if producer[name] not in loaded:
-                        loaded[producer[name]] = store.read_outputs(producer[name], unit.unit_id)
-                    inputs[name] = loaded[producer[name]][name]
+                else:  # as the engine's task: only the outputs this stage reads
+                    inputs[name] = store.read_outputs(producer[name], unit.unit_id, [name])[name]
             marks.append(_now())
             ctx = StageContext(unit=unit, samples=unit.samples, inputs=inputs,
                                config=config_slice(config, stage.config_keys, stage=stage.name))

@@ -1,6 +1,6 @@
 """Benchmark: the fixed cost of a small `superflow-pipeline run`, before any work is done.
 
-World: `superflow.pipeline.synth`, one scene of `--samples` keyframes (default 8: one work unit, so
+World: `superflow.synth`, one scene of `--samples` keyframes (default 8: one work unit, so
 each of the eight stages is one task), 192x108 images, 180 azimuth steps; generated once into `--world`.
 
 Each pass runs the real command line, `superflow-pipeline run --dataset nuscenes --dataroot W --version
@@ -51,7 +51,7 @@ PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_
 
 
 def make_world(root: Path, samples: int) -> Path:
-    from superflow.pipeline.synth import SynthConfig, generate_world
+    from superflow.synth import SynthConfig, generate_world
 
     world = root / f"world-{samples}"
     if not (world / "v1.0-trainval" / "sample.json").is_file():

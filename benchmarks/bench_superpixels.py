@@ -10,7 +10,7 @@ segmentation accuracy, undersegmentation error, the number of segments, and the 
 Sources of images with ground truth:
     blocky  rendered street-like scenes of flat shapes with texture, noise and a light gradient
             (default; truth = the painted shape ids);
-    synth   the six cameras of one keyframe of `superflow.pipeline.synth` (ray-cast world; truth =
+    synth   the six cameras of one keyframe of `superflow.synth` (ray-cast world; truth =
             (raw class, object id) pairs; generating the world takes ~20 s);
     photos  six photographs scikit-image ships (`photo_world.PHOTOS`, resized) and a JPEG of uniform
             random noise: no ground truth, so BR/ASA/UE print as nan and the explained colour
@@ -141,9 +141,9 @@ def blocky_images(count: int, height: int, width: int) -> Iterator[tuple[str, np
 
 def synth_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.ndarray, np.ndarray]]:
     """Camera images of a generated synthetic world (one keyframe per scene, six cameras each)."""
-    from superflow.pipeline.synth import generate_world
-    from superflow.pipeline.synth.config import SynthConfig
-    from superflow.pipeline.synth.ground_truth import load_camera_gt
+    from superflow.synth import generate_world
+    from superflow.synth.config import SynthConfig
+    from superflow.synth.ground_truth import load_camera_gt
 
     out = Path(tempfile.mkdtemp(prefix="bench_superpixels_"))
     scenes = max(1, -(-count // 6))

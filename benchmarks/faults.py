@@ -190,7 +190,7 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/superflow_faults"))
     args = parser.parse_args()
     args.version, args.sweeps = "v1.0-trainval", 2
-    from superflow.pipeline.synth import SynthConfig, generate_world
+    from superflow.synth import SynthConfig, generate_world
 
     rng = random.Random(args.seed)
     args.workdir.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ def main(log_level: str) -> None:
 def synth(out: Path, scenes: int, seed: int, image_size: str, keyframes: int, version: str, azimuth_steps: int,
           skip_existing: bool) -> None:
     """Write a synthetic world in the nuScenes v1.0 format (plus ground truth in OUT/superflow_gt/)."""
-    from superflow.pipeline.synth import SynthConfig, generate_world, parse_image_size
+    from superflow.synth import SynthConfig, generate_world, parse_image_size
     from superflow.schemas.errors import SuperFlowError
 
     try:

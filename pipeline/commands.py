@@ -109,7 +109,7 @@ def demo_command(workdir: Path, workers: int, superpixels: str | None, keyframes
     """Generate the default synthetic world, read it back, preprocess it and validate the shards."""
     from superflow.pipeline.demo import DemoPaths, run_pipeline_demo
     from superflow.pipeline.inspect import describe_output
-    from superflow.pipeline.synth import SynthConfig, parse_image_size
+    from superflow.synth import SynthConfig, parse_image_size
     from superflow.pipeline.validate import validate_output
 
     try:

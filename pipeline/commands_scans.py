@@ -56,7 +56,7 @@ def scans_command(dataset: str, dataroot: Path, version: str | None, split: str 
 def synth_kitti_command(out: Path, seed: int, sequences: str, scans_per_sequence: int, azimuth_steps: int,
                         beams: str) -> None:
     """Write a small synthetic dataset in the SemanticKITTI format (velodyne, labels, calib, poses, times)."""
-    from superflow.pipeline.synth.kitti import write_synthetic_kitti
+    from superflow.synth.kitti import write_synthetic_kitti
 
     try:
         result = write_synthetic_kitti(

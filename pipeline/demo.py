@@ -13,7 +13,7 @@ from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader,
 from superflow.pipeline.run import PreprocessResult, run_preprocess
 from superflow.pipeline.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
-from superflow.pipeline.synth import SynthConfig, generate_world
+from superflow.synth import SynthConfig, generate_world
 
 logger = logging.getLogger(__name__)
 

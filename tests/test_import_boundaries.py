@@ -14,12 +14,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = {"pipeline": "superflow.pipeline", "trainer": "superflow.trainer", "schemas": "superflow.schemas"}
+PACKAGES = {"pipeline": "superflow.pipeline", "trainer": "superflow.trainer", "schemas": "superflow.schemas",
+            "synth": "superflow.synth"}
 # What each package must never import.
 FORBIDDEN = {
     "pipeline": ("superflow.trainer",),
     "trainer": ("superflow.pipeline",),
     "schemas": ("superflow.pipeline", "superflow.trainer"),
+    "synth": ("superflow.trainer",),  # the synthetic world writes datasets in the formats pipeline/ reads
 }
 
 
@@ -70,12 +72,12 @@ def test_imported_modules_sees_every_import_form() -> None:
 # ----- inside the pipeline: stage cores are pure, the synthetic world stays out of production -----
 STAGE_CORE_FORBIDDEN = (
     "superflow.pipeline.datasets", "superflow.pipeline.ingest", "superflow.pipeline.models",
-    "superflow.pipeline.dataset_steps", "superflow.pipeline.run", "superflow.pipeline.synth",
+    "superflow.pipeline.dataset_steps", "superflow.pipeline.run", "superflow.synth",
     "superflow.schemas.groups", "superflow.schemas.tables", "superflow.schemas.atomic",
     "zarr", "pyarrow", "cv2", "os", "shutil", "pathlib", "io", "tempfile", "zipfile", "pickle",
 )
-# Where the synthetic world may be imported: its own package, and the commands that generate it.
-SYNTH_USERS = ("pipeline/synth/", "pipeline/demo.py", "pipeline/cli.py", "pipeline/commands.py", "pipeline/commands_scans.py")
+# Where pipeline/ may import the synthetic world (superflow.synth): the commands that generate it.
+SYNTH_USERS = ("pipeline/demo.py", "pipeline/cli.py", "pipeline/commands.py", "pipeline/commands_scans.py")
 
 
 def _imports(path: Path) -> set[str]:
@@ -103,7 +105,7 @@ def test_no_production_module_imports_the_synthetic_world() -> None:
         rel = str(path.relative_to(ROOT))
         if rel.startswith(SYNTH_USERS):
             continue
-        found += [f"{rel}: {n}" for n in _imports(path) if n.startswith("superflow.pipeline.synth")]
+        found += [f"{rel}: {n}" for n in _imports(path) if n.startswith("superflow.synth")]
     assert found == []
 
 

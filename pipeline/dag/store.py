@@ -17,7 +17,7 @@ import json
 import logging
 import os
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -131,9 +131,10 @@ class ArtifactStore:
         atomic_write(path, lambda handle: write_tree(handle, dict(outputs), compress=self.compress))
         return path
 
-    def read_outputs(self, stage: str, unit: str) -> dict[str, Any]:
-        """The output values `stage` stored for `unit` (DataFileError if missing or corrupt)."""
-        tree = read_tree(self.data_path(stage, unit))
+    def read_outputs(self, stage: str, unit: str, names: Collection[str] | None = None) -> dict[str, Any]:
+        """The output values `stage` stored for `unit`, only `names` when given (DataFileError if
+        missing or corrupt)."""
+        tree = read_tree(self.data_path(stage, unit), names)
         if not isinstance(tree, dict):
             raise StageError(f"{self.data_path(stage, unit)} does not hold a dict of outputs; delete it and re-run")
         return tree

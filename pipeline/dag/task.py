@@ -161,11 +161,11 @@ def _blocked_samples(spec: TaskSpec) -> dict[str, str]:
 
 def _load_upstream(spec: TaskSpec) -> dict[str, Any]:
     values: dict[str, Any] = {}
-    loaded: dict[str, dict[str, Any]] = {}
+    wanted: dict[str, list[str]] = {}
     for name, stage in spec.artifact_producers.items():
-        if stage not in loaded:
-            loaded[stage] = spec.store.read_outputs(stage, spec.unit.unit_id)
-        values[name] = loaded[stage][name]
+        wanted.setdefault(stage, []).append(name)
+    for stage, names in wanted.items():  # only the outputs this stage reads, not all of its producer's
+        values.update(spec.store.read_outputs(stage, spec.unit.unit_id, names))
     return values
 
 

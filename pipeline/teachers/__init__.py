@@ -24,7 +24,6 @@ _EXPORTS = {
     "read_checkpoint": "checkpoints",
     "DEMO_TEACHER_NAME": "demo",
     "DemoCNN": "demo",
-    "sample_pooled_features": "extract",
     "OnnxTeacher": "onnx_teacher",
     "export_onnx": "onnx_teacher",
     "PooledFeatures": "pooling",

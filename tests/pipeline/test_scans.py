@@ -16,7 +16,7 @@ from superflow.pipeline.errors import DatasetError
 from superflow.pipeline.commands import run as run_command
 from superflow.pipeline.scans import write_scans
 from superflow.pipeline.settings import PipelineConfig
-from superflow.pipeline.synth.kitti import SyntheticKitti, write_synthetic_kitti
+from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
 from superflow.schemas import FRAMES, open_group, read_table
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import ConfigError

@@ -18,6 +18,9 @@ from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
 
 
+_RECORD_CACHE = 256  # records kept per adapter: a few work units' worth
+
+
 class NuScenesAdapter:
     """One nuScenes dataroot/version (`scenes` narrows it to those scene names, in any order)."""
 
@@ -32,6 +35,7 @@ class NuScenesAdapter:
             raise ConfigError(f"dataset.scenes names {unknown}, which {self.reader.dataroot}/{version} does not have "
                               f"(first known: {known})")
         self._truth = gt_root(self.reader.dataroot, version).is_dir()
+        self._records: dict[str, KeyframeRecord] = {}
 
     @property
     def name(self) -> str:
@@ -46,7 +50,13 @@ class NuScenesAdapter:
                      if not self._wanted or s.name in self._wanted)
 
     def record(self, token: str) -> KeyframeRecord:
-        return self.reader.keyframe(token)
+        """The keyframe's record, built once per adapter (each stage of a unit asks for it again; the
+        adapter itself is reopened when its tables change, `catalog.open_adapter`)."""
+        if token not in self._records:
+            if len(self._records) >= _RECORD_CACHE:
+                self._records.pop(next(iter(self._records)))
+            self._records[token] = self.reader.keyframe(token)
+        return self._records[token]
 
     def scan(self, record: KeyframeRecord) -> LidarScan:
         """Keyframe points; label 0 everywhere when the keyframe has no lidarseg record."""

@@ -1,7 +1,7 @@
 """The per-camera ground-truth maps the synthetic world writes beside its nuScenes tables (read side).
 
 The nuScenes tables never reference these files; the synthetic world's writer
-(`superflow.pipeline.synth.ground_truth`, which documents the whole layout) puts them under
+(`superflow.synth.ground_truth`, which documents the whole layout) puts them under
 `<dataroot>/superflow_gt/<version>/camera/<camera sample_data token>_{class,instance,depth}.png`.
 The nuScenes adapter reads them for the `synthetic_gt` superpixel backend; a real nuScenes dataroot
 has none, and asking for them there is a DataFileError that says so.

@@ -196,3 +196,24 @@ def test_config_slice_reads_dotted_keys_of_dataclasses_and_mappings() -> None:
 def test_zip_members_carry_a_fixed_time() -> None:
     with zipfile.ZipFile(io.BytesIO(write_bytes(TREE))) as archive:
         assert {info.date_time for info in archive.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def test_large_members_are_mapped_checked_and_read_selectively(tmp_path: Path) -> None:
+    big = np.arange(600_000, dtype=np.float32).reshape(200_000, 3)  # 2.4 MB: memory-mapped when read
+    path = tmp_path / "u.npz"
+    path.write_bytes(write_bytes({"points": {"a": big}, "small": np.arange(3), "other": [big[:10]]}))
+    tree = read_tree(path)
+    np.testing.assert_array_equal(tree["points"]["a"], big)
+    assert isinstance(tree["points"]["a"], np.memmap)
+    tree["points"]["a"][0, 0] = -1.0  # copy-on-write: the process's copy changes, the file does not
+    assert read_tree(path)["points"]["a"][0, 0] == 0.0
+    only = read_tree(path, ["small"])
+    assert list(only) == ["small"] and only["small"].tolist() == [0, 1, 2]
+    with pytest.raises(DataFileError, match="not in the archive"):
+        read_tree(path, ["nope"])
+    data = bytearray(path.read_bytes())
+    data[data.index(big[1000].tobytes())] ^= 0x01  # one flipped bit inside the big member's data
+    path.write_bytes(bytes(data))
+    with pytest.raises(DataFileError, match="CRC-32 mismatch"):
+        read_tree(path)
+    assert read_tree(path, ["small"])["small"].tolist() == [0, 1, 2]  # the damaged member is not read

@@ -17,7 +17,7 @@ import pytest
 
 from superflow.pipeline.datasets.catalog import open_adapter
 from superflow.pipeline.records import LidarScan, SceneRecord
-from superflow.pipeline.synth.kitti import write_synthetic_kitti
+from superflow.synth.kitti import write_synthetic_kitti
 from tests.conftest import TinyWorld
 from tests.pipeline.datasets.adapter_contract import (
     bump_mtime,

@@ -1,7 +1,7 @@
 """Geometric consistency on the synthetic world: a projected LiDAR point lands on a pixel of its own class.
 
 The synthetic world renders, per camera image, the raw class seen through every pixel centre
-(`superflow.pipeline.synth.ground_truth`). If our calibration chain were wrong (a swapped transform,
+(`superflow.synth.ground_truth`). If our calibration chain were wrong (a swapped transform,
 the ego pose at the wrong timestamp, a transposed rotation) points would land on other objects and
 the agreement would collapse. It is not 1.0 because the LiDAR and the camera see the world from
 different places (parallax at object edges) and at different times (moving objects).
@@ -13,7 +13,7 @@ import numpy as np
 
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_lidarseg, read_points
 from superflow.pipeline.geometry import project_to_image
-from superflow.pipeline.synth.ground_truth import load_camera_gt
+from superflow.synth.ground_truth import load_camera_gt
 
 MIN_AGREEMENT = 0.95
 

@@ -14,7 +14,6 @@ from superflow.pipeline.teachers import (
     build_teacher,
     pooled_features,
     pooled_features_views,
-    sample_pooled_features,
     superpixel_weights,
 )
 
@@ -124,17 +123,3 @@ def test_unsigned_id_maps_are_accepted() -> None:
 def test_bad_segment_maps_raise(segments: np.ndarray, message: str) -> None:
     with pytest.raises(FeatureError, match=message):
         pooled_features(torch.zeros(2, 2, 2), segments, 5)
-
-
-def test_sample_pooled_features_runs_teacher_then_pools() -> None:
-    teacher = build_teacher(TeacherConfig(name="demo", input_size=(32, 48)))
-    rng = np.random.default_rng(47)
-    images = [rng.integers(0, 256, (45, 80, 3), dtype=np.uint8) for _ in range(2)]
-    segments = [rng.integers(-1, 4, (45, 80)) for _ in range(2)]
-    result = sample_pooled_features(teacher, images, segments, 4)
-    maps = teacher(torch.stack([teacher.preprocess(image) for image in images]))
-    expected = pooled_features_views(list(zip(maps, segments)), 4)
-    torch.testing.assert_close(result.features, expected.features)
-    assert result.features.shape == (4, 64)
-    with pytest.raises(FeatureError, match="does not match image"):
-        sample_pooled_features(teacher, images, [segments[0][:10], segments[1]], 4)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from superflow.pipeline.synth.kitti import SyntheticKitti, write_synthetic_kitti
+from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
 
 SEQUENCES = ("00", "08", "11")
 SCANS = 2

@@ -17,7 +17,7 @@ from superflow.pipeline.datasets.semantickitti import (
     read_calibration,
     read_poses,
 )
-from superflow.pipeline.synth.kitti import SyntheticKitti
+from superflow.synth.kitti import SyntheticKitti
 from superflow.schemas.errors import ConfigError
 
 SHARED_YAML = Path("/work/shared/data/semantic-kitti.yaml")

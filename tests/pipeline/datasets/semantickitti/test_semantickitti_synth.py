@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.datasets.semantickitti import LEARNING_MAP, read_calibration, read_times
-from superflow.pipeline.synth.kitti import SyntheticKitti, write_synthetic_kitti
+from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
 from superflow.schemas.errors import ConfigError
 
 THINGS = {10, 11, 13, 15, 16, 18, 20, 30, 31, 32, 252, 253, 254, 255, 256, 257, 258, 259}

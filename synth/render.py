@@ -13,13 +13,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from superflow.pipeline.synth import shapes
-from superflow.pipeline.synth.categories import RAW_INDEX
-from superflow.pipeline.synth.culling import camera_rects, lidar_rects
-from superflow.pipeline.synth.layout import GroundLayout
-from superflow.pipeline.synth.raycast import GROUND, MISS, PrimitiveArrays, RayHits, cast
-from superflow.pipeline.synth.rig import CameraModel, LidarModel
-from superflow.pipeline.synth.transforms import invert_transform
+from superflow.synth import shapes
+from superflow.synth.categories import RAW_INDEX
+from superflow.synth.culling import camera_rects, lidar_rects
+from superflow.synth.layout import GroundLayout
+from superflow.synth.raycast import GROUND, MISS, PrimitiveArrays, RayHits, cast
+from superflow.synth.rig import CameraModel, LidarModel
+from superflow.synth.transforms import invert_transform
 
 CAMERA_MAX_DEPTH_M = 200.0
 _BAND_PIXELS = 1 << 18

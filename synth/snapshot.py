@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.synth.raycast import PrimitiveArrays, box_corners
-from superflow.pipeline.synth.shapes import SceneObject
-from superflow.pipeline.synth.world import SceneWorld
+from superflow.synth.raycast import PrimitiveArrays, box_corners
+from superflow.synth.shapes import SceneObject
+from superflow.synth.world import SceneWorld
 
 
 @dataclass(frozen=True)

@@ -10,15 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.synth.categories import (
+from superflow.synth.categories import (
     ATTRIBUTE_NAMES,
     CATEGORY_NAMES,
     VISIBILITY_LEVELS,
     category_description,
 )
-from superflow.pipeline.synth.rig import LIDAR_CHANNEL, SensorRig
-from superflow.pipeline.synth.tokens import make_token
-from superflow.pipeline.synth.transforms import pose_record
+from superflow.synth.rig import LIDAR_CHANNEL, SensorRig
+from superflow.synth.tokens import make_token
+from superflow.synth.transforms import pose_record
 
 Record = dict[str, Any]
 TABLE_NAMES: tuple[str, ...] = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor",

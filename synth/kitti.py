@@ -2,7 +2,7 @@
 
 `write_synthetic_kitti(out)` writes `out/dataset/sequences/NN/{velodyne, labels, calib.txt, poses.txt,
 times.txt}` as the odometry archives lay it out (FORMATS.md section 1). Sequence NN is scene int(NN)
-of the synthetic world (`superflow.pipeline.synth.world`), driven at 10 Hz.
+of the synthetic world (`superflow.synth.world`), driven at 10 Hz.
 
 Frames and conventions:
 - velodyne: x forward, y left, z up, 1.73 m above the ground (KITTI's mount); points are cast from one
@@ -29,15 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from superflow.pipeline.synth.categories import RAW_INDEX
-from superflow.pipeline.synth.raycast import PrimitiveArrays
-from superflow.pipeline.synth.render import simulate_sweep
-from superflow.pipeline.synth.rig import BEAM_ELEVATIONS_DEG, LidarModel, lidar_ray_grid
-from superflow.pipeline.synth.shapes import CYLINDER, SceneObject
-from superflow.pipeline.synth.snapshot import snapshotter
-from superflow.pipeline.synth.tokens import write_bytes_atomic
-from superflow.pipeline.synth.transforms import invert_transform, make_transform, rotation_x, rotation_y, rotation_z
-from superflow.pipeline.synth.world import SceneWorld, build_scene_world
+from superflow.synth.categories import RAW_INDEX
+from superflow.synth.raycast import PrimitiveArrays
+from superflow.synth.render import simulate_sweep
+from superflow.synth.rig import BEAM_ELEVATIONS_DEG, LidarModel, lidar_ray_grid
+from superflow.synth.shapes import CYLINDER, SceneObject
+from superflow.synth.snapshot import snapshotter
+from superflow.synth.tokens import write_bytes_atomic
+from superflow.synth.transforms import invert_transform, make_transform, rotation_x, rotation_y, rotation_z
+from superflow.synth.world import SceneWorld, build_scene_world
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)

@@ -10,12 +10,12 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from superflow.pipeline.synth import tables as tb
-from superflow.pipeline.synth.config import SynthConfig
-from superflow.pipeline.synth.ground_truth import gt_root
-from superflow.pipeline.synth.rig import BEAM_ELEVATIONS_DEG, build_rig, camera_ray_grid, lidar_ray_grid
-from superflow.pipeline.synth.scene_writer import RigRays, SceneSummary, write_scene
-from superflow.pipeline.synth.tokens import write_json_atomic
+from superflow.synth import tables as tb
+from superflow.synth.config import SynthConfig
+from superflow.synth.ground_truth import gt_root
+from superflow.synth.rig import BEAM_ELEVATIONS_DEG, build_rig, camera_ray_grid, lidar_ray_grid
+from superflow.synth.scene_writer import RigRays, SceneSummary, write_scene
+from superflow.synth.tokens import write_json_atomic
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -83,7 +83,7 @@ def generate_world(config: SynthConfig) -> WorldSummary:
     root = gt_root(config.out, config.version)
     write_json_atomic(root / "tracks.json", {"scenes": tracks})
     write_json_atomic(root / "meta.json", {
-        "generator": "superflow.pipeline.synth", "generator_version": GENERATOR_VERSION, "config": _settings(config),
+        "generator": "superflow.synth", "generator_version": GENERATOR_VERSION, "config": _settings(config),
         "lidar": {"beam_elevations_deg": [round(float(e), 4) for e in BEAM_ELEVATIONS_DEG],
                   "ring_order": "ring 0 is the lowest beam", "point_order": "azimuth column, then ring"},
         "conventions": {"raw_class": "nuScenes-lidarseg raw index 0..31, 0 = sky / no hit",

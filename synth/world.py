@@ -15,9 +15,9 @@ from typing import Callable
 
 import numpy as np
 
-from superflow.pipeline.synth import shapes
-from superflow.pipeline.synth.categories import RAW_INDEX
-from superflow.pipeline.synth.layout import (
+from superflow.synth import shapes
+from superflow.synth.categories import RAW_INDEX
+from superflow.synth.layout import (
     LANE_OFFSETS_M,
     GroundLayout,
     LaneMotion,
@@ -26,7 +26,7 @@ from superflow.pipeline.synth.layout import (
     build_curve,
     rasterise_layout,
 )
-from superflow.pipeline.synth.shapes import SceneObject
+from superflow.synth.shapes import SceneObject
 
 _VIEW_MARGIN_M = 100.0
 _CURVE_MARGIN_M = 230.0

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.synth.transforms import make_transform, rotation_x, rotation_y, rotation_z
+from superflow.synth.transforms import make_transform, rotation_x, rotation_y, rotation_z
 
 SWEEP_PERIOD_US = 50_000
 LIDAR_SWEEP_END_YAW_DEG = 112.0

@@ -2,7 +2,7 @@
 
 Rays share one origin (a sensor centre) and are laid out on a 2D grid (camera rows x columns, LiDAR
 rings x azimuths). Each primitive is tested only on the grid rectangle its bounding box can cover (see
-`superflow.pipeline.synth.culling`), then a z-buffer keeps the nearest hit. All inputs are in the world
+`superflow.synth.culling`), then a z-buffer keeps the nearest hit. All inputs are in the world
 (global) frame; ray parameters are in units of the direction vectors' length.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.synth.shapes import BOX, CYLINDER, ELLIPSOID
+from superflow.synth.shapes import BOX, CYLINDER, ELLIPSOID
 
 GROUND, MISS = -1, -2
 _EPS = 1e-6

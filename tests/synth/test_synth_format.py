@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from superflow.pipeline.synth import load_camera_gt, load_lidar_instances, load_tracks
-from superflow.pipeline.synth.categories import CATEGORY_NAMES
-from superflow.pipeline.synth.rig import CAMERA_CHANNELS
+from superflow.synth import load_camera_gt, load_lidar_instances, load_tracks
+from superflow.synth.categories import CATEGORY_NAMES
+from superflow.synth.rig import CAMERA_CHANNELS
 
 
 def _table(world, name: str) -> list[dict]:

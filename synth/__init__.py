@@ -5,9 +5,9 @@ images per keyframe, lidarseg labels and a map; `ground_truth` documents and loa
 class/instance/depth maps and object tracks stored in `superflow_gt/` beside the dataset.
 """
 
-from superflow.pipeline.synth.config import SynthConfig, parse_image_size, tiny_config
-from superflow.pipeline.synth.generate import WorldSummary, generate_world
-from superflow.pipeline.synth.ground_truth import (
+from superflow.synth.config import SynthConfig, parse_image_size, tiny_config
+from superflow.synth.generate import WorldSummary, generate_world
+from superflow.synth.ground_truth import (
     CameraGroundTruth,
     load_camera_gt,
     load_lidar_instances,

@@ -18,16 +18,16 @@ import cv2
 import numpy as np
 
 from superflow.pipeline.errors import DataFileError
-from superflow.pipeline.synth import ground_truth as gt
-from superflow.pipeline.synth import tables as tb
-from superflow.pipeline.synth.categories import CATEGORY_NAMES, RAW_INDEX, is_thing
-from superflow.pipeline.synth.config import SynthConfig
-from superflow.pipeline.synth.render import render_camera, simulate_sweep
-from superflow.pipeline.synth.rig import LIDAR_CHANNEL, SWEEP_PERIOD_US, SensorRig
-from superflow.pipeline.synth.snapshot import SceneSnapshotter, snapshotter
-from superflow.pipeline.synth.tokens import make_token, write_bytes_atomic
-from superflow.pipeline.synth.transforms import make_transform, pose_record
-from superflow.pipeline.synth.world import SceneWorld, build_scene_world
+from superflow.synth import ground_truth as gt
+from superflow.synth import tables as tb
+from superflow.synth.categories import CATEGORY_NAMES, RAW_INDEX, is_thing
+from superflow.synth.config import SynthConfig
+from superflow.synth.render import render_camera, simulate_sweep
+from superflow.synth.rig import LIDAR_CHANNEL, SWEEP_PERIOD_US, SensorRig
+from superflow.synth.snapshot import SceneSnapshotter, snapshotter
+from superflow.synth.tokens import make_token, write_bytes_atomic
+from superflow.synth.transforms import make_transform, pose_record
+from superflow.synth.world import SceneWorld, build_scene_world
 
 logger = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from superflow.pipeline.synth.categories import RAW_INDEX
+from superflow.synth.categories import RAW_INDEX
 
 ROAD_HALF_WIDTH_M = 7.0
 SIDEWALK_OUTER_M = 10.0

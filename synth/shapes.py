@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.synth.categories import RAW_INDEX
-from superflow.pipeline.synth.layout import LaneMotion, RoadCurve
-from superflow.pipeline.synth.transforms import make_transform, rotation_z
+from superflow.synth.categories import RAW_INDEX
+from superflow.synth.layout import LaneMotion, RoadCurve
+from superflow.synth.transforms import make_transform, rotation_z
 
 BOX, CYLINDER, ELLIPSOID = 0, 1, 2
 # Texture kinds; the renderer's shading looks them up.

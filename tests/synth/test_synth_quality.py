@@ -7,9 +7,9 @@ from nuscenes.nuscenes import NuScenes
 from nuscenes.utils.data_classes import LidarPointCloud
 from pyquaternion import Quaternion
 
-from superflow.pipeline.synth import load_camera_gt
-from superflow.pipeline.synth.categories import RAW_TO_16
-from superflow.pipeline.synth.rig import CAMERA_CHANNELS
+from superflow.synth import load_camera_gt
+from superflow.synth.categories import RAW_TO_16
+from superflow.synth.rig import CAMERA_CHANNELS
 
 
 def _project(nusc: NuScenes, lidar: dict, cam: dict, points: np.ndarray) -> np.ndarray:

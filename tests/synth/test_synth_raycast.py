@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
-from superflow.pipeline.synth.culling import camera_rects, lidar_rects
-from superflow.pipeline.synth.raycast import GROUND, MISS, PrimitiveArrays, box_corners, cast
-from superflow.pipeline.synth.shapes import BOX, CYLINDER, ELLIPSOID
-from superflow.pipeline.synth.transforms import (
+from superflow.synth.culling import camera_rects, lidar_rects
+from superflow.synth.raycast import GROUND, MISS, PrimitiveArrays, box_corners, cast
+from superflow.synth.shapes import BOX, CYLINDER, ELLIPSOID
+from superflow.synth.transforms import (
     make_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,

@@ -1,0 +1,58 @@
+"""The superpixels stage decodes nothing itself and runs the teacher once; features pools its maps:
+together they equal running the teacher on the images and pooling over the unified ids directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.records import CameraImages, CameraTruth
+from superflow.pipeline.stages.features import FeatureSettings, pool_features
+from superflow.pipeline.stages.superpixels import segment_sample
+from superflow.pipeline.stages.unify import Superpoints, image_id_map, superpixel_table
+from superflow.pipeline.superpixels import SuperpixelConfig, make_segmenter
+from superflow.pipeline.teachers import TeacherConfig, build_teacher, pooled_features_views
+
+
+def _images(rng: np.random.Generator) -> CameraImages:
+    return CameraImages(rgb=tuple(rng.integers(0, 256, (45, 80, 3), dtype=np.uint8) for _ in range(2)))
+
+
+def test_superpixels_then_features_equal_the_direct_computation() -> None:
+    rng = np.random.default_rng(47)
+    images = _images(rng)
+    teacher = build_teacher(TeacherConfig(name="demo", input_size=(32, 48)))
+    segmenter = make_segmenter(SuperpixelConfig(backend="slic_fast"))
+    superpixels, maps = segment_sample(images, segmenter, teacher)
+    assert maps.maps.shape == (2, 64, 4, 6) and maps.maps.dtype == np.float32 and maps.teacher == teacher.name
+    with torch.no_grad():
+        direct = teacher(torch.stack([teacher.preprocess(i) for i in images.rgb])).numpy()
+    np.testing.assert_array_equal(maps.maps, direct)
+    assert not superpixels.semantic and superpixels.num_classes == 0
+    assert all(r.segments.dtype == np.uint8 for r in superpixels.results)  # stored narrow: ~150 ids fit 8 bits
+    table = superpixel_table(list(superpixels.results), semantic=False)
+    superpoints = Superpoints(table, np.zeros(0, np.int32), np.zeros(len(table), np.int32), None)
+    features = pool_features(superpixels, superpoints, maps, FeatureSettings(align_corners=False))
+    ids = [image_id_map(r, table, c) for c, r in enumerate(superpixels.results)]
+    expected = pooled_features_views(list(zip(torch.from_numpy(direct), ids)), len(table)).features.numpy()
+    np.testing.assert_array_equal(features.pooled, expected.astype(np.float16))
+    assert features.pooled.shape == (len(table), 64) and features.feature_dim == 64
+
+
+def test_ground_truth_superpixels_come_from_the_annotation_maps() -> None:
+    class_map = np.zeros((6, 8), np.int16)
+    class_map[:, 4:] = 3  # stuff: two components (class 0 and class 3)
+    instance = np.zeros((6, 8), np.int32)
+    instance[1:3, 1:3] = 7  # one object of class 0 inside the class-0 region
+    images = CameraImages(rgb=(np.zeros((6, 8, 3), np.uint8),), truth=(CameraTruth(class_map, instance),))
+    segmenter = make_segmenter(SuperpixelConfig(backend="synthetic_gt"))
+    (result,) = segmenter.segment(images)
+    assert segmenter.semantic and segmenter.num_classes == 17
+    assert result.n_segments == 3
+    np.testing.assert_array_equal(result.class_map, class_map)
+    assert len(np.unique(result.segments[instance == 7])) == 1
+    assert result.segments[1, 1] != result.segments[0, 0]
+    with pytest.raises(SuperpixelError, match="annotation maps"):
+        segmenter.segment(CameraImages(rgb=images.rgb))
