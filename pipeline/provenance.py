@@ -19,7 +19,7 @@ from typing import Any
 from superflow.pipeline.dag import ArtifactStore, make_plan
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.graph import pipeline_graph
-from superflow.pipeline.run import WORK_DIR, plan_units, run_externals
+from superflow.pipeline.run import WORK_DIR, plan_units, resolve_layout, run_externals
 from superflow.pipeline.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import SuperFlowError
@@ -52,10 +52,11 @@ def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]]) -> Prove
     except SuperFlowError as err:
         return ProvenanceCheck(problems=(f"{path} is not a pipeline config: {err}",))
     try:
-        all_units = plan_units(config)
-        externals, _ = run_externals(config, out.absolute(), all_units)
+        layout = resolve_layout(config)
+        all_units = plan_units(config, layout)
+        externals, _ = run_externals(config, out.absolute(), all_units, layout=layout)
         units = _as_run(all_units, {record["sample_token"] for record in manifest})
-        graph = pipeline_graph()
+        graph = pipeline_graph(layout)
         plan = make_plan(graph, units, config=config, store=ArtifactStore(out / WORK_DIR), externals=externals,
                          selection=graph.select())
     except (SuperFlowError, OSError) as err:

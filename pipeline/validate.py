@@ -25,10 +25,13 @@ from superflow.schemas import (
     MANIFEST,
     QUARANTINED_PREFIX,
     SHARD,
+    SCANS,
+    SCANS_DIR,
     SHARD_DIR,
     STATUS_OK,
     SchemaError,
     CorruptChunkError,
+    GroupSpec,
     TableSpec,
     open_group,
     read_table,
@@ -126,11 +129,12 @@ def validate_output(out: str | Path) -> ValidationReport:
     for rel in sorted(by_shard):
         if _check_shard(out, rel, by_shard[rel], problems):
             checked += 1
-    on_disk = {p.relative_to(out).as_posix() for p in (out / SHARD_DIR).glob("*.zarr") if not p.name.startswith(".")}
+    on_disk = {p.relative_to(out).as_posix() for folder in (SHARD_DIR, SCANS_DIR) for p in (out / folder).glob("*.zarr")
+               if not p.name.startswith(".")}
     for rel in sorted(on_disk - set(by_shard)):
         note = f"{out / rel} is not referenced by frames.parquet (left by an earlier, larger run?); readers ignore it"
         try:
-            open_group(out / rel, SHARD)
+            open_group(out / rel, _spec_of(rel))
         except (SchemaError, ArtifactNotFoundError) as err:
             note += f"; it does not open either: {err}"
         notes.append(note)
@@ -184,16 +188,22 @@ def _check_frame_rows(rows: Sequence[dict[str, Any]], problems: _Problems) -> No
                              f"not in its own shard {row['shard']!r}; {_RERUN_WRITE}")
 
 
+def _spec_of(rel: str) -> GroupSpec:
+    """The schema of a group by its folder: a training shard, or a scans group (the scans layout)."""
+    return SCANS if rel.startswith(f"{SCANS_DIR}/") else SHARD
+
+
 def _check_shard(out: Path, rel: str, rows: Sequence[dict[str, Any]], problems: _Problems) -> bool:
-    """Open one shard with its schema, read every array, check it against its frame rows."""
+    """Open one group with its schema, read every array, check it against its frame rows."""
     path = out / rel
+    spec = _spec_of(rel)
     try:
-        group = open_group(path, SHARD)
+        group = open_group(path, spec)
     except (SchemaError, ArtifactNotFoundError) as err:
         problems.add(f"open shard {rel}", str(err))
         return False
     try:
-        arrays = verify_group(group, SHARD, str(path))  # every chunk read, so every checksum checked
+        arrays = verify_group(group, spec, str(path))  # every chunk read, so every checksum checked
     except CorruptChunkError as err:
         problems.add(f"corrupt shard {rel}", str(err))
         return False
@@ -213,19 +223,21 @@ def _check_shard(out: Path, rel: str, rows: Sequence[dict[str, Any]], problems: 
             continue
         good.append((i, row))
     _check_row_fields(path, arrays, attrs, good, problems)
-    _check_ranges(path, arrays, tokens, problems)
-    _check_sample_local(path, arrays, tokens, problems)
-    _check_dense_prefix(path, arrays, tokens, problems)
+    _check_ranges(path, arrays, tokens, problems, spec)
+    if spec is SHARD:
+        _check_sample_local(path, arrays, tokens, problems)
+        _check_dense_prefix(path, arrays, tokens, problems)
     return True
 
 
 def _check_row_fields(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                       good: Iterable[tuple[int, dict[str, Any]]], problems: _Problems) -> None:
     """frames' counts, time, pose, teacher and backend equal what the shard holds."""
+    none = np.zeros(len(arrays["points/offsets"]) - 1, dtype=np.int64)  # a scans group has neither
     diffs = {
         "num_points": np.diff(arrays["points/offsets"]),
-        "num_dense_points": np.diff(arrays["dense/offsets"]),
-        "num_superpixels": np.diff(arrays["superpixels/offsets"]),
+        "num_dense_points": np.diff(arrays["dense/offsets"]) if "dense/offsets" in arrays else none,
+        "num_superpixels": np.diff(arrays["superpixels/offsets"]) if "superpixels/offsets" in arrays else none,
     }
     for i, row in good:
         token = row["sample_token"]
@@ -239,7 +251,7 @@ def _check_row_fields(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mappi
         if not np.array_equal(np.asarray(row["global_from_lidar"]).reshape(4, 4), arrays["calib/global_from_lidar"][i]):
             problems.add("global_from_lidar", f"frames.parquet: sample {token} global_from_lidar differs from {path} calib")
         for column in ("teacher", "superpixel_backend", "dataset"):
-            if row[column] != attrs[column]:
+            if column in attrs and row[column] != attrs[column]:
                 problems.add(column, f"frames.parquet: sample {token} has {column} {row[column]!r}, "
                              f"{path} attr says {attrs[column]!r}")
 
@@ -256,16 +268,19 @@ def _report_samples(kind: str, bad_rows: np.ndarray, owner: np.ndarray, tokens: 
         problems.add(kind, f"{text} (sample {tokens[int(s)]}, {int(np.count_nonzero(bad_rows & (owner == s)))} row(s))")
 
 
-def _check_ranges(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence[str], problems: _Problems) -> None:
-    """The declared value ranges, features finite, features/offsets == superpixels/offsets."""
-    for key, spec in SHARD.arrays():
+def _check_ranges(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence[str], problems: _Problems,
+                  group_spec: GroupSpec = SHARD) -> None:
+    """The declared value ranges; for a shard also features finite, features/offsets == superpixels/offsets."""
+    for key, spec in group_spec.arrays():
         values = arrays[key]
         if spec.value_range is None or values.size == 0:
             continue
         low, high = spec.value_range
         if values.min() < low or values.max() > high:
             problems.add(f"range {key}", f"{path}: {key} holds values in [{values.min()}, {values.max()}], "
-                         f"declared [{low}, {high}]; {SHARD.rerun_hint()}")
+                         f"declared [{low}, {high}]; {group_spec.rerun_hint()}")
+    if group_spec is not SHARD:
+        return
     pooled = arrays["features/pooled"]
     if pooled.size and not np.all(np.isfinite(pooled)):
         owner = _sample_of_rows(arrays["features/offsets"])

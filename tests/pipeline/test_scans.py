@@ -171,3 +171,19 @@ def test_run_command_writes_scans_for_a_camera_free_dataset(kitti: SyntheticKitt
     refused = CliRunner().invoke(run_command, ["--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
                                                str(tmp_path / "p"), "output.layout=shards"])
     assert refused.exit_code != 0 and "has no cameras" in refused.output
+
+
+def test_validate_checks_a_scans_folder(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    from superflow.pipeline.validate import validate_output
+
+    out = write_scans("semantickitti", kitti.root, tmp_path / "out").out
+    report = validate_output(out)
+    assert report.ok, report.format()
+    assert (report.samples_ok, report.shards_checked) == (6, 2)
+    chunk = next(p for p in (out / "scans" / "scan-00001.zarr" / "points" / "xyz").rglob("*") if p.is_file()
+                 and p.name != "zarr.json")
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+    report = validate_output(out)
+    assert not report.ok and "scan-00001.zarr" in report.format() and "corrupt" in report.format()
