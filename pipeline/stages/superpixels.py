@@ -68,9 +68,11 @@ def segment_sample(images: CameraImages, segmenter: Segmenter, teacher: Teacher)
     """The sample's superpixels and its teacher feature maps (all cameras in one teacher batch)."""
     import torch  # here, not at the top: the driver imports this module only to build the graph
 
-    results = tuple(SuperpixelResult.trusted(_narrow(r.segments), r.instance_area, class_map=r.class_map,
-                                             segment_class=r.segment_class) for r in segmenter.segment(images))
     with torch.no_grad():
-        maps = teacher(torch.stack([teacher.preprocess(image) for image in images.rgb]))
+        maps = teacher(torch.stack([teacher.preprocess(image) for image in images.rgb])).cpu().numpy()
+    maps = maps.astype(np.float32, copy=False)
+    # The teacher ran first, so a backend built on its features (feature_clusters) reuses its maps.
+    results = tuple(SuperpixelResult.trusted(_narrow(r.segments), r.instance_area, class_map=r.class_map,
+                                             segment_class=r.segment_class) for r in segmenter.segment(images, maps))
     superpixels = SampleSuperpixels(results, bool(segmenter.semantic), int(segmenter.num_classes))
-    return superpixels, TeacherMaps(maps=maps.cpu().numpy().astype(np.float32, copy=False), teacher=teacher.name)
+    return superpixels, TeacherMaps(maps=maps, teacher=teacher.name)

@@ -54,7 +54,13 @@ class ImageSegmenter:
     def num_classes(self) -> int:
         return int(getattr(self.backend, "num_classes", 0) or 0)
 
-    def segment(self, images: CameraImages) -> list[SuperpixelResult]:
+    def segment(self, images: CameraImages, teacher_maps: Any = None) -> list[SuperpixelResult]:
+        """`teacher_maps`: the teacher's (V, E, h, w) maps of these images, which feature_clusters reuses
+        instead of running the teacher again (the others ignore them)."""
+        if teacher_maps is not None and isinstance(self.backend, FeatureClustersBackend):
+            from superflow.pipeline.superpixels.clusters import normalized_patches
+
+            return self.backend.from_maps(normalized_patches(teacher_maps), list(images.rgb))
         return self.backend.batch(list(images.rgb))
 
 
@@ -65,7 +71,7 @@ class TruthSegmenter:
     semantic = True
     num_classes = ground_truth.NUM_CLASSES
 
-    def segment(self, images: CameraImages) -> list[SuperpixelResult]:
+    def segment(self, images: CameraImages, teacher_maps: Any = None) -> list[SuperpixelResult]:
         if images.truth is None:
             raise SuperpixelError("synthetic_gt needs the cameras' annotation maps, which were not loaded")
         return ground_truth.ground_truth_superpixels(images.truth)

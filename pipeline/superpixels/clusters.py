@@ -50,6 +50,12 @@ def patch_features(teacher: Teacher, images_rgb: Sequence[np.ndarray]) -> np.nda
         check_image(image)
     with torch.no_grad():
         features = teacher(torch.stack([teacher.preprocess(image) for image in images_rgb])).cpu()
+    return normalized_patches(features)
+
+
+def normalized_patches(feature_maps: torch.Tensor | np.ndarray) -> np.ndarray:
+    """(B, E, h, w) teacher feature maps with each patch L2-normalised, as float32 numpy."""
+    features = torch.as_tensor(feature_maps)
     features = features / features.norm(dim=1, keepdim=True).clamp_min(_EPS)
     return features.numpy().astype(np.float32, copy=False)
 
@@ -114,6 +120,9 @@ class FeatureClustersBackend:
 
     def batch(self, images_rgb: Sequence[np.ndarray]) -> list[SuperpixelResult]:
         """All of a sample's cameras in one teacher forward pass."""
-        features = patch_features(self.teacher, images_rgb)
+        return self.from_maps(patch_features(self.teacher, images_rgb), images_rgb)
+
+    def from_maps(self, features: np.ndarray, images_rgb: Sequence[np.ndarray]) -> list[SuperpixelResult]:
+        """The same from the teacher's (normalised) patch features of the images, already computed."""
         return [cluster_result(f, self.centroids, image.shape[0], image.shape[1])
                 for f, image in zip(features, images_rgb)]

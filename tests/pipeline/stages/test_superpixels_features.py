@@ -56,3 +56,24 @@ def test_ground_truth_superpixels_come_from_the_annotation_maps() -> None:
     assert result.segments[1, 1] != result.segments[0, 0]
     with pytest.raises(SuperpixelError, match="annotation maps"):
         segmenter.segment(CameraImages(rgb=images.rgb))
+
+
+def test_feature_clusters_reuse_the_teacher_maps_of_the_stage() -> None:
+    """The superpixels stage runs the teacher once: feature_clusters labels from those maps exactly as
+    from its own forward pass."""
+    rng = np.random.default_rng(5)
+    images = _images(rng)
+    teacher = build_teacher(TeacherConfig(name="demo", input_size=(32, 48)))
+    _, first = segment_sample(images, make_segmenter(SuperpixelConfig(backend="slic_fast")), teacher)
+    patches = first.maps[0].reshape(64, -1).T  # centres on real patch features, so the labels vary
+    centroids = (patches[[0, 5, 11, 23]] / np.linalg.norm(patches[[0, 5, 11, 23]], axis=1, keepdims=True)).astype(np.float32)
+    segmenter = make_segmenter(SuperpixelConfig(backend="feature_clusters"), teacher=teacher, centroids=centroids)
+    own = segmenter.segment(images)
+    superpixels, maps = segment_sample(images, segmenter, teacher)
+    for a, b in zip(own, superpixels.results):
+        np.testing.assert_array_equal(a.class_map, b.class_map)
+        np.testing.assert_array_equal(a.segments, b.segments)
+    assert superpixels.semantic and superpixels.num_classes == 4
+    assert len(np.unique(own[0].class_map)) > 1
+    swapped = segmenter.segment(images, maps.maps[::-1].copy())  # the maps given are the ones used
+    assert not np.array_equal(swapped[0].class_map, own[0].class_map)
