@@ -1,7 +1,6 @@
 """The superpixel backends by name: `make_backend` (an image backend) and `make_segmenter` (any
 backend as the superpixels stage sees it: a sample's camera images in, one result per camera out)."""
 
-
 from __future__ import annotations
 
 from collections.abc import Callable
