@@ -16,13 +16,10 @@ so C is a property of the data (16 for nuScenes-lidarseg, 19 for SemanticKITTI),
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from superflow.schemas.spec import ArraySpec, AttrSpec, DimSpec, GroupSpec, SubgroupSpec
 
 SCANS_DIR = "scans"
 SCANS_PATTERN = SCANS_DIR + "/scan-{index:05d}.zarr"
-SCANS_COMMAND = "scans"
 
 _LIDAR = "LiDAR (the scan's own, at its timestamp)"
 
@@ -30,18 +27,6 @@ _LIDAR = "LiDAR (the scan's own, at its timestamp)"
 def scans_relpath(index: int) -> str:
     """The path of scans group `index` relative to the output root, as `frames.shard` stores it."""
     return SCANS_PATTERN.format(index=index)
-
-
-@dataclass(frozen=True)
-class CommandGroupSpec(GroupSpec):
-    """A group written by a command of its own rather than by a stage of `superflow-pipeline run`, so
-    the rebuild hint names that command."""
-
-    command: str = ""
-
-    def rerun_hint(self) -> str:
-        """The sentence that tells a user how to rebuild this artifact."""
-        return f"re-run `superflow-pipeline {self.command} ... --out <output>` (see --help)"
 
 
 def _offsets() -> ArraySpec:
@@ -91,16 +76,18 @@ SCAN_CALIB = SubgroupSpec(
     ),
 )
 
-SCANS = CommandGroupSpec(
+SCANS = GroupSpec(
     id="superflow.scans",
     version=2,
-    produced_by=SCANS_COMMAND,
+    produced_by="write",
     path=SCANS_PATTERN,
     description=(
         "Labelled LiDAR scans for downstream training and evaluation (linear probing, fine-tuning, mIoU "
-        "with temporal voting): a camera-free subset of the training shard layout. `superflow-pipeline "
-        "scans` writes these groups into an output folder of their own, beside that folder's "
-        "frames.parquet (one superflow.frames row per scan) and config.yaml."
+        "with temporal voting): a camera-free subset of the training shard layout. The `write` stage of the "
+        "scans layout (`superflow-pipeline run` on a camera-free dataset such as SemanticKITTI, or with "
+        "output.layout=scans; `superflow-pipeline scans` is an alias) writes one group per work unit into "
+        "an output folder of its own, beside that folder's frames.parquet (one superflow.frames row per "
+        "scan), manifest.parquet and config.yaml."
     ),
     dims=(
         DimSpec("S", "scans in the group"),
@@ -112,5 +99,4 @@ SCANS = CommandGroupSpec(
         AttrSpec("sample_tokens", "str_list", "token of each scan, in storage order", dim="S"),
         AttrSpec("class_names", "str_list", "name of label id i+1; 0 is ignore; any length C"),
     ),
-    command=SCANS_COMMAND,
 )

@@ -25,7 +25,7 @@ def test_scans_is_a_strict_subset_of_the_shard_layout() -> None:
     assert {a.name for a in SCANS.attrs} < {a.name for a in SHARD.attrs}
     assert spec_by_id("superflow.scans") is SCANS
     assert scans_relpath(3) == "scans/scan-00003.zarr"
-    assert "superflow-pipeline scans" in SCANS.rerun_hint()
+    assert SCANS.produced_by == "write" and "superflow-pipeline run --stage write" in SCANS.rerun_hint()
 
 
 @pytest.mark.parametrize("num_classes", [3, 19])
@@ -54,7 +54,7 @@ def test_version_and_id_mismatch(tmp_path: Path, rng: np.random.Generator) -> No
     meta = json.loads(meta_path.read_text())
     meta["attributes"]["schema_version"] = SCANS.version + 1
     meta_path.write_text(json.dumps(meta))
-    with pytest.raises(SchemaVersionError, match=rf"found schema superflow.scans v{SCANS.version + 1}.*superflow-pipeline scans"):
+    with pytest.raises(SchemaVersionError, match=rf"found schema superflow.scans v{SCANS.version + 1}.*superflow-pipeline run --stage write"):
         open_group(path, SCANS)
 
 
