@@ -45,7 +45,7 @@ RUN_INPUTS = ("record", "scan", "sweeps", "images", "segmenter", "teacher", "sha
 # What the stage cores import lazily (the driver builds the graph without them): the workers' server
 # imports them once, before the first task, so no worker pays for torch on its first sample.
 WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow.pipeline.teachers.catalog",
-                  "superflow.pipeline.teachers.pooling", "superflow.pipeline.stages.superpixels")
+                  "superflow.pipeline.teachers.pooling")
 RUN_OUTPUTS = ("shard",)  # written by the run's sink, not stored
 
 STAGES: tuple[Stage, ...] = (

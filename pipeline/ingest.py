@@ -48,10 +48,24 @@ class DatasetInputs:
     num_sweeps: int
     truth: bool = False
     _fingerprints: dict[str, str] = field(default_factory=dict, compare=False, hash=False, repr=False)
+    _opened: dict[str, DatasetAdapter] = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     def adapter(self) -> DatasetAdapter:
-        d = self.dataset
-        return open_adapter(d.name, d.dataroot, d.version, num_sweeps=self.num_sweeps, scenes=d.scenes, split=d.split)
+        """The adapter, opened once per copy of this object: once per task on a worker (each task
+        unpickles its own copy), so its index files are checked per task, not per sample and loader."""
+        if "adapter" not in self._opened:
+            d = self.dataset
+            self._opened["adapter"] = open_adapter(d.name, d.dataroot, d.version, num_sweeps=self.num_sweeps,
+                                                   scenes=d.scenes, split=d.split)
+        return self._opened["adapter"]
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_opened"] = {}  # the adapter (a dataset's tables) never travels: the worker opens its own
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
 
     def record(self, unit: WorkUnit, token: str) -> KeyframeRecord:
         return self.adapter().record(token)

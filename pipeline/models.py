@@ -16,12 +16,12 @@ repaired data file does; the model's settings are in the stage's config slice.
 from __future__ import annotations
 
 import functools
-import os
 from dataclasses import dataclass
 from typing import Any
 
 from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.pipeline.dag.fingerprint import digest
+from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
 from superflow.pipeline.teachers.settings import TeacherConfig
@@ -31,14 +31,7 @@ MODEL_INPUTS = ("segmenter", "teacher")
 
 def file_stats(paths: tuple[str, ...]) -> str:
     """The digest of (path, size, mtime_ns) of each file, (path, None, None) where it is absent."""
-    stats = []
-    for path in paths:
-        try:
-            st = os.stat(path)
-            stats.append((path, int(st.st_size), int(st.st_mtime_ns)))
-        except OSError:
-            stats.append((path, None, None))
-    return digest(stats)
+    return digest([file_stat(path) for path in paths])
 
 
 @functools.lru_cache(maxsize=2)

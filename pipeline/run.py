@@ -18,7 +18,6 @@ import logging
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from superflow.schemas.config import save_resolved_config
 from superflow.pipeline.dag import ArtifactStore, ExternalInput, ExternalOutput, RunOptions, RunSummary, make_units, run_pipeline
@@ -226,7 +225,7 @@ def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...],
     reasons: dict[str, str] = {}
     for row in engine_manifest:
         if row["status"] == "quarantined" and row["sample_token"] not in reasons:
-            # The stage wrappers already start their reasons with the stage name; do not repeat it.
+            # The typed stages already start their reasons with the stage name; do not repeat it.
             reason = row["reason"] or ""
             reasons[row["sample_token"]] = reason if reason.startswith(f"{row['stage']}:") else f"{row['stage']}: {reason}"
     rows: list[FrameRow] = []

@@ -1,4 +1,5 @@
-"""What an adapter's `input_stamp` records of a data file: its size and mtime_ns (one stat, no read)."""
+"""What a fingerprint records of a file (a dataset's data file, a model file): its size and mtime_ns
+(one stat, no read)."""
 
 from __future__ import annotations
 
@@ -6,9 +7,10 @@ import os
 from pathlib import Path
 
 
-def file_stat(path: Path, dataroot: Path) -> tuple[str, int | None, int | None]:
-    """(path relative to `dataroot`, size, mtime_ns), or (path, None, None) when it cannot be stat'ed."""
-    name = os.path.relpath(path, dataroot)
+def file_stat(path: Path | str, dataroot: Path | None = None) -> tuple[str, int | None, int | None]:
+    """(path relative to `dataroot` (as given without one), size, mtime_ns), or (path, None, None) when
+    it cannot be stat'ed."""
+    name = os.path.relpath(path, dataroot) if dataroot is not None else str(path)
     try:
         st = os.stat(path)
     except OSError:

@@ -6,7 +6,7 @@ Paper Section 4.1 (view consistency alignment). Two id spaces, by backend:
   id `offsets[c] + s`, where `offsets` is the running sum of the cameras' segment counts.
 - semantic (ONNX class or text-prompt backends, `synthetic_gt`, `feature_clusters`): the sample id of
   a pixel is its class, so every view shares one id space of `num_classes` ids (e.g. 17 = 16 classes +
-  background). Before the table is built, the stage wrapper aligns the views on the images
+  background). Before the table is built, `unify_sample` aligns the views on the images
   (`view_consistency.py`, `docs/VIEW_CONSISTENCY.md`): an instance that a shared point finds in a
   larger instance of another camera takes that dominant instance's class on all its pixels, so its
   points and pooled features follow. A point seen by two or more cameras then takes the class of the

@@ -19,8 +19,7 @@ scikit-image, onnxruntime or torch.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from superflow.pipeline.lazy import lazy_exports
 
 # name -> the module of this package that defines it
 _EXPORTS = {
@@ -48,10 +47,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = sorted(_EXPORTS)

@@ -29,7 +29,6 @@ import torch
 from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
 from superflow.pipeline.superpixels.semantic import components_per_class, upsampled_argmax
-from superflow.pipeline.superpixels.settings import FeatureClustersConfig
 from superflow.pipeline.teachers.base import Teacher
 
 logger = logging.getLogger(__name__)

@@ -34,7 +34,6 @@ import cv2
 import numpy as np
 from skimage.segmentation import slic as _skimage_slic
 
-from superflow.pipeline.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
 from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig
 from superflow.pipeline.superpixels.slic_connect import enforce_connectivity

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from superflow.pipeline.errors import CheckpointError
 from superflow.pipeline.teachers.base import Teacher, TorchTeacher

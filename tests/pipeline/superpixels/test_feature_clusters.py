@@ -12,10 +12,9 @@ import torch.nn.functional as F
 from superflow.pipeline.errors import StageError, SuperpixelError
 from superflow.pipeline.dataset_steps import read_cluster_model, write_cluster_model
 from superflow.pipeline.stages.clusters import ClusterModel, fit_clusters, sample_images
-from superflow.pipeline.superpixels import BACKENDS, SuperpixelConfig, make_backend
+from superflow.pipeline.superpixels import BACKENDS, FeatureClustersConfig, SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels.clusters import (
     FeatureClustersBackend,
-    FeatureClustersConfig,
     centroid_scores,
     cluster_result,
     patch_features,
