@@ -5,7 +5,8 @@ azimuths = 34,720 points: a ground plane 1.8 m below the sensor out to 60 m, wit
 nuScenes-like intensities) or the first scan of a shard / scans folder (``--data D``). Each
 (corruption, severity) runs once as warm-up, which also builds and caches its physics table (snow's
 flakes; that first time is printed apart; fog's six integral tables are built before all), then ``--repeats`` times with fresh seeds;
-the median is printed. The tables are cached in ``--cache`` (a temporary folder by default, so the
+the median is printed, with the points out, the ground-class points out (wet ground and snow drop those
+under the noise line) and the points moved of the last repeat. The tables are cached in ``--cache`` (a temporary folder by default, so the
 build times are real).
 
 Usage:
@@ -89,7 +90,12 @@ def main() -> None:
     for alpha in ALPHAS:  # fog draws alpha per scan: build all six tables before timing
         lookup(alpha)
     print(f"fog integral tables, all {len(ALPHAS)} alphas: built in {time.perf_counter() - tic:.1f} s")
-    print(f"{'corruption':16s} {'severity':9s} {'first (ms)':>11s} {'median (ms)':>12s} {'points out':>11s} {'moved':>7s}")
+    from superflow.trainer.robustness.base import ground_mask
+
+    ground = ground_mask(labels, context)
+    print(f"points in {points.shape[0]}, ground points in {int(ground.sum())}")
+    print(f"{'corruption':16s} {'severity':9s} {'first (ms)':>11s} {'median (ms)':>12s} {'points out':>11s} "
+          f"{'ground out':>11s} {'moved':>7s}")
     for entry in CORRUPTIONS:
         for severity in SEVERITIES:
             tic = time.perf_counter()
@@ -102,7 +108,7 @@ def main() -> None:
                               rng=np.random.default_rng(repeat + 1))
                 times.append(time.perf_counter() - tic)
             print(f"{entry.name:16s} {severity:9s} {1000 * first:11.1f} {1000 * statistics.median(times):12.1f} "
-                  f"{out.num_points:11d} {int(out.moved.sum()):7d}")
+                  f"{out.num_points:11d} {int(ground[out.source].sum()):11d} {int(out.moved.sum()):7d}")
     sys.stdout.flush()
 
 

@@ -22,7 +22,7 @@ from superflow.trainer.robustness.base import CorruptionError
 
 logger = logging.getLogger(__name__)
 
-TABLE_VERSION = 1
+TABLE_VERSION = 2
 CACHE_ENV = "SUPERFLOW_CACHE_DIR"
 _MEMORY: dict[Path, dict[str, NDArray[np.float64]]] = {}
 

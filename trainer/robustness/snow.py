@@ -25,11 +25,12 @@ xi the overlap function of `fog.overlap`. Only beams with a flake in front of th
 * Peak within 0.2 m of R_i: the point stays; its intensity becomes 255 R_i^2 P(R_i) (the reflectance
   the sensor now infers, clipped to 255).
 * Otherwise the point moves along its ray to the peak, intensity 255 R^2 P(R) (clipped), ignore label.
-* Removal: an unmoved point that the snow dimmed below the adaptive noise threshold is lost, with its
-  label. The threshold is 0.7 (noise floor) times a 2nd-order fit of intensity against range over the
-  ground-class points (fewer than ``context.min_ground_points`` ground points: no removal). A point
-  already below the threshold in the clean scan was detected anyway, so only a drop the snow causes
-  removes a point (our reading of "adaptive").
+* Removal (after all channels): the noise threshold noise_floor x line x cos(theta) of the ground-class
+  points (`ground.laser_fit`, noise floor 0.7) is fitted by a 2nd-order polynomial in range and
+  evaluated at every point's range; every point that was not moved and whose intensity (after the
+  snow, whether or not a flake met its beam) is at or below that curve is lost, with its label. With
+  fewer than ``context.min_ground_points`` ground points nothing is removed (there is no fit), and a
+  ground all at one range (spanning under 1 m) fits a constant (our guards for degenerate scans).
 
 Our other choices: every scan rotates each channel's flake pattern by a random azimuth (the scan's own
 seed), so consecutive scans see independent snow (flakes fall 0.8 m between two 0.5 s keyframes);
@@ -43,11 +44,12 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from superflow.trainer.robustness.base import (
-    INTENSITY, INTENSITY_FULL_SCALE, RING, X, Y, Corrupted, CorruptionError, ScanContext, check_points, ground_mask,
+    IGNORE, INTENSITY, INTENSITY_FULL_SCALE, RING, X, Y, Corrupted, CorruptionError, ScanContext, check_points, ground_mask,
     ranges,
 )
 from superflow.trainer.robustness.cache import cached_table
 from superflow.trainer.robustness.fog import C, R_1, overlap
+from superflow.trainer.robustness.ground import laser_fit
 
 SHEET_RADIUS = 80.0
 SAMPLING_SEED = 42
@@ -207,14 +209,15 @@ def _profile_peaks(beam: NDArray[np.int64], centre: NDArray[np.float64], amplitu
     return beams[first], at[first], power[first]
 
 
-def _noise_threshold(r: NDArray[np.float64], intensity: NDArray[np.float64], ground: NDArray[np.bool_],
-                     context: ScanContext) -> NDArray[np.float64] | None:
-    """NOISE_FLOOR x a 2nd-order fit of ground intensity against range, at every point; None: too few."""
+def noise_threshold(points: NDArray[np.float32], r: NDArray[np.float64], intensity: NDArray[np.float64],
+                    ground: NDArray[np.bool_], context: ScanContext) -> NDArray[np.float64] | None:
+    """(N,) the noise-threshold curve at every point's range (module docstring, Removal); None: too few
+    ground points."""
     if int(ground.sum()) < max(context.min_ground_points, 3):
         return None
-    # 2nd order where the ground spans ranges; a constant where it all lies at one range
-    fit = np.polyfit(r[ground], intensity[ground], 2 if np.ptp(r[ground]) >= 1.0 else 0)
-    return NOISE_FLOOR * np.clip(np.polyval(fit, r), 0.0, float(intensity[ground].max()))
+    fit = laser_fit(points[ground], r[ground], intensity[ground])
+    degree = 2 if np.ptp(fit.r) >= 1.0 else 0
+    return np.polyval(np.polyfit(fit.r, NOISE_FLOOR * fit.line * fit.cos_theta, degree), r)
 
 
 def snow(points: NDArray[np.float32], labels: NDArray[np.uint8], rng: np.random.Generator, *,
@@ -230,16 +233,33 @@ def snow(points: NDArray[np.float32], labels: NDArray[np.uint8], rng: np.random.
 def scatter_in_snow(points: NDArray[np.float32], labels: NDArray[np.uint8], flakes: dict[str, NDArray[np.float64]],
                     rotation: NDArray[np.float64], context: ScanContext) -> Corrupted:
     """The deterministic heart of `snow`: the scan seen through ``flakes`` (`sample_snowflakes`' layout),
-    each channel's pattern turned by ``rotation[channel]`` radians."""
+    each channel's pattern turned by ``rotation[channel]`` radians, then the noise-threshold removal."""
     n = points.shape[0]
     r = ranges(points)
+    intensity = points[:, INTENSITY].astype(np.float64)
+    out, moved = _through_flakes(points, r, flakes, rotation, context)
+    keep = np.ones(n, dtype=bool)
+    threshold = noise_threshold(points, r, intensity, ground_mask(labels, context), context)
+    if threshold is not None:
+        keep &= moved | (out[:, INTENSITY] > threshold)
+    index = np.flatnonzero(keep)
+    new_labels = np.asarray(labels, dtype=np.uint8).copy()
+    new_labels[moved] = IGNORE
+    return Corrupted(points=np.ascontiguousarray(out[index], dtype=np.float32), labels=new_labels[index],
+                     source=index, moved=moved[index])
+
+
+def _through_flakes(points: NDArray[np.float32], r: NDArray[np.float64], flakes: dict[str, NDArray[np.float64]],
+                    rotation: NDArray[np.float64], context: ScanContext) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """(points after the snow as float64, moved mask): every beam's power profile and its peak."""
+    n = points.shape[0]
     channel = np.clip(points[:, RING].astype(np.int64), 0, context.num_rings - 1)
     intensity = points[:, INTENSITY].astype(np.float64)
-    inside = r <= MAX_RANGE
-    point, rho, ratio = _occluders(points, np.where(inside, r, 0.0), channel, rotation, flakes)
+    out = points.astype(np.float64).copy()
+    moved = np.zeros(n, dtype=bool)
+    point, rho, ratio = _occluders(points, np.where(r <= MAX_RANGE, r, 0.0), channel, rotation, flakes)
     if point.size == 0:  # no beam meets a flake before its target
-        return Corrupted(points=np.ascontiguousarray(points, dtype=np.float32), labels=np.asarray(labels, dtype=np.uint8),
-                         source=np.arange(n, dtype=np.int64), moved=np.zeros(n, dtype=bool))
+        return out, moved
     order = np.argsort(point * (2 * MAX_RANGE) + rho, kind="stable")  # by (point, rho): rho < MAX_RANGE
     point, rho, ratio = point[order], rho[order], ratio[order]
     to_flake, to_target = _transmission(point, rho, ratio, n)
@@ -253,25 +273,14 @@ def scatter_in_snow(points: NDArray[np.float32], labels: NDArray[np.uint8], flak
     at_target = np.bincount(point, weights=flake_power * _pulse(r[point] - rho), minlength=n)[beams]
     at_target += to_target[beams] * intensity[beams] / INTENSITY_FULL_SCALE / np.maximum(r[beams], 1e-6) ** 2
     moved_beams = np.abs(peak_range - r[beams]) > SAME_RANGE
-    out = points.astype(np.float64).copy()
     stay = beams[~moved_beams]
     out[stay, INTENSITY] = np.minimum(INTENSITY_FULL_SCALE * r[stay] ** 2 * at_target[~moved_beams], INTENSITY_FULL_SCALE)
     go = beams[moved_beams]
     out[go, :3] *= (peak_range[moved_beams] / np.maximum(r[go], 1e-9))[:, None]
     out[go, INTENSITY] = np.minimum(INTENSITY_FULL_SCALE * peak_range[moved_beams] ** 2 * peak_power[moved_beams],
                                     INTENSITY_FULL_SCALE)
-    moved = np.zeros(n, dtype=bool)
     moved[go] = True
-    keep = np.ones(n, dtype=bool)
-    threshold = _noise_threshold(r, intensity, ground_mask(labels, context), context)
-    if threshold is not None:
-        dimmed = out[stay, INTENSITY]
-        keep[stay[(dimmed < intensity[stay]) & (dimmed <= threshold[stay]) & (intensity[stay] > threshold[stay])]] = False
-    index = np.flatnonzero(keep)
-    new_labels = np.asarray(labels, dtype=np.uint8).copy()
-    new_labels[moved] = 0
-    return Corrupted(points=np.ascontiguousarray(out[index], dtype=np.float32), labels=new_labels[index],
-                     source=index, moved=moved[index])
+    return out, moved
 
 
 def _pulse(x: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,5 +1,6 @@
 """Snow: a flake placed by hand in front of a beam moves its point or dims it as the power profile
-says; the sampled flakes have the stated occupancy and do not overlap; labels follow."""
+says; every unmoved point at or below the noise-threshold curve is dropped, whether or not the snow met
+it; the sampled flakes have the stated occupancy and do not overlap; labels follow."""
 
 from __future__ import annotations
 
@@ -57,6 +58,29 @@ def test_a_flake_behind_the_target_changes_nothing() -> None:
     points, labels = _three_points()
     out = scatter_in_snow(points, labels, _flakes([60.0], [0.0], [0.01]), np.zeros(1), ScanContext(1, (), ()))
     np.testing.assert_array_equal(out.points, points)
+
+
+def test_every_unmoved_point_under_the_noise_curve_is_dropped() -> None:
+    # ground 1.8 m below at 5..40 m, all of intensity 20: I / cos(theta) = 20 r / 1.8 is a line through 0,
+    # so noise floor x line x cos(theta) = 0.7 * 20 = 14 at every ground point, and its quadratic fit is 14
+    ground_r = np.linspace(5.0, 40.0, 40)
+    ground = np.stack([np.zeros(40), ground_r, np.full(40, -1.8), np.full(40, 20.0), np.zeros(40)], axis=1)
+    poles = np.array([[-30, 1, 0, 13, 0], [-30, 2, 0, 15, 0], [-30, 3, 0, 0, 0], [-30, 4, 0, 14.5, 0]])
+    taken = np.array([[50, 0, 0, 100, 0]])  # a 0.3 mm flake 2 m out covers 5% of the 6 mm beam and wins
+    points = np.concatenate([ground, poles, taken]).astype(np.float32)
+    labels = np.array([ROAD] * 40 + [POLE] * 5, dtype=np.uint8)
+    ctx = ScanContext(1, (ROAD,), (), min_ground_points=10)
+    out = scatter_in_snow(points, labels, _flakes([2.0], [0.0], [0.00015]), np.zeros(1), ctx)
+    assert out.moved.tolist() == [False] * 42 + [True]
+    # the moved point's intensity is 255 * 0.9 * 0.05 = 11.5, under the curve: moved points always stay
+    assert out.points[-1, 3] == pytest.approx(255 * 0.9 * 0.05, rel=1e-3)
+    # the poles at 13 and 0 go although no flake meets their beams; 15 and 14.5 stay, as does the ground
+    np.testing.assert_array_equal(out.source, np.concatenate([np.arange(40), [41, 43, 44]]))
+    np.testing.assert_array_equal(out.points[:42], points[out.source[:42]])
+    np.testing.assert_array_equal(out.labels, np.array([ROAD] * 40 + [POLE, POLE, IGNORE], dtype=np.uint8))
+    without_ground = scatter_in_snow(points, labels, _flakes([2.0], [0.0], [0.00015]), np.zeros(1),
+                                     ScanContext(1, (ROAD,), (), min_ground_points=1000))
+    assert without_ground.num_points == points.shape[0]  # no fit: nothing removed
 
 
 def test_sampled_flakes_fill_the_stated_share_without_overlap() -> None:
