@@ -4,10 +4,12 @@ One thread. The scan is either procedural (default: a 32-beam HDL-32E-like sweep
 azimuths = 34,720 points: a ground plane 1.8 m below the sensor out to 60 m, with cars and walls, and
 nuScenes-like intensities) or the first scan of a shard / scans folder (``--data D``). Each
 (corruption, severity) runs once as warm-up, which also builds and caches its physics table (snow's
-flakes; that first time is printed apart; fog's six integral tables are built before all), then ``--repeats`` times with fresh seeds;
-the median is printed, with the points out, the ground-class points out (wet ground and snow drop those
-under the noise line) and the points moved of the last repeat. The tables are cached in ``--cache`` (a temporary folder by default, so the
-build times are real).
+flakes; that first time is printed apart; fog's six integral tables are built before all), then
+``--repeats`` times with fresh seeds. Printed: the medians of wall-clock and CPU time (on a shared
+machine other jobs stretch the wall clock far more than the process's CPU time), and of the last
+repeat the points out, the ground-class points out (by source row; wet ground and snow drop those under
+the noise line) and the points moved. The tables are cached in ``--cache`` (a temporary folder by
+default, so the build times are real).
 
 Usage:
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_corruptions.py [--repeats 7] [--data D] [--cache DIR]
@@ -86,28 +88,31 @@ def main() -> None:
           f"median of {args.repeats}; table cache {os.environ['SUPERFLOW_CACHE_DIR']}")
     from superflow.trainer.robustness.fog import ALPHAS, lookup
 
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     for alpha in ALPHAS:  # fog draws alpha per scan: build all six tables before timing
         lookup(alpha)
-    print(f"fog integral tables, all {len(ALPHAS)} alphas: built in {time.perf_counter() - tic:.1f} s")
+    print(f"fog integral tables, all {len(ALPHAS)} alphas: built in {time.perf_counter() - tic:.1f} s "
+          f"({time.process_time() - cpu:.1f} s CPU)")
     from superflow.trainer.robustness.base import ground_mask
 
     ground = ground_mask(labels, context)
     print(f"points in {points.shape[0]}, ground points in {int(ground.sum())}")
-    print(f"{'corruption':16s} {'severity':9s} {'first (ms)':>11s} {'median (ms)':>12s} {'points out':>11s} "
-          f"{'ground out':>11s} {'moved':>7s}")
+    print(f"{'corruption':16s} {'severity':9s} {'first (ms)':>11s} {'median (ms)':>12s} {'CPU (ms)':>9s} "
+          f"{'points out':>11s} {'ground out':>11s} {'moved':>7s}")
     for entry in CORRUPTIONS:
         for severity in SEVERITIES:
             tic = time.perf_counter()
             corrupt(points, labels, name=entry.name, severity=severity, context=context, rng=np.random.default_rng(0))
             first = time.perf_counter() - tic
-            times = []
+            times, cpu_times = [], []
             for repeat in range(args.repeats):
-                tic = time.perf_counter()
+                tic, cpu = time.perf_counter(), time.process_time()
                 out = corrupt(points, labels, name=entry.name, severity=severity, context=context,
                               rng=np.random.default_rng(repeat + 1))
                 times.append(time.perf_counter() - tic)
+                cpu_times.append(time.process_time() - cpu)
             print(f"{entry.name:16s} {severity:9s} {1000 * first:11.1f} {1000 * statistics.median(times):12.1f} "
+                  f"{1000 * statistics.median(cpu_times):9.1f} "
                   f"{out.num_points:11d} {int(ground[out.source].sum()):11d} {int(out.moved.sum()):7d}")
     sys.stdout.flush()
 

@@ -111,4 +111,5 @@ def wet_ground(points: NDArray[np.float32], labels: NDArray[np.uint8], rng: np.r
 def _result(labels: NDArray[np.uint8], out: NDArray[np.float64], keep: NDArray[np.bool_]) -> Corrupted:
     index = np.flatnonzero(keep)
     return Corrupted(points=np.ascontiguousarray(out[index], dtype=np.float32),
-                     labels=np.asarray(labels[index], dtype=np.uint8), source=index, moved=np.zeros(index.size, dtype=bool))
+                     labels=np.asarray(labels[index], dtype=np.uint8), source=index,
+                     moved=np.zeros(index.size, dtype=bool))

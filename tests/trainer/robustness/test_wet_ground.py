@@ -45,7 +45,8 @@ def test_fresnel_power_against_hand_values() -> None:
     assert f.r_s[1] == pytest.approx(R_S_60, abs=1e-7) and f.r_p[1] == pytest.approx(R_P_60, abs=1e-7)
     np.testing.assert_allclose(f.r_s + f.t_s, 1.0, atol=1e-12)  # no absorption at the surface
     np.testing.assert_allclose(f.r_p + f.t_p, 1.0, atol=1e-12)
-    assert refracted_angle(np.array([np.deg2rad(60.0)]), N_AIR, N_WATER)[0] == pytest.approx(np.arcsin(0.6513423), abs=1e-7)
+    refracted = refracted_angle(np.array([np.deg2rad(60.0)]), N_AIR, N_WATER)[0]
+    assert refracted == pytest.approx(np.arcsin(0.6513423), abs=1e-7)
     brewster = fresnel_power(np.array([np.arctan(N_WATER / N_AIR)]), N_AIR, N_WATER)  # tan(theta_B) = n2 / n1
     assert brewster.r_p[0] == pytest.approx(0.0, abs=1e-15) and brewster.r_s[0] > 0.05
     back = fresnel_power(np.array([np.deg2rad(60.0)]), N_WATER, N_AIR)  # water -> air: past the critical angle
