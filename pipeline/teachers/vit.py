@@ -32,7 +32,9 @@ class VitConfig:
     mlp_ratio: float = 4.0
     patch_size: int = 14
     pos_grid: int = 37  # 518 / 14: the token grid the position embeddings were trained at
-    interpolate_offset: float = 0.1  # DINO's historical kludge; changes the resampled values, keep it
+    # DINO's historical kludge; changes the resampled values, keep it. 0 resamples to the grid size
+    # itself, as transformers' Dinov2Model does (see interpolate_pos_encoding).
+    interpolate_offset: float = 0.1
     layerscale_init: float = 1.0
     layer_norm_eps: float = 1e-6
 
@@ -136,7 +138,9 @@ class DinoVisionTransformer(nn.Module):
         """Position embeddings for a (rows, cols) token grid: (1, 1 + rows*cols, E).
 
         Bicubic resampling of the 37x37 grid with DINOv2's scale factors ((n + 0.1) / 37), which torch
-        uses for the sampling positions, so the values match the hub models, not only the shape.
+        uses for the sampling positions, so the values match the hub models, not only the shape. With
+        `interpolate_offset=0` the grid is resampled to (rows, cols) directly (sampling step 37 / n), which
+        is what transformers' Dinov2Model does: the same weights then give its features exactly.
         """
         grid = self.config.pos_grid
         if rows == grid and cols == grid:
@@ -144,8 +148,11 @@ class DinoVisionTransformer(nn.Module):
         pos = self.pos_embed.float()
         patch_pos = pos[:, 1:].reshape(1, grid, grid, -1).permute(0, 3, 1, 2)
         offset = self.config.interpolate_offset
-        scale = ((rows + offset) / grid, (cols + offset) / grid)
-        patch_pos = F.interpolate(patch_pos, scale_factor=scale, mode="bicubic", align_corners=False)
+        if offset:
+            scale = ((rows + offset) / grid, (cols + offset) / grid)
+            patch_pos = F.interpolate(patch_pos, scale_factor=scale, mode="bicubic", align_corners=False)
+        else:
+            patch_pos = F.interpolate(patch_pos, size=(rows, cols), mode="bicubic", align_corners=False)
         if tuple(patch_pos.shape[-2:]) != (rows, cols):
             raise FeatureError(f"position-embedding resampling gave {tuple(patch_pos.shape[-2:])}, not {(rows, cols)}")
         patch_pos = patch_pos.permute(0, 2, 3, 1).reshape(1, rows * cols, -1)
