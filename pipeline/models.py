@@ -8,9 +8,10 @@ stage core is a pure function of what it is given:
     teacher     the frozen 2D teacher of `features.teacher`
 
 Each is built once per worker process and config. Fingerprints: the size and mtime_ns of every file
-the model reads (the ONNX model, its sidecar and text embeddings; the teacher's checkpoint) and the
-clusters' recipe, so re-exporting a model to the same path re-runs the stages that use it, as a
-repaired data file does; the model's settings are in the stage's config slice.
+the model reads (the ONNX model, its sidecar and text embeddings; the teacher's checkpoint, or an HF
+teacher's config.json and safetensors) and the clusters' recipe, so re-exporting a model to the same
+path re-runs the stages that use it, as a repaired data file does; the model's settings are in the
+stage's config slice.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from superflow.pipeline.dag.fingerprint import digest
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
+from superflow.pipeline.teachers.inputs import teacher_files
 from superflow.pipeline.teachers.settings import TeacherConfig
 
 MODEL_INPUTS = ("segmenter", "teacher")
@@ -80,8 +82,7 @@ class ModelInputs:
         return digest({"files": file_stats(self.segmenter_files()), "clusters": self.clusters_recipe})
 
     def teacher_fingerprint(self, unit: WorkUnit) -> str:
-        checkpoint = self.teacher_config.checkpoint
-        return file_stats((str(checkpoint),) if checkpoint else ())
+        return file_stats(teacher_files(self.teacher_config))  # an HF folder: config.json + its safetensors
 
     def externals(self) -> dict[str, ExternalInput]:
         return {"segmenter": ExternalInput(load=self.segmenter, fingerprint=self.segmenter_fingerprint),

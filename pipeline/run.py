@@ -33,6 +33,7 @@ from superflow.pipeline.models import ModelInputs
 from superflow.pipeline.settings import PipelineConfig
 from superflow.pipeline.stages.write import GroupContent
 from superflow.pipeline.superpixels.settings import reads_truth
+from superflow.pipeline.teachers.inputs import check_teacher_inputs
 from superflow.schemas import (
     CAMERA_CHANNELS,
     FRAMES,
@@ -108,11 +109,7 @@ def preflight(config: PipelineConfig, layout: str) -> None:
     if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
         raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
                           f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
-    teacher = config.features.teacher
-    if teacher.name != "demo" and (not teacher.checkpoint or not Path(teacher.checkpoint).is_file()):
-        raise ConfigError(f"features.teacher.checkpoint={teacher.checkpoint!r} is not a file: teacher "
-                          f"{teacher.name!r} needs its released weights (nothing is downloaded); "
-                          "or use features.teacher.name=demo for a labelled random-init run")
+    check_teacher_inputs(config.features.teacher)
     onnx = config.superpixels.onnx
     if config.superpixels.backend == "onnx" and (onnx is None or not Path(onnx.model_path).is_file()):
         raise ConfigError("superpixels.backend=onnx needs superpixels.onnx.model_path=<an existing .onnx file>")

@@ -1,5 +1,6 @@
-"""Frozen 2D teachers (DINOv2 ViT-S/B/L-14, ResNet-50, ONNX, a labelled random-init demo) and the
-superpixel pooling of their feature maps. The maths is written up in docs/FEATURES.md.
+"""Frozen 2D teachers (DINOv2 ViT-S/B/L-14 and ResNet-50 from official `.pth` files or Hugging Face
+folders, ONNX, a labelled random-init demo) and the superpixel pooling of their feature maps. The maths
+is written up in docs/FEATURES.md.
 
 The package imports nothing until a name is asked for (`TeacherConfig` loads only `settings.py`), so
 the config layer and worker start-up do not pay for torch.
@@ -23,6 +24,13 @@ _EXPORTS = {
     "read_checkpoint": "checkpoints",
     "DEMO_TEACHER_NAME": "demo",
     "DemoCNN": "demo",
+    "build_hf_teacher": "hf_teacher",
+    "dinov2_state_from_vit": "hf_convert",
+    "resnet_state_from_hf": "hf_convert",
+    "vit_state_from_dinov2": "hf_convert",
+    "resolve_hf_folder": "hf_source",
+    "check_teacher_inputs": "inputs",
+    "teacher_files": "inputs",
     "OnnxTeacher": "onnx_teacher",
     "export_onnx": "onnx_teacher",
     "PooledFeatures": "pooling",

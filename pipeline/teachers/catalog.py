@@ -1,6 +1,7 @@
 """The teachers by name: one plain dict of factories, and `build_teacher` that looks a name up in it.
 
-Every real teacher needs its released weights (`checkpoint`): nothing is downloaded, and a real
+Every real teacher needs its released weights (`checkpoint`: a `.pth`, an `.onnx`, or for "hf" a Hugging
+Face folder or cached hub id): nothing is downloaded, and a real
 architecture is never run with random weights. The only random-init teacher is "demo", whose name says so.
 """
 
@@ -14,6 +15,7 @@ from superflow.pipeline.teachers.base import Teacher, TorchTeacher
 from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.pipeline.teachers.checkpoints import load_teacher_weights
 from superflow.pipeline.teachers.demo import DEMO_FEATURE_DIM, DEMO_STRIDE, DEMO_TEACHER_NAME, DemoCNN
+from superflow.pipeline.teachers.hf_teacher import build_hf_teacher
 from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher
 from superflow.pipeline.teachers.resnet import ResNet, ResNetConfig
 from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer
@@ -87,6 +89,7 @@ TEACHERS: dict[str, TeacherFactory] = {
     "dinov2_vitl14": _build_dinov2,
     "resnet50": _build_resnet50,
     "onnx": _build_onnx,
+    "hf": build_hf_teacher,
     "demo": _build_demo,
 }
 

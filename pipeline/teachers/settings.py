@@ -11,10 +11,12 @@ class TeacherConfig:
 
     Attributes:
         name: a key of TEACHERS.
-        checkpoint: the weights file (.pth) for dinov2_* and resnet50, the .onnx file for "onnx"; unused
-            by "demo".
+        checkpoint: the weights file (.pth) for dinov2_* and resnet50, the .onnx file for "onnx", a
+            Hugging Face model folder (config.json + model.safetensors) or a hub id in the local HF cache
+            (facebook/dinov2-base) for "hf"; unused by "demo".
         input_size: (H, W) of the network input; a multiple of the teacher's stride (14 for DINOv2).
-        resnet_out_layer: which ResNet stage gives the features ("layer1".."layer4").
+        resnet_out_layer: which ResNet stage gives the features ("layer1".."layer4"), for "resnet50"
+            and an "hf" ResNet.
         device: torch device of the torch teachers ("cpu", "cuda", "cuda:1").
     """
 
