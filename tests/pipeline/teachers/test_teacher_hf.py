@@ -21,7 +21,7 @@ from tests.pipeline.teachers.hf_helpers import (
     tiny_resnet,
 )
 from tests.pipeline.teachers.teacher_helpers import randomise
-from transformers import Dinov2Config, Dinov2ForImageClassification, Dinov2Model
+from transformers import Dinov2Backbone, Dinov2Config, Dinov2ForImageClassification, Dinov2Model
 
 from superflow.pipeline.errors import CheckpointError
 from superflow.pipeline.teachers import (
@@ -133,7 +133,8 @@ def test_resnet_folder_gives_transformers_features(tmp_path: Path, layer: str, i
 
 
 def test_image_classification_folders_load_their_backbone(tmp_path: Path) -> None:
-    """`*ForImageClassification` files (keys under dinov2. / resnet., a classifier head) give the backbone."""
+    """`*ForImageClassification` files (keys under dinov2. / resnet., a classifier head) give the backbone;
+    a Dinov2Backbone file is a Dinov2Model one."""
     resnet = tiny_resnet(classifier=True)
     images = _images((64, 64), seed=8)
     with torch.no_grad():
@@ -143,6 +144,10 @@ def test_image_classification_folders_load_their_backbone(tmp_path: Path) -> Non
     images = _images((70, 70), seed=10)
     teacher = _hf_teacher(save_folder(dino, tmp_path / "d"), (70, 70))
     torch.testing.assert_close(teacher(images), dinov2_features(dino.dinov2.eval(), images))
+    backbone = randomise(Dinov2Backbone(Dinov2Config(**TINY_DINOV2)), seed=11)  # same keys as Dinov2Model
+    with torch.no_grad():
+        last_stage = backbone(pixel_values=images).feature_maps[-1]  # final-norm patch tokens as a map
+    torch.testing.assert_close(_hf_teacher(save_folder(backbone, tmp_path / "b"), (70, 70))(images), last_stage)
 
 
 # The fields of the hub's config.json for facebook/dinov2-{small,base,large} (written by transformers 4.31,
