@@ -21,7 +21,7 @@ import numpy as np
 import zarr.codecs
 
 from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, SHARD, groups, open_group, read_rows, write_group
-from superflow.schemas.synthetic import random_group_data
+from superflow.synth.random_shards import random_group_data
 
 
 def _v1_write_array(group, arr, data):  # type: ignore[no-untyped-def]

@@ -13,7 +13,7 @@ Two modes (run each on its own; each stays under ~8 minutes on a 2-core CPU with
 
 Data: ``--data OUT`` uses a pipeline output; otherwise synthetic shards of nuScenes size are written
 to a temporary folder (34,000 points a keyframe, 7 previous sweeps of as many points, 17 semantic
-classes, ViT-B features E = 768) with `superflow.trainer.pretrain.synthetic`.
+classes, ViT-B features E = 768) with `superflow.synth.semantic_shards`.
 
 On a GPU (``--device cuda``; ``auto`` picks it when present) ``--amp off|auto|bf16|fp16`` runs the
 forward under autocast as the trainer does (`trainer.pretrain.build.amp_setup`; ``auto`` is bf16 where
@@ -48,7 +48,7 @@ from superflow.schemas.config import resolve_config
 from superflow.trainer.data import build_loader, describe_data
 from superflow.trainer.pretrain.build import Amp, amp_setup, build_model, build_optimizer, build_scheduler
 from superflow.trainer.pretrain.objectives import pretrain_objectives
-from superflow.trainer.pretrain.synthetic import write_semantic_output
+from superflow.synth.semantic_shards import write_semantic_output
 from superflow.trainer.settings import PretrainConfig
 
 PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}

@@ -233,7 +233,7 @@ def _recipe() -> str:
         f"```python\n{RAW_RECIPE}```\n\n"
         "With `superflow.schemas`, which validates on open:\n\n"
         f"```python\n{CHECKED_RECIPE}```\n\n"
-        "For tests, `superflow.schemas.synthetic.write_synthetic_output(root, rng)` writes a small\n"
+        "For tests, `superflow.synth.random_shards.write_synthetic_output(root, rng)` writes a small\n"
         "output directory (shards, frames, manifest) that satisfies every declaration above.\n"
     )
 

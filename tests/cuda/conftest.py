@@ -11,7 +11,7 @@ os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
 
 import pytest  # noqa: E402
 
-from superflow.trainer.pretrain.synthetic import write_semantic_output  # noqa: E402
+from superflow.synth.semantic_shards import write_semantic_output  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, SHARD
-from superflow.schemas.synthetic import random_group_data
+from superflow.synth.random_shards import random_group_data
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import pytest
 from superflow.schemas import SCANS, SHARD, SchemaError, open_group, verify_group, write_group
 from superflow.schemas.packing import pack_group, split_group
 from superflow.schemas.spec import ArraySpec, AttrSpec, DimSpec, GroupSpec, SubgroupSpec
-from superflow.schemas.synthetic import random_group_data
+from superflow.synth.random_shards import random_group_data
 
 
 def _offsets(equal_to: str = "") -> ArraySpec:

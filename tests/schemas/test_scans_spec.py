@@ -10,7 +10,7 @@ import pytest
 
 from superflow.schemas import SHARD, SchemaError, SchemaVersionError, open_group, spec_by_id, write_group
 from superflow.schemas.scans import SCANS, scans_relpath
-from superflow.schemas.synthetic import random_group_data
+from superflow.synth.random_shards import random_group_data
 
 
 def test_scans_is_a_strict_subset_of_the_shard_layout() -> None:

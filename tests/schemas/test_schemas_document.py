@@ -12,7 +12,7 @@ import pytest
 
 from superflow.schemas import ALL_SPECS, FRAMES, MANIFEST, SHARD, TableSpec, open_group, read_table
 from superflow.schemas.document import REGENERATE, render
-from superflow.schemas.synthetic import write_synthetic_output
+from superflow.synth.random_shards import write_synthetic_output
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "SHARDS.md"
 

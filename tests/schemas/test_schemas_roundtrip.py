@@ -22,7 +22,7 @@ from superflow.schemas import (
     write_group,
     write_table,
 )
-from superflow.schemas.synthetic import random_group_data, random_table_data
+from superflow.synth.random_shards import random_group_data, random_table_data
 
 
 @pytest.mark.parametrize("spec", ALL_SPECS, ids=lambda s: s.id)

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from superflow.schemas import FRAMES, MANIFEST, SchemaError, read_table, write_table
-from superflow.schemas.synthetic import random_table_data
+from superflow.synth.random_shards import random_table_data
 
 
 def _refused(tmp_path: Path, data, pattern: str, spec=FRAMES) -> None:

@@ -22,7 +22,7 @@ from superflow.schemas import (
     write_group,
     write_table,
 )
-from superflow.schemas.synthetic import random_table_data
+from superflow.synth.random_shards import random_table_data
 
 RERUN = "superflow-pipeline run --stage write --force"
 

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from data_fixtures import write_fixture
-from superflow.schemas.synthetic import write_synthetic_output
+from superflow.synth.random_shards import write_synthetic_output
 from superflow.trainer.data import AugmentConfig, DataConfig, DataSummary, build_loader, describe_data
 
 torch.set_num_threads(1)

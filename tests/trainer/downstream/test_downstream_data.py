@@ -16,7 +16,7 @@ from superflow.trainer.downstream.batching import collate_scans
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.selection import select_scans, validation_scenes
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.pretrain.synthetic import write_semantic_output
+from superflow.synth.semantic_shards import write_semantic_output
 from tests.trainer.downstream.helpers import CLASS_NAMES, EGO_STEP_M
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from superflow.schemas.synthetic import write_synthetic_output
-from superflow.trainer.pretrain.synthetic import write_semantic_output
+from superflow.synth.random_shards import write_synthetic_output
+from superflow.synth.semantic_shards import write_semantic_output
 
 torch.set_num_threads(1)
 

@@ -1,6 +1,6 @@
 """Synthetic output folders with *semantic* superpixels, for smoke runs, tests and the step benchmark.
 
-`superflow.schemas.write_synthetic_output` writes class-agnostic (SLIC) shards with random values,
+`superflow.synth.random_shards.write_synthetic_output` writes class-agnostic (SLIC) shards with random values,
 which the temporal objectives must refuse. This writer makes folders every objective can train on,
 packed with `pack_group` and `FrameRow` and written with the schemas writers (so they pass the same
 validation as the pipeline's):

@@ -6,7 +6,17 @@ from pathlib import Path
 
 import numpy as np
 
+import pytest
+
 from superflow.schemas import FRAMES, SHARD, FrameRow, open_group, pack_group, read_table, split_group, verify_group
+from superflow.synth.semantic_shards import write_semantic_output
+
+
+@pytest.fixture(scope="module")
+def semantic_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """2 scenes x 6 keyframes, 120 points each, 2 sweeps, 6 semantic classes, E = 16."""
+    return write_semantic_output(tmp_path_factory.mktemp("semantic_data"), seed=0, shards=2, samples_per_shard=6,
+                                 points_per_sample=120, sweeps=2, num_classes=6, feature_dim=16)
 
 
 def _shards(root: Path) -> dict[str, dict[str, np.ndarray]]:

@@ -1,4 +1,5 @@
-"""Random data that satisfies a spec: for round-trip tests here and for trainer tests without a pipeline.
+"""Random data that satisfies a spec: for the schemas' round-trip tests, benchmarks and trainer tests without
+a pipeline.
 
 Everything is derived from the declaration (offsets from per-sample counts, sample-local indices below
 their sample's row count, values inside `value_range`), so a new spec gets test data for free.
