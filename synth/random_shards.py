@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,12 +16,9 @@ import pyarrow as pa
 
 from superflow.schemas.constants import CAMERA_CHANNELS, CLASS_NAMES
 from superflow.schemas.errors import SchemaError
-from superflow.schemas.frames import FrameRow, frames_columns
-from superflow.schemas.groups import write_group
-from superflow.schemas.index_tables import FRAMES, MANIFEST, STATUS_OK
 from superflow.schemas.shards import SHARD, shard_relpath
-from superflow.schemas.tables import write_table
 from superflow.schemas.spec import ArraySpec, AttrSpec, GroupSpec, TableSpec, parse_dim
+from superflow.synth.shard_folder import SyntheticShard, write_output_folder
 
 _INT_SPAN = 1000  # keep random ints small so the data stays readable in a failing test
 
@@ -147,9 +143,7 @@ def write_synthetic_output(
     the arrays are random. Returns {"shards": [arrays of shard 0, ...], "frames": `frames_columns` of
     the rows (global_from_lidar as an (n, 16) float64 array)}.
     """
-    root = Path(root)
-    written: list[dict[str, np.ndarray]] = []
-    rows: list[FrameRow] = []
+    written: list[SyntheticShard] = []
     for index in range(shards):
         tokens = [f"sample-{index:05d}-{i:03d}" for i in range(samples_per_shard)]
         arrays, attrs = random_group_data(
@@ -169,47 +163,9 @@ def write_synthetic_output(
         # Keyframes 0.5 s apart, as in nuScenes.
         start_us = 1_600_000_000_000_000 + index * 3_600_000_000
         arrays["calib/timestamp_us"] = start_us + 500_000 * np.arange(samples_per_shard, dtype=np.int64)
-        write_group(root / shard_relpath(index), SHARD, arrays, attrs)
-        written.append(arrays)
-        rows.extend(_frame_rows(arrays, attrs, shard_relpath(index), first_scene=len(rows)))
-    frames = frames_columns(rows)
-    write_table(root / FRAMES.path, FRAMES, frames)
-    manifest = {
-        "sample_token": frames["sample_token"],
-        "stage": ["write"] * len(frames["sample_token"]),
-        "fingerprint": ["0" * 16] * len(frames["sample_token"]),
-        "status": [STATUS_OK] * len(frames["sample_token"]),
-        "reason": [None] * len(frames["sample_token"]),
-        "shard": frames["shard"],
-    }
-    write_table(root / MANIFEST.path, MANIFEST, manifest)
-    return {"shards": written, "frames": frames}
-
-
-def _frame_rows(
-    arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any], shard: str, *, first_scene: int
-) -> list[FrameRow]:
-    """One row per sample of a shard; scene names count on from `first_scene` (the rows so far)."""
-    tokens = list(attrs["sample_tokens"])
-    points, dense, superpixels = (np.diff(arrays[f"{sub}/offsets"]) for sub in ("points", "dense", "superpixels"))
-    return [
-        FrameRow(
-            sample_token=token,
-            scene_token=f"scene-of-{shard}",
-            scene_name=f"scene-{first_scene + i:04d}",
-            dataset=attrs["dataset"],
-            timestamp_us=int(arrays["calib/timestamp_us"][i]),
-            shard=shard,
-            index_in_shard=i,
-            prev_sample_token=tokens[i - 1] if i > 0 else None,
-            next_sample_token=tokens[i + 1] if i + 1 < len(tokens) else None,
-            num_points=int(points[i]),
-            num_dense_points=int(dense[i]),
-            num_superpixels=int(superpixels[i]),
-            global_from_lidar=arrays["calib/global_from_lidar"][i],
-            superpixel_backend=attrs["superpixel_backend"],
-            teacher=attrs["teacher"],
-            status=STATUS_OK,
-        )
-        for i, token in enumerate(tokens)
-    ]
+        # Every sample is a scene of its own by name (scene names count on over the shards).
+        first = index * samples_per_shard
+        names = [f"scene-{first + i:04d}" for i in range(samples_per_shard)]
+        written.append(SyntheticShard(arrays, attrs, f"scene-of-{shard_relpath(index)}", names))
+    frames = write_output_folder(root, written)
+    return {"shards": [dict(shard.arrays) for shard in written], "frames": frames}

@@ -2,7 +2,7 @@
 
 `superflow.synth.random_shards.write_synthetic_output` writes class-agnostic (SLIC) shards with random values,
 which the temporal objectives must refuse. This writer makes folders every objective can train on,
-packed with `pack_group` and `FrameRow` and written with the schemas writers (so they pass the same
+packed with `pack_group` and written by `shard_folder.write_output_folder` (so they pass the same
 validation as the pipeline's):
 
 * one scene per shard, keyframes 0.5 s apart, ``prev``/``next`` neighbours inside the shard;
@@ -23,9 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from superflow.schemas import CAMERA_CHANNELS, CLASS_NAMES, FRAMES, MANIFEST, NUM_CAMERAS, SHARD, STATUS_OK
-from superflow.schemas import FrameRow, frames_columns, pack_group, shard_relpath, write_group, write_table
+from superflow.schemas.constants import CAMERA_CHANNELS, CLASS_NAMES, NUM_CAMERAS
 from superflow.schemas.errors import ConfigError
+from superflow.schemas.packing import pack_group
+from superflow.schemas.shards import SHARD
+from superflow.synth.shard_folder import SyntheticShard, write_output_folder
 
 BACKEND = "synthetic-semantic"
 TEACHER = "demo-random-init"
@@ -61,44 +63,33 @@ def write_semantic_output(
     """
     if num_classes < 3 or num_classes > 255 or points_per_sample < 1 or samples_per_shard < 1:
         raise ConfigError("need 3 <= num_classes <= 255, points_per_sample >= 1 and samples_per_shard >= 1")
-    root = Path(root)
     rng = np.random.default_rng(seed)
     prototypes = rng.standard_normal((num_classes, feature_dim)).astype(np.float32)
-    rows: list[FrameRow] = []
-    for index in range(shards):
-        start_us = 1_600_000_000_000_000 + index * 3_600_000_000
-        samples = [
-            _sample(rng, prototypes, points_per_sample, sweeps, position=2.5 * i,
-                    timestamp_us=start_us + _KEYFRAME_DT_US * i)
-            for i in range(samples_per_shard)
-        ]
-        tokens = [f"synth-{index:04d}-{i:03d}" for i in range(samples_per_shard)]
-        attrs = {
-            "dataset": "synthetic-semantic",
-            "sample_tokens": tokens,
-            "camera_channels": list(CAMERA_CHANNELS),
-            "class_names": list(CLASS_NAMES),
-            "num_sweeps": sweeps,
-            "superpixel_backend": BACKEND,
-            "teacher": TEACHER,
-            "feature_dim": feature_dim,
-            "config_fingerprint": f"synthetic-{seed}",
-        }
-        write_group(root / shard_relpath(index), SHARD, pack_group(SHARD, samples), attrs)
-        rows.extend(_frame_rows(samples, tokens, shard_relpath(index), index))
-    frames = frames_columns(rows)
-    write_table(root / FRAMES.path, FRAMES, frames)
-    n = len(frames["sample_token"])
-    manifest = {
-        "sample_token": frames["sample_token"],
-        "stage": ["write"] * n,
-        "fingerprint": ["0" * 16] * n,
-        "status": [STATUS_OK] * n,
-        "reason": [None] * n,
-        "shard": frames["shard"],
+    scenes = [_scene(rng, prototypes, index, samples_per_shard, points_per_sample, sweeps, seed)
+              for index in range(shards)]
+    write_output_folder(root, scenes)
+    return Path(root)
+
+
+def _scene(rng: np.random.Generator, prototypes: np.ndarray, index: int, samples: int, points: int, sweeps: int,
+           seed: int) -> SyntheticShard:
+    """Shard ``index``: one scene of ``samples`` keyframes 0.5 s and 2.5 m apart."""
+    start_us = 1_600_000_000_000_000 + index * 3_600_000_000
+    per_sample = [_sample(rng, prototypes, points, sweeps, position=2.5 * i, timestamp_us=start_us + _KEYFRAME_DT_US * i)
+                  for i in range(samples)]
+    attrs = {
+        "dataset": "synthetic-semantic",
+        "sample_tokens": [f"synth-{index:04d}-{i:03d}" for i in range(samples)],
+        "camera_channels": list(CAMERA_CHANNELS),
+        "class_names": list(CLASS_NAMES),
+        "num_sweeps": sweeps,
+        "superpixel_backend": BACKEND,
+        "teacher": TEACHER,
+        "feature_dim": prototypes.shape[1],
+        "config_fingerprint": f"synthetic-{seed}",
     }
-    write_table(root / MANIFEST.path, MANIFEST, manifest)
-    return root
+    return SyntheticShard(pack_group(SHARD, per_sample), attrs, f"synthetic-scene-{index:04d}",
+                          [f"scene-{index:04d}"] * samples)
 
 
 def _keyframe(rng: np.random.Generator, n: int, num_classes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -184,28 +175,3 @@ def _calib(global_from_lidar: np.ndarray, timestamp_us: int) -> dict[str, np.nda
         "calib/global_from_lidar": global_from_lidar,
         "calib/timestamp_us": np.int64(timestamp_us),
     }
-
-
-def _frame_rows(samples: list[dict[str, np.ndarray]], tokens: list[str], shard: str, scene: int) -> list[FrameRow]:
-    """The frames.parquet rows of one shard (one scene): neighbours inside the shard, counts per sample."""
-    return [
-        FrameRow(
-            sample_token=token,
-            scene_token=f"synthetic-scene-{scene:04d}",
-            scene_name=f"scene-{scene:04d}",
-            dataset="synthetic-semantic",
-            timestamp_us=int(sample["calib/timestamp_us"]),
-            shard=shard,
-            index_in_shard=i,
-            prev_sample_token=tokens[i - 1] if i > 0 else None,
-            next_sample_token=tokens[i + 1] if i + 1 < len(tokens) else None,
-            num_points=len(sample["points/xyz"]),
-            num_dense_points=len(sample["dense/xyz"]),
-            num_superpixels=len(sample["superpixels/class_id"]),
-            global_from_lidar=sample["calib/global_from_lidar"],
-            superpixel_backend=BACKEND,
-            teacher=TEACHER,
-            status=STATUS_OK,
-        )
-        for i, (token, sample) in enumerate(zip(tokens, samples, strict=True))
-    ]

@@ -25,6 +25,7 @@ from superflow.schemas import (
     write_group,
     write_table,
 )
+from superflow.synth.shard_folder import manifest_columns
 
 SWEEP_LAG_S = 0.05  # sweep k of a sample has time lag k * SWEEP_LAG_S
 
@@ -100,11 +101,7 @@ def write_fixture(
         fixture.quarantined.append(token)
         _frame_row(frames, token, "", -1, None, None, None, {"superpixel_backend": "slic"}, "quarantined:test")
     write_table(root / FRAMES.path, FRAMES, frames)
-    tokens = frames["sample_token"]
-    write_table(root / MANIFEST.path, MANIFEST, {
-        "sample_token": tokens, "stage": ["write"] * len(tokens), "fingerprint": ["0" * 16] * len(tokens),
-        "status": ["ok"] * len(tokens), "reason": [None] * len(tokens), "shard": frames["shard"],
-    })
+    write_table(root / MANIFEST.path, MANIFEST, manifest_columns(frames))
     return fixture
 
 
