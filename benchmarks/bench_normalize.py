@@ -33,7 +33,7 @@ import torch  # noqa: E402
 
 from superflow.schemas.config import resolve_config  # noqa: E402
 from superflow.trainer.downstream.config import DownstreamConfig  # noqa: E402
-from superflow.trainer.downstream.demo import PRETRAIN, PROBE  # noqa: E402
+from superflow.trainer.demo import PRETRAIN, PROBE  # noqa: E402
 from superflow.trainer.downstream.evaluate import evaluate_model  # noqa: E402
 from superflow.trainer.downstream.train import train_downstream  # noqa: E402
 from superflow.trainer.pretrain.loop import pretrain  # noqa: E402

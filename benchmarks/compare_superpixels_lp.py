@@ -27,7 +27,7 @@ from superflow.pipeline.run import run_preprocess
 from superflow.pipeline.settings import PipelineConfig
 from superflow.synth import SynthConfig, generate_world, parse_image_size
 from superflow.schemas.config import resolve_config
-from superflow.trainer.downstream.demo import DemoSettings, run_trainer_demo
+from superflow.trainer.demo import DemoSettings, run_trainer_demo
 
 CLASS_AGNOSTIC = ("slic", "slic_fast")
 

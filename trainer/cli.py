@@ -169,7 +169,7 @@ def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) 
     """The Table-2-shaped markdown table, per-class IoU bars and a BEV figure of evaluated runs; runs with
     robustness.json (evaluate --corruptions) also fill a Robo3D-shaped table (mCE, mRR, eight corruptions)."""
     from superflow.schemas.errors import SuperFlowError
-    from superflow.trainer.downstream.report import build_report
+    from superflow.trainer.report import build_report
 
     try:
         report = build_report([first_run, *more_runs], out_dir)
@@ -193,7 +193,7 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
                  no_progress: bool) -> None:
     """Trainer half of `make demo`: pretrain, linear-probe pretrained and random backbones, evaluate, report."""
     from superflow.schemas.errors import SuperFlowError
-    from superflow.trainer.downstream.demo import DemoSettings, format_demo, run_trainer_demo
+    from superflow.trainer.demo import DemoSettings, format_demo, run_trainer_demo
 
     settings = DemoSettings(pretrain_epochs=pretrain_epochs, probe_epochs=probe_epochs, progress=not no_progress)
     try:

@@ -17,7 +17,7 @@ from superflow.pipeline.run import run_preprocess
 from superflow.pipeline.settings import PipelineConfig
 from superflow.synth import SynthConfig, generate_world
 from superflow.schemas.config import resolve_config
-from superflow.trainer.downstream.demo import DemoSettings, format_demo, run_trainer_demo
+from superflow.trainer.demo import DemoSettings, format_demo, run_trainer_demo
 
 # Measured (2-core CPU, one thread): linear probing 20.41 pretrained vs 11.63 random-init mIoU after 12
 # epochs (120 steps, ~45 s); 16.74 vs 11.63 after 8. The margin asked for is under half the 12-epoch gap.

@@ -1,6 +1,6 @@
 """`build_report`: evaluated runs -> a Table-2-shaped markdown table and figures.
 
-Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `evaluate`. A run fills one cell:
+Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `downstream.evaluate`. A run fills one cell:
 
 * row: "Random init" for ``--init random``, else "Pretrained: <pretraining run folder name>"; the
   footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was

@@ -40,7 +40,7 @@ from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.config import DownstreamConfig
 from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, evaluate_model
 from superflow.trainer.downstream.model import DEMO_TEACHER
-from superflow.trainer.downstream.report import build_report
+from superflow.trainer.report import build_report
 from superflow.trainer.downstream.train import train_downstream
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.robustness.evaluate import RobustnessResult, evaluate_robustness
