@@ -49,9 +49,10 @@ from typing import Any  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
-from superflow.trainer.sparse import SparseTensor, VoxelSpec, submanifold_conv3d, voxelize  # noqa: E402
+from superflow.trainer.sparse.functional import submanifold_conv3d  # noqa: E402
 from superflow.trainer.sparse.kernel_map import submanifold_map  # noqa: E402
-from superflow.trainer.sparse.tensor import KernelMapCache  # noqa: E402
+from superflow.trainer.sparse.tensor import KernelMapCache, SparseTensor  # noqa: E402
+from superflow.trainer.sparse.voxelize import VoxelSpec, voxelize  # noqa: E402
 
 logger = logging.getLogger("bench_sparse_conv")
 

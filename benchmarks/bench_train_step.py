@@ -45,10 +45,11 @@ from pathlib import Path
 import torch
 
 from superflow.schemas.config import resolve_config
-from superflow.trainer.data import build_loader, describe_data
+from superflow.synth.semantic_shards import write_semantic_output
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.summary import describe_data
 from superflow.trainer.pretrain.build import Amp, amp_setup, build_model, build_optimizer, build_scheduler
 from superflow.trainer.pretrain.objectives import pretrain_objectives
-from superflow.synth.semantic_shards import write_semantic_output
 from superflow.trainer.settings import PretrainConfig
 
 PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}

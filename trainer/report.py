@@ -6,15 +6,15 @@ Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `downstream.eval
   footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was
   the random-init demo teacher (a smoke test, not a paper result);
 * column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
-* cell: mIoU (%) without / with temporal voting (`trainer.eval.paper_table`); "—" where not run.
+* cell: mIoU (%) without / with temporal voting (`trainer.eval.report.paper_table`); "—" where not run.
 
 Runs that also hold ``robustness.json`` (``evaluate --corruptions``) fill a second table shaped like the
-paper's Robo3D table (`robustness_row`, `trainer.eval.robo3d_table`): mCE, mRR and each corruption's
+paper's Robo3D table (`robustness_row`, `trainer.eval.report.robo3d_table`): mCE, mRR and each corruption's
 mIoU averaged over its severities, without / with voting, and the CE reference named below it.
 
 Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
 (per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
-prediction | labels | errors, `trainer.eval.plot_bev`).
+prediction | labels | errors, `trainer.eval.report.plot_bev`).
 """
 
 from __future__ import annotations

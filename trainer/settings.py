@@ -24,7 +24,7 @@ from typing import Any, Literal
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import DataConfig
 from superflow.trainer.models import BACKBONES
-from superflow.trainer.sparse import VoxelSpec
+from superflow.trainer.sparse.voxelize import VoxelSpec
 
 Negatives = Literal["batch", "sample", "gathered"]
 Switch = bool | Literal["auto"]
@@ -252,7 +252,7 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class PretrainConfig:
-    """Everything `superflow.trainer.pretrain.pretrain` needs besides the data and run folders."""
+    """Everything `superflow.trainer.pretrain.loop.pretrain` needs besides the data and run folders."""
 
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)

@@ -10,7 +10,8 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 
-from superflow.trainer.data import build_loader, describe_data
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.summary import describe_data
 from superflow.trainer.losses import _gather_keys, contrastive_loss
 from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler
 from superflow.trainer.pretrain.checkpoint import seed_everything

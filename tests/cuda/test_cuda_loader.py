@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from superflow.trainer.data import build_loader
+from superflow.trainer.data.loader import build_loader
 from tests.cuda.cuda_helpers import DEVICE, NEEDS_CUDA, tensors_of
 from tests.trainer.pretrain.pretrain_helpers import tiny_config
 

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 import torch
 
-from superflow.trainer.data import build_loader, describe_data
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.summary import describe_data
 from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler
 from superflow.trainer.pretrain.checkpoint import seed_everything
 from superflow.trainer.pretrain.distributed import DistContext

@@ -5,11 +5,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-from superflow.trainer.models import BACKBONES, MinkUNet
+from superflow.trainer.models import BACKBONES
+from superflow.trainer.models.minkunet import MinkUNet
 from superflow.trainer.pretrain.model import scaled_architecture
-from superflow.trainer.sparse import SparseTensor, downsample_conv3d, submanifold_conv3d, upsample_conv3d
+from superflow.trainer.sparse.functional import downsample_conv3d, submanifold_conv3d, upsample_conv3d
 from superflow.trainer.sparse.kernel_map import submanifold_map
-from superflow.trainer.sparse.tensor import KernelMapCache
+from superflow.trainer.sparse.tensor import KernelMapCache, SparseTensor
 from tests.cuda.cuda_helpers import DEVICE, NEEDS_CUDA
 
 pytestmark = NEEDS_CUDA

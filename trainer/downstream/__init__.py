@@ -15,32 +15,3 @@ evaluated runs into the tables and figures, and `superflow.trainer.demo` runs th
 
 Nothing here imports `superflow.pipeline`: the two halves share only the shard schemas.
 """
-
-from __future__ import annotations
-
-from superflow.trainer.downstream.checkpoint import SegmentationInfo, load_segmentation
-from superflow.trainer.downstream.config import DownstreamConfig
-from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, evaluate_model
-from superflow.trainer.downstream.model import SegmentationModel
-from superflow.trainer.downstream.scans import Scan, ScanIndex, ScanReader, ScanRef, load_scan_index
-from superflow.trainer.downstream.selection import ScanSelection, select_scans
-from superflow.trainer.downstream.train import DownstreamResult, train_downstream
-
-__all__ = [
-    "DEFAULT_SIGMA",
-    "DownstreamConfig",
-    "DownstreamResult",
-    "EvalResult",
-    "Scan",
-    "ScanIndex",
-    "ScanReader",
-    "ScanRef",
-    "ScanSelection",
-    "SegmentationInfo",
-    "SegmentationModel",
-    "evaluate_model",
-    "load_scan_index",
-    "load_segmentation",
-    "select_scans",
-    "train_downstream",
-]

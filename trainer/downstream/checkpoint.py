@@ -38,10 +38,10 @@ from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.data.arrays import NUM_POINT_FEATURES
 from superflow.trainer.downstream.model import InitRecord, SegmentationModel
 from superflow.trainer.errors import CheckpointError
-from superflow.trainer.models import MinkUNet, MinkUNetConfig
+from superflow.trainer.models.minkunet import MinkUNet, MinkUNetConfig
 from superflow.trainer.pretrain.checkpoint import load_failure
 from superflow.trainer.pretrain.export import INPUT_COLUMNS
-from superflow.trainer.sparse import VoxelSpec
+from superflow.trainer.sparse.voxelize import VoxelSpec
 
 logger = logging.getLogger(__name__)
 

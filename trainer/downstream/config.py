@@ -15,7 +15,7 @@ Keys::
     data.fraction          label fraction of the training scans (1%: 0.01; 1.0: all)
     data.split_seed        seed of the label-fraction split file (`trainer.eval.splits`)
     data.batch_size        scans per step
-    data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.AugmentConfig`)
+    data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.config.AugmentConfig`)
     data.intensity_scale   stored reflectance factor; null = the pretrained backbone's (random: 1/255)
     model.*                the backbone of ``--init random`` (ignored for a pretrained backbone,
                            whose file fixes architecture and voxels): backbone, width_scale, voxel,
@@ -41,8 +41,8 @@ from typing import Literal
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
 from superflow.trainer.models import BACKBONES
-from superflow.trainer.sparse import VoxelSpec
 from superflow.trainer.settings import check_run, check_schedule
+from superflow.trainer.sparse.voxelize import VoxelSpec
 
 Mode = Literal["linear_probe", "finetune"]
 MODES: tuple[str, ...] = ("linear_probe", "finetune")
@@ -139,7 +139,7 @@ class SegOptimConfig:
 
 @dataclass(frozen=True)
 class SegLossConfig:
-    """Cross-entropy plus, optionally, Lovasz-softmax (`trainer.eval.lovasz_softmax`).
+    """Cross-entropy plus, optionally, Lovasz-softmax (`trainer.eval.lovasz.lovasz_softmax`).
 
     Attributes:
         lovasz: add the Lovasz term; None = on for fine-tuning, off for linear probing.

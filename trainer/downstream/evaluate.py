@@ -4,7 +4,7 @@ temporal voting (paper Sec. 4.4, Algorithm 1).
 Every point is scored: a scan is voxelised, the network predicts per voxel, and the voxel predictions
 are mapped back to the points through the voxelisation inverse index (points sharing a voxel share its
 prediction). Points labelled 0 (ignore) are not counted. Counts are summed over all validation scans
-before dividing (`trainer.eval.SegmentationMeter`).
+before dividing (`trainer.eval.metrics.SegmentationMeter`).
 
 Temporal voting: the softmax probabilities of scan t and of its t-1 / t+1 scans (the prev/next tokens of
 frames.parquet; a neighbour may be a training scan: only its prediction is used, never its labels) are

@@ -35,10 +35,10 @@ from torch import Tensor, nn
 from superflow.trainer.data.arrays import NUM_POINT_FEATURES
 from superflow.trainer.downstream.config import RANDOM_INIT, SegModelConfig
 from superflow.trainer.errors import CheckpointError
-from superflow.trainer.models import MinkUNet
+from superflow.trainer.models.minkunet import MinkUNet
 from superflow.trainer.pretrain.export import load_backbone
 from superflow.trainer.pretrain.model import scaled_architecture
-from superflow.trainer.sparse import VoxelSpec, Voxelized, voxelize
+from superflow.trainer.sparse.voxelize import VoxelSpec, Voxelized, voxelize
 
 logger = logging.getLogger(__name__)
 

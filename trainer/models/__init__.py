@@ -12,7 +12,7 @@ from torch import Tensor
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.models.minkunet import MinkUNet, MinkUNetConfig
-from superflow.trainer.sparse import SparseTensor
+from superflow.trainer.sparse.tensor import SparseTensor
 
 
 class Backbone(Protocol):
@@ -48,4 +48,4 @@ def build_backbone(name: str, in_channels: int, out_channels: int | None = None)
     return MinkUNet(config, in_channels, out_channels)
 
 
-__all__ = ["BACKBONES", "Backbone", "MinkUNet", "MinkUNetConfig", "build_backbone"]
+__all__ = ["BACKBONES", "Backbone", "build_backbone"]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from torch import nn
 
-from superflow.trainer.sparse import SparseBatchNorm, SparseReLU, SparseTensor, SubmanifoldConv3d
+from superflow.trainer.sparse.nn import SparseBatchNorm, SparseReLU, SubmanifoldConv3d
+from superflow.trainer.sparse.tensor import SparseTensor
 
 
 def projection(in_channels: int, out_channels: int) -> nn.Module:

@@ -15,15 +15,9 @@ from torch import Tensor, nn
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.models.blocks import BLOCKS, make_layer
-from superflow.trainer.sparse import (
-    DownsampleConv3d,
-    SparseBatchNorm,
-    SparseReLU,
-    SparseTensor,
-    SubmanifoldConv3d,
-    UpsampleConv3d,
-    sparse_cat,
-)
+from superflow.trainer.sparse.functional import sparse_cat
+from superflow.trainer.sparse.nn import DownsampleConv3d, SparseBatchNorm, SparseReLU, SubmanifoldConv3d, UpsampleConv3d
+from superflow.trainer.sparse.tensor import SparseTensor
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Image-to-LiDAR pretraining (`superflow-train pretrain`), SuperFlow++ paper Sec. 3.3 and 4.
 
-Public API:
+Where the names live (import them from there):
 
 * `pretrain(config, data_dir, run_dir, *, resume=False) -> PretrainResult` (loop.py);
 * `export_backbone(checkpoint, out)` and `load_backbone(path) -> (MinkUNet, BackboneInfo)` (export.py:
@@ -11,8 +11,3 @@ Semantic shards for smoke runs, tests and benchmarks: `superflow.synth.semantic_
 
 Configuration: `superflow.trainer.settings.PretrainConfig`.
 """
-
-from superflow.trainer.pretrain.export import BackboneInfo, export_backbone, load_backbone
-from superflow.trainer.pretrain.loop import PretrainResult, pretrain
-
-__all__ = ["BackboneInfo", "PretrainResult", "export_backbone", "load_backbone", "pretrain"]

@@ -21,13 +21,14 @@ from superflow.schemas import SHARD
 from superflow.schemas.config import config_to_dict
 from superflow.schemas.errors import ConfigError, SchemaError
 from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, check_identity
-from superflow.trainer.data import DataIndex, DataSummary
 from superflow.trainer.data.arrays import NUM_POINT_FEATURES
+from superflow.trainer.data.index import DataIndex
 from superflow.trainer.data.reader import FEATURES_HINT
+from superflow.trainer.data.summary import DataSummary
 from superflow.trainer.errors import CheckpointError, TrainerError
 from superflow.trainer.pretrain.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 from superflow.trainer.pretrain.model import PretrainModel, scaled_architecture
-from superflow.trainer.settings import RESUMABLE_KEYS, OptimConfig, PretrainConfig
+from superflow.trainer.settings import OptimConfig, PretrainConfig, RESUMABLE_KEYS
 
 logger = logging.getLogger(__name__)
 

@@ -37,9 +37,9 @@ import torch
 
 from superflow.trainer.atomic import atomic_torch_save
 from superflow.trainer.errors import CheckpointError
-from superflow.trainer.models import MinkUNet, MinkUNetConfig
+from superflow.trainer.models.minkunet import MinkUNet, MinkUNetConfig
 from superflow.trainer.pretrain.checkpoint import load_checkpoint, load_failure
-from superflow.trainer.sparse import VoxelSpec
+from superflow.trainer.sparse.voxelize import VoxelSpec
 
 logger = logging.getLogger(__name__)
 

@@ -33,7 +33,10 @@ from torch.utils.data import DataLoader
 
 from superflow.schemas.config import save_resolved_config
 from superflow.schemas.progress import progress_bar
-from superflow.trainer.data import TripletBatch, build_loader, describe_data, load_index
+from superflow.trainer.data.batch import TripletBatch
+from superflow.trainer.data.index import load_index
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.summary import describe_data
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.pretrain import distributed as ddp
 from superflow.trainer.pretrain.build import (

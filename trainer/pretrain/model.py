@@ -20,9 +20,10 @@ from torch import Tensor, nn
 
 from superflow.trainer.data.batch import CloudBatch, FrameBatch, TripletBatch
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.models import BACKBONES, MinkUNet, MinkUNetConfig
+from superflow.trainer.models import BACKBONES
+from superflow.trainer.models.minkunet import MinkUNet, MinkUNetConfig
 from superflow.trainer.pretrain.heads import ImageHead, PointHead
-from superflow.trainer.sparse import VoxelSpec, Voxelized, voxelize
+from superflow.trainer.sparse.voxelize import VoxelSpec, Voxelized, voxelize
 
 
 @dataclass(eq=False)

@@ -15,7 +15,7 @@ from superflow.trainer.similarity.maps import SimilarityMaps, default_query, sim
 from superflow.trainer.similarity.render import draw_similarity, load_camera_image
 from superflow.trainer.similarity.sample import backbone_point_features, read_shard_sample
 
-__all__ = ["SimilarityMaps", "similarity_figure", "similarity_maps"]
+__all__ = ["similarity_figure"]
 
 
 def similarity_figure(backbone: str | os.PathLike[str], data_dir: str | os.PathLike[str], token: str,

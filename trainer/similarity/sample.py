@@ -20,7 +20,7 @@ from superflow.trainer.data.arrays import point_features
 from superflow.trainer.downstream.scans import load_scan_index
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.pretrain.export import load_backbone
-from superflow.trainer.sparse import voxelize
+from superflow.trainer.sparse.voxelize import voxelize
 
 logger = logging.getLogger(__name__)
 

@@ -20,44 +20,8 @@ Coordinates are in units of the tensor's own grid: a strided (downsampling) conv
 ``c -> floor(c / 2)`` and doubles ``SparseTensor.stride`` (1, 2, 4, 8, 16 in a MinkUNet). Spatial
 coordinates must lie in ``[-2**15 + 64, 2**15 - 64)`` and the batch index in ``[0, 2**15)``: they
 are packed into one int64 key of 15 + 3 x 16 bits (see `hashing`).
+
+Modules: `tensor` (`SparseTensor`, `KernelMapCache`, offsets <-> batch index), `voxelize` (`VoxelSpec`,
+`voxelize`), `hashing` (the packed keys), `kernel_map`, `functional` (the convolutions as functions),
+`nn` (their modules). Import a name from the module that defines it.
 """
-
-from superflow.trainer.sparse.functional import (
-    downsample_conv3d,
-    sparse_cat,
-    submanifold_conv3d,
-    upsample_conv3d,
-)
-from superflow.trainer.sparse.nn import (
-    DownsampleConv3d,
-    SparseBatchNorm,
-    SparseReLU,
-    SubmanifoldConv3d,
-    UpsampleConv3d,
-)
-from superflow.trainer.sparse.tensor import (
-    KernelMapCache,
-    SparseTensor,
-    batch_index_from_offsets,
-    offsets_from_batch_index,
-)
-from superflow.trainer.sparse.voxelize import VoxelSpec, Voxelized, voxelize
-
-__all__ = [
-    "DownsampleConv3d",
-    "KernelMapCache",
-    "SparseBatchNorm",
-    "SparseReLU",
-    "SparseTensor",
-    "SubmanifoldConv3d",
-    "UpsampleConv3d",
-    "VoxelSpec",
-    "Voxelized",
-    "batch_index_from_offsets",
-    "downsample_conv3d",
-    "offsets_from_batch_index",
-    "sparse_cat",
-    "submanifold_conv3d",
-    "upsample_conv3d",
-    "voxelize",
-]

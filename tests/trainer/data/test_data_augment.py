@@ -8,9 +8,10 @@ import torch
 
 from data_fixtures import SWEEP_LAG_S, Fixture, write_fixture
 from superflow.schemas.errors import ConfigError
-from superflow.trainer.data import AugmentConfig, DataConfig, ShardStream
 from superflow.trainer.data.arrays import dense_sweep_mask
 from superflow.trainer.data.augment import sample_aug_from_lidar, transform_points
+from superflow.trainer.data.config import AugmentConfig, DataConfig
+from superflow.trainer.data.stream import ShardStream
 
 torch.set_num_threads(1)
 

@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from data_fixtures import SWEEP_LAG_S, Fixture, write_fixture
-from superflow.trainer.data import AugmentConfig, DataConfig, build_loader
 from superflow.trainer.data.batch import CloudBatch, FrameBatch
+from superflow.trainer.data.config import AugmentConfig, DataConfig
+from superflow.trainer.data.loader import build_loader
 
 torch.set_num_threads(1)
 

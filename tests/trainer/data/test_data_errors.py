@@ -12,10 +12,14 @@ import pytest
 import torch
 
 from data_fixtures import _shard_arrays, write_fixture
-from superflow.schemas import FRAMES, SHARD, ArtifactNotFoundError, CorruptChunkError, SchemaVersionError, write_group
+from superflow.schemas import ArtifactNotFoundError, CorruptChunkError, FRAMES, SHARD, SchemaVersionError, write_group
 from superflow.schemas.config import config_from_dict
 from superflow.schemas.errors import ConfigError
-from superflow.trainer.data import DataConfig, ShardStream, build_loader, describe_data, load_index
+from superflow.trainer.data.config import DataConfig
+from superflow.trainer.data.index import load_index
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.stream import ShardStream
+from superflow.trainer.data.summary import describe_data
 from superflow.trainer.errors import TrainerError
 
 torch.set_num_threads(1)

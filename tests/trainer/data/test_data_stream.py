@@ -10,8 +10,11 @@ import pytest
 import torch
 
 from data_fixtures import Fixture, write_fixture
-from superflow.trainer.data import AugmentConfig, DataConfig, ShardStream, build_loader, load_index
 from superflow.trainer.data.batch import TripletBatch
+from superflow.trainer.data.config import AugmentConfig, DataConfig
+from superflow.trainer.data.index import load_index
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.stream import ShardStream
 
 torch.set_num_threads(1)
 

@@ -10,7 +10,9 @@ import torch
 
 from data_fixtures import write_fixture
 from superflow.synth.random_shards import write_synthetic_output
-from superflow.trainer.data import AugmentConfig, DataConfig, DataSummary, build_loader, describe_data
+from superflow.trainer.data.config import AugmentConfig, DataConfig
+from superflow.trainer.data.loader import build_loader
+from superflow.trainer.data.summary import DataSummary, describe_data
 
 torch.set_num_threads(1)
 

@@ -15,7 +15,7 @@ from superflow.trainer.downstream.checkpoint import load_segmentation
 from superflow.trainer.downstream.evaluate import evaluate_model, predict_scan
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.train import train_downstream
-from superflow.trainer.sparse import voxelize
+from superflow.trainer.sparse.voxelize import voxelize
 from tests.trainer.downstream.helpers import CLASS_NAMES, NO_AUGMENT, tiny_config
 
 

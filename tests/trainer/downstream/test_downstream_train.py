@@ -18,10 +18,10 @@ from superflow.trainer.downstream.model import SegmentationModel
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.train import train_downstream
 from superflow.trainer.errors import CheckpointError
-from superflow.trainer.models import MinkUNet
+from superflow.trainer.models.minkunet import MinkUNet
 from superflow.trainer.pretrain.export import BACKBONE_FORMAT, BACKBONE_VERSION, INPUT_COLUMNS, save_backbone
 from superflow.trainer.pretrain.model import scaled_architecture
-from superflow.trainer.sparse import VoxelSpec
+from superflow.trainer.sparse.voxelize import VoxelSpec
 from tests.trainer.downstream.helpers import NO_AUGMENT, tiny_config
 
 

@@ -7,7 +7,8 @@ import torch
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.models import BACKBONES, build_backbone
-from superflow.trainer.sparse import SparseTensor, VoxelSpec, voxelize
+from superflow.trainer.sparse.tensor import SparseTensor
+from superflow.trainer.sparse.voxelize import VoxelSpec, voxelize
 
 torch.set_num_threads(1)
 

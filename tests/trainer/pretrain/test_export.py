@@ -11,7 +11,7 @@ from superflow.trainer.errors import CheckpointError
 from superflow.trainer.pretrain.checkpoint import latest_checkpoint
 from superflow.trainer.pretrain.export import BACKBONE_FORMAT, export_backbone, load_backbone
 from superflow.trainer.pretrain.loop import pretrain
-from superflow.trainer.sparse import voxelize
+from superflow.trainer.sparse.voxelize import voxelize
 from tests.trainer.pretrain.pretrain_helpers import states_close, tiny_config
 
 

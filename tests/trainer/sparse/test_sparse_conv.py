@@ -7,13 +7,8 @@ import torch
 import torch.nn.functional as F
 
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.sparse import (
-    SparseTensor,
-    downsample_conv3d,
-    sparse_cat,
-    submanifold_conv3d,
-    upsample_conv3d,
-)
+from superflow.trainer.sparse.functional import downsample_conv3d, sparse_cat, submanifold_conv3d, upsample_conv3d
+from superflow.trainer.sparse.tensor import SparseTensor
 
 torch.set_num_threads(1)
 

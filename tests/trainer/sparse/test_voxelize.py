@@ -6,13 +6,8 @@ import pytest
 import torch
 
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.sparse import (
-    SparseTensor,
-    VoxelSpec,
-    batch_index_from_offsets,
-    offsets_from_batch_index,
-    voxelize,
-)
+from superflow.trainer.sparse.tensor import SparseTensor, batch_index_from_offsets, offsets_from_batch_index
+from superflow.trainer.sparse.voxelize import VoxelSpec, voxelize
 
 torch.set_num_threads(1)
 
