@@ -47,15 +47,14 @@ RESUMABLE_KEYS = frozenset(
 
 
 @dataclass(frozen=True)
-class ModelConfig:
-    """The 3D backbone and its voxel grid.
+class BackboneConfig:
+    """The 3D backbone and its voxel grid: the ``model.*`` keys pretraining and the downstream commands share.
 
     Attributes:
         backbone: a key of `superflow.trainer.models.BACKBONES` (minkunet18/34/50/101).
         voxel: ``"cubic"`` or ``"cylindrical"`` cells.
         voxel_size: cubic cell edge in metres; for cylindrical cells the radius and height step.
         voxel_phi_deg: azimuth step of cylindrical cells in degrees (unused for cubic cells).
-        embed_dim: C, the width of the shared 2D/3D embedding space.
         width_scale: multiplies every stage width of the backbone; 1.0 is the published network,
             smaller values give tiny networks for smoke runs and tests.
     """
@@ -64,7 +63,6 @@ class ModelConfig:
     voxel: Literal["cubic", "cylindrical"] = "cubic"
     voxel_size: float = 0.1
     voxel_phi_deg: float = 1.0
-    embed_dim: int = 64
     width_scale: float = 1.0
 
     def __post_init__(self) -> None:
@@ -72,8 +70,6 @@ class ModelConfig:
             raise ConfigError(f"model.backbone {self.backbone!r} is unknown; known: {sorted(BACKBONES)}")
         if self.voxel_size <= 0 or self.voxel_phi_deg <= 0:
             raise ConfigError("model.voxel_size and model.voxel_phi_deg must be > 0")
-        if self.embed_dim < 1:
-            raise ConfigError(f"model.embed_dim must be >= 1, got {self.embed_dim}")
         if not 0 < self.width_scale <= 4:
             raise ConfigError(f"model.width_scale must lie in (0, 4], got {self.width_scale}")
 
@@ -82,6 +78,22 @@ class ModelConfig:
         if self.voxel == "cylindrical":
             return VoxelSpec.cylindrical(self.voxel_size, self.voxel_phi_deg, self.voxel_size)
         return VoxelSpec.cubic(self.voxel_size)
+
+
+@dataclass(frozen=True)
+class ModelConfig(BackboneConfig):
+    """The backbone and voxel grid (`BackboneConfig`) plus the width of the embedding space.
+
+    Attributes:
+        embed_dim: C, the width of the shared 2D/3D embedding space.
+    """
+
+    embed_dim: int = 64
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.embed_dim < 1:
+            raise ConfigError(f"model.embed_dim must be >= 1, got {self.embed_dim}")
 
 
 @dataclass(frozen=True)

@@ -40,9 +40,7 @@ from typing import Literal
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
-from superflow.trainer.models import BACKBONES
-from superflow.trainer.settings import check_run, check_schedule
-from superflow.trainer.sparse.voxelize import VoxelSpec
+from superflow.trainer.settings import BackboneConfig, check_run, check_schedule
 
 Mode = Literal["linear_probe", "finetune"]
 MODES: tuple[str, ...] = ("linear_probe", "finetune")
@@ -82,40 +80,21 @@ class ScanDataConfig:
 
 
 @dataclass(frozen=True)
-class SegModelConfig:
-    """The backbone built for ``--init random``, and BatchNorm momentum while fine-tuning.
+class SegModelConfig(BackboneConfig):
+    """The backbone built for ``--init random`` (`BackboneConfig`), and BatchNorm while fine-tuning.
 
     Attributes:
-        backbone: a key of `superflow.trainer.models.BACKBONES`.
-        width_scale: multiplies every stage width (as `PretrainConfig.model.width_scale`).
-        voxel, voxel_size, voxel_phi_deg: the voxel grid (as `PretrainConfig.model`).
         bn_momentum: BatchNorm momentum (torch convention: weight of the new batch) while fine-tuning.
         head_norm: an affine-free BatchNorm before the linear head (`downstream.model` says why).
     """
 
-    backbone: str = "minkunet34"
-    width_scale: float = 1.0
-    voxel: Literal["cubic", "cylindrical"] = "cubic"
-    voxel_size: float = 0.1
-    voxel_phi_deg: float = 1.0
     bn_momentum: float = 0.02
     head_norm: bool = True
 
     def __post_init__(self) -> None:
-        if self.backbone not in BACKBONES:
-            raise ConfigError(f"model.backbone {self.backbone!r} is unknown; known: {sorted(BACKBONES)}")
-        if self.voxel_size <= 0 or self.voxel_phi_deg <= 0:
-            raise ConfigError("model.voxel_size and model.voxel_phi_deg must be > 0")
-        if not 0 < self.width_scale <= 4:
-            raise ConfigError(f"model.width_scale must lie in (0, 4], got {self.width_scale}")
+        super().__post_init__()
         if not 0 < self.bn_momentum <= 1:
             raise ConfigError(f"model.bn_momentum must lie in (0, 1], got {self.bn_momentum}")
-
-    def voxel_spec(self) -> VoxelSpec:
-        """The voxel grid of this config."""
-        if self.voxel == "cylindrical":
-            return VoxelSpec.cylindrical(self.voxel_size, self.voxel_phi_deg, self.voxel_size)
-        return VoxelSpec.cubic(self.voxel_size)
 
 
 @dataclass(frozen=True)
