@@ -32,10 +32,11 @@ from numpy.typing import NDArray
 
 from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
+from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
-from superflow.trainer.robustness.evaluate import ROBUSTNESS_FILE, read_robustness_json
+from superflow.trainer.robustness.evaluate import read_robustness_json
 from superflow.trainer.robustness.table import SEVERITIES
 
 logger = logging.getLogger(__name__)
@@ -179,7 +180,7 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
     text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
-    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS_FILE).is_file()]
+    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
     if robust:
         text += "\n" + "\n".join(["Robustness (nuScenes-C corruptions, Robo3D protocol):", "",
                                   robo3d_table([row for row, _ in robust]).rstrip(), *(f"- {n}" for _, n in robust), ""])

@@ -34,7 +34,6 @@ scan: xyz in its LiDAR frame, label, prediction without and with voting) for `re
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -49,8 +48,8 @@ import torch
 from numpy.typing import NDArray
 
 from superflow.schemas.atomic import atomic_path
-from superflow.trainer.atomic import atomic_write_json
 from superflow.schemas.errors import ConfigError
+from superflow.trainer.documents import EVAL
 from superflow.trainer.downstream.batching import collate_scans
 from superflow.trainer.downstream.checkpoint import MODEL_FILE, SegmentationInfo, load_segmentation
 from superflow.trainer.downstream.model import SegmentationModel
@@ -64,9 +63,6 @@ from superflow.trainer.pretrain.distributed import resolve_device
 logger = logging.getLogger(__name__)
 
 DEFAULT_SIGMA = 0.3
-EVAL_FORMAT = "superflow.eval"
-EVAL_VERSION = 1
-EVAL_FILE = "eval.json"
 BEV_FILE = "eval_bev.npz"
 _CACHED_SCANS = 4  # t-1, t, t+1 and one spare: validation scans are visited in time order
 
@@ -193,7 +189,7 @@ def evaluate_model(
                 f", with voting {100 * result.voted_miou:.2f}% (sigma {sigma} m)" if result.voted_miou is not None else "")
     if write:
         run_dir = Path(model_path) if Path(model_path).is_dir() else Path(model_path).parent
-        result.path = write_eval_json(run_dir / EVAL_FILE, result, info, model_path=Path(model_path),
+        result.path = write_eval_json(run_dir / EVAL.file, result, info, model_path=Path(model_path),
                                       data_dir=Path(data_dir), val_scenes=scenes)
         if bev is not None:
             write_bev(run_dir / BEV_FILE, *bev)
@@ -276,8 +272,7 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
             return None
         return {"miou": _nan_to_none(miou), "iou": {n: _nan_to_none(v) for n, v in zip(names, iou)}}
 
-    document = {
-        "format": EVAL_FORMAT, "format_version": EVAL_VERSION,
+    return EVAL.write(path, {
         "model": str(model_path), "data": str(data_dir), "mode": info.mode,
         "fraction": info.data.get("fraction"), "init": dict(info.init.__dict__), "demo_teacher": info.init.demo_teacher,
         "class_names": names, "val_scenes": list(val_scenes), "num_scans": result.num_scans,
@@ -287,22 +282,14 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
         "sigma": result.sigma if result.voted_miou is not None else None,
         "mean_votes": result.mean_votes,
         "sigma_sweep": [{"sigma": s, "miou": _nan_to_none(m)} for s, m in sorted(result.sweep.items())],
-    }
-    atomic_write_json(document, path)
-    logger.info("wrote %s", path)
-    return path
+    })
 
 
 def read_eval_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``eval.json`` of a run folder, format-checked."""
-    path = Path(run_dir) / EVAL_FILE
-    if not path.is_file():
-        hint = "" if (Path(run_dir) / MODEL_FILE).is_file() else " (and no model.pt: train it first)"
-        raise TrainerError(f"{path}: no evaluation; run `superflow-train evaluate --model {run_dir}`{hint}")
-    document = json.loads(path.read_text(encoding="utf-8"))
-    if document.get("format") != EVAL_FORMAT or document.get("format_version") != EVAL_VERSION:
-        raise TrainerError(f"{path}: not a {EVAL_FORMAT} v{EVAL_VERSION} file; re-run `superflow-train evaluate`")
-    return document
+    hint = "" if (Path(run_dir) / MODEL_FILE).is_file() else " (and no model.pt: train it first)"
+    return EVAL.read(run_dir, make=f"run `superflow-train evaluate --model {run_dir}`{hint}",
+                     remake="re-run `superflow-train evaluate`")
 
 
 def write_bev(path: Path, scan: Scan, pred: NDArray[np.int64], voted: NDArray[np.int64]) -> Path:

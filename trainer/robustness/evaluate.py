@@ -14,7 +14,6 @@ by ``superflow-train report``.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import time
@@ -24,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 
-from superflow.trainer.atomic import atomic_write_json
+from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.checkpoint import load_segmentation
 from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
@@ -39,9 +38,6 @@ from superflow.trainer.robustness.table import DEFAULT_SEED, SEVERITIES, corrupt
 
 logger = logging.getLogger(__name__)
 
-ROBUSTNESS_FORMAT = "superflow.robustness"
-ROBUSTNESS_VERSION = 1
-ROBUSTNESS_FILE = "robustness.json"
 VOTING = ("without_voting", "with_voting")
 
 
@@ -142,7 +138,7 @@ def evaluate_robustness(
     )
     if write:
         result.path = write_robustness_json(
-            _run_dir(model_path) / ROBUSTNESS_FILE, result, model=Path(model_path), data=Path(data_dir), seed=seed,
+            _run_dir(model_path) / ROBUSTNESS.file, result, model=Path(model_path), data=Path(data_dir), seed=seed,
             sigma=float(sigma) if voting else None, val_scenes=scenes, dataset=index.dataset,
         )
     return result
@@ -179,7 +175,7 @@ def _reference_results(reference: str | os.PathLike[str], data_dir: str | os.Pat
     """The reference's mIoU on the same corrupted scans: from its robustness.json when that matches,
     else evaluated now (and its robustness.json rewritten)."""
     ref_dir = _run_dir(reference)
-    path = ref_dir / ROBUSTNESS_FILE
+    path = ref_dir / ROBUSTNESS.file
     if path.is_file():
         document = read_robustness_json(ref_dir)
         stored = {(r["corruption"], r["severity"]): (r["miou"], r["voted_miou"]) for r in document["results"]}
@@ -208,8 +204,8 @@ def write_robustness_json(path: Path, result: RobustnessResult, *, model: Path, 
         rows.append({"corruption": name, "column": entry.column, "severity": severity,
                      "params": dict(entry.levels[SEVERITIES.index(severity)]), "our_choice": severity in entry.chosen,
                      "miou": miou, "voted_miou": voted, "seconds": result.seconds.get((name, severity))})
-    document = {
-        "format": ROBUSTNESS_FORMAT, "format_version": ROBUSTNESS_VERSION, "model": str(model), "data": str(data),
+    return ROBUSTNESS.write(path, {
+        "model": str(model), "data": str(data),
         "dataset": dataset, "seed": seed, "sigma": sigma, "val_scenes": list(val_scenes),
         "num_beams": num_beams(dataset), "rings": "derived from elevation bins" if result.derived_rings else "stored",
         "intensity_scale": intensity_scale(dataset),
@@ -217,22 +213,13 @@ def write_robustness_json(path: Path, result: RobustnessResult, *, model: Path, 
         "reference": str(result.reference) if result.reference is not None else None,
         "results": rows,
         "metrics": {key: _scores_json(scores) for key, scores in result.scores.items()},
-    }
-    atomic_write_json(document, path)
-    logger.info("wrote %s", path)
-    return path
+    })
 
 
 def read_robustness_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``robustness.json`` of a run folder, format-checked."""
-    path = Path(run_dir) / ROBUSTNESS_FILE
-    if not path.is_file():
-        raise TrainerError(f"{path}: no robustness evaluation; run `superflow-train evaluate --model {run_dir} "
-                           "--data D --corruptions all`")
-    document = json.loads(path.read_text(encoding="utf-8"))
-    if document.get("format") != ROBUSTNESS_FORMAT or document.get("format_version") != ROBUSTNESS_VERSION:
-        raise TrainerError(f"{path}: not a {ROBUSTNESS_FORMAT} v{ROBUSTNESS_VERSION} file; evaluate again")
-    return document
+    return ROBUSTNESS.read(run_dir, make=f"run `superflow-train evaluate --model {run_dir} --data D --corruptions all`",
+                           remake="evaluate again")
 
 
 def format_robustness(result: RobustnessResult) -> str:
