@@ -1,11 +1,14 @@
 """Atomic writes of the trainer's outputs: a reader never sees a partial checkpoint, model, exported
-backbone or JSON document (evaluations, robustness scores, label splits)."""
+backbone or JSON document (evaluations, robustness scores, label splits).
+
+Both writers publish through `superflow.schemas.atomic.atomic_path` (a hidden temporary sibling, then a
+rename), the one atomic writer of the project; they only add how their format is written.
+"""
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,18 +24,12 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike[str]) -> Path:
         The final path. On any error the temporary file is removed and the old file (if any) stays.
     """
     final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
+    with atomic_path(final) as tmp:
+        with tmp.open("wb") as handle:
             torch.save(obj, handle)
             handle.flush()
+            # A checkpoint is hours of compute: its bytes reach the disk before its name is published.
             os.fsync(handle.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; outputs are shared like any other file
-        os.replace(tmp, final)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return final
 
 

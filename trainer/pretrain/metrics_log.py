@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import csv
 import logging
-import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from superflow.schemas.atomic import atomic_path
 from superflow.trainer.pretrain.objectives import TERMS
 
 logger = logging.getLogger(__name__)
@@ -124,12 +124,12 @@ def _cell(value: float | int | None) -> str:
 
 
 def _write_rows(path: Path, rows: list[dict[str, str]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    """Replace the CSV with a header and `rows`, atomically (a resume rewrites the kept rows)."""
+    with atomic_path(path) as tmp:
+        with tmp.open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
 
 
 class WindowMeter:
