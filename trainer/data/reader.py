@@ -28,12 +28,17 @@ _DENSE = ("dense/xyz", "dense/intensity", "dense/time_lag_s", "dense/superpoint"
 _SUPERPIXELS = (
     "features/pooled", "superpixels/pixel_count", "superpixels/point_count", "superpixels/class_id"
 )
-_OFFSETS = ("points/offsets", "dense/offsets", "superpixels/offsets")
-# Which offsets split each sub-group's rows (features/offsets is a copy of superpixels/offsets).
-_OFFSETS_OF = {
-    "points": "points/offsets", "dense": "dense/offsets",
-    "superpixels": "superpixels/offsets", "features": "superpixels/offsets",
-}
+
+
+def _offsets_of(key: str) -> str:
+    """The offsets array that splits ``key``'s rows into samples, as SHARD declares it; a declared copy
+    (features/offsets ``equal_to`` superpixels/offsets) reads as its original, so one array is read."""
+    offsets = SHARD.array(key).offsets
+    return SHARD.array(offsets).equal_to or offsets
+
+
+_OFFSETS_OF = {key: _offsets_of(key) for key in _SPARSE + _DENSE + _SUPERPIXELS}
+_OFFSETS = tuple(dict.fromkeys(_OFFSETS_OF.values()))
 _MAX_SPAN = 4  # read neighbours one by one when they lie further apart than this (never, in practice)
 
 
@@ -93,7 +98,7 @@ class ShardReader:
         return [self._frame(span, index, lo) for index in indices]
 
     def _read_span(self, key: str, lo: int, hi: int) -> np.ndarray:
-        offsets = self._offsets[_OFFSETS_OF[key.split("/")[0]]]
+        offsets = self._offsets[_OFFSETS_OF[key]]
         # A chunk that fails its checksum or does not decode is one CorruptChunkError naming the
         # shard and the array (the training loop stops with that line).
         rows = slice(int(offsets[lo]), int(offsets[hi + 1]))
@@ -101,7 +106,7 @@ class ShardReader:
 
     def _frame(self, span: Mapping[str, np.ndarray], index: int, lo: int) -> FrameArrays:
         def rows(key: str) -> np.ndarray:
-            offsets = self._offsets[_OFFSETS_OF[key.split("/")[0]]]
+            offsets = self._offsets[_OFFSETS_OF[key]]
             base = int(offsets[lo])
             return span[key][int(offsets[index]) - base : int(offsets[index + 1]) - base]
 

@@ -63,19 +63,20 @@ def read_shard_sample(data_dir: str | os.PathLike[str], token: str) -> ShardSamp
     group = open_group(index.root / ref.group, SHARD)
     i = ref.index
 
-    def rows(key: str, offsets: str) -> np.ndarray:
-        lo, hi = (int(v) for v in group[offsets][i:i + 2])
+    def rows(key: str) -> np.ndarray:
+        """Sample i's rows of ``key``, split by the offsets array SHARD declares for it."""
+        lo, hi = (int(v) for v in group[SHARD.array(key).offsets][i:i + 2])
         return np.asarray(group[key][lo:hi])
 
     return ShardSample(
         token=token,
-        xyz=rows("points/xyz", "points/offsets").astype(np.float32),
-        intensity=rows("points/intensity", "points/offsets").astype(np.float32),
-        superpoint=rows("points/superpoint", "points/offsets").astype(np.int32),
-        pooled=rows("features/pooled", "superpixels/offsets").astype(np.float32),
-        pair_point=rows("pairs/point_index", "pairs/offsets").astype(np.int32),
-        pair_camera=rows("pairs/camera", "pairs/offsets").astype(np.uint8),
-        pair_uv=rows("pairs/uv", "pairs/offsets").astype(np.float32),
+        xyz=rows("points/xyz").astype(np.float32),
+        intensity=rows("points/intensity").astype(np.float32),
+        superpoint=rows("points/superpoint").astype(np.int32),
+        pooled=rows("features/pooled").astype(np.float32),
+        pair_point=rows("pairs/point_index").astype(np.int32),
+        pair_camera=rows("pairs/camera").astype(np.uint8),
+        pair_uv=rows("pairs/uv").astype(np.float32),
         image_size=np.asarray(group["calib/image_size"][i], dtype=np.int32),
         teacher=index.teacher,
     )
