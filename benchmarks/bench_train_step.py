@@ -49,7 +49,7 @@ from superflow.synth.semantic_shards import write_semantic_output
 from superflow.trainer.data.loader import build_loader
 from superflow.trainer.data.summary import describe_data
 from superflow.trainer.pretrain.build import Amp, amp_setup, build_model, build_optimizer, build_scheduler
-from superflow.trainer.pretrain.objectives import pretrain_objectives
+from superflow.trainer.pretrain.step import backward, step_objectives, update
 from superflow.trainer.settings import PretrainConfig
 
 PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}
@@ -83,7 +83,11 @@ def amp_name(amp: Amp) -> str:
 def timed_steps(
     config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int, amp: Amp
 ) -> dict[str, list[float]]:
-    """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones (as `pretrain.step`)."""
+    """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones.
+
+    The phases are `pretrain.step.train_step`'s own: the model's forward in its three parts, then
+    `step_objectives`, `backward` and `update`, the functions the training step calls.
+    """
     model = build_model(config, describe_data(data)).to(device)
     optimizer = build_optimizer(model, config.optim)
     scheduler = build_scheduler(optimizer, config.optim, total_steps=10_000)
@@ -111,24 +115,13 @@ def timed_steps(
             embeddings = model.embed(batch, clouds, model.point_features(vox))
         sync(device)
         marks.append(time.perf_counter())
-        terms = pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss)
+        terms = step_objectives(embeddings, batch, config.loss)
         sync(device)
         marks.append(time.perf_counter())
-        optimizer.zero_grad(set_to_none=True)
-        if amp.scaler is not None:
-            amp.scaler.scale(terms.total).backward()
-            amp.scaler.unscale_(optimizer)
-        else:
-            terms.total.backward()
+        backward(terms.total, optimizer, amp)
         sync(device)
         marks.append(time.perf_counter())
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-        if amp.scaler is not None:
-            amp.scaler.step(optimizer)
-            amp.scaler.update()
-        else:
-            optimizer.step()
-        scheduler.step()
+        update(model, optimizer, scheduler, amp, grad_clip_norm=config.optim.grad_clip_norm, step=i + 1, terms=terms)
         sync(device)
         marks.append(time.perf_counter())
         if i >= warmup:
@@ -208,8 +201,10 @@ def memory_one(args: argparse.Namespace, data: Path, device: torch.device) -> di
         clouds = model.clouds(batch)
         vox = model.voxelize(clouds)
         embeddings = model.embed(batch, clouds, model.point_features(vox))
-    pretrain_objectives(embeddings, (batch.prev_is_fallback, batch.next_is_fallback), config.loss).total.backward()
-    optimizer.step()
+    terms = step_objectives(embeddings, batch, config.loss)
+    backward(terms.total, optimizer, amp)
+    update(model, optimizer, build_scheduler(optimizer, config.optim, total_steps=10), amp,
+           grad_clip_norm=config.optim.grad_clip_norm, step=1, terms=terms)
     sync(device)
     out = {"sweeps": args.one, "dense_points": float(clouds[-1].xyz.shape[0]), "voxels": float(vox.coords.shape[0]),
            "rss_before_mb": before,
