@@ -29,6 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from torch import nn
+from torch.optim import AdamW
+from torch.optim.lr_scheduler import OneCycleLR
 from torch.utils.data import DataLoader
 
 from superflow.schemas.config import save_resolved_config
@@ -36,10 +39,11 @@ from superflow.schemas.progress import progress_bar
 from superflow.trainer.data.batch import TripletBatch
 from superflow.trainer.data.index import load_index
 from superflow.trainer.data.loader import build_loader
-from superflow.trainer.data.summary import describe_data
+from superflow.trainer.data.summary import DataSummary, describe_data
 from superflow.trainer.errors import CheckpointError
 from superflow.trainer.pretrain import distributed as ddp
 from superflow.trainer.pretrain.build import (
+    Amp,
     Position,
     amp_setup,
     build_model,
@@ -104,6 +108,73 @@ def pretrain(
 def _pretrain(
     config: PretrainConfig, data_dir: Path, run_dir: Path, resume: bool, ctx: ddp.DistContext
 ) -> PretrainResult:
+    run, saved, start = _set_up(config, data_dir, run_dir, resume, ctx)
+    config = run.config  # resolved against the data
+    step, losses, state = start.step, {}, saved
+    meter, rates = WindowMeter(), {}
+    bar = progress_bar(total=run.last_step, initial=step, unit="step", desc="pretrain",
+                       enabled=ctx.is_main and config.run.progress)
+    for epoch in range(start.epoch, config.optim.epochs):
+        if step >= run.last_step:
+            break
+        done, batches = _epoch_batches(run.loader, epoch, start, saved, ctx)
+        for step_in_epoch in range(done + 1, run.steps_per_epoch + 1):
+            tic = time.perf_counter()
+            batch = next(batches).to(ctx.device)
+            wait = time.perf_counter() - tic
+            terms = train_step(run.net, batch, config=config, optimizer=run.optimizer, scheduler=run.scheduler,
+                               amp=run.amp, ctx=ctx, step=step + 1)
+            step += 1
+            values = terms.values()
+            meter.update(values, samples=len(batch.current.sample_tokens), wait_s=wait)
+            if config.run.record_samples:
+                _record_samples(run_dir, ctx.rank, epoch, batch)
+            if step % config.run.log_every == 0 or step == run.last_step:
+                lr = run.scheduler.get_last_lr()[0]
+                losses, rates = _log_window(meter, run.metrics, ctx, step=step, epoch=epoch, lr=lr)
+            bar.set_postfix({**{k: f"{v:.3f}" for k, v in values.items()}, **rates}, refresh=False)
+            bar.update(1)
+            if step % config.run.checkpoint_every == 0 or step == run.last_step:
+                state = _checkpoint(run, _position(step, epoch, step_in_epoch, run.steps_per_epoch), run_dir, ctx)
+            if step >= run.last_step:
+                break
+    bar.close()
+    return _finish(run, state, step, losses, run_dir, ctx)
+
+
+@dataclass
+class _Run:
+    """What the loop trains with, built once by `_set_up`.
+
+    Attributes:
+        config: the config resolved against the data (`resolve_for_data`).
+        net: ``model``, wrapped in DDP under torchrun.
+        last_step: where this invocation stops (``run.max_steps`` or the end of the schedule).
+        metrics: the metrics log (None on ranks other than 0).
+    """
+
+    config: PretrainConfig
+    summary: DataSummary
+    model: PretrainModel
+    net: nn.Module
+    loader: DataLoader
+    optimizer: AdamW
+    scheduler: OneCycleLR
+    amp: Amp
+    steps_per_epoch: int
+    total_steps: int
+    last_step: int
+    metrics: MetricsLog | None
+
+
+def _set_up(
+    config: PretrainConfig, data_dir: Path, run_dir: Path, resume: bool, ctx: ddp.DistContext
+) -> tuple[_Run, dict[str, Any] | None, Position]:
+    """Build everything the loop needs; with ``resume``, restore it from the newest checkpoint.
+
+    Returns:
+        (the run, the checkpoint resumed from or None, where to continue).
+    """
     index = load_index(data_dir)
     preflight_shards(index)
     summary = describe_data(data_dir, index=index)
@@ -115,7 +186,6 @@ def _pretrain(
                           index=index)
     steps_per_epoch = ddp.min_over_ranks(len(loader), ctx)
     total_steps = config.optim.epochs * steps_per_epoch
-    last_step = min(total_steps, config.run.max_steps or total_steps)
     optimizer = build_optimizer(model, config.optim)
     scheduler = build_scheduler(optimizer, config.optim, total_steps)
     amp = amp_setup(config.optim.amp, ctx.device)
@@ -125,57 +195,39 @@ def _pretrain(
     if ctx.is_main:
         save_resolved_config(config, run_dir / "config.yaml")
         metrics = MetricsLog(run_dir / "metrics.csv", resume_step=start.step if saved else None)
+    run = _Run(config, summary, model, net, loader, optimizer, scheduler, amp, steps_per_epoch, total_steps,
+               min(total_steps, config.run.max_steps or total_steps), metrics)
     logger.info("pretraining %s: %d steps per epoch, steps %d..%d of %d", config.model.backbone,
-                steps_per_epoch, start.step, last_step, total_steps)
+                steps_per_epoch, start.step, run.last_step, total_steps)
+    return run, saved, start
 
-    def checkpoint(position: Position) -> dict[str, Any]:
-        check_finite_parameters([model], position.step)  # on every rank, so all stop together
-        rng = ddp.gather_objects(capture_rng(), ctx)  # every rank's RNG, so each resumes its own
-        state = training_state(model, optimizer, scheduler, amp, config, summary, position, rng)
-        if ctx.is_main:
-            save_checkpoint(state, run_dir, keep_last=config.run.keep_last, modules=[model])
-        ddp.barrier(ctx)
-        return state
 
-    step, losses, state = start.step, {}, saved
-    meter, rates = WindowMeter(), {}
-    bar = progress_bar(total=last_step, initial=step, unit="step", desc="pretrain", enabled=ctx.is_main and config.run.progress)
-    for epoch in range(start.epoch, config.optim.epochs):
-        if step >= last_step:
-            break
-        loader.dataset.set_epoch(epoch)
-        resuming = saved is not None and epoch == start.epoch
-        skip = start.step_in_epoch if resuming else 0
-        batches = _epoch_batches(loader, skip, saved["rng"][ctx.rank] if resuming else None)
-        for step_in_epoch in range(skip + 1, steps_per_epoch + 1):
-            tic = time.perf_counter()
-            batch = next(batches).to(ctx.device)
-            wait = time.perf_counter() - tic
-            terms = train_step(net, batch, config=config, optimizer=optimizer, scheduler=scheduler, amp=amp, ctx=ctx,
-                               step=step + 1)
-            step += 1
-            values = terms.values()
-            meter.update(values, samples=len(batch.current.sample_tokens), wait_s=wait)
-            if config.run.record_samples:
-                _record_samples(run_dir, ctx.rank, epoch, batch)
-            if step % config.run.log_every == 0 or step == last_step:
-                losses, rates = _log_window(meter, metrics, ctx, step=step, epoch=epoch, lr=scheduler.get_last_lr()[0])
-            bar.set_postfix({**{k: f"{v:.3f}" for k, v in values.items()}, **rates}, refresh=False)
-            bar.update(1)
-            if step % config.run.checkpoint_every == 0 or step == last_step:
-                state = checkpoint(_position(step, epoch, step_in_epoch, steps_per_epoch))
-            if step >= last_step:
-                break
-    bar.close()
-    if metrics is not None:
-        metrics.close()
+def _checkpoint(run: _Run, position: Position, run_dir: Path, ctx: ddp.DistContext) -> dict[str, Any]:
+    """Checkpoint the run at ``position`` (rank 0 writes, every rank waits); returns the state saved."""
+    check_finite_parameters([run.model], position.step)  # on every rank, so all stop together
+    rng = ddp.gather_objects(capture_rng(), ctx)  # every rank's RNG, so each resumes its own
+    state = training_state(run.model, run.optimizer, run.scheduler, run.amp, run.config, run.summary, position, rng)
+    if ctx.is_main:
+        save_checkpoint(state, run_dir, keep_last=run.config.run.keep_last, modules=[run.model])
+    ddp.barrier(ctx)
+    return state
+
+
+def _finish(run: _Run, state: dict[str, Any] | None, step: int, losses: dict[str, float], run_dir: Path,
+            ctx: ddp.DistContext) -> PretrainResult:
+    """Close the log and export the backbone of the final checkpoint."""
+    if run.metrics is not None:
+        run.metrics.close()
     # The last step always checkpoints; `state` is still the resumed one only when no step was left.
     if state is None or state["step"] != step:
         raise CheckpointError(f"internal: no checkpoint of the final step {step}; resume the run with --resume")
     backbone = save_backbone(backbone_record(state), run_dir / "backbone.pt") if ctx.is_main else None
     ddp.barrier(ctx)
     final = latest_checkpoint(run_dir) if ctx.is_main else None
-    return PretrainResult(run_dir, step, losses, final, backbone, model)
+    return PretrainResult(run_dir, step, losses, final, backbone, run.model)
+
+
+# ----- resume: which checkpoint, and where in its epoch the loop continues ---------------------------
 
 
 def _open_run(run_dir: Path, config: PretrainConfig, resume: bool, ctx: ddp.DistContext) -> dict[str, Any] | None:
@@ -196,12 +248,19 @@ def _open_run(run_dir: Path, config: PretrainConfig, resume: bool, ctx: ddp.Dist
     return state
 
 
-def _epoch_batches(loader: DataLoader, skip: int, rng: dict[str, Any] | None) -> Iterator[TripletBatch]:
-    """This epoch's batches after the first ``skip``; with ``rng``, RNG states as they were at the checkpoint.
+def _epoch_batches(
+    loader: DataLoader, epoch: int, start: Position, saved: dict[str, Any] | None, ctx: ddp.DistContext
+) -> tuple[int, Iterator[TripletBatch]]:
+    """(batches of ``epoch`` a resumed checkpoint already consumed, an iterator over the rest).
 
-    The restore point matters: a checkpoint taken at an epoch end was taken before this epoch's
-    iterator existed, one taken mid-epoch after ``skip`` batches had been drawn from it.
+    Only the epoch a run resumes in skips batches and restores this rank's RNG states as they were at
+    the checkpoint. The restore point matters: a checkpoint taken at an epoch end was taken before this
+    epoch's iterator existed, one taken mid-epoch after ``skip`` batches had been drawn from it.
     """
+    loader.dataset.set_epoch(epoch)
+    resuming = saved is not None and epoch == start.epoch
+    skip = start.step_in_epoch if resuming else 0
+    rng = saved["rng"][ctx.rank] if saved is not None and resuming else None
     if rng is not None and skip == 0:
         restore_rng(rng)
     batches = iter(loader)
@@ -209,7 +268,7 @@ def _epoch_batches(loader: DataLoader, skip: int, rng: dict[str, Any] | None) ->
         next(batches)
     if rng is not None and skip > 0:
         restore_rng(rng)
-    return batches
+    return skip, batches
 
 
 def _position(step: int, epoch: int, step_in_epoch: int, steps_per_epoch: int) -> Position:
