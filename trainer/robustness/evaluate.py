@@ -22,11 +22,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
 
 from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.checkpoint import load_segmentation
 from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans
-from superflow.trainer.downstream.scans import ScanReader, load_scan_index
+from superflow.trainer.downstream.model import SegmentationModel
+from superflow.trainer.downstream.scans import ScanReader, ScanRef, load_scan_index
 from superflow.trainer.downstream.selection import time_ordered, validation_scenes
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.pretrain.distributed import resolve_device
@@ -95,12 +97,7 @@ def evaluate_robustness(
         clean: the model's clean `EvalResult` when already computed (else scored here).
         write: write ``<run>/robustness.json``.
     """
-    if not entries:
-        raise CorruptionError("no corruption to evaluate; pass e.g. --corruptions all")
-    for name, severity in entries:
-        corruption(name)
-        if severity not in SEVERITIES:
-            raise CorruptionError(f"unknown severity {severity!r}; use one of {SEVERITIES}")
+    _check_entries(entries)
     torch_device = resolve_device(device, 0)
     model, info = load_segmentation(model_path, map_location=torch_device)
     index = load_scan_index(data_dir)
@@ -112,25 +109,13 @@ def evaluate_robustness(
     reader = ScanReader(index)
     if clean is None:
         clean, _ = score_scans(val, Predictions(model, reader, torch_device), index.num_classes, sigmas, float(sigma))
-    results: dict[tuple[str, str], tuple[float, float | None]] = {}
-    seconds: dict[tuple[str, str], float] = {}
-    derived = False
-    for name, severity in entries:
-        tic = time.perf_counter()
-        corrupted = CorruptedReader(reader, name, severity, seed=seed)
-        scored, _ = score_scans(val, Predictions(model, corrupted, torch_device), index.num_classes, sigmas, float(sigma))
-        results[(name, severity)] = (scored.miou, scored.voted_miou)
-        seconds[(name, severity)] = time.perf_counter() - tic
-        derived = derived or corrupted.derived_rings
-        logger.info("%s %s: mIoU %.2f%%%s (%.1f s)", name, severity, 100 * scored.miou,
-                    f", with voting {100 * scored.voted_miou:.2f}%" if scored.voted_miou is not None else "",
-                    seconds[(name, severity)])
+    results, seconds, derived = _score_corruptions(model, torch_device, reader, val, entries,
+                                                   num_classes=index.num_classes, sigmas=sigmas, sigma=float(sigma),
+                                                   seed=seed)
     reference_results = None
-    if reference is not None and _run_dir(reference).resolve() == _run_dir(model_path).resolve():
-        reference_results = results  # the reference itself: every CE is 1
-    elif reference is not None:
-        reference_results = _reference_results(reference, data_dir, entries, seed=seed, sigma=sigma, voting=voting,
-                                               val_scenes=scenes, device=device)
+    if reference is not None:
+        reference_results = _reference_results(reference, model_path, results, data_dir, entries, seed=seed,
+                                               sigma=sigma, voting=voting, val_scenes=scenes, device=device)
     result = RobustnessResult(
         clean=(clean.miou, clean.voted_miou), results=results,
         scores=_scores(results, (clean.miou, clean.voted_miou), reference_results, entries),
@@ -142,6 +127,42 @@ def evaluate_robustness(
             sigma=float(sigma) if voting else None, val_scenes=scenes, dataset=index.dataset,
         )
     return result
+
+
+def _score_corruptions(
+    model: SegmentationModel, device: torch.device, reader: ScanReader, val: Sequence[ScanRef],
+    entries: Sequence[tuple[str, str]], *, num_classes: int, sigmas: list[float], sigma: float, seed: int,
+) -> tuple[dict[tuple[str, str], tuple[float, float | None]], dict[tuple[str, str], float], bool]:
+    """Score ``model`` on the validation scans ``val`` read through each (corruption, severity) of ``entries``.
+
+    Returns:
+        ((corruption, severity) -> (mIoU without voting, with voting or None), the seconds each took,
+        whether ring ids had to be derived from elevation bins).
+    """
+    results: dict[tuple[str, str], tuple[float, float | None]] = {}
+    seconds: dict[tuple[str, str], float] = {}
+    derived = False
+    for name, severity in entries:
+        tic = time.perf_counter()
+        corrupted = CorruptedReader(reader, name, severity, seed=seed)
+        scored, _ = score_scans(val, Predictions(model, corrupted, device), num_classes, sigmas, sigma)
+        results[(name, severity)] = (scored.miou, scored.voted_miou)
+        seconds[(name, severity)] = time.perf_counter() - tic
+        derived = derived or corrupted.derived_rings
+        logger.info("%s %s: mIoU %.2f%%%s (%.1f s)", name, severity, 100 * scored.miou,
+                    f", with voting {100 * scored.voted_miou:.2f}%" if scored.voted_miou is not None else "",
+                    seconds[(name, severity)])
+    return results, seconds, derived
+
+
+def _check_entries(entries: Sequence[tuple[str, str]]) -> None:
+    """Refuse an empty list, an unknown corruption or an unknown severity before any model is loaded."""
+    if not entries:
+        raise CorruptionError("no corruption to evaluate; pass e.g. --corruptions all")
+    for name, severity in entries:
+        corruption(name)
+        if severity not in SEVERITIES:
+            raise CorruptionError(f"unknown severity {severity!r}; use one of {SEVERITIES}")
 
 
 def _by_corruption(values: dict[tuple[str, str], tuple[float, float | None]], entries: Sequence[tuple[str, str]],
@@ -169,12 +190,16 @@ def _scores(results: dict[tuple[str, str], tuple[float, float | None]], clean: t
     return scores
 
 
-def _reference_results(reference: str | os.PathLike[str], data_dir: str | os.PathLike[str],
+def _reference_results(reference: str | os.PathLike[str], model_path: str | os.PathLike[str],
+                       results: dict[tuple[str, str], tuple[float, float | None]], data_dir: str | os.PathLike[str],
                        entries: Sequence[tuple[str, str]], *, seed: int, sigma: float, voting: bool,
                        val_scenes: Sequence[str], device: str) -> dict[tuple[str, str], tuple[float, float | None]]:
-    """The reference's mIoU on the same corrupted scans: from its robustness.json when that matches,
-    else evaluated now (and its robustness.json rewritten)."""
+    """The reference's mIoU on the same corrupted scans: the model's own ``results`` when the reference is
+    the model itself (every CE is 1), else from its robustness.json when that matches, else evaluated now
+    (and its robustness.json rewritten)."""
     ref_dir = _run_dir(reference)
+    if ref_dir.resolve() == _run_dir(model_path).resolve():
+        return results
     path = ref_dir / ROBUSTNESS.file
     if path.is_file():
         document = read_robustness_json(ref_dir)
