@@ -165,32 +165,14 @@ def plot_bev(
     """
     import cv2
 
-    points = np.asarray(xyz, dtype=np.float64)
-    pred, label = np.asarray(pred).reshape(-1), np.asarray(label).reshape(-1)
-    colors = np.asarray(class_colors)
-    if points.ndim != 2 or points.shape[1] != 3 or pred.shape[0] != points.shape[0] or label.shape != pred.shape:
-        raise TrainerError(f"xyz (N, 3), pred (N,) and label (N,) must agree; got {points.shape}, {pred.shape}, {label.shape}")
-    if colors.ndim != 2 or colors.shape[1] != 3:
-        raise TrainerError(f"class_colors must be (C, 3) RGB; got {colors.shape}")
-    for name, ids in (("pred", pred), ("label", label)):
-        if ids.size and (int(ids.min()) < 0 or int(ids.max()) >= colors.shape[0]):
-            raise TrainerError(f"{name} ids must lie in [0, {colors.shape[0]}) to have a colour")
-    if not extent_m > 0:
-        raise ConfigError(f"extent_m must be positive; got {extent_m}")
+    points, pred, label, colors = _bev_inputs(xyz, pred, label, class_colors, extent_m)
     size = BEV_PANEL_PX
     scale = size / (2.0 * extent_m)
     inside = (np.abs(points[:, 0]) < extent_m) & (np.abs(points[:, 1]) < extent_m)
     # Image rows grow downwards and columns rightwards: forward (+x) is up, left (+y) is left.
     uv = np.stack([(extent_m - points[:, 1]) * scale, (extent_m - points[:, 0]) * scale], axis=1).astype(np.int64)
     order = np.flatnonzero(inside)[np.argsort(points[inside, 2], kind="stable")]
-    colors = colors.astype(np.uint8)
-    error = np.empty((pred.shape[0], 3), dtype=np.uint8)
-    error[:] = _ERROR_COLORS["wrong"]
-    error[pred == label] = _ERROR_COLORS["correct"]
-    if ignore_index is not None:
-        error[label == ignore_index] = _ERROR_COLORS["ignored"]
-    labelled = label != ignore_index if ignore_index is not None else np.ones_like(pred, dtype=bool)
-    accuracy = float((pred == label)[labelled & inside].mean()) if (labelled & inside).any() else float("nan")
+    error, accuracy = _errors(pred, label, inside, ignore_index)
     panels = []
     for title, panel_colors in (("prediction", colors[pred]), ("ground truth", colors[label]),
                                 (f"errors (acc {100 * accuracy:.1f}%)", error)):
@@ -204,6 +186,41 @@ def plot_bev(
         raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
     logger.info("wrote BEV plot %s", final)
     return final
+
+
+def _bev_inputs(
+    xyz: NDArray[np.floating], pred: NDArray[np.integer], label: NDArray[np.integer],
+    class_colors: NDArray[np.integer], extent_m: float,
+) -> tuple[NDArray[np.float64], NDArray[np.integer], NDArray[np.integer], NDArray[np.uint8]]:
+    """`plot_bev`'s inputs as (N, 3) float64 points, flat ids and uint8 colours, or the error that stops it."""
+    points = np.asarray(xyz, dtype=np.float64)
+    pred, label = np.asarray(pred).reshape(-1), np.asarray(label).reshape(-1)
+    colors = np.asarray(class_colors)
+    if points.ndim != 2 or points.shape[1] != 3 or pred.shape[0] != points.shape[0] or label.shape != pred.shape:
+        raise TrainerError(f"xyz (N, 3), pred (N,) and label (N,) must agree; got {points.shape}, {pred.shape}, {label.shape}")
+    if colors.ndim != 2 or colors.shape[1] != 3:
+        raise TrainerError(f"class_colors must be (C, 3) RGB; got {colors.shape}")
+    for name, ids in (("pred", pred), ("label", label)):
+        if ids.size and (int(ids.min()) < 0 or int(ids.max()) >= colors.shape[0]):
+            raise TrainerError(f"{name} ids must lie in [0, {colors.shape[0]}) to have a colour")
+    if not extent_m > 0:
+        raise ConfigError(f"extent_m must be positive; got {extent_m}")
+    return points, pred, label, colors.astype(np.uint8)
+
+
+def _errors(
+    pred: NDArray[np.integer], label: NDArray[np.integer], inside: NDArray[np.bool_], ignore_index: int | None
+) -> tuple[NDArray[np.uint8], float]:
+    """(N, 3) colours of the error panel (wrong, correct, ignored) and the accuracy of the labelled points
+    drawn (NaN when none is)."""
+    error = np.empty((pred.shape[0], 3), dtype=np.uint8)
+    error[:] = _ERROR_COLORS["wrong"]
+    error[pred == label] = _ERROR_COLORS["correct"]
+    if ignore_index is not None:
+        error[label == ignore_index] = _ERROR_COLORS["ignored"]
+    labelled = label != ignore_index if ignore_index is not None else np.ones_like(pred, dtype=bool)
+    accuracy = float((pred == label)[labelled & inside].mean()) if (labelled & inside).any() else float("nan")
+    return error, accuracy
 
 
 ROBO3D_CORRUPTIONS: tuple[str, ...] = ("Fog", "Rain", "Snow", "Blur", "Beam", "Cross", "Echo", "Sensor")
