@@ -15,7 +15,7 @@ Keys::
     data.fraction          label fraction of the training scans (1%: 0.01; 1.0: all)
     data.split_seed        seed of the label-fraction split file (`trainer.eval.splits`)
     data.batch_size        scans per step
-    data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.AugmentConfig`)
+    data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.config.AugmentConfig`)
     data.intensity_scale   stored reflectance factor; null = the pretrained backbone's (random: 1/255)
     model.*                the backbone of ``--init random`` (ignored for a pretrained backbone,
                            whose file fixes architecture and voxels): backbone, width_scale, voxel,
@@ -40,9 +40,7 @@ from typing import Literal
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
-from superflow.trainer.models import BACKBONES
-from superflow.trainer.sparse import VoxelSpec
-from superflow.trainer.settings import check_run, check_schedule
+from superflow.trainer.settings import BackboneConfig, check_run, check_schedule
 
 Mode = Literal["linear_probe", "finetune"]
 MODES: tuple[str, ...] = ("linear_probe", "finetune")
@@ -82,40 +80,21 @@ class ScanDataConfig:
 
 
 @dataclass(frozen=True)
-class SegModelConfig:
-    """The backbone built for ``--init random``, and BatchNorm momentum while fine-tuning.
+class SegModelConfig(BackboneConfig):
+    """The backbone built for ``--init random`` (`BackboneConfig`), and BatchNorm while fine-tuning.
 
     Attributes:
-        backbone: a key of `superflow.trainer.models.BACKBONES`.
-        width_scale: multiplies every stage width (as `PretrainConfig.model.width_scale`).
-        voxel, voxel_size, voxel_phi_deg: the voxel grid (as `PretrainConfig.model`).
         bn_momentum: BatchNorm momentum (torch convention: weight of the new batch) while fine-tuning.
         head_norm: an affine-free BatchNorm before the linear head (`downstream.model` says why).
     """
 
-    backbone: str = "minkunet34"
-    width_scale: float = 1.0
-    voxel: Literal["cubic", "cylindrical"] = "cubic"
-    voxel_size: float = 0.1
-    voxel_phi_deg: float = 1.0
     bn_momentum: float = 0.02
     head_norm: bool = True
 
     def __post_init__(self) -> None:
-        if self.backbone not in BACKBONES:
-            raise ConfigError(f"model.backbone {self.backbone!r} is unknown; known: {sorted(BACKBONES)}")
-        if self.voxel_size <= 0 or self.voxel_phi_deg <= 0:
-            raise ConfigError("model.voxel_size and model.voxel_phi_deg must be > 0")
-        if not 0 < self.width_scale <= 4:
-            raise ConfigError(f"model.width_scale must lie in (0, 4], got {self.width_scale}")
+        super().__post_init__()
         if not 0 < self.bn_momentum <= 1:
             raise ConfigError(f"model.bn_momentum must lie in (0, 1], got {self.bn_momentum}")
-
-    def voxel_spec(self) -> VoxelSpec:
-        """The voxel grid of this config."""
-        if self.voxel == "cylindrical":
-            return VoxelSpec.cylindrical(self.voxel_size, self.voxel_phi_deg, self.voxel_size)
-        return VoxelSpec.cubic(self.voxel_size)
 
 
 @dataclass(frozen=True)
@@ -139,7 +118,7 @@ class SegOptimConfig:
 
 @dataclass(frozen=True)
 class SegLossConfig:
-    """Cross-entropy plus, optionally, Lovasz-softmax (`trainer.eval.lovasz_softmax`).
+    """Cross-entropy plus, optionally, Lovasz-softmax (`trainer.eval.lovasz.lovasz_softmax`).
 
     Attributes:
         lovasz: add the Lovasz term; None = on for fine-tuning, off for linear probing.

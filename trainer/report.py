@@ -1,20 +1,20 @@
 """`build_report`: evaluated runs -> a Table-2-shaped markdown table and figures.
 
-Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `evaluate`. A run fills one cell:
+Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `downstream.evaluate`. A run fills one cell:
 
 * row: "Random init" for ``--init random``, else "Pretrained: <pretraining run folder name>"; the
   footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was
   the random-init demo teacher (a smoke test, not a paper result);
 * column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
-* cell: mIoU (%) without / with temporal voting (`trainer.eval.paper_table`); "—" where not run.
+* cell: mIoU (%) without / with temporal voting (`trainer.eval.report.paper_table`); "—" where not run.
 
 Runs that also hold ``robustness.json`` (``evaluate --corruptions``) fill a second table shaped like the
-paper's Robo3D table (`robustness_row`, `trainer.eval.robo3d_table`): mCE, mRR and each corruption's
+paper's Robo3D table (`robustness_row`, `trainer.eval.report.robo3d_table`): mCE, mRR and each corruption's
 mIoU averaged over its severities, without / with voting, and the CE reference named below it.
 
 Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
 (per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
-prediction | labels | errors, `trainer.eval.plot_bev`).
+prediction | labels | errors, `trainer.eval.report.plot_bev`).
 """
 
 from __future__ import annotations
@@ -32,10 +32,11 @@ from numpy.typing import NDArray
 
 from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
+from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
-from superflow.trainer.robustness.evaluate import ROBUSTNESS_FILE, read_robustness_json
+from superflow.trainer.robustness.evaluate import read_robustness_json
 from superflow.trainer.robustness.table import SEVERITIES
 
 logger = logging.getLogger(__name__)
@@ -179,7 +180,7 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
     text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
-    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS_FILE).is_file()]
+    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
     if robust:
         text += "\n" + "\n".join(["Robustness (nuScenes-C corruptions, Robo3D protocol):", "",
                                   robo3d_table([row for row, _ in robust]).rstrip(), *(f"- {n}" for _, n in robust), ""])
