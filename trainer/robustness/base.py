@@ -22,6 +22,10 @@ from superflow.trainer.errors import TrainerError
 
 IGNORE = 0
 INTENSITY_FULL_SCALE = 255.0
+# The version of what the corruptions compute: bumped whenever any corruption gives other points for the
+# same scan and seed, so a robustness.json scored with older physics is never reused as a CE reference
+# (2: fog, wet ground and snow as Robo3D computes them).
+CORRUPTIONS_VERSION = 2
 X, Y, Z, INTENSITY, RING = range(5)
 NUM_COLUMNS = 5
 

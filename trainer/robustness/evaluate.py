@@ -32,7 +32,7 @@ from superflow.trainer.downstream.scans import ScanReader, ScanRef, load_scan_in
 from superflow.trainer.downstream.selection import time_ordered, validation_scenes
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.pretrain.distributed import resolve_device
-from superflow.trainer.robustness.base import CorruptionError
+from superflow.trainer.robustness.base import CORRUPTIONS_VERSION, CorruptionError
 from superflow.trainer.robustness.dataset import intensity_scale, num_beams
 from superflow.trainer.robustness.metrics import RobustnessScores, summarize
 from superflow.trainer.robustness.reader import CorruptedReader
@@ -204,7 +204,8 @@ def _reference_results(reference: str | os.PathLike[str], model_path: str | os.P
     if path.is_file():
         document = read_robustness_json(ref_dir)
         stored = {(r["corruption"], r["severity"]): (r["miou"], r["voted_miou"]) for r in document["results"]}
-        same = (document["data"] == str(Path(data_dir)) and document["seed"] == seed
+        same = (document.get("corruptions_version") == CORRUPTIONS_VERSION
+                and document["data"] == str(Path(data_dir)) and document["seed"] == seed
                 and document["sigma"] == (float(sigma) if voting else None)
                 and list(document["val_scenes"]) == list(val_scenes))
         if same and all(key in stored for key in entries):
@@ -232,6 +233,7 @@ def write_robustness_json(path: Path, result: RobustnessResult, *, model: Path, 
     return ROBUSTNESS.write(path, {
         "model": str(model), "data": str(data),
         "dataset": dataset, "seed": seed, "sigma": sigma, "val_scenes": list(val_scenes),
+        "corruptions_version": CORRUPTIONS_VERSION,
         "num_beams": num_beams(dataset), "rings": "derived from elevation bins" if result.derived_rings else "stored",
         "intensity_scale": intensity_scale(dataset),
         "clean": {"miou": result.clean[0], "voted_miou": result.clean[1]},

@@ -13,6 +13,7 @@ from click.testing import CliRunner
 from superflow.trainer.cli import main
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.train import train_downstream
+from superflow.trainer.robustness.base import CORRUPTIONS_VERSION
 from superflow.trainer.robustness.dataset import derive_rings, scan_context
 from superflow.trainer.robustness.evaluate import evaluate_robustness
 from superflow.trainer.robustness.reader import CorruptedReader
@@ -105,3 +106,28 @@ def test_reference_needs_corruptions(runs: tuple[Path, Path, Path]) -> None:
     data, ref, model = runs
     result = CliRunner().invoke(main, ["evaluate", "--data", str(data), "--model", str(model), "--reference", str(ref)])
     assert result.exit_code != 0 and "--corruptions" in result.output
+
+
+def test_a_reference_scored_with_older_corruptions_is_evaluated_again(runs: tuple[Path, Path, Path],
+                                                                      caplog: pytest.LogCaptureFixture) -> None:
+    data, ref, model = runs
+    entries = [("crosstalk", "light")]
+    evaluate_robustness(ref, data, entries, device="cpu")  # the reference's own robustness.json, current physics
+    path = ref / "robustness.json"
+    document = json.loads(path.read_text())
+    assert document["corruptions_version"] == CORRUPTIONS_VERSION
+    document["results"][0]["miou"] = 0.5  # a marker: reused scores give CE = (1 - m) / 0.5
+    path.write_text(json.dumps(document))
+    with caplog.at_level("INFO"):
+        reused = evaluate_robustness(model, data, entries, reference=ref, device="cpu", write=False)
+    assert "scores read from" in caplog.text
+    mine = reused.results[entries[0]][0]
+    assert reused.scores["without_voting"].ce["crosstalk"] == pytest.approx((1 - mine) / 0.5)
+    document["corruptions_version"] = CORRUPTIONS_VERSION - 1  # scored before the physics changed
+    path.write_text(json.dumps(document))
+    caplog.clear()
+    with caplog.at_level("INFO"):
+        fresh = evaluate_robustness(model, data, entries, reference=ref, device="cpu", write=False)
+    assert "evaluating it on the same corrupted scans" in caplog.text
+    assert fresh.scores["without_voting"].ce["crosstalk"] != pytest.approx((1 - mine) / 0.5)
+    assert json.loads(path.read_text())["corruptions_version"] == CORRUPTIONS_VERSION  # rewritten
