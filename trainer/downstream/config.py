@@ -36,7 +36,7 @@ is the same as without the cache (the frozen, eval-mode backbone is a fixed func
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
@@ -204,12 +204,28 @@ def check_mode(config: DownstreamConfig, mode: str) -> None:
 
 # --- LaserMix semi-supervised fine-tuning (`superflow-train semi`, `trainer.semi`) -----------------------
 
-# Per-dataset LaserMix defaults (ROBUSTNESS.md section 2, configs/lasermix/): pitch range in degrees
-# (down, up), pseudo-label confidence threshold, mean-teacher MSE weight. The MSE weight is their
-# MinkUNet-18 value for SemanticKITTI and the (only published) Cylinder3D value for nuScenes.
-SEMI_DATASET_DEFAULTS: dict[str, tuple[tuple[float, float], float, float]] = {
-    "nuscenes": ((-30.0, 10.0), 0.95, 500.0),
-    "semantickitti": ((-25.0, 3.0), 0.9, 200.0),
+class SemiDefaults(NamedTuple):
+    """The per-dataset LaserMix settings (`SemiSlice.resolved`).
+
+    Attributes:
+        pitch_deg: (down, up) pitch range of the mix, degrees.
+        pseudo_threshold: teacher confidence a pseudo label needs.
+        mt_weight: weight of the mean-teacher MSE.
+        lovasz_weight: weight of the Lovasz term in the supervised and the mix loss (0 = CE only).
+    """
+
+    pitch_deg: tuple[float, float]
+    pseudo_threshold: float
+    mt_weight: float
+    lovasz_weight: float
+
+
+# Per-dataset LaserMix defaults (ROBUSTNESS.md section 2, configs/lasermix/). The MSE and Lovasz weights are
+# their MinkUNet-18 config's for SemanticKITTI (CE only: no Lovasz term) and their Cylinder3D config's (the
+# only nuScenes one) for nuScenes (CE weight 1, Lovasz weight 2).
+SEMI_DATASET_DEFAULTS: dict[str, SemiDefaults] = {
+    "nuscenes": SemiDefaults((-30.0, 10.0), 0.95, 500.0, 2.0),
+    "semantickitti": SemiDefaults((-25.0, 3.0), 0.9, 200.0, 0.0),
 }
 
 
@@ -222,6 +238,9 @@ class SemiSlice:
         pitch_deg: (down, up) pitch range in degrees; None = by dataset (`SEMI_DATASET_DEFAULTS`).
         pseudo_threshold: teacher softmax confidence below which a pseudo label is ignored; None = by dataset.
         mt_weight: weight of the mean-teacher MSE (mean over points and classes); None = by dataset.
+        lovasz_weight: weight of the Lovasz term of the supervised and the mix loss (their CE weight is
+            ``loss.ce_weight``); 0 = CE only (the term is not computed); None = by dataset. It replaces
+            ``loss.lovasz`` / ``loss.lovasz_weight``, which semi refuses to take.
         sup_weight, unsup_weight: weights of the supervised and the mix loss.
         ema_momentum: teacher = (1 - m) teacher + m student, every step, parameters only.
         checkpoint_every: steps between resumable checkpoints (``<run>/checkpoints/``).
@@ -232,6 +251,7 @@ class SemiSlice:
     pitch_deg: tuple[float, float] | None = None
     pseudo_threshold: float | None = None
     mt_weight: float | None = None
+    lovasz_weight: float | None = None
     sup_weight: float = 1.0
     unsup_weight: float = 1.0
     ema_momentum: float = 0.01
@@ -245,31 +265,30 @@ class SemiSlice:
             raise ConfigError(f"semi.pitch_deg must be [down, up] degrees with down < up, got {self.pitch_deg}")
         if self.pseudo_threshold is not None and not 0.0 <= self.pseudo_threshold <= 1.0:
             raise ConfigError(f"semi.pseudo_threshold must lie in [0, 1], got {self.pseudo_threshold}")
-        if min(self.sup_weight, self.unsup_weight, self.mt_weight or 0.0) < 0:
-            raise ConfigError("semi.sup_weight, semi.unsup_weight and semi.mt_weight must be >= 0")
+        if min(self.sup_weight, self.unsup_weight, self.mt_weight or 0.0, self.lovasz_weight or 0.0) < 0:
+            raise ConfigError("semi.sup_weight, semi.unsup_weight, semi.mt_weight and semi.lovasz_weight must be >= 0")
         if not 0.0 < self.ema_momentum <= 1.0:
             raise ConfigError(f"semi.ema_momentum must lie in (0, 1], got {self.ema_momentum}")
         if self.checkpoint_every < 1 or self.keep_last < 1:
             raise ConfigError("semi.checkpoint_every and semi.keep_last must be >= 1")
 
-    def resolved(self, dataset: str) -> tuple[tuple[float, float], float, float]:
-        """(pitch_deg, pseudo_threshold, mt_weight), the unset ones from the dataset's LaserMix defaults.
+    def resolved(self, dataset: str) -> SemiDefaults:
+        """The per-dataset settings, the unset (None) ones from the dataset's LaserMix defaults.
 
         Args:
             dataset: the data folder's dataset name (frames.parquet ``dataset``, e.g. ``nuscenes/v1.0-mini``).
         """
-        if self.pitch_deg is not None and self.pseudo_threshold is not None and self.mt_weight is not None:
-            return self.pitch_deg, self.pseudo_threshold, self.mt_weight
+        own = SemiDefaults(self.pitch_deg, self.pseudo_threshold, self.mt_weight, self.lovasz_weight)  # type: ignore[arg-type]
+        if all(value is not None for value in own):
+            return own
         family = dataset.split("/")[0].lower()
         if family not in SEMI_DATASET_DEFAULTS:
             raise ConfigError(
-                f"dataset {dataset!r} has no LaserMix defaults (known: {sorted(SEMI_DATASET_DEFAULTS)}); "
-                "set semi.pitch_deg=[down,up] semi.pseudo_threshold=... semi.mt_weight=... explicitly"
+                f"dataset {dataset!r} has no LaserMix defaults (known: {sorted(SEMI_DATASET_DEFAULTS)}); set "
+                "semi.pitch_deg=[down,up] semi.pseudo_threshold=... semi.mt_weight=... semi.lovasz_weight=... explicitly"
             )
-        pitch, threshold, weight = SEMI_DATASET_DEFAULTS[family]
-        return (self.pitch_deg or pitch,
-                threshold if self.pseudo_threshold is None else self.pseudo_threshold,
-                weight if self.mt_weight is None else self.mt_weight)
+        defaults = SEMI_DATASET_DEFAULTS[family]
+        return SemiDefaults(*(default if value is None else value for value, default in zip(own, defaults)))
 
 
 @dataclass(frozen=True)

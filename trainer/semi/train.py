@@ -6,13 +6,19 @@ for training; they only feed the logged ``pseudo_accuracy`` diagnostic). One ste
 ``lasermix.py`` / ``semi_base.py`` (ROBUSTNESS.md section 2):
 
 1. B labelled and B unlabelled scans, each augmented (rotation, flips, scaling: ``data.augment``);
-2. student and teacher (train mode, no grad) on all 2B scans; the teacher's confident predictions on the
-   unlabelled scans are their pseudo labels (`teacher.pseudo_labels`, ``semi.pseudo_threshold``);
+2. the forwards, each batch on its own and in LaserMix's order, so every one normalises with its own
+   BatchNorm batch statistics and updates the running ones in that order: student(labelled),
+   teacher(unlabelled) -> pseudo labels (`teacher.pseudo_labels`, ``semi.pseudo_threshold``),
+   teacher(labelled), student(unlabelled), student(mixed). The teacher runs in train mode under
+   ``no_grad`` (mmengine's loop puts the whole semi model in train mode every iteration, which undoes
+   the teacher's ``freeze``): batch statistics, and its own running statistics move with its forwards;
 3. each labelled scan i is LaserMix-ed with unlabelled scan i (`mixing.mix_pair`, A areas drawn from
-   ``semi.num_areas``), giving 2B mixed scans with ground truth + pseudo labels; the student runs on them;
-4. loss = sup_weight * (CE + Lovasz on the labelled scans) + unsup_weight * (CE + Lovasz on the mixed
-   scans) + mt_weight * MSE(softmax student, softmax teacher) over the labelled and unlabelled scans
-   (`teacher.consistency_mse`; mean over points and classes). No loss on the plain unlabelled scans;
+   ``semi.num_areas``), giving the 2B mixed scans of the last forward (ground truth + pseudo labels);
+4. loss = sup_weight * (CE + w * Lovasz on the labelled scans) + unsup_weight * (CE + w * Lovasz on the
+   mixed scans) + mt_weight * MSE(softmax student, softmax teacher) over the labelled and unlabelled
+   scans (`teacher.consistency_mse`; mean over points and classes). w = ``semi.lovasz_weight`` (by
+   dataset: 2 nuScenes, 0 SemanticKITTI = CE only, the term not computed; CE weight ``loss.ce_weight``).
+   No loss on the plain unlabelled scans;
 5. AdamW + OneCycle step (the fine-tuning optimiser, `downstream.train.build_optimization`), then the
    teacher's EMA update (parameters only, ``semi.ema_momentum``).
 
@@ -42,7 +48,7 @@ from superflow.schemas.config import config_to_dict, save_resolved_config
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.downstream.batching import IGNORE_TARGET, ScanBatch, collate_scans
 from superflow.trainer.downstream.checkpoint import MODEL_FILE, save_segmentation, segmentation_record
-from superflow.trainer.downstream.config import SemiConfig
+from superflow.trainer.downstream.config import SegLossConfig, SemiConfig, SemiDefaults
 from superflow.trainer.downstream.model import SegmentationModel
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.selection import ScanSelection, default_split_file, select_scans
@@ -88,23 +94,27 @@ def batch_tokens(labelled: Sequence[str], unlabelled: Sequence[str], *, step: in
 
 
 def semi_step(student: SegmentationModel, teacher: SegmentationModel, sup: ScanBatch, uns: ScanBatch, *,
-              config: SemiConfig, num_areas: int, pitch_deg: tuple[float, float], threshold: float,
-              mt_weight: float) -> tuple[dict[str, Tensor], dict[str, float]]:
-    """The loss terms of one step (steps 2-4 of the module docstring) and its diagnostics."""
-    both = _concat([sup, uns])
-    n_sup = int(sup.offsets[-1])
-    logits = student(both.xyz, both.intensity, both.offsets)
+              config: SemiConfig, num_areas: int, settings: SemiDefaults) -> tuple[dict[str, Tensor], dict[str, float]]:
+    """The loss terms of one step (steps 2-4 of the module docstring) and its diagnostics.
+
+    Args:
+        settings: the resolved per-dataset settings (`SemiSlice.resolved`).
+    """
+    logits = student(sup.xyz, sup.intensity, sup.offsets)
     with torch.no_grad():
-        teacher_logits = teacher(both.xyz, both.intensity, both.offsets)
-    pseudo, _ = pseudo_labels(teacher_logits[n_sup:], threshold)
-    mixed = _mix(sup, uns, pseudo, num_areas, pitch_deg)
+        teacher_uns = teacher(uns.xyz, uns.intensity, uns.offsets)
+        teacher_sup = teacher(sup.xyz, sup.intensity, sup.offsets)
+    pseudo, _ = pseudo_labels(teacher_uns, settings.pseudo_threshold)
+    logits_uns = student(uns.xyz, uns.intensity, uns.offsets)
+    mixed = _mix(sup, uns, pseudo, num_areas, settings.pitch_deg)
     mix_logits = student(mixed.xyz, mixed.intensity, mixed.offsets)
-    lovasz = config.loss.uses_lovasz("finetune")
-    weights = {"ce_weight": config.loss.ce_weight, "lovasz_weight": config.loss.lovasz_weight}
-    sup_terms = segmentation_loss(logits[:n_sup], sup.targets, lovasz=lovasz, **weights)
-    mix_terms = segmentation_loss(mix_logits, mixed.targets, lovasz=lovasz, **weights)
-    mt = consistency_mse(logits, teacher_logits)
-    total = config.semi.sup_weight * sup_terms["total"] + config.semi.unsup_weight * mix_terms["total"] + mt_weight * mt
+    weights = {"lovasz": settings.lovasz_weight > 0, "ce_weight": config.loss.ce_weight,
+               "lovasz_weight": settings.lovasz_weight}
+    sup_terms = segmentation_loss(logits, sup.targets, **weights)
+    mix_terms = segmentation_loss(mix_logits, mixed.targets, **weights)
+    mt = consistency_mse(torch.cat([logits, logits_uns]), torch.cat([teacher_sup, teacher_uns]))
+    total = (config.semi.sup_weight * sup_terms["total"] + config.semi.unsup_weight * mix_terms["total"]
+             + settings.mt_weight * mt)
     terms = {f"sup_{k}": v for k, v in sup_terms.items() if k != "total"}
     terms.update({f"mix_{k}": v for k, v in mix_terms.items() if k != "total"})
     terms.update(mt=mt, total=total)
@@ -116,16 +126,16 @@ def semi_step(student: SegmentationModel, teacher: SegmentationModel, sup: ScanB
         diagnostics["pseudo_accuracy"] = float((pseudo[scored] == truth[scored]).float().mean())
     labelled = sup.targets != IGNORE_TARGET
     if bool(labelled.any()):
-        diagnostics["accuracy"] = float((logits.detach()[:n_sup][labelled].argmax(1) == sup.targets[labelled]).float().mean())
+        diagnostics["accuracy"] = float((logits.detach()[labelled].argmax(1) == sup.targets[labelled]).float().mean())
     return terms, diagnostics
 
 
-def _concat(batches: Sequence[ScanBatch]) -> ScanBatch:
-    """Scans of several batches as one batch (offsets re-based)."""
-    sizes = torch.cat([b.offsets[1:] - b.offsets[:-1] for b in batches])
-    offsets = torch.cat([sizes.new_zeros(1), torch.cumsum(sizes, 0)])
-    return ScanBatch([t for b in batches for t in b.tokens], torch.cat([b.xyz for b in batches]),
-                     torch.cat([b.intensity for b in batches]), torch.cat([b.label for b in batches]), offsets)
+def check_semi_loss(config: SemiConfig) -> None:
+    """Semi's Lovasz weight is ``semi.lovasz_weight`` (by dataset); refuse the fine-tuning keys that would be ignored."""
+    if config.loss.lovasz is not None or config.loss.lovasz_weight != SegLossConfig.lovasz_weight:
+        raise ConfigError("semi takes its Lovasz weight from semi.lovasz_weight (LaserMix's per dataset: nuScenes 2, "
+                          "SemanticKITTI 0 = CE only), not loss.lovasz / loss.lovasz_weight: drop those and set "
+                          "semi.lovasz_weight=W instead")
 
 
 def _mix(sup: ScanBatch, uns: ScanBatch, pseudo: Tensor, num_areas: int, pitch_deg: tuple[float, float]) -> ScanBatch:
@@ -180,8 +190,11 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     checkpoint = latest_checkpoint(run_dir)
     if checkpoint is not None and not resume:
         raise CheckpointError(f"{run_dir} holds checkpoint {checkpoint.name}: pass --resume, or choose another --out")
+    check_semi_loss(config)
     index = load_scan_index(data_dir)
-    pitch_deg, threshold, mt_weight = config.semi.resolved(index.dataset)
+    settings = config.semi.resolved(index.dataset)
+    if config.loss.ce_weight == 0 and settings.lovasz_weight == 0:
+        raise ConfigError("loss.ce_weight=0 with semi.lovasz_weight=0 leaves no supervised loss; raise one of them")
     split_path = Path(split_file) if split_file is not None else default_split_file(data_dir, run_dir)
     selection = select_scans(index, val_scenes=config.data.val_scenes, fraction=config.data.fraction,
                              split_file=split_path, seed=config.data.split_seed)
@@ -198,12 +211,12 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     parts = _Parts(student, teacher, optimizer, scheduler)
     start = _restore(checkpoint, parts, config) if checkpoint is not None else 0
     last = min(total_steps, config.run.max_steps or total_steps)
-    logger.info("semi: %d labelled + %d unlabelled scans, pitch %s deg, threshold %g, mt weight %g, steps %d..%d of %d",
-                len(labelled), len(unlabelled), pitch_deg, threshold, mt_weight, start, last, total_steps)
+    logger.info("semi: %d labelled + %d unlabelled scans, %s, steps %d..%d of %d",
+                len(labelled), len(unlabelled), settings, start, last, total_steps)
     log = MetricsCsv(run_dir / "metrics.csv", SEMI_COLUMNS, resume_at=start if checkpoint is not None else None)
     try:
         losses = _fit(parts, config, ScanReader(index), labelled, unlabelled, steps=(start, last), device=device,
-                      resolved=(pitch_deg, threshold, mt_weight), log=log, run_dir=run_dir)
+                      settings=settings, log=log, run_dir=run_dir)
     finally:
         log.close()
     teacher.eval()
@@ -229,16 +242,15 @@ class _Parts:
 
 
 def _fit(parts: _Parts, config: SemiConfig, reader: ScanReader, labelled: Sequence[str], unlabelled: Sequence[str], *,
-         steps: tuple[int, int], device: torch.device, resolved: tuple[tuple[float, float], float, float],
-         log: MetricsCsv, run_dir: Path) -> dict[str, float]:
+         steps: tuple[int, int], device: torch.device, settings: SemiDefaults, log: MetricsCsv,
+         run_dir: Path) -> dict[str, float]:
     """Steps ``steps[0]..steps[1] - 1`` (module docstring); returns the last logged window's means."""
-    pitch_deg, threshold, mt_weight = resolved
     start, last = steps
     window: dict[str, list[float]] = {}
     losses: dict[str, float] = {}
     per_epoch = math.ceil(len(unlabelled) / config.data.batch_size)
     parts.student.train()
-    parts.teacher.train()  # batch statistics, as the student; its running statistics are its own (no EMA)
+    parts.teacher.train()  # as in LaserMix (module docstring, step 2); its running statistics are its own (no EMA)
     for step in range(start, last):
         lab, unl = batch_tokens(labelled, unlabelled, step=step, batch=config.data.batch_size, seed=config.run.seed)
         rng = np.random.default_rng([config.run.seed, step, 3])
@@ -246,7 +258,7 @@ def _fit(parts: _Parts, config: SemiConfig, reader: ScanReader, labelled: Sequen
         uns = collate_scans([reader.read(t) for t in unl], augment=config.data.augment, rng=rng).to(device)
         areas = int(rng.choice(np.asarray(config.semi.num_areas)))
         terms, diagnostics = semi_step(parts.student, parts.teacher, sup, uns, config=config, num_areas=areas,
-                                       pitch_deg=pitch_deg, threshold=threshold, mt_weight=mt_weight)
+                                       settings=settings)
         _optimizer_step(terms["total"], parts.optimizer, parts.scheduler, config.optim.grad_clip_norm, step + 1)
         ema_update(parts.teacher, parts.student, config.semi.ema_momentum)
         for name, value in terms.items():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +23,8 @@ from tests.trainer.downstream.helpers import TINY
 
 # 3 training scans (scene-0000): a 0.01 fraction labels 1 (never empty), leaving 2 unlabelled; 1 step per epoch at batch 2.
 SEMI = (*TINY, "data.fraction=0.01", "optim.epochs=4", "semi.pitch_deg=[-30,10]", "semi.pseudo_threshold=0.5",
-        "semi.mt_weight=100", "semi.checkpoint_every=2", "semi.num_areas=[2,3]")
+        "semi.mt_weight=100", "semi.lovasz_weight=1", "semi.checkpoint_every=2", "semi.num_areas=[2,3]")
+LASERMIX_BY_DATASET = tuple(o for o in SEMI if not o.startswith("semi.lovasz_weight"))
 
 
 def _config(*overrides: str) -> SemiConfig:
@@ -95,6 +97,33 @@ def test_semi_refuses_a_fully_labelled_split_and_a_changed_config(scans_dir: Pat
     (part / "model.pt").unlink()
     with pytest.raises(CheckpointError, match="semi"):
         train_semi(_config("semi.mt_weight=5"), scans_dir, part, init="random", resume=True)
+
+
+@pytest.mark.parametrize(("dataset", "lovasz_weight"), [("nuscenes/v1.0-mini", 2.0), ("semantickitti", 0.0)])
+def test_run_takes_the_datasets_lovasz_weight(scans_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              dataset: str, lovasz_weight: float) -> None:
+    from superflow.trainer.semi import train as semi_train
+
+    real = semi_train.load_scan_index
+    monkeypatch.setattr(semi_train, "load_scan_index", lambda root: dataclasses.replace(real(root), dataset=dataset))
+    run = tmp_path / "run"
+    train_semi(resolve_config(SemiConfig, None, [*LASERMIX_BY_DATASET, "run.max_steps=2"]), scans_dir, run, init="random")
+    for row in _rows(run):
+        value = {k: float(v) for k, v in row.items() if v != ""}
+        if lovasz_weight == 0:  # CE only: the Lovasz term is not computed (empty cells)
+            assert row["loss_sup_lovasz"] == row["loss_mix_lovasz"] == ""
+        expected = (value["loss_sup_ce"] + lovasz_weight * value.get("loss_sup_lovasz", 0.0) + value["loss_mix_ce"]
+                    + lovasz_weight * value.get("loss_mix_lovasz", 0.0) + 100 * value["loss_mt"])
+        assert value["loss_total"] == pytest.approx(expected, rel=1e-4)
+        assert lovasz_weight == 0 or value["loss_sup_lovasz"] > 0
+
+
+def test_semi_refuses_the_finetuning_lovasz_keys(scans_dir: Path, tmp_path: Path) -> None:
+    for override in ("loss.lovasz=false", "loss.lovasz_weight=2"):
+        with pytest.raises(ConfigError, match="semi.lovasz_weight"):
+            train_semi(_config(override), scans_dir, tmp_path / "x", init="random")
+    with pytest.raises(ConfigError, match="no supervised loss"):
+        train_semi(_config("semi.lovasz_weight=0", "loss.ce_weight=0"), scans_dir, tmp_path / "y", init="random")
 
 
 def test_unknown_dataset_needs_explicit_lasermix_settings(scans_dir: Path, tmp_path: Path) -> None:
