@@ -278,9 +278,9 @@ class SemiSlice:
         Args:
             dataset: the data folder's dataset name (frames.parquet ``dataset``, e.g. ``nuscenes/v1.0-mini``).
         """
-        own = SemiDefaults(self.pitch_deg, self.pseudo_threshold, self.mt_weight, self.lovasz_weight)  # type: ignore[arg-type]
+        own = (self.pitch_deg, self.pseudo_threshold, self.mt_weight, self.lovasz_weight)
         if all(value is not None for value in own):
-            return own
+            return SemiDefaults(*own)  # type: ignore[arg-type]  # none is None here
         family = dataset.split("/")[0].lower()
         if family not in SEMI_DATASET_DEFAULTS:
             raise ConfigError(
