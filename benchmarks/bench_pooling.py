@@ -5,7 +5,7 @@ issue 22's pooling from pieces, side by side in one run, one thread.
 pixel into the (M, h*w) weight table, 4 x H x W index_add_ updates per image, then one dense (M, h*w) x
 (h*w, E) float64 product per view. "after" is the stage as it runs now (`pool_features`, which calls
 `superflow.pipeline.teachers.pooling`): the table is built from pieces (runs of one id along a row inside
-one column box, ~50k per 1600 x 900 SLIC image instead of 1.44M pixels) and multiplied as a sparse
+one column box, 50-75k per 1600 x 900 SLIC image instead of 1.44M pixels) and multiplied as a sparse
 matrix (docs/FEATURES.md, section 5). Both run the whole stage core: aligned results, id maps, pooling,
 the float16 cast.
 
@@ -48,7 +48,12 @@ from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps
 from superflow.pipeline.stages.unify import Superpoints, aligned_results, image_id_map, superpixel_table  # noqa: E402
 from superflow.pipeline.superpixels import SuperpixelConfig, make_segmenter  # noqa: E402
 from superflow.pipeline.superpixels.result import SuperpixelResult  # noqa: E402
-from superflow.pipeline.teachers import TeacherConfig, bilinear_axis_weights, build_teacher, pooled_features_views  # noqa: E402
+from superflow.pipeline.teachers import (  # noqa: E402
+    TeacherConfig,
+    bilinear_axis_weights,
+    build_teacher,
+    pooled_features_views,
+)
 
 SEMANTIC_CLASSES = 17
 VIT_B = (768, (16, 32))
@@ -146,7 +151,8 @@ def sample_inputs(width: int, height: int) -> tuple[SampleSuperpixels, TeacherMa
     return segment_sample(images, make_segmenter(SuperpixelConfig(backend="slic_fast")), teacher)
 
 
-def rows(superpixels: SampleSuperpixels, demo_maps: TeacherMaps) -> Sequence[tuple[str, SampleSuperpixels, TeacherMaps]]:
+def rows(superpixels: SampleSuperpixels,
+         demo_maps: TeacherMaps) -> Sequence[tuple[str, SampleSuperpixels, TeacherMaps]]:
     generator = torch.Generator().manual_seed(0)
     dim, grid = VIT_B
     vit = TeacherMaps(torch.randn(len(PHOTOS), dim, *grid, generator=generator).numpy(), "random ViT-B/14 shape")
@@ -164,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     superpixels, demo_maps = sample_inputs(args.width, args.height)
     print(f"features stage, one sample: {len(PHOTOS)} photographs of {args.width} x {args.height}, one thread, "
-          f"medians of {args.repeats} (CPU s; wall s in brackets)")
+          f"medians of {args.repeats} (CPU s; wall s in brackets); load average {_load()} on {os.cpu_count()} cores")
     print(f"{'superpixels':<11} {'M':>4} {'E':>4} {'grid':>6} {'align':>6} | {'before':>15} | {'after':>15} | "
           f"{'ratio':>6} | {'max |d| f32':>11} {'f16 differ':>10}")
     for name, sample, maps in rows(superpixels, demo_maps):
@@ -172,14 +178,20 @@ def main(argv: list[str] | None = None) -> int:
         grid = "x".join(str(n) for n in maps.maps.shape[2:])
         for align_corners in (False, True):
             settings = FeatureSettings(align_corners=align_corners)
-            cpu_b, wall_b, out_b = timed(lambda: before_pool_features(sample, superpoints, maps, settings), args.repeats)
-            cpu_a, wall_a, out_a = timed(lambda: pool_features(sample, superpoints, maps, settings), args.repeats)
+            before = timed(lambda: before_pool_features(sample, superpoints, maps, settings), args.repeats)
+            after = timed(lambda: pool_features(sample, superpoints, maps, settings), args.repeats)
+            (cpu_b, wall_b, out_b), (cpu_a, wall_a, out_a) = before, after
             exact_b = before_pooled(sample, superpoints, maps, settings)
             exact_a = after_pooled(sample, superpoints, maps, settings)
             print(f"{name:<11} {len(superpoints.table):>4} {maps.feature_dim:>4} {grid:>6} {str(align_corners):>6} | "
                   f"{cpu_b:6.3f} ({wall_b:6.3f}) | {cpu_a:6.3f} ({wall_a:6.3f}) | {cpu_b / cpu_a:5.1f}x | "
                   f"{float(np.abs(exact_b - exact_a).max()):11.2e} {int((out_b.pooled != out_a.pooled).sum()):>10}")
+    print(f"load average at the end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":

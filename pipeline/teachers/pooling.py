@@ -9,13 +9,13 @@ and the pipeline stores A_S F (E-dim, "pooled teacher features") per superpixel;
 then one (M, E) @ (E, C) matmul. Derivation, costs and the normalisation caveat: docs/FEATURES.md.
 
 U factors per axis (bilinear = row weights x column weights), so each pixel touches at most 2x2 grid
-cells, and the sum of U's rows over a superpixel, |S| A_S, needs no per-pixel work: it is built from
-*pieces*, runs of one id along an image row inside one column box (the columns that share their two
-grid taps). Over a piece the row weights are constant and the column weights add up to two box-local
-prefix-sum differences, so a piece adds four weights to the table. Superpixel maps are piecewise
-constant: a 1600 x 900 SLIC image has ~50k pieces for its 1.44M pixels. The table is sparse (a
-superpixel covers a few cells), so A_S F is one sparse (M, h*w) x dense (h*w, E) product. Memory is
-O(M*h*w + chunk_rows*W), never O(H*W*E).
+cells, and the sum of U's rows over a superpixel, |S| A_S, needs no per-pixel scatter: it is built
+from *pieces*, runs of one id along an image row inside one column box (the columns that share their two
+grid taps), found by a few vectorised passes over the map. Over a piece the row weights are constant
+and the column weights add up to two box-local prefix-sum differences, so a piece adds four weights
+to the table. Superpixel maps are piecewise constant: a 1600 x 900 SLIC image has 50-75k pieces for
+its 1.44M pixels. The table is sparse (a superpixel covers a few cells), so A_S F is one sparse (n, h*w) x dense (h*w, E) product over the n ids
+a view holds. Memory is O(n*h*w + chunk_rows*W), never O(H*W*E).
 """
 
 from __future__ import annotations
@@ -216,6 +216,7 @@ class _ViewWeights:
 
 def _view_weights(segments: SegmentMap, grid: tuple[int, int], num_segments: int, chunk_rows: int,
                   align_corners: bool) -> _ViewWeights:
+    """Validate one view's segment map and build its weights over the span of ids it holds."""
     seg, low, high = _as_segments(segments, num_segments)
     first = max(low, 0)
     if high < 0:  # no pixel belongs to a superpixel
