@@ -6,8 +6,10 @@ Conventions shared by every loss here:
   describe the same superpixel id (a positive pair); every other valid row is a negative.
 * ``valid`` ``(M,)`` bool drops rows whose superpixel has no point or no pixel (a count of 0 on
   either side). A dropped row is neither an anchor nor a negative, so it cannot change the value.
-* Pooled means are L2-normalised again after pooling (a mean of unit vectors is not a unit vector);
-  pass ``normalize=False`` if the caller already did it.
+* ``normalize=True`` (the default of the loss functions) L2-normalises q and k before the dot
+  product, so the loss sees cosine similarities; the pretraining objectives pass ``normalize=False``
+  to the contrastive terms and feed them the embeddings exactly as ``loss.normalize`` made them
+  (`superpoint_embeddings`; under ``point_mean`` a superpoint's row is shorter than 1).
 * Negatives: by default every valid row of the local batch (what the peers do). ``sample_index``
   (M,) int64 restricts an anchor's negatives to rows of its own sample (so the same class in another
   sample is no false negative). ``gather_negatives=True`` instead appends the keys of every
@@ -64,30 +66,55 @@ def superpoint_pooling(point_features: Tensor, superpoint_ids: Tensor, num_super
     return sums / counts.clamp(min=1).unsqueeze(1).to(sums.dtype), counts
 
 
-def superpoint_embeddings(
-    point_embeddings: Tensor, superpoint_ids: Tensor, num_superpoints: int, *, normalize: str = "point"
-) -> tuple[Tensor, Tensor]:
-    """Unit superpoint embeddings from C-d point embeddings, normalised where ``loss.normalize`` says.
+NORMALIZE_MODES = ("point_mean", "point_mean_renorm", "mean_renorm")
+# Names used before the modes were named for what they do; refused with the new name in the message.
+RETIRED_NORMALIZE = {"point": "point_mean_renorm", "pooled": "mean_renorm"}
 
-    ``"point"`` (SLidR, paper Sec. 3): every point's embedding is L2-normalised, the superpoint takes
-    their mean, and the mean is normalised again (a mean of unit vectors is shorter than 1 by the
-    spread of its points; SLidR leaves it so, which scales Eq. 2's logits per superpoint; we keep the
-    dot products cosine similarities). ``"pooled"``: the raw embeddings are averaged and the mean is
-    normalised.
+
+def check_normalize_mode(normalize: str) -> None:
+    """Refuse anything but a `NORMALIZE_MODES` name; a retired name is told what it is called now.
+
+    Raises:
+        TrainerError: naming the mode and the valid ones.
+    """
+    if normalize in NORMALIZE_MODES:
+        return
+    hint = ""
+    if normalize in RETIRED_NORMALIZE:
+        hint = (f"; {normalize!r} is the retired name of {RETIRED_NORMALIZE[normalize]!r} "
+                "(SLidR's order, no renormalisation, is 'point_mean'; docs/LOSSES.md section 2)")
+    raise TrainerError(f"loss.normalize must be one of {', '.join(NORMALIZE_MODES)}, got {normalize!r}{hint}")
+
+
+def superpoint_embeddings(
+    point_embeddings: Tensor, superpoint_ids: Tensor, num_superpoints: int, *, normalize: str = "point_mean"
+) -> tuple[Tensor, Tensor]:
+    """Superpoint embeddings Q from C-d point embeddings, normalised where ``loss.normalize`` says.
+
+    * ``"point_mean"`` (SLidR's and the official SuperFlow's order): every point's embedding is
+      L2-normalised and the superpoint takes their mean, **not** normalised again. A row's norm is
+      1 only when all its points point the same way, less the more they spread; the contrastive
+      logits <q, k> / tau are then |q| cos / tau (an effective temperature tau / |q| per row).
+    * ``"point_mean_renorm"``: as ``point_mean``, then the mean is L2-normalised (unit rows, cosine
+      logits; each point still weighs alike in its superpoint's direction).
+    * ``"mean_renorm"``: the raw embeddings are averaged, then the mean is L2-normalised (unit rows;
+      longer point embeddings weigh more).
 
     Args:
         point_embeddings: (N, C) float point embeddings (after the point head).
         superpoint_ids: (N,) int64 in ``[-1, num_superpoints)``, as in `superpoint_pooling`.
         num_superpoints: M.
-        normalize: ``"point"`` or ``"pooled"``.
+        normalize: one of `NORMALIZE_MODES`.
     Returns:
-        ``(q, counts)``: (M, C) unit rows (zero rows where no point falls) and (M,) int64 counts.
+        ``(q, counts)``: (M, C) rows (zero rows where no point falls; unit rows except under
+        ``point_mean``) and (M,) int64 counts.
     """
-    if normalize == "point":
+    check_normalize_mode(normalize)
+    if normalize != "mean_renorm":
         point_embeddings = F.normalize(point_embeddings, dim=1)
-    elif normalize != "pooled":
-        raise TrainerError(f"loss.normalize must be 'point' or 'pooled', got {normalize!r}")
     pooled, counts = superpoint_pooling(point_embeddings, superpoint_ids, num_superpoints)
+    if normalize == "point_mean":
+        return pooled, counts
     return F.normalize(pooled, dim=1), counts
 
 
@@ -186,7 +213,7 @@ def contrastive_loss(
         temperature: tau > 0.
         sample_index: optional (M,) int64 sample of each row: negatives only from the same sample.
         gather_negatives: append the valid keys of every distributed rank as negatives.
-        normalize: L2-normalise q and k first.
+        normalize: L2-normalise q and k first (cosine logits); False uses the rows as given.
     Returns:
         Scalar loss (0, still attached to the graph, when no row is valid).
     """
@@ -257,6 +284,12 @@ def spatial_loss(
 
 def dense_to_sparse_loss(q_dense: Tensor, q_sparse: Tensor, valid: Tensor, *, normalize: bool = True) -> Tensor:
     """Dense-to-sparse consistency, Eq. 4: ``1/V sum_i (1 - <q_i^d, q_i^t>)`` over the valid rows.
+
+    With ``normalize`` (the default, and what the pretraining objective uses under every
+    ``loss.normalize`` mode) <q^d, q^t> is a cosine: the value lies in [0, 2] and is 0 exactly when
+    the dense and sparse superpoints point the same way. On un-normalised ``point_mean`` rows the raw
+    dot product would be at most |q^d| |q^t| < 1, so identical superpoints would still cost
+    1 - |q|^2 (docs/LOSSES.md, section 2).
 
     Args:
         q_dense: (M, C) superpoint embeddings of the multi-sweep (dense) cloud.

@@ -28,7 +28,7 @@ from superflow.trainer.sparse import VoxelSpec
 
 Negatives = Literal["batch", "sample", "gathered"]
 Switch = bool | Literal["auto"]
-Normalize = Literal["point", "pooled"]
+Normalize = Literal["point_mean", "point_mean_renorm", "mean_renorm"]
 AmpMode = Literal["auto", "off", "bf16", "fp16"]
 
 # Keys that only change how a run is observed or where it stops, never what it computes: a resumed
@@ -99,11 +99,15 @@ class LossConfig:
         *_weight: the term's factor in the total loss.
         negatives: ``"batch"`` every valid row of the local batch (the peers' choice); ``"sample"``
             only rows of the anchor's own sample; ``"gathered"`` the keys of every DDP rank.
-        normalize: where the point features are L2-normalised before the per-superpoint mean.
-            ``"point"`` (SLidR's and the paper's way): every point's embedding is normalised, the
-            superpoint takes their mean, and the mean is normalised again so that Eq. 2 compares
-            unit vectors (a cosine similarity); ``"pooled"``: raw point embeddings are averaged and
-            only the mean is normalised (the superpixel side is pooled the same way in both modes).
+        normalize: where the point embeddings are L2-normalised around the per-superpoint mean
+            (docs/LOSSES.md, section 2). ``"point_mean"`` (SLidR's and the official SuperFlow's
+            order, the paper's baseline): every point's embedding is normalised and the superpoint
+            takes their mean, not normalised again (its norm, < 1, scales the row's contrastive
+            logits); ``"point_mean_renorm"``: the same, then the mean is normalised (cosine logits);
+            ``"mean_renorm"``: raw point embeddings are averaged, then the mean is normalised. The
+            superpixel side is unit rows in every mode, and the dense-to-sparse term (Eq. 4) always
+            compares directions (a cosine). The former names ``point`` (= ``point_mean_renorm``,
+            not SLidR's order although documented so) and ``pooled`` (= ``mean_renorm``) are refused.
     """
 
     temperature: float = 0.07
@@ -116,7 +120,7 @@ class LossConfig:
     itl_weight: float = 1.0
     ctl_weight: float = 1.0
     negatives: Negatives = "batch"
-    normalize: Normalize = "point"
+    normalize: Normalize = "point_mean"
 
     def __post_init__(self) -> None:
         if self.temperature <= 0:

@@ -215,38 +215,79 @@ def _two_superpoints() -> tuple[torch.Tensor, torch.Tensor]:
     return points, torch.tensor([0, 0, 1, -1])
 
 
-def test_point_normalisation_averages_unit_vectors_then_renormalises() -> None:
+def test_point_mean_averages_unit_vectors_and_keeps_the_mean_short() -> None:
     points, ids = _two_superpoints()
-    q, counts = superpoint_embeddings(points, ids, 3, normalize="point")
-    # mean of (1, 0) and (0, 1) = (0.5, 0.5), re-normalised to (1, 1) / sqrt 2: both points weigh alike.
+    q, counts = superpoint_embeddings(points, ids, 3, normalize="point_mean")
+    # SLidR's order: mean of (1, 0) and (0, 1) = (0.5, 0.5), left so (norm 0.71, not 1).
+    torch.testing.assert_close(q, torch.tensor([[0.5, 0.5], [0.0, 1.0], [0.0, 0.0]]))
+    assert counts.tolist() == [2, 1, 0]
+
+
+def test_point_mean_renorm_renormalises_the_mean_of_unit_vectors() -> None:
+    points, ids = _two_superpoints()
+    q, counts = superpoint_embeddings(points, ids, 3, normalize="point_mean_renorm")
+    # (0.5, 0.5) re-normalised to (1, 1) / sqrt 2: both points weigh alike.
     half = 2.0 ** -0.5
     torch.testing.assert_close(q, torch.tensor([[half, half], [0.0, 1.0], [0.0, 0.0]]))
     assert counts.tolist() == [2, 1, 0]
 
 
-def test_pooled_normalisation_lets_the_longer_point_dominate() -> None:
+def test_mean_renorm_lets_the_longer_point_dominate() -> None:
     points, ids = _two_superpoints()
-    q, _ = superpoint_embeddings(points, ids, 3, normalize="pooled")
+    q, _ = superpoint_embeddings(points, ids, 3, normalize="mean_renorm")
     # mean of (3, 0) and (0, 1) = (1.5, 0.5) -> (3, 1) / sqrt 10.
     torch.testing.assert_close(q[0], torch.tensor([3.0, 1.0]) / 10.0**0.5)
     torch.testing.assert_close(q[1:], torch.tensor([[0.0, 1.0], [0.0, 0.0]]))
 
 
-def test_both_modes_give_unit_rows_and_a_known_spatial_loss() -> None:
+@pytest.mark.parametrize(
+    ("mode", "first"),
+    [
+        ("point_mean", torch.tensor([0.5, 0.5])),
+        ("point_mean_renorm", torch.tensor([1.0, 1.0]) / 2**0.5),
+        ("mean_renorm", torch.tensor([3.0, 1.0]) / 10**0.5),
+    ],
+)
+def test_each_mode_gives_a_known_spatial_loss(mode: str, first: torch.Tensor) -> None:
     points, ids = _two_superpoints()
     keys = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
     valid = torch.tensor([True, True])
-    for mode, first in (("point", torch.tensor([1.0, 1.0]) / 2**0.5), ("pooled", torch.tensor([3.0, 1.0]) / 10**0.5)):
-        q, _ = superpoint_embeddings(points, ids, 2, normalize=mode)
-        torch.testing.assert_close(q.norm(dim=1), torch.ones(2))
-        # Eq. 2 by hand: row 0 logits <q0, k> / tau, row 1 logits (0, 1) / tau.
-        tau = 0.5
-        row0 = -torch.log_softmax(first @ keys.T / tau, dim=0)[0]
-        row1 = -torch.log_softmax(torch.tensor([0.0, 1.0]) / tau, dim=0)[1]
-        torch.testing.assert_close(contrastive_loss(q, keys, valid, tau, normalize=False), (row0 + row1) / 2)
+    q, _ = superpoint_embeddings(points, ids, 2, normalize=mode)
+    # Eq. 2 by hand on the rows as given: row 0 logits <q0, k> / tau, row 1 logits (0, 1) / tau.
+    tau = 0.5
+    row0 = -torch.log_softmax(first @ keys.T / tau, dim=0)[0]
+    row1 = -torch.log_softmax(torch.tensor([0.0, 1.0]) / tau, dim=0)[1]
+    torch.testing.assert_close(contrastive_loss(q, keys, valid, tau, normalize=False), (row0 + row1) / 2)
+
+
+def test_a_short_mean_acts_as_a_higher_temperature() -> None:
+    # Rows of norm r at tau give exactly the loss of the unit rows at tau / r (point_mean vs renorm).
+    torch.manual_seed(0)
+    unit = F.normalize(torch.randn(6, 4), dim=1)
+    keys = F.normalize(torch.randn(6, 4), dim=1)
+    valid = torch.ones(6, dtype=torch.bool)
+    short = contrastive_loss(0.5 * unit, keys, valid, 0.07, normalize=False)
+    torch.testing.assert_close(short, contrastive_loss(unit, keys, valid, 0.14, normalize=False))
+    assert not torch.isclose(short, contrastive_loss(unit, keys, valid, 0.07, normalize=False))
+
+
+def test_d2s_compares_directions_of_short_means() -> None:
+    # point_mean rows of norm 0.5 in the same direction: a cosine says "same" (0); the raw dot would
+    # still charge 1 - 0.25 (what the objective avoids by normalising, docs/LOSSES.md section 2).
+    q = torch.tensor([[0.5, 0.0], [0.0, 0.5]])
+    valid = torch.ones(2, dtype=torch.bool)
+    assert dense_to_sparse_loss(q, q.clone(), valid).item() == pytest.approx(0.0, abs=1e-7)
+    assert dense_to_sparse_loss(q, q.clone(), valid, normalize=False).item() == pytest.approx(0.75)
 
 
 def test_unknown_normalisation_is_refused() -> None:
     points, ids = _two_superpoints()
-    with pytest.raises(TrainerError, match="loss.normalize"):
+    with pytest.raises(TrainerError, match="loss.normalize must be one of point_mean, point_mean_renorm, mean_renorm"):
         superpoint_embeddings(points, ids, 2, normalize="pixel")
+
+
+@pytest.mark.parametrize(("old", "new"), [("point", "point_mean_renorm"), ("pooled", "mean_renorm")])
+def test_retired_normalisation_names_say_their_new_name(old: str, new: str) -> None:
+    points, ids = _two_superpoints()
+    with pytest.raises(TrainerError, match=f"'{old}' is the retired name of '{new}'"):
+        superpoint_embeddings(points, ids, 2, normalize=old)

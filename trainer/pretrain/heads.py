@@ -8,12 +8,19 @@ the head here is a Linear(E, C) on those rows: ``K = normalize(W A_S F + b)``.
 Departure (docs/FEATURES.md, section 3): we L2-normalise once, *after* pooling and the head; SLidR
 normalises every pixel before pooling, which would need the full feature map at every step.
 
-3D side (H_{omega_p}): a Linear(D, C) per point, then ``loss.normalize``:
-``"point"`` (the default, SLidR's and the paper's order): each point's C-d embedding is L2-normalised,
-averaged per superpoint, and the mean normalised again (`superflow.trainer.losses.superpoint_embeddings`);
-``"pooled"``: averaged per superpoint, then normalised. In ``"pooled"`` mode a mean of affine maps is
-the affine map of the mean, so we pool the D-d backbone features first and apply the Linear to the M
-pooled rows instead of the N points: the same value for far less work.
+3D side (H_{omega_p}): a Linear(D, C) per point, then ``loss.normalize``
+(`superflow.trainer.losses.superpoint_embeddings`, docs/LOSSES.md section 2):
+
+* ``"point_mean"`` (the default; SLidR's and the official SuperFlow's order, the paper's baseline):
+  each point's C-d embedding is L2-normalised and averaged per superpoint; the mean is *not*
+  normalised again, so a row's norm (< 1 where its points spread) scales its contrastive logits.
+* ``"point_mean_renorm"``: as ``point_mean``, then the mean is normalised (unit rows).
+* ``"mean_renorm"``: the raw embeddings are averaged per superpoint, then normalised. A mean of
+  affine maps is the affine map of the mean, so this mode pools the D-d backbone features first
+  and applies the Linear to the M pooled rows instead of the N points: the same value for far
+  less work.
+
+The 2D side is unit rows in every mode.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.losses import superpoint_embeddings, superpoint_pooling
+from superflow.trainer.losses import check_normalize_mode, superpoint_embeddings, superpoint_pooling
 
 
 class ImageHead(nn.Module):
@@ -50,19 +57,20 @@ class ImageHead(nn.Module):
 
 
 class PointHead(nn.Module):
-    """Linear(D, C) on per-point backbone features, pooled per superpoint with L2 normalisation.
+    """Linear(D, C) on per-point backbone features, pooled per superpoint and L2-normalised per
+    ``loss.normalize``.
 
     Args:
         in_dim: D, the backbone's output width (96 for MinkUNet-18/34).
         embed_dim: C.
-        normalize: ``"point"`` (normalise each point, average, normalise the mean) or ``"pooled"``
-            (average, then normalise); see the module docstring.
+        normalize: ``"point_mean"`` (normalise each point, average), ``"point_mean_renorm"``
+            (normalise each point, average, normalise the mean) or ``"mean_renorm"`` (average,
+            then normalise); see the module docstring.
     """
 
-    def __init__(self, in_dim: int, embed_dim: int, normalize: str = "point") -> None:
+    def __init__(self, in_dim: int, embed_dim: int, normalize: str = "point_mean") -> None:
         super().__init__()
-        if normalize not in ("point", "pooled"):
-            raise TrainerError(f"loss.normalize must be 'point' or 'pooled', got {normalize!r}")
+        check_normalize_mode(normalize)
         self.proj = nn.Linear(in_dim, embed_dim)
         self.normalize = normalize
 
@@ -74,12 +82,14 @@ class PointHead(nn.Module):
             superpoint: (N,) int64 batch-global superpoint id, -1 for none.
             num_superpoints: M, the id space (rows of the frame's superpixels).
         Returns:
-            ``(q, counts)``: (M, C) unit rows (zero rows where no point falls) and (M,) int64 points
-            per superpoint.
+            ``(q, counts)``: (M, C) rows (zero rows where no point falls; unit rows except under
+            ``point_mean``, where a row's norm is that of the mean of its unit point embeddings) and
+            (M,) int64 points per superpoint.
         """
         # Pool in float32 whatever the autocast dtype: a superpoint can hold thousands of points.
-        if self.normalize == "point":
-            return superpoint_embeddings(self.proj(point_features.float()).float(), superpoint, num_superpoints)
+        if self.normalize != "mean_renorm":
+            embeddings = self.proj(point_features.float()).float()
+            return superpoint_embeddings(embeddings, superpoint, num_superpoints, normalize=self.normalize)
         pooled, counts = superpoint_pooling(point_features.float(), superpoint, num_superpoints)
         q = self.proj(pooled).float()
         # A superpoint without points would otherwise get the bias as its embedding.

@@ -30,7 +30,8 @@ class FrameEmbeddings:
     """One time step's embeddings, rows indexed by the frame's batch-global superpixel id.
 
     Attributes:
-        q: (M, C) unit superpoint embeddings (zero rows where no point falls).
+        q: (M, C) superpoint embeddings as ``loss.normalize`` makes them (`PointHead`: unit rows, or
+            under ``point_mean`` means of unit point embeddings); zero rows where no point falls.
         point_count: (M,) int64 points of each superpoint in this batch.
         k: (M, C) unit superpixel embeddings, or None when no objective uses the 2D side.
         pixel_count: (M,) int64 pixels of each superpixel.
@@ -57,7 +58,7 @@ class StepEmbeddings:
 
     Attributes:
         current, prev, next: per frame; prev/next None when the batch has no temporal frames.
-        dense_q: (M_t, C) unit superpoint embeddings of the dense cloud, or None.
+        dense_q: (M_t, C) superpoint embeddings of the dense cloud (normalised as q), or None.
         dense_point_count: (M_t,) int64 dense points per superpoint, or None.
     """
 
@@ -92,7 +93,8 @@ class PretrainModel(nn.Module):
         voxel: the voxel grid.
         use_image: compute the 2D embeddings (some objective needs them).
         use_dense: run the dense cloud (dense-to-sparse objective on).
-        normalize: ``loss.normalize`` of the point head (``"point"`` or ``"pooled"``).
+        normalize: ``loss.normalize`` of the point head (``"point_mean"``, ``"point_mean_renorm"``
+            or ``"mean_renorm"``).
     """
 
     def __init__(
@@ -105,7 +107,7 @@ class PretrainModel(nn.Module):
         voxel: VoxelSpec,
         use_image: bool,
         use_dense: bool,
-        normalize: str = "point",
+        normalize: str = "point_mean",
     ) -> None:
         super().__init__()
         self.backbone = MinkUNet(architecture, in_channels)

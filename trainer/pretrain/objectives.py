@@ -1,7 +1,10 @@
 """The SuperFlow++ pretraining objectives, one function per term of the paper, and their weighted sum.
 
-Each function reads `StepEmbeddings` (unit rows, see `model.py`) and calls the loss primitives of
-`superflow.trainer.losses`. Masking rules:
+Each function reads `StepEmbeddings` (rows as ``loss.normalize`` made them, see `model.py`) and calls
+the loss primitives of `superflow.trainer.losses`. The contrastive terms take the rows as they are
+(``normalize=False``: under ``point_mean`` a superpoint's norm scales its logits, as in SLidR); the
+dense-to-sparse term normalises both rows itself, so Eq. 4 is a cosine distance in every mode
+(docs/LOSSES.md, section 2). Masking rules:
 
 * a row takes part in a 2D-3D term when its superpoint has a point and its superpixel a pixel;
 * temporal terms use only rows valid at both times, and skip every row of a sample whose neighbour
@@ -80,7 +83,8 @@ def dense_to_sparse_objective(emb: StepEmbeddings, config: LossConfig) -> Tensor
         raise TrainerError("the dense-to-sparse loss needs the dense cloud; set data.dense=true or loss.d2s=false")
     current = emb.current
     valid = (emb.dense_point_count > 0) & (current.point_count > 0)
-    return dense_to_sparse_loss(emb.dense_q, current.q, valid, normalize=False)
+    # A cosine under every loss.normalize mode (a no-op on rows that are unit already).
+    return dense_to_sparse_loss(emb.dense_q, current.q, valid, normalize=True)
 
 
 def intra_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor], config: LossConfig) -> Tensor:

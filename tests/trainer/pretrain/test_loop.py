@@ -48,7 +48,8 @@ def test_losses_fall_with_every_objective_on(semantic_data: Path, tmp_path: Path
         ("loss.spatial=false", "loss.ctl=false", "loss.d2s=false"),  # no 2D head in use at all
         ("loss.d2s=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false", "data.dense=false"),  # SLidR-like
         ("loss.negatives=sample", "model.voxel=cylindrical"),
-        ("loss.normalize=pooled",),
+        ("loss.normalize=point_mean_renorm",),
+        ("loss.normalize=mean_renorm",),
     ],
 )
 def test_each_switch_combination_runs(semantic_data: Path, tmp_path: Path, overrides: tuple[str, ...]) -> None:

@@ -105,3 +105,20 @@ def test_no_valid_row_gives_zero_still_attached() -> None:
     loss = spatial_objective(dataclasses.replace(emb, current=empty, prev=None, next=None), LossConfig())
     loss.backward()
     assert float(loss.detach()) == 0.0 and q.grad is not None
+
+
+def test_point_mean_rows_reach_the_contrastive_terms_as_they_are_and_d2s_as_directions() -> None:
+    # Under loss.normalize=point_mean the superpoint rows are shorter than 1: the spatial term must
+    # see the raw dot products (SLidR's logits), the D2S term (Eq. 4) the cosine.
+    emb = random_step(6)
+    short = dataclasses.replace(emb, current=dataclasses.replace(emb.current, q=0.5 * emb.current.q),
+                                prev=None, next=None, dense_q=0.25 * emb.dense_q)
+    c = short.current
+    raw = contrastive_loss(c.q, c.k, c.valid, 0.07, normalize=False)
+    torch.testing.assert_close(spatial_objective(short, LossConfig()), raw)
+    assert not torch.isclose(raw, contrastive_loss(c.q, c.k, c.valid, 0.07))
+    valid = (short.dense_point_count > 0) & (c.point_count > 0)
+    torch.testing.assert_close(dense_to_sparse_objective(short, LossConfig()),
+                               dense_to_sparse_objective(emb, LossConfig()))
+    torch.testing.assert_close(dense_to_sparse_objective(short, LossConfig()),
+                               dense_to_sparse_loss(short.dense_q, c.q, valid))

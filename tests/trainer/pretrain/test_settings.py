@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import get_args
 
 import pytest
 
 from superflow.schemas.config import resolve_config, save_resolved_config
 from superflow.schemas.errors import ConfigError
-from superflow.trainer.settings import PretrainConfig
+from superflow.trainer.losses import NORMALIZE_MODES
+from superflow.trainer.settings import Normalize, PretrainConfig
 
 
 def test_defaults_follow_the_paper() -> None:
@@ -21,7 +23,7 @@ def test_defaults_follow_the_paper() -> None:
     assert cfg.loss.with_temporal(semantic=True, temporal=True)[0].itl is True
     off, why = cfg.loss.with_temporal(semantic=False, temporal=True)
     assert (off.itl, off.ctl) == (False, False) and why is not None and "class-agnostic" in why
-    assert cfg.loss.normalize == "point"  # SLidR's order: normalise per point, then pool
+    assert cfg.loss.normalize == "point_mean"  # SLidR's order: normalise per point, average, no renormalisation
     loss = cfg.loss
     assert (loss.spatial_weight, loss.d2s_weight, loss.itl_weight, loss.ctl_weight) == (1.0, 1.0, 1.0, 1.0)
     o = cfg.optim
@@ -51,7 +53,9 @@ def test_yaml_then_overrides_and_round_trip(tmp_path: Path) -> None:
         (["loss.spatial=false", "loss.d2s=false", "loss.itl=false", "loss.ctl=false"], "every objective is off"),
         (["data.dense=false"], "loss.d2s needs the dense cloud"),
         (["data.temporal=false", "loss.ctl=true"], "set data.temporal=true"),  # auto alone turns itself off
-        (["loss.normalize=pixel"], "must be one of point, pooled"),
+        (["loss.normalize=pixel"], "must be one of point_mean, point_mean_renorm, mean_renorm"),
+        (["loss.normalize=point"], "must be one of point_mean, point_mean_renorm, mean_renorm"),  # retired
+        (["loss.normalize=pooled"], "must be one of point_mean"),  # retired
         (["run.device=tpu"], "run.device"),
     ],
 )
@@ -67,3 +71,8 @@ def test_slidr_baseline_resolves() -> None:
         ["loss.d2s=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false", "data.dense=false"],
     )
     assert cfg.loss.spatial and cfg.loss.uses_image_head and not cfg.data.temporal
+
+
+def test_normalize_modes_are_the_losses_modes() -> None:
+    # The config's Literal and the loss module's list name the same modes in the same order.
+    assert get_args(Normalize) == NORMALIZE_MODES
