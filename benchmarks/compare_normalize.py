@@ -16,6 +16,7 @@ budget on a 2-core CPU, not a paper result. Everything runs on one thread.
 Usage:
     .venv/bin/python benchmarks/compare_normalize.py --workdir /tmp/norm [--data SHARDS] [--keyframes 5]
         [--pretrain-epochs 12] [--probe-epochs 60] [--seeds 0 1 2] [--modes point_mean point_mean_renorm mean_renorm]
+        [--pretrain-overrides loss.temperature=0.083]   # extra key=value for every pretraining run
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from superflow.trainer.downstream.train import train_downstream  # noqa: E402
 from superflow.trainer.losses import NORMALIZE_MODES, superpoint_pooling  # noqa: E402
 from superflow.trainer.pretrain.heads import PointHead  # noqa: E402
 from superflow.trainer.pretrain.loop import pretrain  # noqa: E402
-from superflow.trainer.settings import PretrainConfig  # noqa: E402
+from superflow.trainer.settings import LossConfig, PretrainConfig  # noqa: E402
 
 # The trained-result tests' budget: 0.3 m voxels and one sample a step at a higher lr.
 SMALL = ("model.voxel_size=0.3", "run.device=cpu")
@@ -118,7 +119,8 @@ def pretrain_and_probe(args: argparse.Namespace, data: Path, mode: str, seed: in
     handle = torch.nn.modules.module.register_module_forward_hook(norms)
     try:
         config = resolve_config(PretrainConfig, None, (*PRETRAIN, *PRETRAIN_SMALL, f"optim.epochs={args.pretrain_epochs}",
-                                                       "run.progress=false", f"run.seed={seed}", f"loss.normalize={mode}"))
+                                                       "run.progress=false", f"run.seed={seed}", f"loss.normalize={mode}",
+                                                       *args.pretrain_overrides))
         result = pretrain(config, data, args.workdir / f"{mode}-{seed}")
     finally:
         handle.remove()
@@ -136,15 +138,18 @@ def _mean_std(values: list[float]) -> str:
 def print_table(args: argparse.Namespace, runs: dict[str, list[dict[str, Any]]], floors: list[float]) -> None:
     """The markdown table of docs/LOSSES.md."""
     print(f"\nlinear-probe mIoU (%, no voting), {args.pretrain_epochs} pretraining epochs, {args.probe_epochs} probe "
-          f"epochs, seeds {args.seeds}; mean +- sample std over the seeds\n")
-    print("| loss.normalize | probe mIoU | per seed | gain over random init | last spatial loss "
+          f"epochs, seeds {args.seeds}, extra pretraining overrides {args.pretrain_overrides or 'none'}; "
+          "mean +- sample std over the seeds; norms: median [p10, p90] per seed\n")
+    print("| `loss.normalize` | probe mIoU (%) | per seed | gain over random init | last spatial loss "
           "| mean-vector norm, step 1 | mean-vector norm, last steps |")
     print("|---|---|---|---|---|---|---|")
     for mode, rows in runs.items():
         scores = [100 * r["miou"] for r in rows]
         gains = [100 * (r["miou"] - f) for r, f in zip(rows, floors)]
-        print(f"| `{mode}` | {_mean_std(scores)} | {' / '.join(f'{s:.2f}' for s in scores)} | {_mean_std(gains)} "
-              f"| {statistics.fmean(r['spatial'] for r in rows):.3f} | {rows[0]['first']} | "
+        label = f"`{mode}`" + (" (default)" if mode == LossConfig().normalize else "")
+        label += "".join(f", `{o}`" for o in args.pretrain_overrides)
+        print(f"| {label} | {_mean_std(scores)} | {' / '.join(f'{s:.2f}' for s in scores)} | {_mean_std(gains)} "
+              f"| {statistics.fmean(r['spatial'] for r in rows):.3f} | {' / '.join(r['first'] for r in rows)} | "
               f"{' / '.join(r['end'] for r in rows)} |")
     floor = [100 * f for f in floors]
     print(f"| random init | {_mean_std(floor)} | {' / '.join(f'{s:.2f}' for s in floor)} | - | - | - | - |")
@@ -159,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--probe-epochs", type=int, default=60)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--modes", nargs="+", default=list(NORMALIZE_MODES), choices=NORMALIZE_MODES)
+    parser.add_argument("--pretrain-overrides", nargs="*", default=[], help="extra key=value for every pretraining")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
