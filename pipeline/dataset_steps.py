@@ -3,7 +3,7 @@
 `prepare_clusters` samples the images to fit on, fingerprints the recipe (`stages/clusters.py`),
 reuses the artifact when it stores that recipe and refits it otherwise, reading the images through the
 run's input side (`superflow.pipeline.ingest`). The artifact is written atomically (hidden temporary,
-fsync, rename): a killed fit leaves the old file or none. Its format: `format`
+then rename): a killed fit leaves the old file or none. Its format: `format`
 "superflow.feature-clusters", `format_version` 1, `centroids` (k, E) float32 and a JSON `meta`.
 """
 
@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +31,7 @@ from superflow.pipeline.stages.clusters import (
     sample_images,
 )
 from superflow.pipeline.superpixels.settings import FEATURE_CLUSTERS, FeatureClustersConfig
+from superflow.schemas.atomic import atomic_write, stale_temporaries
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
@@ -50,20 +49,14 @@ class ClustersRecipe:
 
 
 def write_cluster_model(path: Path, model: ClusterModel) -> None:
-    """Write the artifact atomically: a hidden temporary sibling, fsync, then rename over `path`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for stale in path.parent.glob(f".tmp-*-{path.name}"):  # left by a fit killed mid-write
-        stale.unlink(missing_ok=True)
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
+    """Write the artifact atomically (`superflow.schemas.atomic`), after deleting what a fit killed
+    mid-write left beside it."""
+    if path.parent.is_dir():
+        for stale in stale_temporaries(path.parent):
+            stale.unlink(missing_ok=True)
     meta = dict(model.meta, format=CLUSTERS_FORMAT, format_version=CLUSTERS_FORMAT_VERSION)
-    try:
-        with tmp.open("wb") as handle:
-            np.savez(handle, centroids=model.centroids.astype(np.float32), meta=np.array(json.dumps(meta, sort_keys=True)))
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write(path, lambda handle: np.savez(handle, centroids=model.centroids.astype(np.float32),
+                                               meta=np.array(json.dumps(meta, sort_keys=True))))
 
 
 def read_cluster_model(path: Path) -> ClusterModel:

@@ -1,8 +1,18 @@
 """Atomic publication of an artifact: write under a hidden temporary sibling, then rename.
 
-A reader therefore sees either the previous complete artifact or the new complete one, never a partial
-one. A crash leaves at most a hidden `.NAME.tmp-*` sibling, which no reader opens and which is safe to
-delete (`stale_temporaries` lists them).
+The one writer of the project's artifacts (shards, tables, configs, the engine's stored outputs and
+sidecars, exported models, the synthetic world's files): a reader sees either the previous complete
+artifact or the new complete one, never a partial one.
+
+- **One temporary name**: `.NAME.tmp-<12 hex>` beside `NAME` (a directory being replaced is first moved
+  aside as `.NAME.tmp-<12 hex>-old`). No reader opens a hidden name, and `stale_temporaries` lists what
+  interrupted writes left, which is safe to delete while no writer runs.
+- **One fsync policy: none.** The rename guards against a writer killed at any moment (the page cache
+  survives it); it does not guard against power loss, and a sync per artifact would dominate the many
+  small writes of a run on network disks.
+
+`atomic_path` yields the temporary path (for writers that take a path: zarr, onnx); `atomic_write`
+yields an open binary file; `atomic_write_bytes` writes bytes.
 """
 
 from __future__ import annotations
@@ -11,9 +21,10 @@ import logging
 import os
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 logger = logging.getLogger(__name__)
 
@@ -60,3 +71,16 @@ def atomic_path(final: str | os.PathLike[str]) -> Iterator[Path]:
 def stale_temporaries(directory: str | os.PathLike[str]) -> list[Path]:
     """Temporaries that interrupted writes left in `directory` (safe to delete when no writer runs)."""
     return sorted(p for p in Path(directory).iterdir() if p.name.startswith(".") and _TMP_MARK in p.name)
+
+
+def atomic_write(final: str | os.PathLike[str], write: Callable[[IO[bytes]], object]) -> Path:
+    """Call `write` on a binary file opened at a temporary sibling of `final`, then publish it as `final`."""
+    with atomic_path(final) as tmp:
+        with open(tmp, "wb") as handle:
+            write(handle)
+    return Path(final)
+
+
+def atomic_write_bytes(final: str | os.PathLike[str], data: bytes) -> Path:
+    """Write `data` to `final` atomically."""
+    return atomic_write(final, lambda handle: handle.write(data))

@@ -35,10 +35,10 @@ from superflow.synth.render import simulate_sweep
 from superflow.synth.rig import BEAM_ELEVATIONS_DEG, LidarModel, lidar_ray_grid
 from superflow.synth.shapes import CYLINDER, SceneObject
 from superflow.synth.snapshot import snapshotter
-from superflow.synth.tokens import write_bytes_atomic
 from superflow.synth.transforms import invert_transform, make_transform, rotation_x, rotation_y, rotation_z
 from superflow.synth.world import SceneWorld, build_scene_world
 from superflow.schemas.errors import ConfigError
+from superflow.schemas.atomic import atomic_write_bytes
 
 logger = logging.getLogger(__name__)
 
@@ -186,17 +186,17 @@ def _write_sequence(folder: Path, sequence: str, *, scans: int, seed: int, lidar
         xyz = sweep.points[:, :3].astype(np.float64)
         remission = np.clip(sweep.points[:, 3] / 255.0, 0.0, 1.0) + 0.0  # + 0.0 turns -0.0 into 0.0
         scan = np.column_stack([sweep.points[:, :3], remission]).astype("<f4")
-        write_bytes_atomic(folder / "velodyne" / f"{i:06d}.bin", scan.tobytes())
+        atomic_write_bytes(folder / "velodyne" / f"{i:06d}.bin", scan.tobytes())
         if sequence in LABELLED:
             xyz_global = xyz @ global_from_velo[i, :3, :3].T + global_from_velo[i, :3, 3]
             labels = kitti_labels(sweep.raw_class, sweep.instance, xyz_global, world, prims)
-            write_bytes_atomic(folder / "labels" / f"{i:06d}.label", labels.astype("<u4").tobytes())
+            atomic_write_bytes(folder / "labels" / f"{i:06d}.label", labels.astype("<u4").tobytes())
     velo_from_cam0 = invert_transform(tr)
     poses = "".join(_matrix_line(tr @ pose @ velo_from_cam0) + "\n" for pose in velo0_from_velo)
-    write_bytes_atomic(folder / "poses.txt", poses.encode())
+    atomic_write_bytes(folder / "poses.txt", poses.encode())
     calib = [f"{key}: {_matrix_line(np.vstack([rows, [0.0, 0.0, 0.0, 1.0]]))}\n" for key, rows in _PROJECTIONS.items()]
-    write_bytes_atomic(folder / "calib.txt", ("".join(calib) + f"Tr: {_matrix_line(tr)}\n").encode())
-    write_bytes_atomic(folder / "times.txt", "".join(f"{t:.6e}\n" for t in times).encode())
+    atomic_write_bytes(folder / "calib.txt", ("".join(calib) + f"Tr: {_matrix_line(tr)}\n").encode())
+    atomic_write_bytes(folder / "times.txt", "".join(f"{t:.6e}\n" for t in times).encode())
     _remove_stale(folder, scans)
     return velo0_from_velo
 

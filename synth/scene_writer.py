@@ -25,9 +25,10 @@ from superflow.synth.config import SynthConfig
 from superflow.synth.render import render_camera, simulate_sweep
 from superflow.synth.rig import LIDAR_CHANNEL, SWEEP_PERIOD_US, SensorRig
 from superflow.synth.snapshot import SceneSnapshotter, snapshotter
-from superflow.synth.tokens import make_token, write_bytes_atomic
+from superflow.synth.tokens import make_token
 from superflow.synth.transforms import make_transform, pose_record
 from superflow.synth.world import SceneWorld, build_scene_world
+from superflow.schemas.atomic import atomic_write_bytes
 
 logger = logging.getLogger(__name__)
 
@@ -103,9 +104,9 @@ def _write_cameras(sc: _Scene, tables: dict[str, list[tb.Record]], lidar_ts: int
             ok, jpeg = cv2.imencode(".jpg", frame.rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, sc.config.jpeg_quality])
             if not ok:
                 raise DataFileError(f"could not encode {filename}; check the image size {camera.width}x{camera.height}")
-            write_bytes_atomic(out / filename, jpeg.tobytes())
+            atomic_write_bytes(out / filename, jpeg.tobytes())
             for path, image in zip(gt_paths, (frame.raw_class, frame.instance, gt.depth_to_png(frame.depth))):
-                write_bytes_atomic(path, gt.encode_png(image))
+                atomic_write_bytes(path, gt.encode_png(image))
         pose_token = sc.token("ego_pose", camera.channel, key)
         tables["ego_pose"].append(tb.ego_pose_record(pose_token, ts, global_from_ego))
         record = tb.sample_data_record(sd_token, sample_token=sample_token, ego_pose_token=pose_token,
@@ -133,11 +134,11 @@ def _lidar_sweep(sc: _Scene, tables: dict[str, list[tb.Record]], i: int, sample_
         rng = np.random.default_rng([sc.config.seed, sc.index, i, 11])
         sweep = simulate_sweep(sc.rig.lidar, sc.rays.lidar, global_from_ego @ sc.rig.lidar.ego_from_lidar,
                                sc.snap.at(sc.t(ts)), sc.world.layout, rng, sc.config.lidar_range_noise_m)
-        write_bytes_atomic(out / filename, sweep.points.tobytes())
+        atomic_write_bytes(out / filename, sweep.points.tobytes())
         count = len(sweep.points)
         if key:
-            write_bytes_atomic(out / label_name, sweep.raw_class.tobytes())
-            write_bytes_atomic(key_paths[1], sweep.instance.tobytes())
+            atomic_write_bytes(out / label_name, sweep.raw_class.tobytes())
+            atomic_write_bytes(key_paths[1], sweep.instance.tobytes())
             instances = sweep.instance
     if key:
         # The devkit looks lidarseg records up by the sample_data token, so they share it (as in nuScenes).
@@ -211,7 +212,7 @@ def _log_and_map(sc: _Scene, tables: dict[str, list[tb.Record]]) -> str:
     filename = f"maps/{map_token}.png"
     if not _done(sc.config, sc.config.out / filename):
         mask = np.where(sc.world.layout.classes == RAW_INDEX["flat.driveable_surface"], 255, 0).astype(np.uint8)
-        write_bytes_atomic(sc.config.out / filename, gt.encode_png(mask))
+        atomic_write_bytes(sc.config.out / filename, gt.encode_png(mask))
     tables["map"].append({"token": map_token, "log_tokens": [log_token], "category": "semantic_prior", "filename": filename})
     return log_token
 

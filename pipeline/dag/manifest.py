@@ -13,8 +13,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from superflow.pipeline.dag.store import ArtifactStore, Sidecar, atomic_write
+from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
+from superflow.schemas.atomic import atomic_write
 from superflow.schemas.errors import SchemaVersionError
 
 MANIFEST_FILE = "manifest.parquet"

@@ -5,7 +5,7 @@ Layout under the output root:
     stages/<stage>/<unit>.npz    the unit's output values (see `codec.py`), absent if nothing to store
     stages/<stage>/<unit>.json   the sidecar: fingerprint, per-sample status and reason, timings
 
-Both are written atomically (hidden temporary sibling, then rename), the data file first. A sidecar
+Both are written atomically (`superflow.schemas.atomic`: hidden temporary sibling, then rename), the data file first. A sidecar
 therefore only ever describes a complete data file, and "sidecar present with the expected fingerprint"
 is what "this (stage, unit) is done" means: a run killed at any moment leaves finished units intact
 and at most some hidden temporaries, which the next run deletes.
@@ -15,22 +15,20 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import uuid
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from superflow.pipeline.dag.codec import read_tree, write_tree
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED
 from superflow.pipeline.errors import StageError
+from superflow.schemas.atomic import atomic_write, stale_temporaries
 
 logger = logging.getLogger(__name__)
 
 SIDECAR_FORMAT = "superflow.stage-sidecar"
 SIDECAR_VERSION = 1
-_TMP_MARK = ".tmp-"
 _STATUSES = frozenset({STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED})
 
 
@@ -177,26 +175,10 @@ class ArtifactStore:
         folder = self.stage_dir(stage)
         if not folder.is_dir():
             return 0
-        stale = [p for p in folder.iterdir() if p.name.startswith(".") and _TMP_MARK in p.name]
+        stale = stale_temporaries(folder)
         for path in stale:
             path.unlink(missing_ok=True)
         if stale:
             logger.info("removed %d temporaries left by an interrupted run in %s", len(stale), folder)
         return len(stale)
 
-
-def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
-    """Call `write` on a hidden temporary sibling of `path`, then rename it to `path`.
-
-    No fsync: this guards against killed processes (the page cache survives them), not power loss,
-    and a sync per unit would dominate small units on network disks.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
-    try:
-        with open(tmp, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

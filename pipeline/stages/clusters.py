@@ -9,7 +9,7 @@ runs (see `pipeline/graph.py`):
    (`CLUSTERS_CONFIG_KEYS`: cameras, `superpixels.feature_clusters`, `features.teacher` without its
    device), the dataset (name, version, sweeps) and the sampled (keyframe, camera) images.
 2. `OUT/clusters/clusters.npz` is reused when it stores that fingerprint; otherwise it is refitted and
-   replaced atomically (hidden temporary, fsync, rename): a killed fit leaves the old file or none.
+   replaced atomically (hidden temporary, then rename): a killed fit leaves the old file or none.
 3. The artifact reaches the superpixels stage inside its `segmenter` input, whose fingerprint covers
    the recipe: refit with another k, seed, sample or teacher, and superpixels and everything
    downstream become stale. For other backends there is no recipe.

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from superflow.pipeline.superpixels.onnx_sidecar import CONTRACT_VERSION, Sideca
 from superflow.pipeline.vfm import clipseg, segformer
 from superflow.pipeline.vfm.segformer import BuiltModel
 from superflow.pipeline.vfm.weights import WeightSource, preprocessor_norm, resolve_source, state_dict_sha256
+from superflow.schemas.atomic import atomic_path
 
 logger = logging.getLogger(__name__)
 
@@ -165,18 +165,12 @@ def export_vfm(request: ExportRequest) -> ExportResult:
     built = _build(request, source, size)
     out.parent.mkdir(parents=True, exist_ok=True)
     side = sidecar_path(out)
-    tmp_model = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    tmp_side = side.with_name(f".{side.name}.tmp-{os.getpid()}")
-    try:
+    # The model is published first (the inner context exits first), then its sidecar.
+    with atomic_path(side) as tmp_side, atomic_path(out) as tmp_model:
         export_onnx(built.module, size, tmp_model)
         diff = check_exported(tmp_model, built.module, size, len(built.vocabulary), name=out)
         sidecar = _sidecar(request, source, built, size, diff, file_sha256(tmp_model))
         tmp_side.write_text(sidecar.to_json(), encoding="utf-8")
-        os.replace(tmp_model, out)
-        os.replace(tmp_side, side)
-    finally:
-        tmp_model.unlink(missing_ok=True)
-        tmp_side.unlink(missing_ok=True)
     if sidecar.random_init:
         logger.warning("%s holds RANDOM-INIT weights (seed %s): its classes mean nothing", out, request.seed)
     logger.info("exported %s (%d channels, %s) and %s; torch vs onnxruntime max |diff| %.3g",

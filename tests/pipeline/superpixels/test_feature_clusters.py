@@ -122,7 +122,7 @@ def test_image_sample_is_seeded_and_in_item_order() -> None:
 def test_artifact_write_then_read_and_bad_files(tmp_path: Path) -> None:
     path = tmp_path / "clusters" / "clusters.npz"
     path.parent.mkdir()
-    (path.parent / ".tmp-dead-clusters.npz").write_bytes(b"half")  # a fit killed mid-write
+    (path.parent / ".clusters.npz.tmp-0123456789ab").write_bytes(b"half")  # a fit killed mid-write
     model = ClusterModel(np.arange(6, dtype=np.float32).reshape(2, 3), {"fingerprint": "abc", "k": 2})
     write_cluster_model(path, model)
     back = read_cluster_model(path)
