@@ -57,7 +57,7 @@ def _pin_threads() -> None:
 def _held_per_sample(work: Path, unit_samples: int) -> dict[str, float]:
     """MiB per sample that each stage holds for its whole unit: the stored files of the stages it reads
     (each is read whole) plus its own output, from an uncompressed work store of one unit."""
-    from superflow.pipeline.graph import STAGES
+    from superflow.pipeline.run.graph import STAGES
 
     def mib(path: Path) -> float:
         return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / float(1 << 20)
@@ -77,9 +77,9 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     from bench_pipeline import DEFAULT_UNIT_SAMPLES, ensure_world, pipeline_config
 
     from superflow.pipeline.dag import RunOptions
-    from superflow.pipeline.graph import stage_names
-    from superflow.pipeline.run import run_preprocess
-    from superflow.pipeline.models import ModelInputs
+    from superflow.pipeline.run.graph import stage_names
+    from superflow.pipeline.run.preprocess import run_preprocess
+    from superflow.pipeline.run.model_inputs import ModelInputs
 
     mode = spec["mode"]
     if mode == "world":

@@ -60,11 +60,11 @@ from superflow.pipeline.dag.stage import normalize_result  # noqa: E402
 from superflow.pipeline.dag.units import limit_units  # noqa: E402
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_image  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, load_tables  # noqa: E402
-from superflow.pipeline.geometry import rotation_from_quaternion  # noqa: E402
-from superflow.pipeline.graph import STAGES  # noqa: E402
+from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E402
+from superflow.pipeline.run.graph import STAGES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
-from superflow.pipeline.run import WORK_DIR, GroupSink, plan_units, run_externals, run_preprocess  # noqa: E402
-from superflow.pipeline.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
+from superflow.pipeline.run.preprocess import WORK_DIR, GroupSink, plan_units, run_externals, run_preprocess  # noqa: E402
+from superflow.pipeline.run.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
 from superflow.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
 

@@ -46,7 +46,7 @@ from pathlib import Path
 
 HEAVY = ("torch", "cv2", "skimage", "scipy", "onnxruntime", "dask", "distributed", "zarr", "pyarrow", "click")
 LOG_STAMP = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d),(\d{3}) \S+ (\S+): (.*)$")
-PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_workers(['superflow.pipeline.graph']); "
+PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_workers(['superflow.pipeline.run.graph']); "
             "from superflow.pipeline.cli import main; main(prog_name='superflow-pipeline')")
 
 
@@ -132,7 +132,7 @@ def main() -> None:
     parser.add_argument("--python", default=sys.executable)
     parser.add_argument("--prestart", action="store_true", help="also a processes pass that prestarts the forkserver")
     parser.add_argument("--world", type=Path, default=Path(tempfile.gettempdir()) / "superflow_bench_startup")
-    parser.add_argument("--modules", default="superflow.pipeline.graph", help="what the workers import (for -X importtime)")
+    parser.add_argument("--modules", default="superflow.pipeline.run.graph", help="what the workers import (for -X importtime)")
     args = parser.parse_args()
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

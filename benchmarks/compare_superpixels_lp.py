@@ -23,8 +23,8 @@ import time
 from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
-from superflow.pipeline.run import run_preprocess
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.preprocess import run_preprocess
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.synth import SynthConfig, generate_world, parse_image_size
 from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.demo import DemoSettings, run_trainer_demo

@@ -147,7 +147,7 @@ def fault_round(clean_world: Path, clean_out: Path, work: Path, args: argparse.N
 
 def corrupt_shards(clean_out: Path, work: Path, trials: int, rng: random.Random) -> Counter:
     """Flip 4 bytes in the middle of a random chunk, or delete one; count what validate catches."""
-    from superflow.pipeline.validate import validate_output
+    from superflow.pipeline.tools.validate import validate_output
     from superflow.schemas.errors import SuperFlowError
 
     out = work / "corrupt"

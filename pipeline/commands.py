@@ -41,9 +41,9 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
     calibrate.dt_s=1.0), every key in docs/CONFIG.md."""
     from superflow.schemas.config import resolve_config
     from superflow.pipeline.dag import RunOptions
-    from superflow.pipeline.errors import disk_error
-    from superflow.pipeline.run import run_preprocess
-    from superflow.pipeline.settings import PipelineConfig
+    from superflow.pipeline.base.errors import disk_error
+    from superflow.pipeline.run.preprocess import run_preprocess
+    from superflow.pipeline.run.settings import PipelineConfig
 
     try:
         base = (f"dataset.name={dataset}", f"dataset.dataroot={dataroot}", f"dataset.version={version}")
@@ -70,7 +70,7 @@ def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str |
               help="Also write a PNG of the sample (superpixels over the six images, points by superpoint).")
 def inspect_command(out: Path, sample: str | None, png_dir: Path | None) -> None:
     """Summarise a shard folder and show one sample."""
-    from superflow.pipeline.inspect import describe_output
+    from superflow.pipeline.tools.inspect import describe_output
 
     try:
         click.echo(describe_output(out, sample=sample, png_dir=png_dir))
@@ -82,7 +82,7 @@ def inspect_command(out: Path, sample: str | None, png_dir: Path | None) -> None
 @click.argument("out", type=click.Path(exists=True, file_okay=False, path_type=Path))
 def validate_command(out: Path) -> None:
     """Check every artifact of a shard folder against its schema and against each other."""
-    from superflow.pipeline.validate import validate_output
+    from superflow.pipeline.tools.validate import validate_output
 
     try:
         report = validate_output(out)
@@ -108,9 +108,9 @@ def demo_command(workdir: Path, workers: int, superpixels: str | None, keyframes
                  azimuth_steps: int | None, image_size: str | None, overrides: tuple[str, ...]) -> None:
     """Generate the default synthetic world, read it back, preprocess it and validate the shards."""
     from superflow.pipeline.demo import DemoPaths, run_pipeline_demo
-    from superflow.pipeline.inspect import describe_output
+    from superflow.pipeline.tools.inspect import describe_output
     from superflow.synth import SynthConfig, parse_image_size
-    from superflow.pipeline.validate import validate_output
+    from superflow.pipeline.tools.validate import validate_output
 
     try:
         sizes: dict[str, int] = {}

@@ -33,7 +33,7 @@ def scans_command(dataset: str, dataroot: Path, version: str | None, split: str 
     An alias of `superflow-pipeline run --dataset D --dataroot R --out O output.layout=scans`, which
     also takes --limit, --force, --strict, --scheduler and every other run option.
     """
-    from superflow.pipeline.scans import write_scans
+    from superflow.pipeline.run.scans import write_scans
 
     try:
         result = write_scans(dataset, dataroot, out, version=version, split=split, max_scans_per_shard=max_scans_per_shard)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
-from superflow.pipeline.run import PreprocessResult, run_preprocess
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
 from superflow.synth import SynthConfig, generate_world
 

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import sys
 
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import config_reference
 from superflow.trainer.downstream.config import DownstreamConfig, SemiConfig
 from superflow.trainer.settings import PretrainConfig
 
 SECTIONS = (
-    ("superflow-pipeline run", "superflow.pipeline.settings.PipelineConfig", PipelineConfig()),
+    ("superflow-pipeline run", "superflow.pipeline.run.settings.PipelineConfig", PipelineConfig()),
     ("superflow-train pretrain", "superflow.trainer.settings.PretrainConfig", PretrainConfig()),
     ("superflow-train linear-probe / finetune", "superflow.trainer.downstream.config.DownstreamConfig",
      DownstreamConfig()),

@@ -36,7 +36,7 @@ from superflow.pipeline.datasets.nuscenes.camera_truth import (  # the read side
     gt_root,
     load_camera_gt,
 )
-from superflow.pipeline.errors import DataFileError, MissingTableError
+from superflow.pipeline.base.errors import DataFileError, MissingTableError
 
 __all__ = ["GT_FOLDER", "CameraGroundTruth", "camera_gt_paths", "gt_root", "load_camera_gt"]
 

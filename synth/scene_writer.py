@@ -17,7 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from superflow.pipeline.errors import DataFileError
+from superflow.pipeline.base.errors import DataFileError
 from superflow.synth import ground_truth as gt
 from superflow.synth import tables as tb
 from superflow.synth.categories import CATEGORY_NAMES, RAW_INDEX, is_thing

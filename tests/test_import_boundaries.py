@@ -71,8 +71,7 @@ def test_imported_modules_sees_every_import_form() -> None:
 
 # ----- inside the pipeline: stage cores are pure, the synthetic world stays out of production -----
 STAGE_CORE_FORBIDDEN = (
-    "superflow.pipeline.datasets", "superflow.pipeline.ingest", "superflow.pipeline.models",
-    "superflow.pipeline.dataset_steps", "superflow.pipeline.run", "superflow.synth",
+    "superflow.pipeline.datasets", "superflow.pipeline.run", "superflow.pipeline.tools", "superflow.synth",
     "superflow.schemas.groups", "superflow.schemas.tables", "superflow.schemas.atomic",
     "zarr", "pyarrow", "cv2", "os", "shutil", "pathlib", "io", "tempfile", "zipfile", "pickle",
 )
@@ -112,10 +111,10 @@ def test_no_production_module_imports_the_synthetic_world() -> None:
 def test_settings_import_no_implementation() -> None:
     """The config layer is dataclasses only: reading a config loads no backend, network or dataset."""
     allowed = ("superflow.pipeline.superpixels.settings", "superflow.pipeline.teachers.settings",
-               "superflow.pipeline.errors", "superflow.schemas")
-    names = {n for n in _imports(ROOT / "pipeline" / "settings.py") if n.startswith("superflow.")}
+               "superflow.pipeline.base.errors", "superflow.schemas")
+    names = {n for n in _imports(ROOT / "pipeline" / "run" / "settings.py") if n.startswith("superflow.")}
     assert sorted(n for n in names if not n.startswith(allowed)) == []
-    code = ("import sys, superflow.pipeline.settings as s; s.PipelineConfig(); "
+    code = ("import sys, superflow.pipeline.run.settings as s; s.PipelineConfig(); "
             "print(sorted(m for m in ('torch', 'cv2', 'skimage', 'onnxruntime') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.errors import DataFileError, StageError
+from superflow.pipeline.base.errors import DataFileError, StageError
 
 TREE_MEMBER = "__tree__.npy"
 _ARRAY_TAG = "__ndarray__"
@@ -102,7 +102,11 @@ def _dataclass_type(path: str) -> type:
     if module_name in sys.modules:
         node: Any = sys.modules[module_name]
     elif module_name.startswith(_TRUSTED_PREFIX):
-        node = importlib.import_module(module_name)
+        try:
+            node = importlib.import_module(module_name)
+        except ImportError:
+            raise StageError(f"stored output names the type {path!r}, whose module this code does not have (it "
+                             "moved or was removed); re-run the stage") from None
     else:
         raise StageError(f"stored output names the type {path!r}, outside the superflow packages and not imported "
                          "by this process; refusing to import it (import the module that defines it first)")

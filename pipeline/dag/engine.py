@@ -11,7 +11,7 @@ Example::
 
 A run's state lives entirely in `out_dir` (sidecars next to outputs), so a killed run is resumed by
 running it again. Two runs must not write to the same `out_dir` at once: hold `lock.output_lock` on it
-(as `superflow.pipeline.run.run_preprocess` does) around the call. The default "processes"
+(as `superflow.pipeline.run.preprocess.run_preprocess` does) around the call. The default "processes"
 scheduler starts worker processes (forked from a server that preloads the stage modules and the main
 module, `pool.py`), which import the main module: a script calling `run_pipeline` must do so under
 `if __name__ == "__main__":`, and stage functions must be importable module-level functions.
@@ -37,7 +37,7 @@ from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.summary import RunSummary, summarize
 from superflow.pipeline.dag.timing import run_timing
 from superflow.pipeline.dag.units import WorkUnit, limit_units
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 logger = logging.getLogger(__name__)
 

@@ -22,7 +22,7 @@ from superflow.pipeline.dag.plan import ExternalInput, ExternalOutput, Plan, Pla
 from superflow.pipeline.dag.pool import WorkerPool
 from superflow.pipeline.dag.store import ArtifactStore
 from superflow.pipeline.dag.task import TaskReport, TaskSpec, execute_task
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.schemas.errors import ConfigError
 from superflow.schemas.progress import progress_bar
 

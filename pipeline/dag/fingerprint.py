@@ -5,7 +5,7 @@ inputs for that unit, the unit's sample tokens). It is computed from the recipe 
 runs, so a whole plan can be checked against the sidecars on disk in one pass; a change anywhere
 upstream changes every fingerprint below it. An external input's fingerprint is its own
 (`ExternalInput.fingerprint`): the pipeline's dataset input digests the table rows and the file
-sizes and mtimes each unit reads (`superflow.pipeline.ingest`), so a repaired input re-runs its units.
+sizes and mtimes each unit reads (`superflow.pipeline.run.dataset_inputs`), so a repaired input re-runs its units.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from superflow.pipeline.dag.stage import Stage
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from superflow.pipeline.errors import OutputLockedError
+from superflow.pipeline.base.errors import OutputLockedError
 
 logger = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from superflow.pipeline.dag.fingerprint import canonical, config_slice, stage_fi
 from superflow.pipeline.dag.graph import Selection, StageGraph
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 logger = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ BLAS/OpenMP thread each: the variables are set when the server starts, and every
 The server outlives the run and is reused by later runs of the same driver process (its preloaded
 modules are fixed by the first one). Where "forkserver" does not exist (Windows) the pool spawns.
 A command line can start the server even earlier, before its own heavy imports, with
-`prestart_workers(["superflow.pipeline.graph"])`: the server's imports then overlap the driver's.
+`prestart_workers(["superflow.pipeline.run.graph"])`: the server's imports then overlap the driver's.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from typing import Any
 
 from dask.multiprocessing import initialize_worker_process
 
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 logger = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from superflow.pipeline.dag.units import NAME_PATTERN, WorkUnit
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 STATUS_OK = "ok"
 STATUS_QUARANTINED = "quarantined"  # this stage could not process the sample

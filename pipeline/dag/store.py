@@ -22,7 +22,7 @@ from typing import Any
 
 from superflow.pipeline.dag.codec import read_tree, write_tree
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.schemas.atomic import atomic_write, stale_temporaries
 
 logger = logging.getLogger(__name__)

@@ -29,7 +29,7 @@ from superflow.pipeline.dag.stage import (
 )
 from superflow.pipeline.dag.store import ArtifactStore, SampleState, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
-from superflow.pipeline.errors import StageError, disk_error
+from superflow.pipeline.base.errors import StageError, disk_error
 from superflow.schemas.errors import SuperFlowError
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from superflow.pipeline.dag.stage import SampleLoader, Stage, StageContext, StageResult
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.schemas.errors import SuperFlowError
 
 SETTINGS = "settings"

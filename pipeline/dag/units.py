@@ -11,7 +11,7 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 # Stage and unit names end up in file names (`stages/<stage>/<unit>.npz`) and in dask keys.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")

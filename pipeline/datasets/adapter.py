@@ -1,8 +1,8 @@
 """The dataset adapter protocol: what the engine needs from a dataset, and the typed arrays it loads.
 
-An adapter turns one dataset on disk into records (`KeyframeRecord`, `superflow.pipeline.records`)
+An adapter turns one dataset on disk into records (`KeyframeRecord`, `superflow.pipeline.base.records`)
 and loads their arrays. Nothing else in the pipeline knows a dataset's layout: the stage cores are
-pure functions of records and arrays, and the engine's input side (`superflow.pipeline.ingest`) is
+pure functions of records and arrays, and the engine's input side (`superflow.pipeline.run.dataset_inputs`) is
 the only caller of the loaders. Adding a dataset is one adapter module, one entry in
 `superflow.pipeline.datasets.catalog.ADAPTERS`, and its tests (docs/ADDING_A_DATASET.md).
 
@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from superflow.pipeline.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
+from superflow.pipeline.base.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
 
 __all__ = ["CameraTruth", "DatasetAdapter", "LidarScan", "SceneRecord"]
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.records import KeyframeRecord
+from superflow.pipeline.base.records import KeyframeRecord
 from superflow.pipeline.stages.project import CameraGeometry
 from superflow.schemas.errors import ConfigError
 

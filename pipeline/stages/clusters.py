@@ -1,9 +1,9 @@
 """Dataset-level step `clusters`: k-means on teacher patch features, fitted once per dataset (its pure
-core; reading images and the artifact's file live in `superflow.pipeline.dataset_steps`).
+core; reading images and the artifact's file live in `superflow.pipeline.run.clusters`).
 
 What `superpixels.backend=feature_clusters` needs before any image can be labelled: centres that mean
 the same thing in every image. `run_preprocess` calls `prepare_clusters` before the per-unit graph
-runs (see `pipeline/graph.py`):
+runs (see `pipeline/run/graph.py`):
 
 1. The recipe is fingerprinted from what determines the fit: step name and version, the config slice
    (`CLUSTERS_CONFIG_KEYS`: cameras, `superpixels.feature_clusters`, `features.teacher` without its
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import config_slice, digest
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.superpixels.settings import FeatureClustersConfig
 from superflow.pipeline.superpixels.kmeans import fit_kmeans
 

@@ -2,7 +2,7 @@
 
 A pair says "point i of the sample's keyframe cloud lands at pixel (u, v) of camera c". The visibility
 rule is the nuScenes devkit's (depth > 1 m, 1 < u < W-1, 1 < v < H-1, see
-`superflow.pipeline.geometry.project_to_image`), computed in float64 and stored in float32 (at most
+`superflow.pipeline.base.geometry.project_to_image`), computed in float64 and stored in float32 (at most
 ~6e-5 px of rounding at u = 1600).
 """
 
@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from superflow.pipeline.geometry import project_to_image
-from superflow.pipeline.records import LidarScan
+from superflow.pipeline.base.geometry import project_to_image
+from superflow.pipeline.base.records import LidarScan
 
 if TYPE_CHECKING:  # calibrate imports this module for CameraGeometry
     from superflow.pipeline.stages.calibrate import Calibration

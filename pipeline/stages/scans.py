@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 import numpy as np
 
-from superflow.pipeline.errors import DatasetError
-from superflow.pipeline.records import DatasetInfo, KeyframeRecord, LidarScan
+from superflow.pipeline.base.errors import DatasetError
+from superflow.pipeline.base.records import DatasetInfo, KeyframeRecord, LidarScan
 from superflow.pipeline.stages.write import GroupContent, frame_rows
 from superflow.schemas import SCANS, FrameRow, pack_group
 

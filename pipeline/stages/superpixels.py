@@ -3,7 +3,7 @@
 Both 2D networks of the method read the image here, so no later stage decodes it again: the
 superpixel backend gives the per-camera superpixels (Section 4.1), and the frozen teacher gives its
 feature maps, which `features` pools once `unify` has settled the sample's id space. The backend and
-the teacher are built by the run's input side (`superflow.pipeline.models`) from the config slice
+the teacher are built by the run's input side (`superflow.pipeline.run.model_inputs`) from the config slice
 `dataset.cameras`, `superpixels` and `features.teacher`, which is this stage's fingerprint.
 """
 
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from superflow.pipeline.records import CameraImages
+from superflow.pipeline.base.records import CameraImages
 from superflow.pipeline.superpixels.result import SuperpixelResult
 
 if TYPE_CHECKING:  # the teacher (and torch) is imported on the worker, by the input side

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from superflow.pipeline.errors import StageError
-from superflow.pipeline.geometry import transform_points
+from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.base.geometry import transform_points
 from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
-from superflow.pipeline.records import LidarScan
+from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, aligned_results, assign_superpoints
 from superflow.pipeline.superpixels.result import SuperpixelResult
 

@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.stages.project import PixelPairs, pixel_of
-from superflow.pipeline.stages.view_consistency import dominant_instance_classes, with_instance_classes
-from superflow.pipeline.records import LidarScan
+from superflow.pipeline.superpixels.view_consistency import dominant_instance_classes, with_instance_classes
+from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.superpixels.result import SuperpixelResult
 
 if TYPE_CHECKING:  # for type checking only: the superpixels stage imports torch

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import digest
-from superflow.pipeline.records import KeyframeRecord, LidarScan
+from superflow.pipeline.base.records import KeyframeRecord, LidarScan
 from superflow.pipeline.stages.calibrate import Calibration, Neighbours
 from superflow.pipeline.stages.features import SampleFeatures
 from superflow.pipeline.stages.project import PixelPairs

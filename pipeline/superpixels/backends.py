@@ -7,8 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from superflow.pipeline.errors import SuperpixelError
-from superflow.pipeline.records import CameraImages
+from superflow.pipeline.base.errors import SuperpixelError
+from superflow.pipeline.base.records import CameraImages
 from superflow.pipeline.superpixels import ground_truth
 from superflow.pipeline.superpixels.clusters import FeatureClustersBackend
 from superflow.pipeline.superpixels.onnx_backend import OnnxBackend

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 import torch
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
 from superflow.pipeline.superpixels.semantic import components_per_class, upsampled_argmax
 from superflow.pipeline.teachers.base import Teacher

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from superflow.pipeline.records import CameraTruth
+from superflow.pipeline.base.records import CameraTruth
 from superflow.pipeline.superpixels.result import SuperpixelResult, result_from_labels
 from superflow.pipeline.superpixels.semantic import components_per_class
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 
 logger = logging.getLogger(__name__)
 

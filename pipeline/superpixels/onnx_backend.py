@@ -42,7 +42,7 @@ import numpy as np
 import onnxruntime as ort
 from onnxruntime.capi.onnxruntime_pybind11_state import Fail, InvalidArgument, InvalidGraph, InvalidProtobuf
 
-from superflow.pipeline.errors import ModelContractError, SuperpixelError
+from superflow.pipeline.base.errors import ModelContractError, SuperpixelError
 from superflow.pipeline.superpixels.onnx_contract import ModelContract, inspect_model, load_text_embeddings
 from superflow.pipeline.superpixels.onnx_sidecar import SIDECAR_NUM_CLASSES, Sidecar, read_sidecar, sidecar_path
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from superflow.pipeline.errors import ModelContractError
+from superflow.pipeline.base.errors import ModelContractError
 
 logger = logging.getLogger(__name__)
 

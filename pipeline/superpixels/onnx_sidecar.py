@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.errors import ModelContractError
+from superflow.pipeline.base.errors import ModelContractError
 from superflow.schemas.constants import CLASS_NAMES, IGNORE_LABEL, NUM_CLASSES
 
 logger = logging.getLogger(__name__)

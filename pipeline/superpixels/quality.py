@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import relabel_contiguous
 
 

@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 
 logger = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ import logging
 import cv2
 import numpy as np
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.result import SuperpixelResult, relabel_contiguous, result_from_labels
 
 logger = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """The superpixel backends' settings: plain frozen dataclasses, importable without any backend.
 
-`superflow.pipeline.settings` builds the pipeline's config from these; the backends
+`superflow.pipeline.run.settings` builds the pipeline's config from these; the backends
 (`slic.py`, `onnx_backend.py`, `clusters.py`, `ground_truth.py`) import them from here.
 """
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 
 # Every name `superpixels.backend` accepts (the factory: `superflow.pipeline.superpixels.make_segmenter`).
 BACKEND_NAMES = ("feature_clusters", "onnx", "slic", "slic_fast", "synthetic_gt")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers.base import Teacher, TorchTeacher
 from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.pipeline.teachers.checkpoints import load_teacher_weights

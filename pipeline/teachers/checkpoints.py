@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 
 logger = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from superflow.pipeline.errors import CheckpointError, FeatureError
+from superflow.pipeline.base.errors import CheckpointError, FeatureError
 from superflow.pipeline.teachers.base import TorchTeacher, check_images, imagenet_preprocess
 
 logger = logging.getLogger(__name__)

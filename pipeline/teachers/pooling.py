@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 
 logger = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 
 logger = logging.getLogger(__name__)
 

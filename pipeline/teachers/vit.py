@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 
 logger = logging.getLogger(__name__)
 

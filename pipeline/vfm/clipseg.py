@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 from transformers import AutoTokenizer, CLIPSegConfig, CLIPSegForImageSegmentation
 
-from superflow.pipeline.errors import ExportError
+from superflow.pipeline.base.errors import ExportError
 from superflow.pipeline.vfm.prompts import prompt_vocabulary
 from superflow.pipeline.vfm.segformer import BuiltModel
 from superflow.pipeline.vfm.weights import WeightSource, load_pretrained

@@ -21,7 +21,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from superflow.pipeline.errors import ExportError, ModelContractError
+from superflow.pipeline.base.errors import ExportError, ModelContractError
 from superflow.pipeline.superpixels.onnx_contract import INPUT_NAME, inspect_model
 from superflow.pipeline.superpixels.onnx_sidecar import CONTRACT_VERSION, Sidecar, file_sha256, sidecar_path
 from superflow.pipeline.vfm import clipseg, segformer

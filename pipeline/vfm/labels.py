@@ -9,7 +9,7 @@ because nuScenes puts riders inside their bicycle or motorcycle, and Cityscapes 
 
 from __future__ import annotations
 
-from superflow.pipeline.errors import ExportError
+from superflow.pipeline.base.errors import ExportError
 from superflow.pipeline.superpixels.onnx_sidecar import IGNORE
 
 CITYSCAPES_TO_NUSCENES: tuple[tuple[str, str], ...] = (

@@ -21,7 +21,7 @@ from urllib.parse import urlparse
 
 import torch
 
-from superflow.pipeline.errors import ExportError
+from superflow.pipeline.base.errors import ExportError
 from superflow.pipeline.superpixels.onnx_sidecar import PRETRAINED, RANDOM_INIT
 
 logger = logging.getLogger(__name__)

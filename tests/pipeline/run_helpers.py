@@ -20,8 +20,8 @@ from click.testing import CliRunner, Result
 
 from superflow.pipeline.cli import main
 from superflow.pipeline.dag import RunOptions, RunSummary
-from superflow.pipeline.run import PreprocessResult, run_preprocess
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.datasets.catalog import open_adapter
 from superflow.schemas import SHARD
 from superflow.schemas.config import resolve_config

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import zarr
 
-from superflow.pipeline.dataset_steps import CLUSTERS_FILE, read_cluster_model
+from superflow.pipeline.run.clusters import CLUSTERS_FILE, read_cluster_model
 from tests.pipeline.run_helpers import invoke
 
 

@@ -13,8 +13,8 @@ from superflow.pipeline.datasets.nuscenes.camera_truth import camera_gt_paths, g
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg, read_points
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
-from superflow.pipeline.errors import DataFileError
-from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.pipeline.base.errors import DataFileError
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from superflow.pipeline.errors import DataFileError
+from superflow.pipeline.base.errors import DataFileError
 
 GT_FOLDER = "superflow_gt"
 

@@ -1,6 +1,6 @@
 """What one keyframe's record is made of: the table rows it reads and the data files it names.
 
-This is the input side of a work unit's fingerprint (`superflow.pipeline.ingest`): a repaired table
+This is the input side of a work unit's fingerprint (`superflow.pipeline.run.dataset_inputs`): a repaired table
 row or data file changes it, so a plain re-run redoes exactly the units that read it. Unlike the
 reader, it never raises for a bad or missing row: it records what is there (a missing row as None),
 so the fingerprint of a broken record is defined too, and changes when the record is repaired.
@@ -16,7 +16,7 @@ from typing import Any
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.nuscenes.io import resolve_in_dataroot
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, Record
-from superflow.pipeline.errors import PathOutsideDatarootError
+from superflow.pipeline.base.errors import PathOutsideDatarootError
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from superflow.pipeline.errors import DataFileError, PathOutsideDatarootError
+from superflow.pipeline.base.errors import DataFileError, PathOutsideDatarootError
 
 logger = logging.getLogger(__name__)
 

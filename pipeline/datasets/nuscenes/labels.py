@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.errors import DatasetError
+from superflow.pipeline.base.errors import DatasetError
 from superflow.schemas.constants import CLASS_NAMES, IGNORE_LABEL, NUM_CLASSES
 
 logger = logging.getLogger(__name__)

@@ -22,9 +22,9 @@ from superflow.pipeline.datasets.nuscenes.inputs import SampleInputs, sample_inp
 from superflow.pipeline.datasets.nuscenes.io import read_points, resolve_in_dataroot
 from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16, labels16_from_raw, labels16_lut
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, Record, load_tables
-from superflow.pipeline.errors import CalibrationError, DatasetError, MissingRecordError
-from superflow.pipeline.geometry import invert_transform, rotation_from_quaternion, transform_from, transform_points
-from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.pipeline.base.errors import CalibrationError, DatasetError, MissingRecordError
+from superflow.pipeline.base.geometry import invert_transform, rotation_from_quaternion, transform_from, transform_points
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, SweepFrame
 
 logger = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from superflow.pipeline.errors import DatasetError, MissingRecordError, MissingTableError
+from superflow.pipeline.base.errors import DatasetError, MissingRecordError, MissingTableError
 
 logger = logging.getLogger(__name__)
 

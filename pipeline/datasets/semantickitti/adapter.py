@@ -12,8 +12,8 @@ from superflow.pipeline.datasets.adapter import CameraTruth, LidarScan, SceneRec
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP
 from superflow.pipeline.datasets.semantickitti.reader import KittiScan, SemanticKittiReader
-from superflow.pipeline.errors import DataFileError, MissingRecordError
-from superflow.pipeline.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.pipeline.base.errors import DataFileError, MissingRecordError
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
 
 _SEQUENCE_FILES = ("calib.txt", "poses.txt", "times.txt")

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from superflow.pipeline.errors import CalibrationError, DataFileError
+from superflow.pipeline.base.errors import CalibrationError, DataFileError
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)

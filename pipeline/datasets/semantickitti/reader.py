@@ -35,7 +35,7 @@ from superflow.pipeline.datasets.semantickitti.io import (
     read_scan,
     read_times,
 )
-from superflow.pipeline.errors import CalibrationError, DataFileError, DatasetError
+from superflow.pipeline.base.errors import CalibrationError, DataFileError, DatasetError
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)

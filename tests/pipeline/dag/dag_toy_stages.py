@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from superflow.pipeline.dag import ExternalInput, Stage, StageContext, StageResult, WorkUnit, build_graph, make_units
-from superflow.pipeline.errors import DataFileError
+from superflow.pipeline.base.errors import DataFileError
 
 CALLS_ENV = "SUPERFLOW_TOY_CALLS"  # a file each stage call appends "<stage> <unit>" to, when set
 

@@ -24,7 +24,7 @@ from superflow.pipeline.dag import (
     read_manifest,
     run_pipeline,
 )
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from superflow.schemas.errors import ConfigError, SchemaVersionError
 
 UNITS = toy_units()  # sc0-000 (s0,s1) sc0-001 (s2,s3) sc0-002 (s4), sc1-000 (s5,s6) sc1-001 (s7,s8) sc1-002 (s9)

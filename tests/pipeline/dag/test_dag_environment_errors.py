@@ -12,7 +12,7 @@ import pytest
 from dag_toy_stages import DATASET, DOUBLE, REPORT, TOTAL, ToyConfig, toy_units
 from superflow.pipeline.dag import RunOptions, StageContext, build_graph, run_pipeline
 from superflow.pipeline.dag.stage import Stage
-from superflow.pipeline.errors import DiskError
+from superflow.pipeline.base.errors import DiskError
 
 
 def run_total_disk_full(ctx: StageContext) -> dict[str, object]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from superflow.pipeline.dag import Stage, StageContext, build_graph, chunk_scene, limit_units, make_units
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 
 def noop(ctx: StageContext) -> dict[str, object]:

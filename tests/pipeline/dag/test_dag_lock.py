@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from superflow.pipeline.dag.lock import LOCK_FILE, acquire_lock, output_lock, release_lock
-from superflow.pipeline.errors import OutputLockedError
+from superflow.pipeline.base.errors import OutputLockedError
 
 
 def write_lock(folder: Path, **fields: object) -> Path:

@@ -11,7 +11,7 @@ import pytest
 
 from dag_toy_stages import DATASET, ENV_PROBE, STAGES, DoubleConfig, ToyConfig, TotalConfig, toy_graph, toy_units
 from superflow.pipeline.dag import ArtifactStore, RunOptions, build_graph, run_pipeline
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 UNITS = toy_units(n_scenes=2, per_scene=3, max_samples=2)
 

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.dag import ArtifactStore, SampleState, Sidecar, WorkUnit
-from superflow.pipeline.dag.codec import read_tree, write_tree
+from superflow.pipeline.dag.codec import decode_tree, encode_tree, read_tree, write_tree
 from superflow.pipeline.dag.fingerprint import canonical, config_slice, digest, stage_fingerprint
-from superflow.pipeline.errors import DataFileError, StageError
+from superflow.pipeline.base.errors import DataFileError, StageError
+from superflow.pipeline.base.records import SceneRecord
 from superflow.schemas.errors import ConfigError
 
 TREE = {
@@ -81,6 +82,13 @@ def test_equal_trees_give_identical_bytes_and_numpy_can_open_them(tmp_path: Path
 def test_unstorable_values_are_refused(tree: object, message: str) -> None:
     with pytest.raises(StageError, match=message):
         write_bytes(tree)
+
+
+def test_a_stored_type_whose_module_moved_asks_for_a_rerun() -> None:
+    skeleton, arrays = encode_tree({"scene": SceneRecord("scene-0001", ("t1", "t2"))})
+    moved = skeleton.replace(b"superflow.pipeline.base.records:", b"superflow.pipeline.gone.records:")
+    with pytest.raises(StageError, match=r"superflow.pipeline.gone.records:SceneRecord.*re-run the stage"):
+        decode_tree(moved, arrays)
 
 
 def test_corrupt_or_truncated_file_is_a_data_file_error(tmp_path: Path) -> None:

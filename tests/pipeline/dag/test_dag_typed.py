@@ -21,7 +21,7 @@ from superflow.pipeline.dag import (
     unit_stage,
 )
 from superflow.pipeline.dag.codec import decode_tree, encode_tree
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 from tests.pipeline.dag import typed_toy_stages as toy
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superflow.pipeline.dag import WorkUnit
-from superflow.pipeline.errors import DataFileError
+from superflow.pipeline.base.errors import DataFileError
 
 
 @dataclass(frozen=True)

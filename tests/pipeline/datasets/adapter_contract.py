@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.errors import DatasetError
-from superflow.pipeline.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord
+from superflow.pipeline.base.errors import DatasetError
+from superflow.pipeline.base.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord
 
 UNKNOWN_TOKEN = "no-such-sample-token-0000"
 RIGID_ATOL = 1e-4  # calibrated rotations are orthonormal to ~1e-6, not exactly (SemanticKITTI's Tr)
@@ -53,7 +53,7 @@ def check_adapter(adapter: Any, *, max_samples: int = 3) -> None:
         pass
     except Exception as e:  # noqa: BLE001 - the point is to say which type it was
         raise AssertionError(f"{name}: record(unknown token) must raise a DatasetError subclass "
-                             f"(superflow.pipeline.errors), raised {type(e).__name__}: {e}") from e
+                             f"(superflow.pipeline.base.errors), raised {type(e).__name__}: {e}") from e
     else:
         raise AssertionError(f"{name}: record({UNKNOWN_TOKEN!r}) returned instead of raising a DatasetError")
 

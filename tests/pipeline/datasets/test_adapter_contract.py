@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.datasets.catalog import open_adapter
-from superflow.pipeline.records import LidarScan, SceneRecord
+from superflow.pipeline.base.records import LidarScan, SceneRecord
 from superflow.synth.kitti import write_synthetic_kitti
 from tests.conftest import TinyWorld
 from tests.pipeline.datasets.adapter_contract import (

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-import superflow.pipeline.ingest as ingest
+import superflow.pipeline.run.dataset_inputs as ingest
 from superflow.pipeline.dag import RunOptions
-from superflow.pipeline.errors import CalibrationError, DataFileError, MissingRecordError, MissingTableError
-from superflow.pipeline.run import run_preprocess
-from superflow.pipeline.scans import scans_config
+from superflow.pipeline.base.errors import CalibrationError, DataFileError, MissingRecordError, MissingTableError
+from superflow.pipeline.run.preprocess import run_preprocess
+from superflow.pipeline.run.scans import scans_config
 from superflow.schemas import FRAMES, QUARANTINED_PREFIX, STATUS_OK, open_group, read_table
 from superflow.schemas.scans import SCANS
 from tests.pipeline.datasets.adapter_contract import check_adapter, check_stamp_follows_file, record_files

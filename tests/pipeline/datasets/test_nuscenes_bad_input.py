@@ -7,7 +7,7 @@ import pytest
 
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, check_image, read_image, read_lidarseg, read_points
 from superflow.pipeline.datasets.nuscenes.labels import labels16_lut
-from superflow.pipeline.errors import (
+from superflow.pipeline.base.errors import (
     CalibrationError,
     DatasetError,
     DataFileError,

@@ -23,7 +23,7 @@ from nuscenes.utils.geometry_utils import view_points  # noqa: E402
 from pyquaternion import Quaternion  # noqa: E402
 
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, multisweep_points, read_points  # noqa: E402
-from superflow.pipeline.geometry import project_to_image  # noqa: E402
+from superflow.pipeline.base.geometry import project_to_image  # noqa: E402
 
 N_SWEEPS = 3
 MAX_SAMPLES = 6  # per world, to keep the test fast

@@ -20,8 +20,8 @@ from superflow.pipeline.datasets.nuscenes import (
     read_points,
 )
 from superflow.pipeline.datasets.nuscenes.labels import LABEL16_OF_CATEGORY
-from superflow.pipeline.errors import MissingRecordError
-from superflow.pipeline.geometry import invert_transform, project_to_image, transform_points
+from superflow.pipeline.base.errors import MissingRecordError
+from superflow.pipeline.base.geometry import invert_transform, project_to_image, transform_points
 
 TSV = Path("/work/shared/data/nuscenes_lidarseg_32_to_16.tsv")
 

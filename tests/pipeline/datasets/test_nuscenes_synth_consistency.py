@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_lidarseg, read_points
-from superflow.pipeline.geometry import project_to_image
+from superflow.pipeline.base.geometry import project_to_image
 from superflow.synth.ground_truth import load_camera_gt
 
 MIN_AGREEMENT = 0.95

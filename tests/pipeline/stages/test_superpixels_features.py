@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from superflow.pipeline.errors import SuperpixelError
-from superflow.pipeline.records import CameraImages, CameraTruth
+from superflow.pipeline.base.errors import SuperpixelError
+from superflow.pipeline.base.records import CameraImages, CameraTruth
 from superflow.pipeline.stages.features import FeatureSettings, pool_features
 from superflow.pipeline.stages.superpixels import segment_sample
 from superflow.pipeline.stages.unify import Superpoints, image_id_map, superpixel_table

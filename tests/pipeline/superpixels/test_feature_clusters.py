@@ -9,8 +9,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from superflow.pipeline.errors import StageError, SuperpixelError
-from superflow.pipeline.dataset_steps import read_cluster_model, write_cluster_model
+from superflow.pipeline.base.errors import StageError, SuperpixelError
+from superflow.pipeline.run.clusters import read_cluster_model, write_cluster_model
 from superflow.pipeline.stages.clusters import ClusterModel, fit_clusters, sample_images
 from superflow.pipeline.superpixels import BACKENDS, FeatureClustersConfig, SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels.clusters import (
@@ -151,7 +151,7 @@ def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:
 
 
 def test_recipe_fingerprint_covers_k_seed_sample_teacher_and_dataset_but_not_device() -> None:
-    from superflow.pipeline.settings import PipelineConfig
+    from superflow.pipeline.run.settings import PipelineConfig
     from superflow.pipeline.stages.clusters import clusters_fingerprint
     from superflow.schemas.config import resolve_config
 

@@ -19,7 +19,7 @@ from tests.pipeline.superpixels.superpixel_onnx_models import (
     stripes,
 )
 
-from superflow.pipeline.errors import ModelContractError, SuperpixelError
+from superflow.pipeline.base.errors import ModelContractError, SuperpixelError
 from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig, SuperpixelConfig, make_backend
 from superflow.pipeline.superpixels.onnx_backend import resolve_providers
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy

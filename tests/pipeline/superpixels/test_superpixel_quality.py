@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.quality import (
     achievable_segmentation_accuracy,
     boundary_map,

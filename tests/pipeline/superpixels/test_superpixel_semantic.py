@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from superflow.pipeline.errors import SuperpixelError
+from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.semantic import (
     components_per_class,
     cosine_scores,

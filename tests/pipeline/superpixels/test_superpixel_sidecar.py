@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from superflow.pipeline.errors import ModelContractError
+from superflow.pipeline.base.errors import ModelContractError
 from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
 from superflow.pipeline.superpixels.onnx_sidecar import Sidecar, file_sha256, read_sidecar, sidecar_path
 from superflow.schemas.constants import class_id

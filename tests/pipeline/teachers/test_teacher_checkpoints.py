@@ -9,7 +9,7 @@ import torch
 from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers import TeacherConfig, build_teacher, load_teacher_weights, read_checkpoint
 from superflow.schemas.errors import ConfigError
 

@@ -11,7 +11,7 @@ import torch
 from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 from superflow.pipeline.teachers import (
     DEMO_TEACHER_NAME,
     IMAGENET_MEAN,

@@ -7,7 +7,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 from superflow.pipeline.teachers import (
     TeacherConfig,
     bilinear_axis_weights,

@@ -8,7 +8,7 @@ import pytest
 import torch
 from tests.pipeline.teachers.teacher_helpers import randomise
 
-from superflow.pipeline.errors import FeatureError
+from superflow.pipeline.base.errors import FeatureError
 from superflow.pipeline.teachers import ResNet, ResNetConfig, TeacherConfig, build_teacher, load_teacher_weights
 
 # Written by hand from torchvision models/resnet.py (Bottleneck: conv1 1x1, conv2 3x3 with the stride,

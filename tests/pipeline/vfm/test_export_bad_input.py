@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from superflow.pipeline.errors import ExportError, ModelContractError
+from superflow.pipeline.base.errors import ExportError, ModelContractError
 from superflow.pipeline.vfm import export as export_module
 from superflow.pipeline.vfm.clipseg import random_config
 from superflow.pipeline.vfm.export import ExportRequest, check_exported, export_vfm

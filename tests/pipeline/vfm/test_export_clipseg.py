@@ -12,7 +12,7 @@ import torch
 from tokenizers.pre_tokenizers import ByteLevel
 from transformers import CLIPTokenizer
 
-from superflow.pipeline.errors import ExportError
+from superflow.pipeline.base.errors import ExportError
 from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
 from superflow.pipeline.superpixels.onnx_sidecar import read_sidecar, sidecar_path
 from superflow.pipeline.vfm.clipseg import HASHED_TOKENIZER, build_clipseg, hashed_token_ids, random_config

@@ -17,8 +17,8 @@ import pytest
 from click.testing import CliRunner
 
 from superflow.pipeline.dag import ArtifactStore
-from superflow.pipeline.run import WORK_DIR, plan_units
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.preprocess import WORK_DIR, plan_units
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
 from superflow.trainer.cli import main as train_main
 from tests.pipeline.run_helpers import cli_args, invoke, read_shard

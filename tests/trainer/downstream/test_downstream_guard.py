@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from superflow.pipeline.dag import RunOptions
-from superflow.pipeline.run import run_preprocess
-from superflow.pipeline.settings import PipelineConfig
+from superflow.pipeline.run.preprocess import run_preprocess
+from superflow.pipeline.run.settings import PipelineConfig
 from superflow.synth import SynthConfig, generate_world
 from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.demo import DemoSettings, format_demo, run_trainer_demo

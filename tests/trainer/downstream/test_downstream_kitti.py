@@ -7,7 +7,7 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from superflow.pipeline.scans import write_scans
+from superflow.pipeline.run.scans import write_scans
 from superflow.synth.kitti import write_synthetic_kitti
 from superflow.trainer.cli import main
 from tests.trainer.downstream.helpers import NO_AUGMENT, TINY

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.datasets.semantickitti import SemanticKittiReader
-from superflow.pipeline.errors import CalibrationError, DataFileError, DatasetError
+from superflow.pipeline.base.errors import CalibrationError, DataFileError, DatasetError
 
 SEQ = "00"
 

@@ -1,0 +1,127 @@
+"""The engine's input side: every dataset read of a run goes through here, and only here.
+
+The graph's dataset inputs are per-sample external inputs, each read from the dataset's adapter on
+the worker when a stage asks for that sample:
+
+    record   the sample's `KeyframeRecord` (tables only)                 calibrate, neighbours, project, write
+    scan     its LiDAR points and labels (`LidarScan`)                   project
+    sweeps   its K previous sweeps, with their motion compensation       sweeps
+    images   its camera images, decoded once (and ground-truth maps     superpixels (which also runs the
+             where the superpixel backend reads them)                    teacher, so nothing decodes twice)
+
+A loader's DatasetError quarantines that sample for that stage, with the adapter's message.
+
+Input fingerprints: all four share the unit's fingerprint, which digests, for every sample of the unit,
+the adapter's `input_stamp` (nuScenes: the table rows its record is built from and the size and
+mtime_ns of every data file those rows name), the dataset-wide stamp (the category table) and the
+settings the loaders use. Repairing a file or a row changes the fingerprints of exactly the units that
+read it. Content digests would survive a `touch` but cost a full read of the dataset per run; size +
+mtime_ns costs one stat per file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from superflow.pipeline.dag import ExternalInput, WorkUnit
+from superflow.pipeline.dag.fingerprint import digest
+from superflow.pipeline.datasets.adapter import DatasetAdapter
+from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.base.errors import MissingRecordError
+from superflow.pipeline.base.records import CameraImages, CameraTruth, DatasetInfo, KeyframeRecord, LidarScan
+from superflow.pipeline.run.settings import DatasetConfig
+from superflow.pipeline.stages.sweeps import SweepCloud
+
+DATASET_INPUTS = ("record", "scan", "sweeps", "images")
+
+
+@dataclass(frozen=True)
+class DatasetInputs:
+    """Reads one dataset for a run: picklable (it travels to the workers, which open the adapter once).
+
+    `truth`: whether `images` also reads each camera's ground-truth maps (the synthetic_gt backend).
+    """
+
+    dataset: DatasetConfig
+    num_sweeps: int
+    truth: bool = False
+    _fingerprints: dict[str, str] = field(default_factory=dict, compare=False, hash=False, repr=False)
+    _opened: dict[str, DatasetAdapter] = field(default_factory=dict, compare=False, hash=False, repr=False)
+
+    def adapter(self) -> DatasetAdapter:
+        """The adapter, opened once per copy of this object: once per task on a worker (each task
+        unpickles its own copy), so its index files are checked per task, not per sample and loader."""
+        if "adapter" not in self._opened:
+            d = self.dataset
+            self._opened["adapter"] = open_adapter(d.name, d.dataroot, d.version, num_sweeps=self.num_sweeps,
+                                                   scenes=d.scenes, split=d.split)
+        return self._opened["adapter"]
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_opened"] = {}  # the adapter (a dataset's tables) never travels: the worker opens its own
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+
+    def record(self, unit: WorkUnit, token: str) -> KeyframeRecord:
+        return self.adapter().record(token)
+
+    def scan(self, unit: WorkUnit, token: str) -> LidarScan:
+        adapter = self.adapter()
+        return adapter.scan(adapter.record(token))
+
+    def sweeps(self, unit: WorkUnit, token: str) -> tuple[SweepCloud, ...]:
+        adapter = self.adapter()
+        record = adapter.record(token)
+        return tuple(SweepCloud(adapter.sweep(s), s.lidar_from_sweep, s.time_lag_s)
+                     for s in record.sweeps[: self.num_sweeps])
+
+    def images(self, unit: WorkUnit, token: str) -> CameraImages:
+        adapter = self.adapter()
+        by_channel = {c.channel: c for c in adapter.record(token).cameras}
+        missing = [c for c in self.dataset.cameras if c not in by_channel]
+        if missing:
+            raise MissingRecordError(f"sample {token} has no camera {missing}; it has {sorted(by_channel)}")
+        cameras = [by_channel[c] for c in self.dataset.cameras]
+        truth: tuple[CameraTruth, ...] | None = None
+        if self.truth:
+            truth = tuple(adapter.camera_truth(c) for c in cameras)
+        return CameraImages(rgb=tuple(adapter.image(c) for c in cameras), truth=truth)
+
+    def camera_image(self, token: str, channel: str) -> np.ndarray:
+        """One camera image of a sample (what the dataset-level clusters fit reads)."""
+        adapter = self.adapter()
+        for camera in adapter.record(token).cameras:
+            if camera.channel == channel:
+                return adapter.image(camera)
+        raise MissingRecordError(f"sample {token} has no camera {channel!r}")
+
+    def fingerprint(self, unit: WorkUnit) -> str:
+        """The unit's input fingerprint (see the module docstring); computed once per run and unit."""
+        if unit.unit_id not in self._fingerprints:
+            adapter = self.adapter()
+            samples = [{"token": t, "inputs": digest(adapter.input_stamp(t))} for t in unit.samples]
+            self._fingerprints[unit.unit_id] = digest({
+                "salt": self.salt(), "dataset": digest(adapter.dataset_stamp()), "unit": unit.unit_id, "samples": samples,
+            })
+        return self._fingerprints[unit.unit_id]
+
+    def info(self, unit: WorkUnit) -> DatasetInfo:
+        """The dataset's name and learning classes (what a scans group records)."""
+        adapter = self.adapter()
+        return DatasetInfo(adapter.name, adapter.class_names)
+
+    def info_fingerprint(self, unit: WorkUnit) -> str:
+        return digest({"salt": self.salt(), "dataset": digest(self.adapter().dataset_stamp())})
+
+    def salt(self) -> str:
+        return f"{self.dataset.name}:{self.dataset.version}:{self.dataset.split}:{self.num_sweeps}:{self.truth}"
+
+    def externals(self) -> dict[str, ExternalInput]:
+        """The graph's dataset inputs, by name."""
+        return {name: ExternalInput(load=getattr(self, name), fingerprint=self.fingerprint, per_sample=True)
+                for name in DATASET_INPUTS}

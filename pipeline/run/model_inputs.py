@@ -1,0 +1,88 @@
+"""The run's model inputs: the superpixel backend and the frozen teacher, built on the worker.
+
+Like the dataset (`superflow.pipeline.run.dataset_inputs`), the networks a stage uses reach it as inputs, so a
+stage core is a pure function of what it is given:
+
+    segmenter   the superpixel backend of `superpixels.backend` (for `feature_clusters`: over the
+                teacher and the dataset's fitted centres, `pipeline/stages/clusters.py`)
+    teacher     the frozen 2D teacher of `features.teacher`
+
+Each is built once per worker process and config. Fingerprints: the size and mtime_ns of every file
+the model reads (the ONNX model, its sidecar and text embeddings; the teacher's checkpoint) and the
+clusters' recipe, so re-exporting a model to the same path re-runs the stages that use it, as a
+repaired data file does; the model's settings are in the stage's config slice.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+from superflow.pipeline.dag import ExternalInput, WorkUnit
+from superflow.pipeline.dag.fingerprint import digest
+from superflow.pipeline.datasets.files import file_stat
+from superflow.pipeline.superpixels.settings import SuperpixelConfig
+from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
+from superflow.pipeline.teachers.settings import TeacherConfig
+
+MODEL_INPUTS = ("segmenter", "teacher")
+
+
+def file_stats(paths: tuple[str, ...]) -> str:
+    """The digest of (path, size, mtime_ns) of each file, (path, None, None) where it is absent."""
+    return digest([file_stat(path) for path in paths])
+
+
+@functools.lru_cache(maxsize=2)
+def _teacher(config: TeacherConfig) -> Any:
+    from superflow.pipeline.teachers.catalog import build_teacher
+
+    return build_teacher(config)
+
+
+@functools.lru_cache(maxsize=2)
+def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_path: str | None, recipe: str) -> Any:
+    from superflow.pipeline.superpixels import make_segmenter
+
+    if clusters_path is None:
+        return make_segmenter(config)
+    from superflow.pipeline.run.clusters import load_centroids
+
+    return make_segmenter(config, teacher=_teacher(teacher), centroids=load_centroids(clusters_path, recipe))
+
+
+@dataclass(frozen=True)
+class ModelInputs:
+    """Builds the run's models on the worker (picklable: only settings and paths travel)."""
+
+    superpixels: SuperpixelConfig
+    teacher_config: TeacherConfig
+    clusters_path: str | None = None  # the fitted clusters artifact, for feature_clusters
+    clusters_recipe: str = ""
+
+    def segmenter(self, unit: WorkUnit) -> Any:
+        return _segmenter(self.superpixels, self.teacher_config, self.clusters_path, self.clusters_recipe)
+
+    def teacher(self, unit: WorkUnit) -> Any:
+        return _teacher(self.teacher_config)
+
+    def segmenter_files(self) -> tuple[str, ...]:
+        onnx = self.superpixels.onnx
+        if self.superpixels.backend != "onnx" or onnx is None:
+            return ()
+        paths = [str(onnx.model_path), str(sidecar_path(onnx.model_path))]
+        if onnx.text_embeddings:
+            paths.append(str(onnx.text_embeddings))
+        return tuple(paths)
+
+    def segmenter_fingerprint(self, unit: WorkUnit) -> str:
+        return digest({"files": file_stats(self.segmenter_files()), "clusters": self.clusters_recipe})
+
+    def teacher_fingerprint(self, unit: WorkUnit) -> str:
+        checkpoint = self.teacher_config.checkpoint
+        return file_stats((str(checkpoint),) if checkpoint else ())
+
+    def externals(self) -> dict[str, ExternalInput]:
+        return {"segmenter": ExternalInput(load=self.segmenter, fingerprint=self.segmenter_fingerprint),
+                "teacher": ExternalInput(load=self.teacher, fingerprint=self.teacher_fingerprint)}
