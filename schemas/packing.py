@@ -10,16 +10,32 @@ sample instead and call `pack_group`; nothing here names an array, so every spec
   entry: shape = the declared shape without that first dim;
 * offsets arrays are computed from the row counts and are never passed in; one with `equal_to` is a copy
   of the array it equals, after checking that every sample's counts agree.
+
+`GroupContent` is what a producer hands to a writer: a packed group, its spec id, where it goes and its
+attributes (the pipeline's write stages return one; the run's sink passes it to `write_group`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from superflow.schemas.errors import SchemaError
 from superflow.schemas.spec import ArraySpec, GroupSpec, format_shape, parse_dim
+
+
+@dataclass(frozen=True)
+class GroupContent:
+    """A group ready to be written: its schema id, its path under the output root, its packed arrays
+    ("subgroup/name" -> array, as `pack_group` returns them) and its attributes."""
+
+    spec_id: str
+    path: str
+    arrays: dict[str, np.ndarray]
+    attrs: dict[str, Any]
 
 
 def pack_group(

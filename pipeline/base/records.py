@@ -133,3 +133,18 @@ class DatasetInfo:
 
     name: str
     class_names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class SweepCloud:
+    """One previous sweep: its raw cloud and how to bring it into the keyframe's LiDAR frame.
+
+    Attributes:
+        points: (Ns, 5) float32 (x, y, z, intensity, ring) in the sweep's own LiDAR frame.
+        lidar_from_sweep: (4, 4) float64, sweep LiDAR frame -> keyframe LiDAR frame.
+        time_lag_s: keyframe time - sweep time, seconds (>= 0).
+    """
+
+    points: np.ndarray
+    lidar_from_sweep: np.ndarray
+    time_lag_s: float

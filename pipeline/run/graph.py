@@ -32,8 +32,9 @@ from dataclasses import dataclass
 
 from superflow.pipeline.dag import Stage, StageGraph, build_graph, sample_stage, unit_stage
 from superflow.pipeline.stages import clusters
-from superflow.pipeline.stages.calibrate import calibrate_sample, find_neighbours
+from superflow.pipeline.stages.calibrate import calibrate_sample
 from superflow.pipeline.stages.features import pool_features
+from superflow.pipeline.stages.neighbours import find_neighbours
 from superflow.pipeline.stages.project import project_sample
 from superflow.pipeline.stages.scans import check_scan, write_scans
 from superflow.pipeline.stages.superpixels import segment_sample
@@ -50,7 +51,7 @@ RUN_OUTPUTS = ("shard",)  # written by the run's sink, not stored
 
 STAGES: tuple[Stage, ...] = (
     sample_stage("calibrate", 2, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
-    unit_stage("neighbours", 2, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
+    unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
     sample_stage("superpixels", 3, segment_sample, outputs=("superpixels", "teacher_maps"),
                  config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),
     sample_stage("project", 3, project_sample, outputs=("points", "pairs")),

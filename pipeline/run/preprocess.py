@@ -31,7 +31,7 @@ from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
 from superflow.pipeline.run.model_inputs import ModelInputs
 from superflow.pipeline.run.settings import PipelineConfig
-from superflow.pipeline.stages.write import GroupContent
+from superflow.schemas.packing import GroupContent
 from superflow.pipeline.superpixels.settings import reads_truth
 from superflow.schemas import (
     CAMERA_CHANNELS,

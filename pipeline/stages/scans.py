@@ -13,8 +13,9 @@ import numpy as np
 
 from superflow.pipeline.base.errors import DatasetError
 from superflow.pipeline.base.records import DatasetInfo, KeyframeRecord, LidarScan
-from superflow.pipeline.stages.write import GroupContent, frame_rows
+from superflow.pipeline.stages.write import frame_rows
 from superflow.schemas import SCANS, FrameRow, pack_group
+from superflow.schemas.packing import GroupContent
 
 
 def check_scan(scan: LidarScan, dataset_info: DatasetInfo) -> LidarScan:

@@ -12,35 +12,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.base.geometry import transform_points
-from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
-from superflow.pipeline.base.records import LidarScan
+from superflow.pipeline.base.projection import CameraGeometry, point_pixel_pairs
+from superflow.pipeline.base.records import LidarScan, SweepCloud
+from superflow.pipeline.stages.calibrate import Calibration
+from superflow.pipeline.stages.superpixels import SampleSuperpixels
 from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, aligned_results, assign_superpoints
 from superflow.pipeline.superpixels.result import SuperpixelResult
-
-if TYPE_CHECKING:  # for type checking only: calibrate imports project, superpixels imports torch
-    from superflow.pipeline.stages.calibrate import Calibration
-    from superflow.pipeline.stages.superpixels import SampleSuperpixels
-
-
-@dataclass(frozen=True)
-class SweepCloud:
-    """One previous sweep: its raw cloud and how to bring it into the keyframe's LiDAR frame.
-
-    Attributes:
-        points: (Ns, 5) float32 (x, y, z, intensity, ring) in the sweep's own LiDAR frame.
-        lidar_from_sweep: (4, 4) float64, sweep LiDAR frame -> keyframe LiDAR frame.
-        time_lag_s: keyframe time - sweep time, seconds (>= 0).
-    """
-
-    points: np.ndarray
-    lidar_from_sweep: np.ndarray
-    time_lag_s: float
 
 
 @dataclass(frozen=True)

@@ -27,18 +27,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from superflow.pipeline.base.errors import StageError
-from superflow.pipeline.stages.project import PixelPairs, pixel_of
-from superflow.pipeline.superpixels.view_consistency import dominant_instance_classes, with_instance_classes
+from superflow.pipeline.base.projection import PixelPairs, pixel_of
 from superflow.pipeline.base.records import LidarScan
+from superflow.pipeline.stages.superpixels import SampleSuperpixels
 from superflow.pipeline.superpixels.result import SuperpixelResult
-
-if TYPE_CHECKING:  # for type checking only: the superpixels stage imports torch
-    from superflow.pipeline.stages.superpixels import SampleSuperpixels
+from superflow.pipeline.superpixels.view_consistency import dominant_instance_classes, with_instance_classes
 
 
 @dataclass(frozen=True)

@@ -11,29 +11,19 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import digest
 from superflow.pipeline.base.records import KeyframeRecord, LidarScan
-from superflow.pipeline.stages.calibrate import Calibration, Neighbours
+from superflow.pipeline.stages.calibrate import Calibration
 from superflow.pipeline.stages.features import SampleFeatures
-from superflow.pipeline.stages.project import PixelPairs
+from superflow.pipeline.stages.neighbours import Neighbours
+from superflow.pipeline.base.projection import PixelPairs
 from superflow.pipeline.stages.sweeps import DenseCloud
 from superflow.pipeline.stages.unify import Superpoints
 from superflow.schemas import CLASS_NAMES, SHARD, STATUS_OK, FrameRow, pack_group
-
-
-@dataclass(frozen=True)
-class GroupContent:
-    """A spec'd Zarr group ready to be written: its schema id, its path under the output root, its
-    packed arrays ("subgroup/name" -> array) and attributes."""
-
-    spec_id: str
-    path: str
-    arrays: dict[str, np.ndarray]
-    attrs: dict[str, Any]
+from superflow.schemas.packing import GroupContent
 
 
 @dataclass(frozen=True)

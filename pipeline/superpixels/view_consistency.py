@@ -35,7 +35,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from superflow.pipeline.base.errors import StageError
-from superflow.pipeline.stages.project import PixelPairs, pixel_of
+from superflow.pipeline.base.projection import PixelPairs, pixel_of
 from superflow.pipeline.superpixels.result import SuperpixelResult
 
 

@@ -14,7 +14,7 @@ import zarr
 
 from superflow.pipeline.dag import ArtifactStore
 from superflow.pipeline.run.clusters import CLUSTERS_FILE, read_cluster_model
-from superflow.pipeline.stages.project import pixel_of
+from superflow.pipeline.base.projection import pixel_of
 from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
 from superflow.pipeline.superpixels.view_consistency import with_instance_classes
 from superflow.pipeline.tools.validate import validate_output

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from superflow.pipeline.stages.calibrate import temporal_neighbours
-from superflow.pipeline.stages.project import CameraGeometry, point_pixel_pairs
-from superflow.pipeline.stages.sweeps import SweepCloud, dense_cloud
+from superflow.pipeline.base.projection import CameraGeometry, point_pixel_pairs
+from superflow.pipeline.base.records import SweepCloud
+from superflow.pipeline.stages.neighbours import temporal_neighbours
+from superflow.pipeline.stages.sweeps import dense_cloud
 from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
 from superflow.pipeline.superpixels.result import result_from_labels
 from superflow.schemas.errors import ConfigError

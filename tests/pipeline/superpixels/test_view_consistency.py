@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.errors import StageError
-from superflow.pipeline.stages.project import PixelPairs
+from superflow.pipeline.base.projection import PixelPairs
 from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
 from superflow.pipeline.superpixels.view_consistency import (
     dominant_instance_classes,
