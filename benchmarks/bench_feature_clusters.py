@@ -28,9 +28,11 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_image  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.io import read_image  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader  # noqa: E402
 from superflow.pipeline.stages.clusters import fit_clusters, sample_images  # noqa: E402
-from superflow.pipeline.superpixels import FastSlicConfig, slic_fast  # noqa: E402
+from superflow.pipeline.superpixels.settings import FastSlicConfig  # noqa: E402
+from superflow.pipeline.superpixels.slic import slic_fast  # noqa: E402
 from superflow.pipeline.superpixels.clusters import (  # noqa: E402
     FeatureClustersBackend,
     FeatureClustersConfig,

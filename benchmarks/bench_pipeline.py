@@ -58,7 +58,8 @@ from superflow.pipeline.dag import ArtifactStore, RunOptions, StageContext  # no
 from superflow.pipeline.dag.fingerprint import config_slice  # noqa: E402
 from superflow.pipeline.dag.stage import normalize_result  # noqa: E402
 from superflow.pipeline.dag.units import limit_units  # noqa: E402
-from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_image  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.io import read_image  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, load_tables  # noqa: E402
 from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E402
 from superflow.pipeline.run.graph import STAGES  # noqa: E402

@@ -43,7 +43,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
 from photo_world import PHOTOS, explained_variation, photograph  # noqa: E402
 
-from superflow.pipeline.superpixels import FastSlicConfig, SlicConfig, slic_fast, slic_reference  # noqa: E402
+from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig  # noqa: E402
+from superflow.pipeline.superpixels.slic import slic_fast, slic_reference  # noqa: E402
 from superflow.pipeline.superpixels.quality import (  # noqa: E402
     achievable_segmentation_accuracy,
     boundary_map,

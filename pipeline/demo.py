@@ -9,7 +9,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
-from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.io import read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config

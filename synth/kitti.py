@@ -35,7 +35,8 @@ from superflow.synth.render import simulate_sweep
 from superflow.synth.rig import BEAM_ELEVATIONS_DEG, LidarModel, lidar_ray_grid
 from superflow.synth.shapes import CYLINDER, SceneObject
 from superflow.synth.snapshot import snapshotter
-from superflow.synth.transforms import invert_transform, make_transform, rotation_x, rotation_y, rotation_z
+from superflow.pipeline.base.geometry import invert_transform, transform_from
+from superflow.synth.transforms import rotation_x, rotation_y, rotation_z
 from superflow.synth.world import SceneWorld, build_scene_world
 from superflow.schemas.errors import ConfigError
 from superflow.schemas.atomic import atomic_write_bytes
@@ -101,7 +102,7 @@ class SyntheticKitti:
 def cam0_from_velo() -> np.ndarray:
     """The synthetic Tr: (4, 4) float64, an exact rotation (a few tenths of a degree off the axes)."""
     mount = rotation_x(np.deg2rad(0.45)) @ rotation_y(np.deg2rad(-0.3)) @ rotation_z(np.deg2rad(0.25))
-    return make_transform(mount @ _CAM_FROM_VELO_AXES, [-0.0119846, -0.0540398, -0.2921969])
+    return transform_from(mount @ _CAM_FROM_VELO_AXES, [-0.0119846, -0.0540398, -0.2921969])
 
 
 def velodyne_model(*, beams: int, azimuth_steps: int) -> LidarModel:
@@ -114,7 +115,7 @@ def velodyne_model(*, beams: int, azimuth_steps: int) -> LidarModel:
         raise ConfigError(f"synthetic KITTI: beams must be 64 (HDL-64E) or 32 (HDL-32E), got {beams}")
     if not 32 <= azimuth_steps <= 8192:
         raise ConfigError(f"synthetic KITTI: azimuth_steps must be within 32..8192, got {azimuth_steps}")
-    return LidarModel(ego_from_lidar=make_transform(np.eye(3), [0.0, 0.0, VELO_HEIGHT_M]),
+    return LidarModel(ego_from_lidar=transform_from(np.eye(3), [0.0, 0.0, VELO_HEIGHT_M]),
                       elevations_rad=np.deg2rad(elevations), azimuth_steps=azimuth_steps,
                       max_range_m=LIDAR_MAX_RANGE_M)
 

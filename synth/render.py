@@ -19,7 +19,7 @@ from superflow.synth.culling import camera_rects, lidar_rects
 from superflow.synth.layout import GroundLayout
 from superflow.synth.raycast import GROUND, MISS, PrimitiveArrays, RayHits, cast
 from superflow.synth.rig import CameraModel, LidarModel
-from superflow.synth.transforms import invert_transform
+from superflow.pipeline.base.geometry import invert_transform
 
 CAMERA_MAX_DEPTH_M = 200.0
 _BAND_PIXELS = 1 << 18

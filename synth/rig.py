@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.synth.transforms import make_transform, rotation_x, rotation_y, rotation_z
+from superflow.pipeline.base.geometry import transform_from
+from superflow.synth.transforms import rotation_x, rotation_y, rotation_z
 
 SWEEP_PERIOD_US = 50_000
 LIDAR_SWEEP_END_YAW_DEG = 112.0
@@ -84,7 +85,7 @@ def _camera(spec: tuple[str, float, tuple[float, float, float], float, float, fl
     intrinsics = np.array([[fx * sx, 0.0, cx * sx], [0.0, fx * sy, cy * sy], [0.0, 0.0, 1.0]])
     # A small mounting pitch/roll, as real calibrations have, so that consumers cannot rely on perfect axes.
     rotation = rotation_z(np.deg2rad(yaw_deg)) @ rotation_y(tilt_rad) @ rotation_x(-0.5 * tilt_rad) @ _EGO_FROM_CAM_AXES
-    return CameraModel(channel, width, height, intrinsics, make_transform(rotation, translation),
+    return CameraModel(channel, width, height, intrinsics, transform_from(rotation, translation),
                        trigger_offset_us(yaw_deg))
 
 
@@ -92,7 +93,7 @@ def build_rig(*, width: int, height: int, azimuth_steps: int, max_range_m: float
     """The rig for one image size and LiDAR azimuth resolution (the same for every scene)."""
     lidar_rotation = rotation_z(-np.pi / 2.0) @ rotation_x(np.deg2rad(0.6)) @ rotation_y(np.deg2rad(-0.4))
     lidar = LidarModel(
-        ego_from_lidar=make_transform(lidar_rotation, [0.94, 0.0, 1.84]),
+        ego_from_lidar=transform_from(lidar_rotation, [0.94, 0.0, 1.84]),
         elevations_rad=np.deg2rad(BEAM_ELEVATIONS_DEG),
         azimuth_steps=azimuth_steps,
         max_range_m=max_range_m,

@@ -26,7 +26,8 @@ from superflow.synth.render import render_camera, simulate_sweep
 from superflow.synth.rig import LIDAR_CHANNEL, SWEEP_PERIOD_US, SensorRig
 from superflow.synth.snapshot import SceneSnapshotter, snapshotter
 from superflow.synth.tokens import make_token
-from superflow.synth.transforms import make_transform, pose_record
+from superflow.pipeline.base.geometry import transform_from
+from superflow.synth.transforms import pose_record
 from superflow.synth.world import SceneWorld, build_scene_world
 from superflow.schemas.atomic import atomic_write_bytes
 
@@ -165,7 +166,7 @@ def _annotate(sc: _Scene, lidar_ts: int, sample_token: str, instances: np.ndarra
         if np.linalg.norm(pose[:2, 3] - ego_xy) > ANNOTATION_RANGE_M:
             continue
         length, width, height = obj.size_lwh
-        box = pose @ make_transform(np.eye(3), [0.0, 0.0, height / 2.0])
+        box = pose @ transform_from(np.eye(3), [0.0, 0.0, height / 2.0])
         n = int(counts[obj.object_id])
         per_object.setdefault(obj.object_id, []).append(tb.annotation_record(
             sc.token("sample_annotation", obj.object_id, lidar_ts), sample_token=sample_token,

@@ -13,7 +13,8 @@ import numpy as np
 
 from superflow.synth.categories import RAW_INDEX
 from superflow.synth.layout import LaneMotion, RoadCurve
-from superflow.synth.transforms import make_transform, rotation_z
+from superflow.pipeline.base.geometry import transform_from
+from superflow.synth.transforms import rotation_z
 
 BOX, CYLINDER, ELLIPSOID = 0, 1, 2
 # Texture kinds; the renderer's shading looks them up.
@@ -55,7 +56,7 @@ class SceneObject:
 
 def _part(kind: int, centre: tuple[float, float, float], half: tuple[float, float, float], raw_class: int,
           albedo: tuple[float, float, float], texture: int = PLAIN, yaw: float = 0.0) -> Primitive:
-    return Primitive(kind, make_transform(rotation_z(yaw), centre), half, raw_class, albedo, texture)
+    return Primitive(kind, transform_from(rotation_z(yaw), centre), half, raw_class, albedo, texture)
 
 
 def _pick(rng: np.random.Generator, palette: list[tuple[float, float, float]]) -> tuple[float, float, float]:

@@ -68,16 +68,15 @@ def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
     """
     r = np.asarray(rotation, dtype=np.float64)
     trace = r[0, 0] + r[1, 1] + r[2, 2]
-    # Branch on the largest of (w, x, y, z) so the square root is never taken of a tiny number.
-    candidates = (trace, r[0, 0], r[1, 1], r[2, 2])
-    largest = int(np.argmax(candidates))
-    if largest == 0:
+    # w when the trace is positive (then w > 1/2), else the largest diagonal entry's component, so the
+    # square root is never taken of a tiny number.
+    if trace > 0.0:
         s = 2.0 * np.sqrt(1.0 + trace)
         q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif largest == 1:
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
         s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
         q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif largest == 2:
+    elif r[1, 1] > r[2, 2]:
         s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
         q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
     else:

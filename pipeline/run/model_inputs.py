@@ -43,7 +43,7 @@ def _teacher(config: TeacherConfig) -> Any:
 
 @functools.lru_cache(maxsize=2)
 def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_path: str | None, recipe: str) -> Any:
-    from superflow.pipeline.superpixels import make_segmenter
+    from superflow.pipeline.superpixels.backends import make_segmenter
 
     if clusters_path is None:
         return make_segmenter(config)

@@ -22,7 +22,7 @@ if TYPE_CHECKING:  # the teacher (and torch) is imported on the worker, by the i
 
 
 class Segmenter(Protocol):
-    """A superpixel backend as the stage sees it (`superflow.pipeline.superpixels.make_segmenter`)."""
+    """A superpixel backend as the stage sees it (`superflow.pipeline.superpixels.backends.make_segmenter`)."""
 
     @property
     def semantic(self) -> bool: ...

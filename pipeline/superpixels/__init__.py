@@ -1,53 +1,17 @@
-"""Superpixel backends (image -> `SuperpixelResult`) and their quality measures.
+"""Superpixel backends (image -> `SuperpixelResult`), their quality measures, and the view-consistency rule.
 
-Backends, chosen by name in `SuperpixelConfig.backend`:
-    "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference);
+Backends, chosen by name in `SuperpixelConfig.backend` (`settings.py`; built by `backends.make_segmenter`):
+    "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference, `slic.py`);
     "slic_fast": coarse-to-fine SLIC, same parameters, ~25x faster on one core at higher boundary
-        recall and ASA (benchmarks/bench_superpixels.py);
-    "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in onnx_backend);
+        recall and ASA (`slic.py`, `slic_refine.py`, `slic_connect.py`; benchmarks/bench_superpixels.py);
+    "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in `onnx_backend.py`);
     "feature_clusters": label-free semantic superpixels, the clusters of the teacher's patch features
-        (k-means fitted once per dataset by the pipeline's `clusters` step; see clusters.py);
-    "synthetic_gt": a dataset's own per-camera annotation maps (the synthetic world's), an oracle.
+        (k-means fitted once per dataset by the run's `clusters` step; `clusters.py`, `kmeans.py`);
+    "synthetic_gt": a dataset's own per-camera annotation maps (the synthetic world's), an oracle
+        (`ground_truth.py`).
 
-The superpixels stage sees every backend as a `Segmenter` (`make_segmenter`): a sample's camera
-images in, one result per camera out.
-
-The package imports nothing until a name is asked for (`from superflow.pipeline.superpixels import
-SuperpixelConfig` loads only `settings.py`): the config layer and worker start-up do not pay for
-scikit-image, onnxruntime or torch.
+The superpixels stage sees every backend as a `Segmenter`: a sample's camera images in, one result per
+camera out. `view_consistency.py` is the rule the unify stage applies to semantic results of
+overlapping cameras. Import each name from the module that defines it; this package imports nothing,
+so the config layer (`settings.py`) loads without scikit-image, onnxruntime or torch.
 """
-
-from __future__ import annotations
-
-from superflow.pipeline.lazy import lazy_exports
-
-# name -> the module of this package that defines it
-_EXPORTS = {
-    "BACKENDS": "backends",
-    "ImageSegmenter": "backends",
-    "TruthSegmenter": "backends",
-    "make_backend": "backends",
-    "make_segmenter": "backends",
-    "BACKEND_NAMES": "settings",
-    "FastSlicConfig": "settings",
-    "FeatureClustersConfig": "settings",
-    "OnnxConfig": "settings",
-    "SlicConfig": "settings",
-    "SuperpixelConfig": "settings",
-    "reads_truth": "settings",
-    "FeatureClustersBackend": "clusters",
-    "OnnxBackend": "onnx_backend",
-    "SuperpixelBackend": "result",
-    "SuperpixelResult": "result",
-    "result_from_labels": "result",
-    "FastSlicBackend": "slic",
-    "SlicBackend": "slic",
-    "slic_fast": "slic",
-    "slic_reference": "slic",
-}
-
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
-
-
-__all__ = sorted(_EXPORTS)

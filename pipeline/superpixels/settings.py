@@ -12,7 +12,7 @@ import numpy as np
 
 from superflow.pipeline.base.errors import SuperpixelError
 
-# Every name `superpixels.backend` accepts (the factory: `superflow.pipeline.superpixels.make_segmenter`).
+# Every name `superpixels.backend` accepts (the factory: `superflow.pipeline.superpixels.backends.make_segmenter`).
 BACKEND_NAMES = ("feature_clusters", "onnx", "slic", "slic_fast", "synthetic_gt")
 FEATURE_CLUSTERS = "feature_clusters"
 SYNTHETIC_GT = "synthetic_gt"

@@ -1,44 +1,7 @@
 """Frozen 2D teachers (DINOv2 ViT-S/B/L-14, ResNet-50, ONNX, a labelled random-init demo) and the
 superpixel pooling of their feature maps. The maths is written up in docs/FEATURES.md.
 
-The package imports nothing until a name is asked for (`TeacherConfig` loads only `settings.py`), so
-the config layer and worker start-up do not pay for torch.
+`settings.py` holds `TeacherConfig`, `catalog.py` builds a teacher by name (`build_teacher`), `base.py`
+the `Teacher` protocol, `pooling.py` the pooling; import each name from the module that defines it.
+This package imports nothing, so the config layer and worker start-up do not pay for torch.
 """
-
-from __future__ import annotations
-
-from superflow.pipeline.lazy import lazy_exports
-
-# name -> the module of this package that defines it
-_EXPORTS = {
-    "IMAGENET_MEAN": "base",
-    "IMAGENET_STD": "base",
-    "Teacher": "base",
-    "TorchTeacher": "base",
-    "imagenet_preprocess": "base",
-    "TEACHERS": "catalog",
-    "TeacherConfig": "settings",
-    "build_teacher": "catalog",
-    "load_teacher_weights": "checkpoints",
-    "read_checkpoint": "checkpoints",
-    "DEMO_TEACHER_NAME": "demo",
-    "DemoCNN": "demo",
-    "OnnxTeacher": "onnx_teacher",
-    "export_onnx": "onnx_teacher",
-    "PooledFeatures": "pooling",
-    "bilinear_axis_weights": "pooling",
-    "pooled_features": "pooling",
-    "pooled_features_views": "pooling",
-    "superpixel_weights": "pooling",
-    "ResNet": "resnet",
-    "ResNetConfig": "resnet",
-    "VIT_CONFIGS": "vit",
-    "DinoVisionTransformer": "vit",
-    "VitConfig": "vit",
-}
-
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
-
-
-__all__ = sorted(_EXPORTS)

@@ -10,8 +10,10 @@ import pytest
 import torch
 from torch import nn
 
-from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
-from superflow.pipeline.teachers import OnnxTeacher, TorchTeacher, export_onnx
+from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
+from superflow.pipeline.superpixels.settings import OnnxConfig
+from superflow.pipeline.teachers.base import TorchTeacher
+from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher, export_onnx
 from tests.cuda.cuda_helpers import DEVICE, NEEDS_CUDA
 from tests.pipeline.superpixels.superpixel_onnx_models import ColourLogits, export, stripes
 

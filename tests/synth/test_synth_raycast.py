@@ -9,13 +9,8 @@ from pyquaternion import Quaternion
 from superflow.synth.culling import camera_rects, lidar_rects
 from superflow.synth.raycast import GROUND, MISS, PrimitiveArrays, box_corners, cast
 from superflow.synth.shapes import BOX, CYLINDER, ELLIPSOID
-from superflow.synth.transforms import (
-    make_transform,
-    matrix_from_quaternion,
-    quaternion_from_matrix,
-    rotation_x,
-    rotation_z,
-)
+from superflow.pipeline.base.geometry import quaternion_from_rotation, rotation_from_quaternion, transform_from
+from superflow.synth.transforms import rotation_x, rotation_z
 
 
 def _prims(kinds: list[int], poses: list[np.ndarray], halves: list[tuple[float, float, float]]) -> PrimitiveArrays:
@@ -33,17 +28,17 @@ def _prims(kinds: list[int], poses: list[np.ndarray], halves: list[tuple[float, 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -2.9, np.pi])
 def test_quaternion_round_trip_matches_pyquaternion(yaw: float) -> None:
     rotation = rotation_z(yaw) @ rotation_x(0.3)
-    q = quaternion_from_matrix(rotation)
+    q = quaternion_from_rotation(rotation)
     assert q[0] >= 0.0
     np.testing.assert_allclose(Quaternion(q).rotation_matrix, rotation, atol=1e-12)
-    np.testing.assert_allclose(matrix_from_quaternion(q), rotation, atol=1e-12)
+    np.testing.assert_allclose(rotation_from_quaternion(q), rotation, atol=1e-12)
 
 
 def test_rays_hit_box_cylinder_ellipsoid_and_ground_at_known_distances() -> None:
     # Three unit-half-size solids 10 m ahead along +x at different lateral offsets, origin 1 m above ground.
     prims = _prims([BOX, CYLINDER, ELLIPSOID],
-                   [make_transform(rotation_z(0.5), [10.0, 0.0, 1.0]), make_transform(np.eye(3), [10.0, 5.0, 1.0]),
-                    make_transform(np.eye(3), [10.0, -5.0, 1.0])],
+                   [transform_from(rotation_z(0.5), [10.0, 0.0, 1.0]), transform_from(np.eye(3), [10.0, 5.0, 1.0]),
+                    transform_from(np.eye(3), [10.0, -5.0, 1.0])],
                    [(1.0, 1.0, 1.0), (1.0, 1.0, 1.0), (2.0, 1.0, 1.0)])
     origin = np.array([0.0, 0.0, 1.0])
     targets = np.array([[10.0, 5.0, 1.0], [10.0, -5.0, 1.0], [1.0, 0.0, 0.0]])
@@ -66,8 +61,8 @@ def test_rays_hit_box_cylinder_ellipsoid_and_ground_at_known_distances() -> None
 
 
 def test_sky_ray_misses_and_nearest_surface_wins() -> None:
-    near = make_transform(np.eye(3), [5.0, 0.0, 1.0])
-    far = make_transform(np.eye(3), [9.0, 0.0, 1.0])
+    near = transform_from(np.eye(3), [5.0, 0.0, 1.0])
+    far = transform_from(np.eye(3), [9.0, 0.0, 1.0])
     prims = _prims([BOX, BOX], [far, near], [(1.0, 1.0, 1.0), (1.0, 1.0, 1.0)])
     grid = np.array([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])
     hits = cast(np.array([0.0, 0.0, 1.0]), grid, prims, [(0, 0, 1, 0, 2), (1, 0, 1, 0, 2)], max_t=100.0)
@@ -84,7 +79,7 @@ def _full_rects(n: int, rows: int, cols: int) -> list[tuple[int, int, int, int, 
 def test_culling_rectangles_never_lose_a_hit() -> None:
     rng = np.random.default_rng(3)
     n = 60
-    poses = [make_transform(rotation_z(rng.uniform(-np.pi, np.pi)), [rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0.0, 3.0)])
+    poses = [transform_from(rotation_z(rng.uniform(-np.pi, np.pi)), [rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0.0, 3.0)])
              for _ in range(n)]
     kinds = [int(k) for k in rng.integers(0, 3, n)]
     halves = [tuple(rng.uniform(0.2, 4.0, 3)) for _ in range(n)]
@@ -97,13 +92,13 @@ def test_culling_rectangles_never_lose_a_hit() -> None:
     elevation = np.deg2rad(np.linspace(-30.0, 10.0, 16))[:, None]
     grid = np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
                      np.broadcast_to(np.sin(elevation), (16, 360))], axis=-1)
-    lidar_from_global = make_transform(np.eye(3), -origin)
+    lidar_from_global = transform_from(np.eye(3), -origin)
     culled = cast(origin, grid, prims, lidar_rects(prims.corners, lidar_from_global, 16, 360, 80.0), 80.0)
     full = cast(origin, grid, prims, _full_rects(n, 16, 360), 80.0)
     np.testing.assert_array_equal(culled.prim, full.prim)
     # Pinhole camera looking along +x (camera z forward, x right, y down).
     cam_axes = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    global_from_cam = make_transform(cam_axes, origin)
+    global_from_cam = transform_from(cam_axes, origin)
     k = np.array([[60.0, 0.0, 48.0], [0.0, 60.0, 27.0], [0.0, 0.0, 1.0]])
     u = (np.arange(96) + 0.5 - 48.0) / 60.0
     v = (np.arange(54) + 0.5 - 27.0) / 60.0
@@ -120,7 +115,7 @@ def test_tilted_and_yawed_primitives_report_the_same_face_normals() -> None:
     origin = np.array([0.0, 0.0, 1.0])
     grid = np.array([[[1.0, 0.0, 0.0]]])
     for rotation in (rotation_x(np.pi / 2), rotation_z(np.pi / 2)):
-        prims = _prims([BOX], [make_transform(rotation, [6.0, 0.0, 1.0])], [(0.5, 2.0, 0.5)])
+        prims = _prims([BOX], [transform_from(rotation, [6.0, 0.0, 1.0])], [(0.5, 2.0, 0.5)])
         hits = cast(origin, grid, prims, [(0, 0, 1, 0, 1)], max_t=100.0)
         expected_t = 5.5 if rotation[2, 2] < 0.5 else 4.0  # x half extent 0.5 after pitch; 2.0 after yaw
         np.testing.assert_allclose(hits.t[0, 0], expected_t, atol=1e-9)

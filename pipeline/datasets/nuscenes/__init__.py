@@ -1,26 +1,5 @@
-"""The nuScenes adapter (v1.0 tables, nuScenes-lidarseg labels), without the devkit."""
+"""The nuScenes adapter (v1.0 tables, nuScenes-lidarseg labels), without the devkit.
 
-from superflow.pipeline.datasets.nuscenes.io import check_image, read_image, read_lidarseg, read_points
-from superflow.pipeline.datasets.nuscenes.labels import (
-    CLASS_NAMES_16,
-    IGNORE_INDEX_16,
-    NUM_CLASSES_16,
-    labels16_from_raw,
-    labels16_lut,
-)
-from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader, SceneInfo, multisweep_points
-
-__all__ = [
-    "CLASS_NAMES_16",
-    "IGNORE_INDEX_16",
-    "NUM_CLASSES_16",
-    "NuScenesReader",
-    "SceneInfo",
-    "check_image",
-    "labels16_from_raw",
-    "labels16_lut",
-    "multisweep_points",
-    "read_image",
-    "read_lidarseg",
-    "read_points",
-]
+`adapter.py` is the adapter; `reader.py` builds records from the tables (`tables.py`, `inputs.py`);
+`io.py` reads the data files; `labels.py` maps the 32 raw categories to the 16 learning classes.
+"""

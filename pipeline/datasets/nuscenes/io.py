@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, PathOutsideDatarootError
+from superflow.pipeline.datasets.files import read_float_records
 
 logger = logging.getLogger(__name__)
 
 POINT_DIMS = 5  # x, y, z, intensity, ring
-POINT_BYTES = POINT_DIMS * np.dtype(np.float32).itemsize
 
 
 def resolve_in_dataroot(dataroot: Path, filename: str, *, table: str, token: str) -> Path:
@@ -46,32 +46,14 @@ def resolve_in_dataroot(dataroot: Path, filename: str, *, table: str, token: str
 
 
 def read_points(path: Path | str) -> np.ndarray:
-    """Read a nuScenes LiDAR file.
-
-    Args:
-        path: a `.pcd.bin` file of little-endian float32 records [x, y, z, intensity, ring].
-
-    Returns:
-        (N, 5) float32 points in the sensor frame at the sweep's timestamp, metres.
+    """Read a nuScenes LiDAR file: a `.pcd.bin` of little-endian float32 records [x, y, z, intensity,
+    ring], returned as (N, 5) float32 points in the sensor frame at the sweep's timestamp, metres.
 
     Raises:
-        DataFileError: the file is missing, empty, truncated (size not a multiple of 20 bytes) or
-            holds non-finite values.
+        DataFileError: the file is missing, empty, truncated or holds non-finite values
+            (`superflow.pipeline.datasets.files.read_float_records`).
     """
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as e:
-        raise DataFileError(f"LiDAR file {path} cannot be read ({e}); is the dataset fully extracted?") from e
-    if size == 0 or size % POINT_BYTES != 0:
-        raise DataFileError(
-            f"LiDAR file {path} has {size} bytes, not a positive multiple of {POINT_BYTES} "
-            f"({POINT_DIMS} float32 per point); it is empty or truncated, re-extract it"
-        )
-    points = np.fromfile(path, dtype="<f4").reshape(-1, POINT_DIMS)
-    if not np.all(np.isfinite(points)):
-        raise DataFileError(f"LiDAR file {path} holds NaN or infinite values; it is corrupt, re-extract it")
-    return points.astype(np.float32, copy=False)
+    return read_float_records(path, POINT_DIMS, what="LiDAR file")
 
 
 def read_lidarseg(path: Path | str, n_points: int) -> np.ndarray:

@@ -20,44 +20,27 @@ from pathlib import Path
 import numpy as np
 
 from superflow.pipeline.base.errors import CalibrationError, DataFileError
+from superflow.pipeline.datasets.files import read_float_records
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 POINT_DIMS = 4  # x, y, z, remission
-POINT_BYTES = POINT_DIMS * np.dtype(np.float32).itemsize
 LABEL_BYTES = np.dtype(np.uint32).itemsize
 SEMANTIC_MASK = 0xFFFF
 _UNDEFINED = 255  # marks raw ids the learning map does not define, so a stray id is caught, not mislabelled
 
 
 def read_scan(path: Path | str) -> np.ndarray:
-    """Read one velodyne scan.
-
-    Args:
-        path: `sequences/NN/velodyne/XXXXXX.bin`.
-
-    Returns:
-        (N, 4) float32 [x, y, z, remission]: metres in the velodyne frame (x forward, y left, z up),
-        ego-motion compensated; remission as stored (0..1 in SemanticKITTI).
+    """Read one velodyne scan (`sequences/NN/velodyne/XXXXXX.bin`): (N, 4) float32 [x, y, z, remission],
+    metres in the velodyne frame (x forward, y left, z up), ego-motion compensated; remission as stored
+    (0..1 in SemanticKITTI).
 
     Raises:
-        DataFileError: the file is missing, empty, not a multiple of 16 bytes, or holds NaN/inf.
+        DataFileError: the file is missing, empty, not a multiple of 16 bytes, or holds NaN/inf
+            (`superflow.pipeline.datasets.files.read_float_records`).
     """
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as e:
-        raise DataFileError(f"velodyne scan {path} cannot be read ({e}); is the dataset fully extracted?") from e
-    if size == 0 or size % POINT_BYTES != 0:
-        raise DataFileError(
-            f"velodyne scan {path} has {size} bytes, not a positive multiple of {POINT_BYTES} "
-            f"({POINT_DIMS} float32 per point); it is empty or truncated, re-extract it"
-        )
-    points = np.fromfile(path, dtype="<f4").reshape(-1, POINT_DIMS)
-    if not np.all(np.isfinite(points)):
-        raise DataFileError(f"velodyne scan {path} holds NaN or infinite values; it is corrupt, re-extract it")
-    return points.astype(np.float32, copy=False)
+    return read_float_records(path, POINT_DIMS, what="velodyne scan")
 
 
 def read_raw_labels(path: Path | str, n_points: int) -> np.ndarray:

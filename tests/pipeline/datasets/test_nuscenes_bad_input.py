@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from superflow.pipeline.datasets.nuscenes import NuScenesReader, check_image, read_image, read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.io import check_image, read_image, read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.datasets.nuscenes.labels import labels16_lut
 from superflow.pipeline.base.errors import (
     CalibrationError,

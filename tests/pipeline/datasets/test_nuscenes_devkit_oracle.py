@@ -22,7 +22,8 @@ from nuscenes.utils.data_classes import LidarPointCloud  # noqa: E402
 from nuscenes.utils.geometry_utils import view_points  # noqa: E402
 from pyquaternion import Quaternion  # noqa: E402
 
-from superflow.pipeline.datasets.nuscenes import NuScenesReader, multisweep_points, read_points  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.io import read_points  # noqa: E402
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader, multisweep_points  # noqa: E402
 from superflow.pipeline.base.geometry import project_to_image  # noqa: E402
 
 N_SWEEPS = 3

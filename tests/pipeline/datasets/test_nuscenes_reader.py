@@ -9,16 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from superflow.pipeline.datasets.nuscenes import (
-    CLASS_NAMES_16,
-    check_image,
-    NuScenesReader,
-    labels16_lut,
-    multisweep_points,
-    read_image,
-    read_lidarseg,
-    read_points,
-)
+from superflow.pipeline.datasets.nuscenes.io import check_image, read_image, read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16, labels16_lut
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader, multisweep_points
 from superflow.pipeline.datasets.nuscenes.labels import LABEL16_OF_CATEGORY
 from superflow.pipeline.base.errors import MissingRecordError
 from superflow.pipeline.base.geometry import invert_transform, project_to_image, transform_points

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from superflow.pipeline.datasets.nuscenes import NuScenesReader, read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.io import read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.base.geometry import project_to_image
 from superflow.synth.ground_truth import load_camera_gt
 

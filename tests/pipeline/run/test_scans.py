@@ -10,8 +10,11 @@ import pytest
 from click.testing import CliRunner
 
 from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
-from superflow.pipeline.datasets.nuscenes import CLASS_NAMES_16, NuScenesReader, read_lidarseg, read_points
-from superflow.pipeline.datasets.semantickitti import CLASS_NAMES, SemanticKittiReader
+from superflow.pipeline.datasets.nuscenes.io import read_lidarseg, read_points
+from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16
+from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
+from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES
+from superflow.pipeline.datasets.semantickitti.reader import SemanticKittiReader
 from superflow.pipeline.base.errors import DatasetError
 from superflow.pipeline.commands import run as run_command
 from superflow.pipeline.run.scans import write_scans

@@ -12,8 +12,11 @@ from superflow.pipeline.base.records import CameraImages, CameraTruth
 from superflow.pipeline.stages.features import FeatureSettings, pool_features
 from superflow.pipeline.stages.superpixels import segment_sample
 from superflow.pipeline.stages.unify import Superpoints, image_id_map, superpixel_table
-from superflow.pipeline.superpixels import SuperpixelConfig, make_segmenter
-from superflow.pipeline.teachers import TeacherConfig, build_teacher, pooled_features_views
+from superflow.pipeline.superpixels.backends import make_segmenter
+from superflow.pipeline.superpixels.settings import SuperpixelConfig
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.pooling import pooled_features_views
+from superflow.pipeline.teachers.settings import TeacherConfig
 
 
 def _images(rng: np.random.Generator) -> CameraImages:

@@ -12,7 +12,8 @@ import torch.nn.functional as F
 from superflow.pipeline.base.errors import StageError, SuperpixelError
 from superflow.pipeline.run.clusters import read_cluster_model, write_cluster_model
 from superflow.pipeline.stages.clusters import ClusterModel, fit_clusters, sample_images
-from superflow.pipeline.superpixels import BACKENDS, FeatureClustersConfig, SuperpixelConfig, make_backend
+from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
+from superflow.pipeline.superpixels.settings import FeatureClustersConfig, SuperpixelConfig
 from superflow.pipeline.superpixels.clusters import (
     FeatureClustersBackend,
     centroid_scores,

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from skimage import data
 
-from superflow.pipeline.superpixels import FastSlicConfig, slic_fast, slic_reference
+from superflow.pipeline.superpixels.settings import FastSlicConfig
+from superflow.pipeline.superpixels.slic import slic_fast, slic_reference
 from superflow.pipeline.superpixels.slic import effective_downscale
 from superflow.pipeline.superpixels.slic_connect import enforce_connectivity
 

@@ -20,7 +20,9 @@ from tests.pipeline.superpixels.superpixel_onnx_models import (
 )
 
 from superflow.pipeline.base.errors import ModelContractError, SuperpixelError
-from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig, SuperpixelConfig, make_backend
+from superflow.pipeline.superpixels.backends import make_backend
+from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
+from superflow.pipeline.superpixels.settings import OnnxConfig, SuperpixelConfig
 from superflow.pipeline.superpixels.onnx_backend import resolve_providers
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy
 

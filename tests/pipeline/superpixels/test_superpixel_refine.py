@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.errors import SuperpixelError
-from superflow.pipeline.superpixels import FastSlicConfig
+from superflow.pipeline.superpixels.settings import FastSlicConfig
 from superflow.pipeline.superpixels.slic_refine import (
     _band_pixels,
     _band_pixels_by_search,

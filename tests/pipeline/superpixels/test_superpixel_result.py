@@ -6,16 +6,10 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.errors import SuperpixelError
-from superflow.pipeline.superpixels import (
-    BACKENDS,
-    FastSlicBackend,
-    SlicBackend,
-    SuperpixelBackend,
-    SuperpixelConfig,
-    SuperpixelResult,
-    make_backend,
-    result_from_labels,
-)
+from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
+from superflow.pipeline.superpixels.result import SuperpixelBackend, SuperpixelResult, result_from_labels
+from superflow.pipeline.superpixels.settings import SuperpixelConfig
+from superflow.pipeline.superpixels.slic import FastSlicBackend, SlicBackend
 from superflow.pipeline.superpixels.result import check_image, relabel_contiguous
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.errors import ModelContractError
-from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
+from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
+from superflow.pipeline.superpixels.settings import OnnxConfig
 from superflow.pipeline.superpixels.onnx_sidecar import Sidecar, file_sha256, read_sidecar, sidecar_path
 from superflow.schemas.constants import class_id
 from tests.pipeline.superpixels.superpixel_onnx_models import ColourLogits, export, stripes

@@ -6,14 +6,8 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.errors import SuperpixelError
-from superflow.pipeline.superpixels import (
-    FastSlicBackend,
-    FastSlicConfig,
-    SlicBackend,
-    SlicConfig,
-    slic_fast,
-    slic_reference,
-)
+from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig
+from superflow.pipeline.superpixels.slic import FastSlicBackend, SlicBackend, slic_fast, slic_reference
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall
 from superflow.pipeline.superpixels.slic import effective_downscale
 

@@ -10,7 +10,9 @@ from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
 from superflow.pipeline.base.errors import CheckpointError
-from superflow.pipeline.teachers import TeacherConfig, build_teacher, load_teacher_weights, read_checkpoint
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.checkpoints import load_teacher_weights, read_checkpoint
+from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.schemas.errors import ConfigError
 
 

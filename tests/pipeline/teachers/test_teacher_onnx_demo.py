@@ -12,21 +12,12 @@ from tests.pipeline.teachers.teacher_helpers import randomise
 from torch import nn
 
 from superflow.pipeline.base.errors import FeatureError
-from superflow.pipeline.teachers import (
-    DEMO_TEACHER_NAME,
-    IMAGENET_MEAN,
-    IMAGENET_STD,
-    DemoCNN,
-    OnnxTeacher,
-    Teacher,
-    TeacherConfig,
-    TorchTeacher,
-    build_teacher,
-    export_onnx,
-    DinoVisionTransformer,
-    VitConfig,
-    imagenet_preprocess,
-)
+from superflow.pipeline.teachers.base import IMAGENET_MEAN, IMAGENET_STD, Teacher, TorchTeacher, imagenet_preprocess
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME, DemoCNN
+from superflow.pipeline.teachers.onnx_teacher import OnnxTeacher, export_onnx
+from superflow.pipeline.teachers.settings import TeacherConfig
+from superflow.pipeline.teachers.vit import DinoVisionTransformer, VitConfig
 
 
 def test_demo_teacher_is_labelled_and_shaped() -> None:

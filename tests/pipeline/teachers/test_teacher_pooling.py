@@ -8,14 +8,9 @@ import torch
 import torch.nn.functional as F
 
 from superflow.pipeline.base.errors import FeatureError
-from superflow.pipeline.teachers import (
-    TeacherConfig,
-    bilinear_axis_weights,
-    build_teacher,
-    pooled_features,
-    pooled_features_views,
-    superpixel_weights,
-)
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.pooling import bilinear_axis_weights, pooled_features, pooled_features_views, superpixel_weights
+from superflow.pipeline.teachers.settings import TeacherConfig
 
 
 def _naive_head_pooling(views, head_w, head_b, num_segments, align_corners=False):  # type: ignore[no-untyped-def]

@@ -9,7 +9,10 @@ import torch
 from tests.pipeline.teachers.teacher_helpers import randomise
 
 from superflow.pipeline.base.errors import FeatureError
-from superflow.pipeline.teachers import ResNet, ResNetConfig, TeacherConfig, build_teacher, load_teacher_weights
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.checkpoints import load_teacher_weights
+from superflow.pipeline.teachers.resnet import ResNet, ResNetConfig
+from superflow.pipeline.teachers.settings import TeacherConfig
 
 # Written by hand from torchvision models/resnet.py (Bottleneck: conv1 1x1, conv2 3x3 with the stride,
 # conv3 1x1 expanding 4x; downsample = Sequential(conv1x1, BatchNorm2d)).

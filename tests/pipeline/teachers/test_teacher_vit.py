@@ -10,7 +10,10 @@ import torch
 import torch.nn.functional as F
 from tests.pipeline.teachers.teacher_helpers import randomise
 
-from superflow.pipeline.teachers import TeacherConfig, TorchTeacher, build_teacher, load_teacher_weights
+from superflow.pipeline.teachers.base import TorchTeacher
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.checkpoints import load_teacher_weights
+from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.pipeline.teachers.vit import VIT_CONFIGS, Attention, DinoVisionTransformer, VitConfig
 
 # Written by hand from facebookresearch/dinov2 vision_transformer.py / layers/*.py (hub build: img 518,

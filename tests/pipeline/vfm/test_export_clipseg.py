@@ -13,7 +13,8 @@ from tokenizers.pre_tokenizers import ByteLevel
 from transformers import CLIPTokenizer
 
 from superflow.pipeline.base.errors import ExportError
-from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
+from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
+from superflow.pipeline.superpixels.settings import OnnxConfig
 from superflow.pipeline.superpixels.onnx_sidecar import read_sidecar, sidecar_path
 from superflow.pipeline.vfm.clipseg import HASHED_TOKENIZER, build_clipseg, hashed_token_ids, random_config
 from superflow.pipeline.vfm.prompts import PROMPTS, prompt_vocabulary

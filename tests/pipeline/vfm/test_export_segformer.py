@@ -10,7 +10,8 @@ import pytest
 import onnxruntime as ort
 import torch
 
-from superflow.pipeline.superpixels import OnnxBackend, OnnxConfig
+from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
+from superflow.pipeline.superpixels.settings import OnnxConfig
 from superflow.pipeline.superpixels.onnx_sidecar import file_sha256, read_sidecar, sidecar_path
 from superflow.pipeline.superpixels.semantic import upsampled_argmax
 from superflow.pipeline.vfm.labels import CITYSCAPES_CLASSES

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from superflow.pipeline.datasets.semantickitti import SemanticKittiReader
+from superflow.pipeline.datasets.semantickitti.reader import SemanticKittiReader
 from superflow.pipeline.base.errors import CalibrationError, DataFileError, DatasetError
 
 SEQ = "00"

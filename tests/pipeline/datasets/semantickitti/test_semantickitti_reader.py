@@ -8,15 +8,9 @@ import numpy as np
 import pytest
 import yaml
 
-from superflow.pipeline.datasets.semantickitti import (
-    CLASS_NAMES,
-    LEARNING_MAP,
-    LEARNING_MAP_INV,
-    SPLITS,
-    SemanticKittiReader,
-    read_calibration,
-    read_poses,
-)
+from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES, LEARNING_MAP, LEARNING_MAP_INV, SPLITS
+from superflow.pipeline.datasets.semantickitti.io import read_calibration, read_poses
+from superflow.pipeline.datasets.semantickitti.reader import SemanticKittiReader
 from superflow.synth.kitti import SyntheticKitti
 from superflow.schemas.errors import ConfigError
 

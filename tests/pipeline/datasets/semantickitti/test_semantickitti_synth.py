@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from superflow.pipeline.datasets.semantickitti import LEARNING_MAP, read_calibration, read_times
+from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP
+from superflow.pipeline.datasets.semantickitti.io import read_calibration, read_times
 from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
 from superflow.schemas.errors import ConfigError
 
