@@ -41,11 +41,13 @@ class PixelPairs:
         point_index: (P,) int32 index of the point in the cloud that was projected.
         camera: (P,) uint8 camera index, in the sample's camera order.
         uv: (P, 2) float32 pixel coordinates (u = column, v = row), pixel centres at integers.
+        num_points: N, the size of the projected cloud (`point_index` < N).
     """
 
     point_index: np.ndarray
     camera: np.ndarray
     uv: np.ndarray
+    num_points: int
 
     def __len__(self) -> int:
         return int(self.point_index.shape[0])
@@ -62,6 +64,7 @@ def point_pixel_pairs(xyz: np.ndarray, cameras: Sequence[CameraGeometry], *, min
     Returns:
         The pairs of all cameras; a point seen by two cameras appears twice.
     """
+    n = int(xyz.shape[0])
     indices, cams, uvs = [], [], []
     for c, cam in enumerate(cameras):
         uv, _, keep = project_to_image(cam.cam_from_lidar, cam.intrinsics, xyz, cam.width, cam.height, min_depth)
@@ -70,8 +73,8 @@ def point_pixel_pairs(xyz: np.ndarray, cameras: Sequence[CameraGeometry], *, min
         cams.append(np.full(idx.shape[0], c, dtype=np.uint8))
         uvs.append(uv[idx].astype(np.float32))
     if not indices:
-        return PixelPairs(np.zeros(0, np.int32), np.zeros(0, np.uint8), np.zeros((0, 2), np.float32))
-    return PixelPairs(np.concatenate(indices), np.concatenate(cams), np.concatenate(uvs).reshape(-1, 2))
+        return PixelPairs(np.zeros(0, np.int32), np.zeros(0, np.uint8), np.zeros((0, 2), np.float32), n)
+    return PixelPairs(np.concatenate(indices), np.concatenate(cams), np.concatenate(uvs).reshape(-1, 2), n)
 
 
 def pixel_of(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -137,14 +137,17 @@ class DatasetInfo:
 
 @dataclass(frozen=True)
 class SweepCloud:
-    """One previous sweep: its raw cloud and how to bring it into the keyframe's LiDAR frame.
+    """One previous sweep, as the dense cloud takes it: its points and how to bring them into the
+    keyframe's LiDAR frame.
 
     Attributes:
-        points: (Ns, 5) float32 (x, y, z, intensity, ring) in the sweep's own LiDAR frame.
+        xyz: (Ns, 3) float32 in the sweep's own LiDAR frame, metres.
+        intensity: (Ns,) float32.
         lidar_from_sweep: (4, 4) float64, sweep LiDAR frame -> keyframe LiDAR frame.
         time_lag_s: keyframe time - sweep time, seconds (>= 0).
     """
 
-    points: np.ndarray
+    xyz: np.ndarray
+    intensity: np.ndarray
     lidar_from_sweep: np.ndarray
     time_lag_s: float

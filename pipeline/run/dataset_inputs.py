@@ -77,8 +77,8 @@ class DatasetInputs:
     def sweeps(self, unit: WorkUnit, token: str) -> tuple[SweepCloud, ...]:
         adapter = self.adapter()
         record = adapter.record(token)
-        return tuple(SweepCloud(adapter.sweep(s), s.lidar_from_sweep, s.time_lag_s)
-                     for s in record.sweeps[: self.num_sweeps])
+        clouds = [(adapter.sweep(s), s) for s in record.sweeps[: self.num_sweeps]]
+        return tuple(SweepCloud(c[:, :3], c[:, 3], s.lidar_from_sweep, s.time_lag_s) for c, s in clouds)
 
     def images(self, unit: WorkUnit, token: str) -> CameraImages:
         adapter = self.adapter()

@@ -54,11 +54,11 @@ STAGES: tuple[Stage, ...] = (
     unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
     sample_stage("superpixels", 3, segment_sample, outputs=("superpixels", "teacher_maps"),
                  config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),
-    sample_stage("project", 3, project_sample, outputs=("points", "pairs")),
-    sample_stage("unify", 3, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
-    sample_stage("sweeps", 3, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
-    sample_stage("features", 3, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
-    unit_stage("write", 4, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path",),
+    sample_stage("project", 3, project_sample, outputs=("pairs",)),
+    sample_stage("unify", 4, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
+    sample_stage("sweeps", 4, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
+    sample_stage("features", 4, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
+    unit_stage("write", 5, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path",),
                config_keys=("dataset.name", "dataset.version", "dataset.cameras", "superpixels.backend")),
 )
 

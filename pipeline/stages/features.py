@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps
-from superflow.pipeline.stages.unify import Superpoints, aligned_results, image_id_map
+from superflow.pipeline.stages.unify import Superpoints, image_id_map
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,7 @@ def pool_features(superpixels: SampleSuperpixels, superpoints: Superpoints, teac
 
     from superflow.pipeline.teachers.pooling import pooled_features_views
 
-    results = aligned_results(superpixels, superpoints)
-    id_maps = [image_id_map(result, superpoints.table, c) for c, result in enumerate(results)]
+    id_maps = [image_id_map(result, ids) for result, ids in zip(superpixels.results, superpoints.segment_superpixel)]
     with torch.no_grad():
         pooled = pooled_features_views(list(zip(torch.from_numpy(teacher_maps.maps), id_maps)), len(superpoints.table),
                                        align_corners=settings.align_corners)

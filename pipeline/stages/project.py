@@ -11,6 +11,7 @@ from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.stages.calibrate import Calibration
 
 
-def project_sample(scan: LidarScan, calibration: Calibration) -> tuple[LidarScan, PixelPairs]:
-    """Stage `project`: the keyframe cloud as it is stored (`points`) and its point-to-pixel `pairs`."""
-    return scan, point_pixel_pairs(scan.xyz, calibration.cameras())
+def project_sample(scan: LidarScan, calibration: Calibration) -> PixelPairs:
+    """Stage `project`: the keyframe cloud's point-to-pixel `pairs` (the cloud itself is the dataset's
+    `scan`, which the stages that need its points read as it is)."""
+    return point_pixel_pairs(scan.xyz, calibration.cameras())

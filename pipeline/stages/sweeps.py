@@ -21,7 +21,7 @@ from superflow.pipeline.base.projection import CameraGeometry, point_pixel_pairs
 from superflow.pipeline.base.records import LidarScan, SweepCloud
 from superflow.pipeline.stages.calibrate import Calibration
 from superflow.pipeline.stages.superpixels import SampleSuperpixels
-from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, aligned_results, assign_superpoints
+from superflow.pipeline.stages.unify import Superpoints, superpoint_ids
 from superflow.pipeline.superpixels.result import SuperpixelResult
 
 
@@ -44,39 +44,40 @@ class DenseCloud:
 
 
 def dense_cloud(
-    keyframe: np.ndarray,
+    keyframe: LidarScan,
     sweeps: Sequence[SweepCloud],
     cameras: Sequence[CameraGeometry],
     results: Sequence[SuperpixelResult],
-    table: SuperpixelTable,
+    segment_ids: Sequence[np.ndarray],
     keyframe_superpoint: np.ndarray | None = None,
 ) -> DenseCloud:
     """Aggregate the sweeps into the keyframe frame and give every point its superpoint.
 
     Args:
-        keyframe: (N, 5) float32 keyframe cloud in its LiDAR frame.
+        keyframe: the keyframe cloud in its LiDAR frame.
         sweeps: the previous sweeps to add, nearest first.
         cameras: the keyframe's cameras (projection of the dense cloud uses the keyframe's images).
         results: the keyframe's per-camera superpixels.
-        table: the keyframe's unified superpixel table.
+        segment_ids: per camera, the unified id of each of its segments (`unify.segment_superpixels`).
         keyframe_superpoint: (N,) the keyframe points' superpoints as `unify` gave them (the same rule on
             the same points), so only the sweeps' points are projected; None projects all of them.
     """
-    xyz = [keyframe[:, :3].astype(np.float64)]
-    intensity = [keyframe[:, 3]]
-    lags = [np.zeros(keyframe.shape[0], dtype=np.float32)]
+    n = len(keyframe)
+    xyz = [keyframe.xyz.astype(np.float64)]
+    intensity = [keyframe.intensity]
+    lags = [np.zeros(n, dtype=np.float32)]
     for sweep in sweeps:
-        xyz.append(transform_points(sweep.lidar_from_sweep, sweep.points[:, :3]))
-        intensity.append(sweep.points[:, 3])
-        lags.append(np.full(sweep.points.shape[0], sweep.time_lag_s, dtype=np.float32))
+        xyz.append(transform_points(sweep.lidar_from_sweep, sweep.xyz))
+        intensity.append(sweep.intensity)
+        lags.append(np.full(sweep.xyz.shape[0], sweep.time_lag_s, dtype=np.float32))
     all_xyz = np.concatenate(xyz, axis=0)
     if keyframe_superpoint is None:
-        superpoint = assign_superpoints(all_xyz.shape[0], point_pixel_pairs(all_xyz, cameras), results, table)
+        superpoint = superpoint_ids(all_xyz.shape[0], point_pixel_pairs(all_xyz, cameras), results, segment_ids)
     else:
-        if keyframe_superpoint.shape != (keyframe.shape[0],):
-            raise StageError(f"keyframe_superpoint has shape {keyframe_superpoint.shape}, expected ({keyframe.shape[0]},)")
-        swept = all_xyz[keyframe.shape[0] :]
-        swept_ids = assign_superpoints(swept.shape[0], point_pixel_pairs(swept, cameras), results, table)
+        if keyframe_superpoint.shape != (n,):
+            raise StageError(f"keyframe_superpoint has shape {keyframe_superpoint.shape}, expected ({n},)")
+        swept = all_xyz[n:]
+        swept_ids = superpoint_ids(swept.shape[0], point_pixel_pairs(swept, cameras), results, segment_ids)
         superpoint = np.concatenate([keyframe_superpoint.astype(np.int32, copy=False), swept_ids])
     return DenseCloud(
         xyz=all_xyz.astype(np.float32),
@@ -87,12 +88,11 @@ def dense_cloud(
     )
 
 
-def aggregate_sweeps(points: LidarScan, sweeps: tuple[SweepCloud, ...], calibration: Calibration,
+def aggregate_sweeps(scan: LidarScan, sweeps: tuple[SweepCloud, ...], calibration: Calibration,
                      superpixels: SampleSuperpixels, superpoints: Superpoints) -> DenseCloud:
     """Stage `sweeps`: keyframe + its K previous sweeps in the keyframe frame, with superpoints.
 
     The keyframe's own points were projected and assigned by project/unify: their ids are reused.
     """
-    keyframe = np.column_stack([points.xyz, points.intensity, points.ring.astype(np.float32)]).astype(np.float32)
-    return dense_cloud(keyframe, sweeps, calibration.cameras(), aligned_results(superpixels, superpoints),
-                       superpoints.table, keyframe_superpoint=superpoints.superpoint)
+    return dense_cloud(scan, sweeps, calibration.cameras(), superpixels.results, superpoints.segment_superpixel,
+                       keyframe_superpoint=superpoints.superpoint)

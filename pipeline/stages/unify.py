@@ -7,7 +7,7 @@ Paper Section 4.1 (view consistency alignment). Two id spaces, by backend:
 - semantic (ONNX class or text-prompt backends, `synthetic_gt`, `feature_clusters`): the sample id of
   a pixel is its class, so every view shares one id space of `num_classes` ids (e.g. 17 = 16 classes +
   background). Before the table is built, `unify_sample` aligns the views on the images
-  (`view_consistency.py`, `docs/VIEW_CONSISTENCY.md`): an instance that a shared point finds in a
+  (`superpixels/view_consistency.py`, `docs/VIEW_CONSISTENCY.md`): an instance that a shared point finds in a
   larger instance of another camera takes that dominant instance's class on all its pixels, so its
   points and pooled features follow. A point seen by two or more cameras then takes the class of the
   largest-area instance among the instances it lands in.
@@ -32,7 +32,6 @@ import numpy as np
 
 from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.base.projection import PixelPairs, pixel_of
-from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.stages.superpixels import SampleSuperpixels
 from superflow.pipeline.superpixels.result import SuperpixelResult
 from superflow.pipeline.superpixels.view_consistency import dominant_instance_classes, with_instance_classes
@@ -102,17 +101,33 @@ def superpixel_table(
     )
 
 
-def image_id_map(result: SuperpixelResult, table: SuperpixelTable, camera: int) -> np.ndarray:
-    """The (H, W) int32 map of one image's pixels in the sample's unified id space."""
+def segment_superpixels(results: Sequence[SuperpixelResult], table: SuperpixelTable) -> tuple[np.ndarray, ...]:
+    """Per camera, the (n_c,) int32 id in the sample's unified space of each of its segments: its class
+    (semantic table) or its segment id offset by the camera's (class-agnostic table)."""
     if table.semantic:
-        if result.class_map is None:
-            raise StageError(f"camera {camera}: semantic ids need a class map")
-        return result.class_map.astype(np.int32)
-    return (result.segments.astype(np.int64) + table.image_offsets[camera]).astype(np.int32)
+        for c, r in enumerate(results):
+            if r.segment_class is None:
+                raise StageError(f"camera {c}: semantic ids need the segments' classes; the backend gave none")
+        return tuple(np.asarray(r.segment_class).astype(np.int32) for r in results)
+    return tuple((np.arange(r.instance_area.shape[0], dtype=np.int64) + table.image_offsets[c]).astype(np.int32)
+                 for c, r in enumerate(results))
+
+
+def image_id_map(result: SuperpixelResult, segment_ids: np.ndarray) -> np.ndarray:
+    """The (H, W) int32 map of one image's pixels in the sample's unified id space (`segment_ids`: that
+    camera's entry of `segment_superpixels`)."""
+    return segment_ids[result.segments]
 
 
 def assign_superpoints(
     num_points: int, pairs: PixelPairs, results: Sequence[SuperpixelResult], table: SuperpixelTable
+) -> np.ndarray:
+    """`superpoint_ids` with the segments' ids of `table`'s id space (`segment_superpixels`)."""
+    return superpoint_ids(num_points, pairs, results, segment_superpixels(results, table))
+
+
+def superpoint_ids(
+    num_points: int, pairs: PixelPairs, results: Sequence[SuperpixelResult], segment_ids: Sequence[np.ndarray]
 ) -> np.ndarray:
     """The superpoint id of every point: the id of the largest-area instance it lands in, or -1.
 
@@ -120,7 +135,7 @@ def assign_superpoints(
         num_points: N, the size of the projected cloud.
         pairs: its point-to-pixel pairs (a point may appear once per camera that sees it).
         results: the per-camera superpixels, in the sample's camera order.
-        table: the sample's unified table.
+        segment_ids: per camera, the unified id of each segment (`segment_superpixels`).
 
     Returns:
         (N,) int32 superpoint ids in 0..M-1, -1 where no camera sees the point.
@@ -139,14 +154,11 @@ def assign_superpoints(
             continue
         seg = result.segments[rows[sel], cols[sel]].astype(np.int64)
         area = result.instance_area[seg]
-        if table.semantic:
-            sample_id = result.segment_class[seg] if result.segment_class is not None else np.full(sel.size, -1)
-        else:
-            sample_id = seg + table.image_offsets[c]
+        sample_id = segment_ids[c][seg]
         points = pairs.point_index[sel]
         wins = area > best[points]
         best[points[wins]] = area[wins]
-        out[points[wins]] = sample_id[wins].astype(np.int32)
+        out[points[wins]] = sample_id[wins]
     return out
 
 
@@ -158,20 +170,21 @@ def point_counts(superpoints: np.ndarray, num_superpixels: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Superpoints:
-    """A sample's unified superpixel table and the superpoint of each keyframe point.
+    """A sample's unified superpixel table, the superpoint of each keyframe point, and each camera
+    segment's unified id (what sweeps and features read: no stage re-derives the view-consistent classes).
 
     Attributes:
         table: the unified id space (row m describes superpixel m).
         superpoint: (N,) int32 id per keyframe point, -1 where no camera sees it.
         point_count: (M,) int32 points per id.
-        instance_class: per camera the view-consistent class of each instance (semantic superpixels
-            with view consistency), else None; `aligned_results` applies it.
+        segment_superpixel: per camera, (n_c,) int32 unified id of each of its segments (with semantic
+            superpixels and view consistency: the segment's view-consistent class).
     """
 
     table: SuperpixelTable
     superpoint: np.ndarray
     point_count: np.ndarray
-    instance_class: tuple[np.ndarray, ...] | None
+    segment_superpixel: tuple[np.ndarray, ...]
 
 
 @dataclass(frozen=True)
@@ -181,28 +194,18 @@ class UnifySettings:
     view_consistency: bool
 
 
-def aligned_results(superpixels: SampleSuperpixels, superpoints: Superpoints) -> list[SuperpixelResult]:
-    """A sample's superpixels as `unify` left them: with its view-consistent classes where it set any."""
-    results = list(superpixels.results)
-    if superpoints.instance_class is None:
-        return results
-    return with_instance_classes(results, list(superpoints.instance_class))
-
-
-def unify_sample(superpixels: SampleSuperpixels, points: LidarScan, pairs: PixelPairs,
-                 settings: UnifySettings) -> Superpoints:
+def unify_sample(superpixels: SampleSuperpixels, pairs: PixelPairs, settings: UnifySettings) -> Superpoints:
     """Stage `unify`: the sample's unified superpixel table and a superpoint id per keyframe point.
 
     With semantic superpixels and view consistency, the minority instances of overlapping views first
-    take their dominant instance's class (`view_consistency.py`); sweeps and features apply the same.
+    take their dominant instance's class (`superpixels/view_consistency.py`); the segments' resulting ids
+    are stored for sweeps and features.
     """
     results = list(superpixels.results)
-    semantic = superpixels.semantic
-    instance_class = None
-    if semantic and settings.view_consistency:
-        instance_class = tuple(dominant_instance_classes(len(points), pairs, results))
-        results = with_instance_classes(results, list(instance_class))
-    table = superpixel_table(results, semantic=semantic, num_classes=superpixels.num_classes,
+    if superpixels.semantic and settings.view_consistency:
+        results = with_instance_classes(results, dominant_instance_classes(pairs.num_points, pairs, results))
+    table = superpixel_table(results, semantic=superpixels.semantic, num_classes=superpixels.num_classes,
                              view_consistency=settings.view_consistency)
-    superpoint = assign_superpoints(len(points), pairs, results, table)
-    return Superpoints(table, superpoint, point_counts(superpoint, len(table)), instance_class)
+    segment_ids = segment_superpixels(results, table)
+    superpoint = superpoint_ids(pairs.num_points, pairs, results, segment_ids)
+    return Superpoints(table, superpoint, point_counts(superpoint, len(table)), segment_ids)

@@ -37,13 +37,13 @@ class WriteSettings:
     backend: str
 
 
-def shard_sample(points: LidarScan, pairs: PixelPairs, superpoints: Superpoints, dense: DenseCloud,
+def shard_sample(scan: LidarScan, pairs: PixelPairs, superpoints: Superpoints, dense: DenseCloud,
                  features: SampleFeatures, calibration: Calibration, record: KeyframeRecord) -> dict[str, np.ndarray]:
     """One sample's rows of every shard array ("subgroup/name" -> array; offsets are derived)."""
     table = superpoints.table
     return {
-        "points/xyz": points.xyz, "points/intensity": points.intensity, "points/ring": points.ring,
-        "points/label": points.label, "points/superpoint": superpoints.superpoint,
+        "points/xyz": scan.xyz, "points/intensity": scan.intensity, "points/ring": scan.ring,
+        "points/label": scan.label, "points/superpoint": superpoints.superpoint,
         "dense/xyz": dense.xyz, "dense/intensity": dense.intensity, "dense/time_lag_s": dense.time_lag_s,
         "dense/superpoint": dense.superpoint,
         "pairs/point_index": pairs.point_index, "pairs/camera": pairs.camera, "pairs/uv": pairs.uv,
@@ -78,7 +78,7 @@ def frame_rows(samples: Sequence[str], record: Mapping[str, KeyframeRecord], *, 
 
 def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, KeyframeRecord],
                 calibration: Mapping[str, Calibration], neighbours: Mapping[str, Neighbours],
-                points: Mapping[str, LidarScan], pairs: Mapping[str, PixelPairs], superpoints: Mapping[str, Superpoints],
+                scan: Mapping[str, LidarScan], pairs: Mapping[str, PixelPairs], superpoints: Mapping[str, Superpoints],
                 dense: Mapping[str, DenseCloud], features: Mapping[str, SampleFeatures],
                 settings: WriteSettings) -> tuple[GroupContent | None, list[FrameRow]]:
     """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows."""
@@ -86,7 +86,7 @@ def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, 
         return None, []
     dataset = f"{settings.name}/{settings.version}"
     first = features[samples[0]]
-    arrays = pack_group(SHARD, [shard_sample(points[t], pairs[t], superpoints[t], dense[t], features[t], calibration[t],
+    arrays = pack_group(SHARD, [shard_sample(scan[t], pairs[t], superpoints[t], dense[t], features[t], calibration[t],
                                              record[t]) for t in samples], dims={"E": first.feature_dim})
     attrs = {
         "dataset": dataset,
@@ -99,7 +99,7 @@ def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, 
         "feature_dim": first.feature_dim,
         "config_fingerprint": digest({"config": settings, "samples": list(samples)}),
     }
-    counts = {t: (len(points[t]), int(dense[t].xyz.shape[0]), len(superpoints[t].table)) for t in samples}
+    counts = {t: (len(scan[t]), int(dense[t].xyz.shape[0]), len(superpoints[t].table)) for t in samples}
     rows = frame_rows(samples, record, dataset=dataset, shard=shard_path, prev={t: neighbours[t].prev for t in samples},
                       next_={t: neighbours[t].next for t in samples}, counts=counts, backend=settings.backend,
                       teacher=first.teacher)

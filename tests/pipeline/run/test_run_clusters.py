@@ -91,7 +91,7 @@ def test_view_consistency_rewrites_cluster_maps_where_views_overlap(tiny_world, 
     for token, entry in superpoints.items():
         results = list(superpixels[token].results)
         pairs = pairs_all[token]
-        aligned = with_instance_classes(results, list(entry.instance_class))
+        aligned = with_instance_classes(results, [ids.astype(np.int16) for ids in entry.segment_superpixel])
         before += _disagreeing_points(results, pairs)
         after += _disagreeing_points(aligned, pairs)
         # Every keyframe point seen by a camera carries the class of its largest instance in the aligned maps.

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.base.projection import CameraGeometry, point_pixel_pairs
-from superflow.pipeline.base.records import SweepCloud
+from superflow.pipeline.base.records import LidarScan, SweepCloud
 from superflow.pipeline.stages.neighbours import temporal_neighbours
 from superflow.pipeline.stages.sweeps import dense_cloud
-from superflow.pipeline.stages.unify import assign_superpoints, point_counts, superpixel_table
+from superflow.pipeline.stages.unify import assign_superpoints, point_counts, segment_superpixels, superpixel_table
 from superflow.pipeline.superpixels.result import result_from_labels
 from superflow.schemas.errors import ConfigError
 
@@ -25,13 +25,34 @@ def _cloud(*xyz: tuple[float, float, float]) -> np.ndarray:
     return np.array(xyz, dtype=np.float64)
 
 
+def _scan(points: np.ndarray) -> LidarScan:
+    """A keyframe scan of (N, 5) x, y, z, intensity, ring rows."""
+    n = points.shape[0]
+    return LidarScan(points[:, :3], points[:, 3], points[:, 4].astype(np.uint8), np.zeros(n, np.uint8))
+
+
+def _sweep(points: np.ndarray, lidar_from_sweep: np.ndarray, lag_s: float) -> SweepCloud:
+    return SweepCloud(points[:, :3], points[:, 3], lidar_from_sweep, lag_s)
+
+
+def test_segment_ids_are_classes_or_offset_segments() -> None:
+    left = np.zeros((H, W), np.int32)
+    left[:, W // 2 :] = 1
+    classes = np.where(left == 1, 4, 11).astype(np.int16)
+    results = [result_from_labels(left, classes), result_from_labels(np.zeros((H, W), np.int32), np.full((H, W), 7, np.int16))]
+    semantic = segment_superpixels(results, superpixel_table(results, semantic=True, num_classes=17))
+    assert [ids.tolist() for ids in semantic] == [[11, 4], [7]]
+    agnostic = segment_superpixels(results, superpixel_table(results, semantic=False))
+    assert [ids.tolist() for ids in agnostic] == [[0, 1], [2]] and agnostic[0].dtype == np.int32
+
+
 def test_a_point_lands_on_its_known_pixel_and_points_behind_are_dropped() -> None:
     # x=5 ahead, y=-1 (right) -> u = 10 * (1/5) + 20 = 22; z=+0.5 (up) -> v = 10 * (-0.5/5) + 10 = 9.
     pts = _cloud((5.0, -1.0, 0.5), (-5.0, 0.0, 0.0), (0.5, 0.0, 0.0), (5.0, -20.0, 0.0))
     pairs = point_pixel_pairs(pts, CAMERAS[:1])
     assert pairs.point_index.tolist() == [0]  # behind, too close (depth 0.5 m) and off-image are dropped
     np.testing.assert_allclose(pairs.uv[0], [22.0, 9.0], atol=1e-5)
-    assert pairs.uv.dtype == np.float32 and pairs.camera.dtype == np.uint8
+    assert pairs.uv.dtype == np.float32 and pairs.camera.dtype == np.uint8 and pairs.num_points == 4
 
 
 def test_slic_ids_are_offset_per_camera() -> None:
@@ -73,8 +94,8 @@ def test_zero_ego_motion_leaves_a_sweep_unchanged_and_the_keyframe_comes_first()
     key = np.array([[5.0, -1.0, 0.5, 0.3, 1.0]], dtype=np.float32)
     sweep = np.array([[5.0, -1.0, 0.5, 0.7, 2.0], [6.0, 0.0, 0.0, 0.1, 3.0]], dtype=np.float32)
     results = [result_from_labels(np.zeros((H, W), np.int32))]
-    table = superpixel_table(results, semantic=False)
-    dense = dense_cloud(key, [SweepCloud(sweep, np.eye(4), 0.05)], CAMERAS[:1], results, table)
+    ids = segment_superpixels(results, superpixel_table(results, semantic=False))
+    dense = dense_cloud(_scan(key), [_sweep(sweep, np.eye(4), 0.05)], CAMERAS[:1], results, ids)
     np.testing.assert_array_equal(dense.xyz, np.concatenate([key[:, :3], sweep[:, :3]]))
     assert dense.time_lag_s.tolist() == pytest.approx([0.0, 0.05, 0.05])
     assert dense.intensity.tolist() == pytest.approx([0.3, 0.7, 0.1])
@@ -88,8 +109,8 @@ def test_a_sweep_is_motion_compensated() -> None:
     key = np.zeros((0, 5), np.float32)
     sweep = np.array([[6.0, 0.0, 0.0, 0.5, 0.0]], dtype=np.float32)
     results = [result_from_labels(np.zeros((H, W), np.int32))]
-    dense = dense_cloud(key, [SweepCloud(sweep, lidar_from_sweep, 0.1)], CAMERAS[:1], results,
-                        superpixel_table(results, semantic=False))
+    dense = dense_cloud(_scan(key), [_sweep(sweep, lidar_from_sweep, 0.1)], CAMERAS[:1], results,
+                        segment_superpixels(results, superpixel_table(results, semantic=False)))
     np.testing.assert_allclose(dense.xyz, [[5.0, 0.0, 0.0]])
 
 

@@ -11,7 +11,7 @@ from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.base.records import CameraImages, CameraTruth
 from superflow.pipeline.stages.features import FeatureSettings, pool_features
 from superflow.pipeline.stages.superpixels import segment_sample
-from superflow.pipeline.stages.unify import Superpoints, image_id_map, superpixel_table
+from superflow.pipeline.stages.unify import Superpoints, image_id_map, segment_superpixels, superpixel_table
 from superflow.pipeline.superpixels.backends import make_segmenter
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.teachers.catalog import build_teacher
@@ -36,9 +36,12 @@ def test_superpixels_then_features_equal_the_direct_computation() -> None:
     assert not superpixels.semantic and superpixels.num_classes == 0
     assert all(r.segments.dtype == np.uint8 for r in superpixels.results)  # stored narrow: ~150 ids fit 8 bits
     table = superpixel_table(list(superpixels.results), semantic=False)
-    superpoints = Superpoints(table, np.zeros(0, np.int32), np.zeros(len(table), np.int32), None)
+    segment_ids = segment_superpixels(list(superpixels.results), table)
+    superpoints = Superpoints(table, np.zeros(0, np.int32), np.zeros(len(table), np.int32), segment_ids)
     features = pool_features(superpixels, superpoints, maps, FeatureSettings(align_corners=False))
-    ids = [image_id_map(r, table, c) for c, r in enumerate(superpixels.results)]
+    # Class-agnostic ids: each camera's segment ids offset by the segments of the cameras before it.
+    ids = [(r.segments.astype(np.int64) + table.image_offsets[c]).astype(np.int32) for c, r in enumerate(superpixels.results)]
+    assert all(np.array_equal(image_id_map(r, i), want) for r, i, want in zip(superpixels.results, segment_ids, ids))
     expected = pooled_features_views(list(zip(torch.from_numpy(direct), ids)), len(table)).features.numpy()
     np.testing.assert_array_equal(features.pooled, expected.astype(np.float16))
     assert features.pooled.shape == (len(table), 64) and features.feature_dim == 64

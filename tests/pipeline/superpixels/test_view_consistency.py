@@ -27,7 +27,7 @@ def _pairs(*rows: tuple[int, int, int, int]) -> PixelPairs:
     """(point, camera, row v, column u) tuples -> pairs at those pixels' centres."""
     arr = np.array(rows, dtype=np.int64).reshape(-1, 4)
     uv = np.stack([arr[:, 3] + 0.5, arr[:, 2] + 0.5], axis=1).astype(np.float32)
-    return PixelPairs(arr[:, 0].astype(np.int32), arr[:, 1].astype(np.uint8), uv)
+    return PixelPairs(arr[:, 0].astype(np.int32), arr[:, 1].astype(np.uint8), uv, int(arr[:, 0].max(initial=-1)) + 1)
 
 
 def _result(class_map: np.ndarray):
