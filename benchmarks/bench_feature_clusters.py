@@ -30,16 +30,19 @@ import torch  # noqa: E402
 
 from superflow.pipeline.datasets.nuscenes.io import read_image  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader  # noqa: E402
-from superflow.pipeline.stages.clusters import fit_clusters, sample_images  # noqa: E402
 from superflow.pipeline.superpixels.settings import FastSlicConfig  # noqa: E402
 from superflow.pipeline.superpixels.slic import slic_fast  # noqa: E402
 from superflow.pipeline.superpixels.clusters import (  # noqa: E402
     FeatureClustersBackend,
     FeatureClustersConfig,
+    fit_clusters,
     patch_features,
+    sample_images,
 )
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy  # noqa: E402
-from superflow.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
+from superflow.synth.config import SynthConfig, parse_image_size  # noqa: E402
+from superflow.synth.generate import generate_world  # noqa: E402
+from superflow.synth.ground_truth import load_camera_gt  # noqa: E402
 from superflow.pipeline.teachers.base import TorchTeacher  # noqa: E402
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher  # noqa: E402
 from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer  # noqa: E402

@@ -64,10 +64,13 @@ from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, load_tab
 from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E402
 from superflow.pipeline.run.graph import STAGES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
-from superflow.pipeline.run.preprocess import WORK_DIR, GroupSink, plan_units, run_externals, run_preprocess  # noqa: E402
+from superflow.pipeline.run.outputs import GroupSink  # noqa: E402
+from superflow.pipeline.run.preprocess import WORK_DIR, plan_units, run_externals, run_preprocess  # noqa: E402
 from superflow.pipeline.run.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
-from superflow.synth import SynthConfig, generate_world, load_camera_gt, parse_image_size  # noqa: E402
+from superflow.synth.config import SynthConfig, parse_image_size  # noqa: E402
+from superflow.synth.generate import generate_world  # noqa: E402
+from superflow.synth.ground_truth import load_camera_gt  # noqa: E402
 
 NUSCENES_KEYFRAMES = 34_149
 NUSCENES_IMAGES = 204_894

@@ -7,6 +7,7 @@ The whole public API::
     WorkUnit, make_units, chunk_scene       the per-scene chunks every stage runs on (units.py)
     build_graph, StageGraph                 ordering and checks                     (graph.py)
     ExternalInput, ExternalOutput           inputs no stage produces, outputs that leave the store (plan.py)
+    DatasetOutput                           an output of the whole run, written once the graph ran (plan.py)
     sample_stage, unit_stage                typed stage cores as Stages                (typed.py)
     run_pipeline, RunOptions, RunSummary    one call that runs it all              (engine.py)
     ArtifactStore, read_manifest            reading results back                    (store.py, manifest.py)
@@ -15,7 +16,7 @@ The whole public API::
 from superflow.pipeline.dag.engine import RunOptions, run_pipeline
 from superflow.pipeline.dag.graph import Selection, StageGraph, build_graph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, MANIFEST_SCHEMA, read_manifest
-from superflow.pipeline.dag.plan import ExternalInput, ExternalOutput, Plan, make_plan
+from superflow.pipeline.dag.plan import DatasetOutput, ExternalInput, ExternalOutput, Plan, make_plan
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED, Stage, StageContext, StageResult
 from superflow.pipeline.dag.store import ArtifactStore, SampleState, Sidecar
 from superflow.pipeline.dag.typed import sample_stage, unit_stage
@@ -29,6 +30,7 @@ __all__ = [
     "STATUS_QUARANTINED",
     "STATUS_SKIPPED",
     "ArtifactStore",
+    "DatasetOutput",
     "ExternalInput",
     "ExternalOutput",
     "Plan",

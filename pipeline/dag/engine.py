@@ -30,7 +30,7 @@ from typing import Any, Optional
 from superflow.pipeline.dag.executor import check_scheduler, execute_plan
 from superflow.pipeline.dag.graph import StageGraph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, current_sidecars, manifest_table, write_manifest
-from superflow.pipeline.dag.plan import ACTION_RUN, ExternalInput, ExternalOutput, Plan, make_plan
+from superflow.pipeline.dag.plan import ACTION_RUN, DatasetOutput, ExternalInput, ExternalOutput, Plan, make_plan
 from superflow.pipeline.dag.pool import WorkerPool, pool_modules
 from superflow.pipeline.dag.stage import STATUS_QUARANTINED
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
@@ -69,6 +69,7 @@ def run_pipeline(
     out_dir: str | Path,
     externals: Mapping[str, ExternalInput] | None = None,
     sinks: Mapping[str, ExternalOutput] | None = None,
+    dataset_outputs: Mapping[str, DatasetOutput] | None = None,
     preload: Sequence[str] = (),
     options: RunOptions = RunOptions(),
     report_manifest: str | Path | None = None,
@@ -76,20 +77,18 @@ def run_pipeline(
     """Bring the selected stages up to date for `units` under `out_dir`, and summarise the result.
 
     `config` is the resolved run config (a dataclass or a mapping); each stage sees the values at its
-    `config_keys`. `sinks` write the graph's external outputs (see `plan.ExternalOutput`); `preload`
-    names modules the worker processes import before their first task (what the stages import lazily). Raises StageError for a malformed selection, a crashing stage, or (with
+    `config_keys`. `sinks` write the graph's external outputs per unit and `dataset_outputs` the run's
+    dataset-level outputs once the graph has run (see `plan.ExternalOutput`, `plan.DatasetOutput`);
+    `preload` names modules the worker processes import before their first task (what the stages
+    import lazily). Raises StageError for a malformed selection, a crashing stage, or (with
     `options.strict`) any quarantine; ConfigError for a missing config key or a bad option.
     Quarantined samples do not raise: they are in the returned summary and in `manifest.parquet`.
     `report_manifest` is the manifest the summary and the warning point people to (default: the
     engine's own, `out_dir/manifest.parquet`), for a caller that publishes its own merged manifest.
     """
     started = time.time()
-    check_scheduler(options.scheduler)
-    externals = dict(externals or {})
-    sinks = dict(sinks or {})
-    missing = sorted(graph.external_outputs - set(sinks))
-    if missing:
-        raise StageError(f"external outputs {missing} are declared in the graph but no sink is given to the run")
+    externals, sinks, dataset_outputs = dict(externals or {}), dict(sinks or {}), dict(dataset_outputs or {})
+    _check_run(graph, sinks, dataset_outputs, options)
     store = ArtifactStore(Path(out_dir), compress=options.compress)
     units = limit_units(units, options.limit)
     selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
@@ -104,28 +103,53 @@ def run_pipeline(
         _refuse_recorded_quarantines(plan)
     for name in selection.needed:
         store.remove_temporaries(name)
-    reports = execute_plan(
-        plan,
-        store=store,
-        externals=externals,
-        scheduler=options.scheduler,
-        workers=options.workers,
-        strict=options.strict,
-        progress=options.progress,
-        sinks=sinks,
-        pool=pool,
-    )
+    reports = execute_plan(plan, store=store, externals=externals, scheduler=options.scheduler, workers=options.workers,
+                           strict=options.strict, progress=options.progress, sinks=sinks, pool=pool)
     sidecars = _selection_sidecars(plan, store)
-    finished = time.time()
-    timing = run_timing(started_at=started, planned_at=planned, pool_ready_at=pool.ready_at if pool else None, reports=reports, finished_at=finished)
-    summary = summarize(plan, reports, sidecars, wall_s=finished - started, timing=timing)
-    summary = replace(summary, manifest=str(report_manifest or store.root / MANIFEST_FILE))
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
+    written = _write_dataset_outputs(plan, store, dataset_outputs, table.to_pylist())
+    finished = time.time()
+    timing = run_timing(started_at=started, planned_at=planned, pool_ready_at=pool.ready_at if pool else None,
+                        reports=reports, finished_at=finished)
+    summary = replace(summarize(plan, reports, sidecars, wall_s=finished - started, timing=timing),
+                      manifest=str(report_manifest or store.root / MANIFEST_FILE), dataset_outputs=written)
     logger.debug("run finished\n%s", summary.format())  # the CLI prints the summary
     if not summary.ok:
         logger.warning("%d sample(s) quarantined; reasons in %s", len(summary.quarantined_samples), summary.manifest)
     return summary
+
+
+def _check_run(graph: StageGraph, sinks: Mapping[str, ExternalOutput], dataset_outputs: Mapping[str, DatasetOutput],
+               options: RunOptions) -> None:
+    """Refuse, before any work, a run whose options or outputs do not fit the graph."""
+    check_scheduler(options.scheduler)
+    missing = sorted(graph.external_outputs - set(sinks))
+    if missing:
+        raise StageError(f"external outputs {missing} are declared in the graph but no sink is given to the run")
+    for name, output in dataset_outputs.items():
+        if output.output not in graph.producers or output.output in graph.external_outputs:
+            raise StageError(f"dataset output {name!r} reads {output.output!r}, which no stage of the graph stores")
+
+
+def _write_dataset_outputs(plan: Plan, store: ArtifactStore, dataset_outputs: Mapping[str, DatasetOutput],
+                           manifest: Sequence[Mapping[str, Any]]) -> tuple[str, ...]:
+    """Write every dataset output whose producing stage is current for every unit; their names."""
+    written = []
+    for name, output in dataset_outputs.items():
+        producer = plan.graph.producers[output.output]
+        values: dict[str, Any] = {}
+        for unit in plan.units:
+            sidecar = store.done(producer, unit.unit_id, plan.fingerprints[(producer, unit.unit_id)])
+            if sidecar is None:
+                logger.info("stage %s is not current for unit %s: %s not written", producer, unit.unit_id, name)
+                break
+            values[unit.unit_id] = (store.read_outputs(producer, unit.unit_id, [output.output])[output.output]
+                                    if sidecar.has_data else None)
+        else:
+            output.write(plan.units, values, manifest)
+            written.append(name)
+    return tuple(written)
 
 
 def _selection_sidecars(plan: Plan, store: ArtifactStore) -> dict[tuple[str, str], Sidecar]:

@@ -56,6 +56,22 @@ class ExternalOutput:
 
 
 @dataclass(frozen=True)
+class DatasetOutput:
+    """An output of the whole run rather than of one unit (for example one table of every unit's rows).
+
+    Once the graph has run, the engine calls `write(units, values, manifest)`: the run's units, `values`
+    (unit id -> that unit's stored value of the stage output `output`, None where the unit stored none
+    because every one of its samples was quarantined upstream) and the engine's manifest rows (one dict
+    per (sample, stage)). It does so only when the producing stage is current for every unit (a run
+    stopped short of it writes nothing; `RunSummary.dataset_outputs` says what was written). `output`
+    stays a stored output, so a re-run that computes nothing can still write it.
+    """
+
+    output: str
+    write: Callable[[Sequence[WorkUnit], Mapping[str, Any], Sequence[Mapping[str, Any]]], None]
+
+
+@dataclass(frozen=True)
 class PlannedTask:
     """One (stage, unit): its fingerprint, its inputs' fingerprints and what the run does with it."""
 

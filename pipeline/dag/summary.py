@@ -59,6 +59,7 @@ class RunSummary:
     wall_s: float
     manifest: str = "manifest.parquet"
     timing: Optional[RunTiming] = None  # where wall_s went; set by run_pipeline
+    dataset_outputs: tuple[str, ...] = ()  # the run's DatasetOutputs it wrote (by name); set by run_pipeline
 
     @property
     def ok(self) -> bool:

@@ -1,16 +1,32 @@
-"""The dataset-level steps' I/O: bringing `OUT/clusters/clusters.npz` up to date before the unit graph.
+"""The dataset-level step `clusters`: k-means on teacher patch features, fitted once per dataset for
+`superpixels.backend=feature_clusters`, and kept in the engine's store.
 
-`prepare_clusters` samples the images to fit on, fingerprints the recipe (`stages/clusters.py`),
-reuses the artifact when it stores that recipe and refits it otherwise, reading the images through the
-run's input side (`superflow.pipeline.run.dataset_inputs`). The artifact is written atomically (hidden temporary,
-then rename): a killed fit leaves the old file or none. Its format: `format`
-"superflow.feature-clusters", `format_version` 1, `centroids` (k, E) float32 and a JSON `meta`.
+What the backend needs before any image can be labelled: centres that mean the same thing in every
+image. `run_preprocess` calls `prepare_clusters` before the unit graph when the run computes a
+consumer of the step (`graph.CLUSTERS`):
+
+1. The recipe is fingerprinted from what determines the fit: the step's name and version, its config
+   slice (`CLUSTERS_CONFIG_KEYS`: cameras, `superpixels.feature_clusters`, `features.teacher` without
+   its device), the dataset (name, version, split, sweeps) and the sampled (keyframe, camera) images,
+   drawn from every unit, so a `--limit` run fits what a full run fits.
+2. The fit is stored as the engine stores a stage's output (`superflow.pipeline.dag.store`):
+   `OUT/work/stages/clusters/dataset.npz` holds a `ClusterModel` and its sidecar `dataset.json` has the
+   recipe as its fingerprint. It is reused while the recipe holds and the file reads back, refitted
+   otherwise, and written atomically: a killed fit leaves the old fit or none.
+3. The centres reach the superpixels stage inside its `segmenter` input (`model_inputs.py`), whose
+   fingerprint covers the recipe: refit with another k, seed, sample or teacher, and superpixels and
+   everything downstream become stale. For other backends there is no recipe.
+
+The pure fit (`fit_clusters`, `sample_images`) is `superflow.pipeline.superpixels.clusters`.
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import logging
+import os
+import socket
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,105 +34,123 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.dag import WorkUnit
 from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.dag import ArtifactStore, Sidecar, WorkUnit
+from superflow.pipeline.dag.fingerprint import canonical, config_slice, digest
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
-from superflow.pipeline.stages.clusters import (
-    CLUSTERS_FORMAT,
-    CLUSTERS_FORMAT_VERSION,
-    STEP_VERSION,
-    ClusterModel,
-    clusters_fingerprint,
-    fit_clusters,
-    sample_images,
-)
 from superflow.pipeline.superpixels.settings import FEATURE_CLUSTERS, FeatureClustersConfig
-from superflow.schemas.atomic import atomic_write, stale_temporaries
 from superflow.schemas.errors import SuperFlowError
 
 logger = logging.getLogger(__name__)
 
-CLUSTERS_FILE = Path("clusters") / "clusters.npz"
+STEP_NAME = "clusters"
+STEP_VERSION = 2
+CLUSTERS_CONFIG_KEYS = ("dataset.cameras", "superpixels.feature_clusters", "features.teacher")
+DATASET_UNIT = "dataset"  # the store's "unit" of a dataset-level step
+_REFIT = "re-run `superflow-pipeline run ... superpixels.backend=feature_clusters` to refit it"
+
+
+@dataclass(frozen=True)
+class ClusterModel:
+    """A fitted clusters model: (k, E) float32 centres and what produced them (`meta`: fingerprint,
+    teacher, k, images and patches fitted on, iterations, inertia, fit seconds, step version)."""
+
+    centroids: np.ndarray
+    meta: dict[str, Any]
+
+    @property
+    def fingerprint(self) -> str:
+        return str(self.meta["fingerprint"])
 
 
 @dataclass(frozen=True)
 class ClustersRecipe:
-    """Where the run's fitted clusters are and the recipe they must have been fitted with (path None:
+    """Where the run's store is and the recipe its clusters must have been fitted with (`store` None:
     the backend needs none)."""
 
-    path: str | None
+    store: str | None
     recipe: str
 
 
-def write_cluster_model(path: Path, model: ClusterModel) -> None:
-    """Write the artifact atomically (`superflow.schemas.atomic`), after deleting what a fit killed
-    mid-write left beside it."""
-    if path.parent.is_dir():
-        for stale in stale_temporaries(path.parent):
-            stale.unlink(missing_ok=True)
-    meta = dict(model.meta, format=CLUSTERS_FORMAT, format_version=CLUSTERS_FORMAT_VERSION)
-    atomic_write(path, lambda handle: np.savez(handle, centroids=model.centroids.astype(np.float32),
-                                               meta=np.array(json.dumps(meta, sort_keys=True))))
+def clusters_slice(config: Any) -> dict[str, Any]:
+    """The step's config slice; the teacher's device does not change the fit, so it is left out."""
+    values = config_slice(config, CLUSTERS_CONFIG_KEYS, stage=STEP_NAME)
+    values["features.teacher"] = dataclasses.replace(values["features.teacher"], device="")
+    return values
 
 
-def read_cluster_model(path: Path) -> ClusterModel:
-    """Read and check an artifact. Raises StageError naming the file and how to refit it."""
-    refit = "delete it and re-run `superflow-pipeline run ... superpixels.backend=feature_clusters` to refit"
+def clusters_fingerprint(config: Any, dataset_salt: str, sample: Sequence[tuple[str, str]]) -> str:
+    """The recipe's fingerprint: the step, its config slice, the dataset and the sampled images."""
+    return digest({"step": STEP_NAME, "version": STEP_VERSION, "dataset": dataset_salt, "config": clusters_slice(config),
+                   "sample": [list(item) for item in sample]})
+
+
+def read_cluster_model(store: ArtifactStore, recipe: str | None = None) -> ClusterModel:
+    """The stored fit (fitted for `recipe`, when given). Raises StageError naming the file and the fix."""
+    sidecar = store.read_sidecar(STEP_NAME, DATASET_UNIT)
+    where = store.data_path(STEP_NAME, DATASET_UNIT)
+    if sidecar is None or not sidecar.has_data:
+        raise StageError(f"{where}: the feature_clusters fit is missing; {_REFIT}")
+    if recipe is not None and sidecar.fingerprint != recipe:
+        raise StageError(f"{where} was fitted for another recipe than this run's; {_REFIT}")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            centroids = np.asarray(data["centroids"])
-            meta = json.loads(str(data["meta"]))
-    except FileNotFoundError:
-        raise StageError(f"{path}: the feature_clusters artifact is missing; re-run `superflow-pipeline run` "
-                         "with superpixels.backend=feature_clusters to fit it") from None
-    except (OSError, KeyError, ValueError) as err:
-        raise StageError(f"{path}: not a readable feature_clusters artifact ({err}); {refit}") from None
-    if meta.get("format") != CLUSTERS_FORMAT or meta.get("format_version") != CLUSTERS_FORMAT_VERSION:
-        raise StageError(f"{path}: format {meta.get('format')!r} version {meta.get('format_version')!r}, expected "
-                         f"{CLUSTERS_FORMAT!r} version {CLUSTERS_FORMAT_VERSION}; {refit}")
-    if centroids.ndim != 2 or centroids.dtype != np.float32 or centroids.shape[0] != meta.get("k"):
-        raise StageError(f"{path}: centroids {centroids.shape} {centroids.dtype} do not match k={meta.get('k')}; {refit}")
-    return ClusterModel(centroids=centroids, meta=meta)
+        model = store.read_outputs(STEP_NAME, DATASET_UNIT, ["model"])["model"]
+    except SuperFlowError as err:
+        raise StageError(f"{where}: not a readable feature_clusters fit ({err}); {_REFIT}") from None
+    if not isinstance(model, ClusterModel) or model.centroids.ndim != 2 or model.centroids.dtype != np.float32:
+        raise StageError(f"{where} does not hold (k, E) float32 centres; {_REFIT}")
+    return model
 
 
-def load_centroids(path: str, recipe: str) -> np.ndarray:
-    """The (k, E) centres of the artifact at `path`, which must have been fitted for `recipe`."""
-    model = read_cluster_model(Path(path))
-    if model.fingerprint != recipe:
-        raise StageError(f"{path} was fitted for another recipe than this run's; re-run the pipeline to refit it")
-    return model.centroids
+def write_cluster_model(store: ArtifactStore, model: ClusterModel, *, config: Any = None, started_at: float = 0.0) -> None:
+    """Store a fit as the step's output (atomically; the sidecar's fingerprint is `model.fingerprint`)."""
+    store.write_outputs(STEP_NAME, DATASET_UNIT, {"model": model})
+    store.write_sidecar(Sidecar(stage=STEP_NAME, unit=DATASET_UNIT, version=STEP_VERSION, fingerprint=model.fingerprint,
+                                samples={}, has_data=True, config=config, started_at=started_at, finished_at=time.time(),
+                                worker=f"{socket.gethostname()}:{os.getpid()}"))
 
 
-def prepare_clusters(config: Any, out: Path, units: Sequence[WorkUnit], dataset: DatasetInputs, *,
+def load_centroids(store_root: str, recipe: str) -> np.ndarray:
+    """The (k, E) centres stored under `store_root`, which must have been fitted for `recipe`."""
+    return read_cluster_model(ArtifactStore(Path(store_root)), recipe).centroids
+
+
+def prepare_clusters(config: Any, store: ArtifactStore, units: Sequence[WorkUnit], dataset: DatasetInputs, *,
                      fit: bool = True) -> ClustersRecipe:
-    """Bring `OUT/clusters/clusters.npz` up to date (when `fit` and the backend needs it). `units` are all
-    the dataset's units (before `--limit`), so a limited run fits the same clusters as a full one."""
+    """Bring the stored fit up to date (when `fit` and the backend needs one). `units` are all the
+    dataset's units (before `--limit`), so a limited run fits the same clusters as a full one."""
     if config.superpixels.backend != FEATURE_CLUSTERS:
-        return ClustersRecipe(path=None, recipe="")
+        return ClustersRecipe(store=None, recipe="")
     settings: FeatureClustersConfig = config.superpixels.feature_clusters
     settings.check()
+    from superflow.pipeline.superpixels.clusters import sample_images
+
     items = [(token, channel) for unit in units for token in unit.samples for channel in config.dataset.cameras]
     sample = sample_images(items, settings.sample_images, settings.seed)
     recipe = clusters_fingerprint(config, dataset.salt(), sample)
-    path = out / CLUSTERS_FILE
-    if fit and not _up_to_date(path, recipe):
-        _fit_and_write(config, dataset, sample, recipe, path)
-    return ClustersRecipe(path=str(path), recipe=recipe)
+    if fit and not _up_to_date(store, recipe):
+        store.remove_temporaries(STEP_NAME)
+        _fit_and_store(config, dataset, sample, recipe, store)
+    return ClustersRecipe(store=str(store.root), recipe=recipe)
 
 
-def _up_to_date(path: Path, recipe: str) -> bool:
-    if not path.is_file():
+def _up_to_date(store: ArtifactStore, recipe: str) -> bool:
+    if store.done(STEP_NAME, DATASET_UNIT, recipe) is None:
         return False
     try:
-        return read_cluster_model(path).fingerprint == recipe
+        read_cluster_model(store, recipe)
     except StageError as err:
         logger.warning("refitting the clusters: %s", err)
         return False
+    return True
 
 
-def _fit_and_write(config: Any, dataset: DatasetInputs, sample: Sequence[tuple[str, str]], recipe: str, path: Path) -> None:
+def _fit_and_store(config: Any, dataset: DatasetInputs, sample: Sequence[tuple[str, str]], recipe: str,
+                   store: ArtifactStore) -> None:
+    from superflow.pipeline.superpixels.clusters import fit_clusters
     from superflow.pipeline.teachers.catalog import build_teacher
 
+    started = time.time()
     images: list[np.ndarray] = []
     for token, channel in sample:
         try:
@@ -126,6 +160,7 @@ def _fit_and_write(config: Any, dataset: DatasetInputs, sample: Sequence[tuple[s
     teacher = build_teacher(config.features.teacher)
     centroids, meta = fit_clusters(teacher, images, config.superpixels.feature_clusters)
     meta.update(fingerprint=recipe, teacher=teacher.name, k=int(centroids.shape[0]), step_version=STEP_VERSION)
-    write_cluster_model(path, ClusterModel(centroids=centroids, meta=meta))
-    logger.info("clusters: k=%d fitted on %d images (%d patches) in %.1f s -> %s",
-                meta["k"], meta["images"], meta["patches"], meta["fit_s"], path)
+    write_cluster_model(store, ClusterModel(centroids.astype(np.float32), meta), config=canonical(clusters_slice(config)),
+                        started_at=started)
+    logger.info("clusters: k=%d fitted on %d images (%d patches) in %.1f s -> %s", meta["k"], meta["images"],
+                meta["patches"], meta["fit_s"], store.data_path(STEP_NAME, DATASET_UNIT))

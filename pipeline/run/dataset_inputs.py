@@ -1,13 +1,14 @@
 """The engine's input side: every dataset read of a run goes through here, and only here.
 
-The graph's dataset inputs are per-sample external inputs, each read from the dataset's adapter on
-the worker when a stage asks for that sample:
+The graph's dataset inputs (the layouts' `RunInput`s of source "dataset", `superflow.pipeline.run.graph`)
+are read from the dataset's adapter on the worker, per sample when a stage asks for that sample:
 
-    record   the sample's `KeyframeRecord` (tables only)                 calibrate, neighbours, project, write
-    scan     its LiDAR points and labels (`LidarScan`)                   project
-    sweeps   its K previous sweeps, with their motion compensation       sweeps
-    images   its camera images, decoded once (and ground-truth maps     superpixels (which also runs the
-             where the superpixel backend reads them)                    teacher, so nothing decodes twice)
+    record        the sample's `KeyframeRecord` (tables only)              calibrate, neighbours, write
+    scan          its LiDAR points and labels (`LidarScan`)                project, sweeps, write; points
+    sweeps        its K previous sweeps, with their motion compensation    sweeps
+    images        its camera images, decoded once (and annotation maps    superpixels (which also runs the
+                  where the superpixel backend reads them)                 teacher, so nothing decodes twice)
+    dataset_info  the dataset's name and classes, once per unit            write
 
 A loader's DatasetError quarantines that sample for that stage, with the adapter's message.
 
@@ -29,13 +30,9 @@ from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.pipeline.dag.fingerprint import digest
 from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.pipeline.datasets.catalog import open_adapter
-from superflow.pipeline.base.errors import MissingRecordError
-from superflow.pipeline.base.records import CameraImages, CameraTruth, DatasetInfo, KeyframeRecord, LidarScan
+from superflow.pipeline.base.errors import MissingRecordError, StageError
+from superflow.pipeline.base.records import CameraImages, CameraTruth, DatasetInfo, KeyframeRecord, LidarScan, SweepCloud
 from superflow.pipeline.run.settings import DatasetConfig
-from superflow.pipeline.stages.sweeps import SweepCloud
-
-DATASET_INPUTS = ("record", "scan", "sweeps", "images")
-
 
 @dataclass(frozen=True)
 class DatasetInputs:
@@ -110,8 +107,8 @@ class DatasetInputs:
             })
         return self._fingerprints[unit.unit_id]
 
-    def info(self, unit: WorkUnit) -> DatasetInfo:
-        """The dataset's name and learning classes (what a scans group records)."""
+    def dataset_info(self, unit: WorkUnit) -> DatasetInfo:
+        """The dataset's name and learning classes (what a group records of its dataset)."""
         adapter = self.adapter()
         return DatasetInfo(adapter.name, adapter.class_names)
 
@@ -121,7 +118,14 @@ class DatasetInputs:
     def salt(self) -> str:
         return f"{self.dataset.name}:{self.dataset.version}:{self.dataset.split}:{self.num_sweeps}:{self.truth}"
 
-    def externals(self) -> dict[str, ExternalInput]:
-        """The graph's dataset inputs, by name."""
-        return {name: ExternalInput(load=getattr(self, name), fingerprint=self.fingerprint, per_sample=True)
-                for name in DATASET_INPUTS}
+    def external(self, name: str, *, per_sample: bool) -> ExternalInput:
+        """The graph input `name` (a layout's `RunInput` from this source): read by the method of that
+        name; the per-sample ones share the unit's fingerprint, `dataset_info` has its own (the dataset
+        stamp: it does not change when one sample's file does)."""
+        loaders = {"record": self.record, "scan": self.scan, "sweeps": self.sweeps, "images": self.images,
+                   "dataset_info": self.dataset_info}
+        if name not in loaders:
+            raise StageError(f"the dataset input side reads no {name!r}; it reads {', '.join(loaders)}")
+        if per_sample:
+            return ExternalInput(load=loaders[name], fingerprint=self.fingerprint, per_sample=True)
+        return ExternalInput(load=loaders[name], fingerprint=self.info_fingerprint)

@@ -4,7 +4,7 @@ Like the dataset (`superflow.pipeline.run.dataset_inputs`), the networks a stage
 stage core is a pure function of what it is given:
 
     segmenter   the superpixel backend of `superpixels.backend` (for `feature_clusters`: over the
-                teacher and the dataset's fitted centres, `pipeline/stages/clusters.py`)
+                teacher and the dataset's fitted centres, the run's step `clusters.py`)
     teacher     the frozen 2D teacher of `features.teacher`
 
 Each is built once per worker process and config. Fingerprints: the size and mtime_ns of every file
@@ -19,15 +19,13 @@ import functools
 from dataclasses import dataclass
 from typing import Any
 
+from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.pipeline.dag.fingerprint import digest
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.onnx_sidecar import sidecar_path
 from superflow.pipeline.teachers.settings import TeacherConfig
-
-MODEL_INPUTS = ("segmenter", "teacher")
-
 
 def file_stats(paths: tuple[str, ...]) -> str:
     """The digest of (path, size, mtime_ns) of each file, (path, None, None) where it is absent."""
@@ -42,14 +40,14 @@ def _teacher(config: TeacherConfig) -> Any:
 
 
 @functools.lru_cache(maxsize=2)
-def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_path: str | None, recipe: str) -> Any:
+def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_store: str | None, recipe: str) -> Any:
     from superflow.pipeline.superpixels.backends import make_segmenter
 
-    if clusters_path is None:
+    if clusters_store is None:
         return make_segmenter(config)
     from superflow.pipeline.run.clusters import load_centroids
 
-    return make_segmenter(config, teacher=_teacher(teacher), centroids=load_centroids(clusters_path, recipe))
+    return make_segmenter(config, teacher=_teacher(teacher), centroids=load_centroids(clusters_store, recipe))
 
 
 @dataclass(frozen=True)
@@ -58,11 +56,11 @@ class ModelInputs:
 
     superpixels: SuperpixelConfig
     teacher_config: TeacherConfig
-    clusters_path: str | None = None  # the fitted clusters artifact, for feature_clusters
+    clusters_store: str | None = None  # the store holding the fitted clusters, for feature_clusters
     clusters_recipe: str = ""
 
     def segmenter(self, unit: WorkUnit) -> Any:
-        return _segmenter(self.superpixels, self.teacher_config, self.clusters_path, self.clusters_recipe)
+        return _segmenter(self.superpixels, self.teacher_config, self.clusters_store, self.clusters_recipe)
 
     def teacher(self, unit: WorkUnit) -> Any:
         return _teacher(self.teacher_config)
@@ -83,6 +81,12 @@ class ModelInputs:
         checkpoint = self.teacher_config.checkpoint
         return file_stats((str(checkpoint),) if checkpoint else ())
 
-    def externals(self) -> dict[str, ExternalInput]:
-        return {"segmenter": ExternalInput(load=self.segmenter, fingerprint=self.segmenter_fingerprint),
-                "teacher": ExternalInput(load=self.teacher, fingerprint=self.teacher_fingerprint)}
+    def external(self, name: str, *, per_sample: bool = False) -> ExternalInput:
+        """The graph input `name` (a layout's `RunInput` from this source), built once per unit."""
+        models = {"segmenter": (self.segmenter, self.segmenter_fingerprint),
+                  "teacher": (self.teacher, self.teacher_fingerprint)}
+        if name not in models or per_sample:
+            raise StageError(f"the model input side builds no per-{'sample' if per_sample else 'unit'} {name!r}; "
+                             f"it builds {', '.join(models)} once per unit")
+        load, fingerprint = models[name]
+        return ExternalInput(load=load, fingerprint=fingerprint)

@@ -5,8 +5,8 @@ Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
     OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
     OUT/scans/scan-NNNNN.zarr                                                (layout scans: camera-free)
     OUT/config.yaml                                                          the resolved config
-    OUT/clusters/clusters.npz                                                feature_clusters k-means (dataset-level step)
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
+    OUT/work/stages/clusters/dataset.{npz,json}                              feature_clusters k-means (dataset-level step)
 
 The work folder is what makes a run resumable: kill it at any moment, run it again, and only
 unfinished (stage, unit) pairs are recomputed.
@@ -18,36 +18,33 @@ import logging
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from superflow.schemas.config import save_resolved_config
-from superflow.pipeline.dag import ArtifactStore, ExternalInput, ExternalOutput, RunOptions, RunSummary, make_units, run_pipeline
-from superflow.pipeline.dag.lock import output_lock
-from superflow.pipeline.dag.manifest import MANIFEST_FILE, read_manifest
-from superflow.pipeline.base.errors import DatasetError, disk_error
-from superflow.pipeline.dag.units import WorkUnit, limit_units
-from superflow.pipeline.run.graph import DATASET_STEPS, WORKER_IMPORTS, pipeline_graph
-from superflow.pipeline.run.clusters import prepare_clusters
-from superflow.pipeline.datasets.adapter import DatasetAdapter
-from superflow.pipeline.run.dataset_inputs import DatasetInputs
-from superflow.pipeline.run.model_inputs import ModelInputs
-from superflow.pipeline.run.settings import PipelineConfig
-from superflow.schemas.packing import GroupContent
-from superflow.pipeline.superpixels.settings import reads_truth
-from superflow.schemas import (
-    CAMERA_CHANNELS,
-    FRAMES,
-    MANIFEST,
-    NUM_CAMERAS,
-    SCANS_DIR,
-    FrameRow,
-    frames_columns,
-    scans_relpath,
-    shard_relpath,
-    spec_by_id,
-    write_group,
-    write_table,
+from superflow.pipeline.base.errors import DatasetError, StageError, disk_error
+from superflow.pipeline.dag import (
+    ArtifactStore,
+    DatasetOutput,
+    ExternalInput,
+    ExternalOutput,
+    RunOptions,
+    RunSummary,
+    make_units,
+    run_pipeline,
 )
+from superflow.pipeline.dag.lock import output_lock
+from superflow.pipeline.dag.manifest import MANIFEST_FILE
+from superflow.pipeline.dag.units import WorkUnit
+from superflow.pipeline.datasets.adapter import DatasetAdapter
+from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
+from superflow.pipeline.run.dataset_inputs import DatasetInputs
+from superflow.pipeline.run.graph import CLUSTERS, DATASET, MODELS, OUTPUT, WORKER_IMPORTS, Layout, layout_named
+from superflow.pipeline.run.model_inputs import ModelInputs
+from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, GroupSink, ShardPaths
+from superflow.pipeline.run.settings import PipelineConfig
+from superflow.pipeline.superpixels.settings import reads_truth
+from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS, SCANS_DIR
 from superflow.schemas.atomic import stale_temporaries
+from superflow.schemas.config import save_resolved_config
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -174,13 +171,15 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: 
                            f"(scenes {list(config.dataset.scenes) or 'all'}, split {config.dataset.split or 'all'}); "
                            "check dataset.scenes and dataset.split")
     save_resolved_config(config, out / "config.yaml")
-    externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=_step_needed("clusters", options, layout))
-    summary = run_pipeline(pipeline_graph(layout), units, config=config, out_dir=out / WORK_DIR, externals=externals,
-                           sinks={"shard": ExternalOutput(write=GroupSink(str(out)).write)},
-                           preload=WORKER_IMPORTS if layout == "shards" else (), options=options,
-                           report_manifest=out / MANIFEST_FILE)
-    selected = limit_units(units, options.limit)
-    frames_written = write_frames(config, out, selected, dict(shards.paths))
+    spec = layout_named(layout)
+    graph = spec.graph()
+    needed = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
+    externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=spec.step_needed(CLUSTERS.name, needed))
+    sinks, dataset_outputs = run_outputs(config, out, spec, shards)
+    summary = run_pipeline(graph, units, config=config, out_dir=out / WORK_DIR, externals=externals, sinks=sinks,
+                           dataset_outputs=dataset_outputs, preload=WORKER_IMPORTS if spec.inputs_from(MODELS) else (),
+                           options=options, report_manifest=out / MANIFEST_FILE)
+    frames_written = FRAMES_OUTPUT in summary.dataset_outputs
     if frames_written and options.limit is None:
         remove_stale_groups(out, {p for _, p in shards.paths})
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
@@ -188,100 +187,30 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: 
 
 def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], *, layout: str = "shards",
                   fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
-    """The graph's inputs for a run into `out` (also what `validate` recomputes fingerprints with),
-    and where each unit's group goes. With `fit_clusters` the dataset-level `clusters` step is brought
-    up to date first (a run does; `validate` only reads its recipe)."""
+    """The graph's inputs for a run into `out`, each from the source its layout names (also what
+    `validate` recomputes fingerprints with), and where each unit's group goes. With `fit_clusters` the
+    dataset-level `clusters` step is brought up to date first (a run does; `validate` only reads its
+    recipe)."""
+    spec = layout_named(layout)
     dataset = open_dataset(config)
-    relpath = scans_relpath if layout == "scans" else shard_relpath
-    shards = ShardPaths(tuple((u.unit_id, relpath(i)) for i, u in enumerate(units)))
-    externals = dataset.externals()
-    externals["shard_path"] = ExternalInput(load=shards.load, fingerprint=shards.fingerprint)
-    if layout == "scans":
-        externals["dataset_info"] = ExternalInput(load=dataset.info, fingerprint=dataset.info_fingerprint)
-        return {name: externals[name] for name in ("record", "scan", "dataset_info", "shard_path")}, shards
-    recipe = prepare_clusters(config, out, units, dataset, fit=fit_clusters)
-    models = ModelInputs(config.superpixels, config.features.teacher, recipe.path, recipe.recipe)
-    externals.update(models.externals())
-    return externals, shards
+    shards = ShardPaths.of(units, layout)
+    sources: dict[str, Any] = {DATASET: dataset, OUTPUT: shards}
+    if spec.inputs_from(MODELS):
+        recipe = ClustersRecipe(store=None, recipe="")
+        if CLUSTERS in spec.dataset_steps:
+            recipe = prepare_clusters(config, ArtifactStore(out / WORK_DIR), units, dataset, fit=fit_clusters)
+        sources[MODELS] = ModelInputs(config.superpixels, config.features.teacher, recipe.store, recipe.recipe)
+    return {i.name: sources[i.source].external(i.name, per_sample=i.per_sample) for i in spec.inputs}, shards
 
 
-def _step_needed(name: str, options: RunOptions, layout: str) -> bool:
-    """Whether the run's stage selection needs a consumer of the dataset-level step `name`."""
-    if layout == "scans":
-        return False
-    step = next(s for s in DATASET_STEPS if s.name == name)
-    needed = pipeline_graph().select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
-    return any(c in needed for c in step.consumers)
-
-
-def write_frames(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], shard_of: dict[str, str]) -> bool:
-    """Merge the units' frame rows (and a row per quarantined sample) into frames.parquet and the
-    engine's per-stage records into manifest.parquet. Returns False when `write` has not run yet."""
-    store = ArtifactStore(out / WORK_DIR)
-    scans = any(p.startswith(SCANS_DIR) for p in shard_of.values())
-    dataset_name = open_dataset(config).adapter().name if scans else f"{config.dataset.name}/{config.dataset.version}"
-    backend = "" if scans else config.superpixels.backend
-    engine_manifest = read_manifest(out / WORK_DIR / MANIFEST_FILE).to_pylist()
-    reasons: dict[str, str] = {}
-    for row in engine_manifest:
-        if row["status"] == "quarantined" and row["sample_token"] not in reasons:
-            # The typed stages already start their reasons with the stage name; do not repeat it.
-            reason = row["reason"] or ""
-            reasons[row["sample_token"]] = reason if reason.startswith(f"{row['stage']}:") else f"{row['stage']}: {reason}"
-    rows: list[FrameRow] = []
-    for unit in units:
-        sidecar = store.read_sidecar("write", unit.unit_id)
-        if sidecar is None:
-            logger.info("stage write has not run for unit %s: frames.parquet not written", unit.unit_id)
-            return False
-        # A unit whose samples were all quarantined upstream stores no write output: its rows are all
-        # quarantined ones, and the other units' frames must still be written.
-        written = store.read_outputs("write", unit.unit_id)["frames"] if sidecar.has_data else []
-        by_token = {r.sample_token: r for r in written}
-        for token in unit.samples:
-            if token in by_token:
-                rows.append(by_token[token])
-            else:
-                reason = reasons.get(token, "skipped: an upstream stage quarantined it")
-                rows.append(FrameRow.quarantined(token, reason, dataset=dataset_name, scene_name=unit.scene,
-                                                 superpixel_backend=backend))
-    write_table(out / "frames.parquet", FRAMES, frames_columns(rows))
-    manifest = {
-        "sample_token": [r["sample_token"] for r in engine_manifest],
-        "stage": [r["stage"] for r in engine_manifest],
-        "fingerprint": [r["fingerprint"] for r in engine_manifest],
-        "status": ["ok" if r["status"] == "ok" else "quarantined" for r in engine_manifest],
-        "reason": [r["reason"] if r["status"] != "ok" else None for r in engine_manifest],
-        "shard": [shard_of.get(r["unit"]) if r["stage"] == "write" and r["status"] == "ok" else None
-                  for r in engine_manifest],
-    }
-    write_table(out / "manifest.parquet", MANIFEST, manifest)
-    return True
-
-
-@dataclass(frozen=True)
-class ShardPaths:
-    """Where each unit's group goes: `load(unit) -> "shards/shard-00003.zarr"` (relative to OUT).
-
-    Groups are numbered by unit order over the whole dataset, so `--limit` keeps the names stable.
-    The fingerprint is the relative path: moving the output folder invalidates nothing.
-    """
-
-    paths: tuple[tuple[str, str], ...]  # (unit_id, relative path)
-
-    def load(self, unit: WorkUnit) -> str:
-        return dict(self.paths)[unit.unit_id]
-
-    def fingerprint(self, unit: WorkUnit) -> str:
-        return dict(self.paths)[unit.unit_id]
-
-
-@dataclass(frozen=True)
-class GroupSink:
-    """Writes the "shard" output, a `GroupContent`, under the output root (atomically, by its spec)."""
-
-    root: str
-
-    def write(self, unit: WorkUnit, content: GroupContent | None) -> None:
-        if content is not None:
-            write_group(Path(self.root) / content.path, spec_by_id(content.spec_id), content.arrays, content.attrs)
+def run_outputs(config: PipelineConfig, out: Path, layout: Layout, shards: ShardPaths
+                ) -> tuple[dict[str, ExternalOutput], dict[str, DatasetOutput]]:
+    """The writers of what the layout's graph sends out of the store: its sinks and dataset outputs."""
+    backend = config.superpixels.backend if layout.name == "shards" else ""
+    tables = FramesTables(str(out), open_dataset(config).adapter().name, backend, shards)
+    writers = {SHARD: ExternalOutput(write=GroupSink(str(out)).write)}
+    merged = {FRAMES_OUTPUT: DatasetOutput(output=FRAMES_OUTPUT, write=tables.write)}
+    unknown = sorted((set(layout.sinks) - set(writers)) | (set(layout.dataset_outputs) - set(merged)))
+    if unknown:
+        raise StageError(f"layout {layout.name!r} declares outputs {unknown} that the run has no writer for")
+    return {n: writers[n] for n in layout.sinks}, {n: merged[n] for n in layout.dataset_outputs}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import digest
-from superflow.pipeline.base.records import KeyframeRecord, LidarScan
+from superflow.pipeline.base.records import DatasetInfo, KeyframeRecord, LidarScan
 from superflow.pipeline.stages.calibrate import Calibration
 from superflow.pipeline.stages.features import SampleFeatures
 from superflow.pipeline.stages.neighbours import Neighbours
@@ -28,11 +28,8 @@ from superflow.schemas.packing import GroupContent
 
 @dataclass(frozen=True)
 class WriteSettings:
-    """What the shard records about its run: `dataset.name`, `dataset.version`, `dataset.cameras`,
-    `superpixels.backend`."""
+    """What the shard records about its run besides its dataset: `dataset.cameras`, `superpixels.backend`."""
 
-    name: str
-    version: str
     cameras: tuple[str, ...]
     backend: str
 
@@ -76,15 +73,17 @@ def frame_rows(samples: Sequence[str], record: Mapping[str, KeyframeRecord], *, 
     return rows
 
 
-def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, KeyframeRecord],
+def write_shard(samples: tuple[str, ...], shard_path: str, dataset_info: DatasetInfo, record: Mapping[str, KeyframeRecord],
                 calibration: Mapping[str, Calibration], neighbours: Mapping[str, Neighbours],
                 scan: Mapping[str, LidarScan], pairs: Mapping[str, PixelPairs], superpoints: Mapping[str, Superpoints],
                 dense: Mapping[str, DenseCloud], features: Mapping[str, SampleFeatures],
                 settings: WriteSettings) -> tuple[GroupContent | None, list[FrameRow]]:
-    """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows."""
+    """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows.
+    The shard and its rows name their dataset as its adapter does (`DatasetInfo.name`, e.g.
+    "nuscenes/v1.0-trainval")."""
     if not samples:
         return None, []
-    dataset = f"{settings.name}/{settings.version}"
+    dataset = dataset_info.name
     first = features[samples[0]]
     arrays = pack_group(SHARD, [shard_sample(scan[t], pairs[t], superpoints[t], dense[t], features[t], calibration[t],
                                              record[t]) for t in samples], dims={"E": first.feature_dim})
@@ -97,7 +96,7 @@ def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, 
         "superpixel_backend": settings.backend,
         "teacher": first.teacher,
         "feature_dim": first.feature_dim,
-        "config_fingerprint": digest({"config": settings, "samples": list(samples)}),
+        "config_fingerprint": digest({"dataset": dataset, "config": settings, "samples": list(samples)}),
     }
     counts = {t: (len(scan[t]), int(dense[t].xyz.shape[0]), len(superpoints[t].table)) for t in samples}
     rows = frame_rows(samples, record, dataset=dataset, shard=shard_path, prev={t: neighbours[t].prev for t in samples},

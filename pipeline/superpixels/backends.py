@@ -78,7 +78,7 @@ class TruthSegmenter:
 
 def make_segmenter(config: SuperpixelConfig, *, teacher: Any = None, centroids: Any = None) -> ImageSegmenter | TruthSegmenter:
     """The backend named by `config.backend`, as the superpixels stage sees it. `feature_clusters`
-    needs the teacher and the dataset's fitted centres (`pipeline/stages/clusters.py`)."""
+    needs the teacher and the dataset's fitted centres (the run's step `pipeline/run/clusters.py`)."""
     if config.backend == ground_truth.BACKEND_NAME:
         return TruthSegmenter()
     if config.backend == "feature_clusters":

@@ -2,7 +2,8 @@
 
 No segmentation model: the frozen 2D teacher (DINOv2 for real use, the demo CNN in tests) is run on a
 sample of the dataset's images, its dense patch features are L2-normalised per patch and clustered
-once per dataset by k-means (`kmeans.py`; the dataset-level step is `pipeline/stages/clusters.py`).
+once per dataset by k-means (`fit_clusters` here, `kmeans.py`; the run's dataset-level step `clusters`,
+`pipeline/run/clusters.py`, samples the images, fingerprints the recipe and stores the centres).
 Each pixel of an image then takes the cluster of its *upsampled* patch feature, and instances are the
 8-connected components of each cluster. Cluster ids mean the same thing in every view and at every time
 step, so they are classes: the shards are semantic with `num_classes = k` and the temporal objectives
@@ -19,22 +20,27 @@ feature itself is not re-normalised, as with `cosine_scores`.)
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 import torch
 
-from superflow.pipeline.base.errors import SuperpixelError
+from superflow.pipeline.base.errors import StageError, SuperpixelError
+from superflow.pipeline.superpixels.kmeans import fit_kmeans
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
 from superflow.pipeline.superpixels.semantic import components_per_class, upsampled_argmax
+from superflow.pipeline.superpixels.settings import FeatureClustersConfig
 from superflow.pipeline.teachers.base import Teacher
 
 logger = logging.getLogger(__name__)
 
 BACKEND_NAME = "feature_clusters"
 _EPS = 1e-12
+_FIT_BATCH = 6  # images per teacher batch while fitting
 
 
 def patch_features(teacher: Teacher, images_rgb: Sequence[np.ndarray]) -> np.ndarray:
@@ -102,7 +108,7 @@ def cluster_result(features: np.ndarray, centroids: np.ndarray, height: int, wid
 @dataclass(frozen=True)
 class FeatureClustersBackend:
     """The backend Protocol over a teacher and fitted centres (built by the superpixels stage from the
-    dataset's clusters artifact, `pipeline/stages/clusters.py`)."""
+    dataset's fitted clusters, the run's step `pipeline/run/clusters.py`)."""
 
     teacher: Teacher
     centroids: np.ndarray  # (k, E) float32
@@ -125,3 +131,34 @@ class FeatureClustersBackend:
         """The same from the teacher's (normalised) patch features of the images, already computed."""
         return [cluster_result(f, self.centroids, image.shape[0], image.shape[1])
                 for f, image in zip(features, images_rgb)]
+
+
+def sample_images(items: Sequence[tuple[str, str]], count: int, seed: int) -> list[tuple[str, str]]:
+    """`count` of the (sample token, camera) `items` drawn without replacement, seeded, in item order."""
+    rng = np.random.default_rng(seed)
+    chosen = np.sort(rng.choice(len(items), size=min(count, len(items)), replace=False))
+    return [items[i] for i in chosen]
+
+
+def fit_clusters(teacher: Teacher, images: Sequence[np.ndarray], config: FeatureClustersConfig) -> tuple[np.ndarray, dict[str, Any]]:
+    """k-means on `patches_per_image` L2-normalised patch features of each image (seeded).
+
+    Returns:
+        ((k, E) float32 centres, meta: images, patches, iterations, inertia, fit_s).
+    """
+    config.check()
+    started = time.perf_counter()
+    rng = np.random.default_rng(config.seed)
+    rows: list[np.ndarray] = []
+    for start in range(0, len(images), _FIT_BATCH):
+        for feature in patch_features(teacher, images[start:start + _FIT_BATCH]):
+            flat = feature.reshape(feature.shape[0], -1).T
+            take = rng.choice(flat.shape[0], size=min(config.patches_per_image, flat.shape[0]), replace=False)
+            rows.append(flat[np.sort(take)])
+    if not rows:
+        raise StageError("feature_clusters: no image to fit the clusters on; check the dataset's camera images")
+    points = np.concatenate(rows)
+    fit = fit_kmeans(points, config.k, seed=config.seed, max_iter=config.max_iter, tol=config.tol)
+    meta = {"images": len(images), "patches": int(points.shape[0]), "iterations": fit.iterations,
+            "inertia": fit.inertia, "fit_s": round(time.perf_counter() - started, 3)}
+    return fit.centroids, meta

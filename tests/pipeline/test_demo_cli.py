@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import zarr
 
-from superflow.pipeline.run.clusters import CLUSTERS_FILE, read_cluster_model
+from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.run.clusters import read_cluster_model
 from tests.pipeline.run_helpers import invoke
 
 
@@ -19,7 +20,7 @@ def test_demo_runs_feature_clusters_with_overrides(tmp_path: Path) -> None:
                      "--set", "superpixels.feature_clusters.k=4", "--set", "superpixels.feature_clusters.sample_images=6",
                      "--set", "features.teacher.input_size=[56,112]"])
     assert result.exit_code == 0, result.output
-    assert read_cluster_model(tmp_path / "shards" / CLUSTERS_FILE).centroids.shape[0] == 4
+    assert read_cluster_model(ArtifactStore(tmp_path / "shards" / "work")).centroids.shape[0] == 4
     shard = zarr.open_group(str(tmp_path / "shards" / "shards" / "shard-00000.zarr"), mode="r")
     assert np.all(np.diff(shard["superpixels/offsets"][:]) == 4)
     bad = invoke(["demo", "--workdir", str(tmp_path / "other"), "--set", "superpixels.nope=1"])

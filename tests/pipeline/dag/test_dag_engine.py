@@ -15,6 +15,7 @@ from superflow.schemas.config import resolve_config
 from superflow.pipeline.dag import (
     MANIFEST_FILE,
     ArtifactStore,
+    DatasetOutput,
     ExternalInput,
     RunOptions,
     RunSummary,
@@ -245,3 +246,36 @@ def test_changed_external_fingerprint_makes_everything_stale(tmp_path: Path) -> 
     new_dataset = ExternalInput(load=DATASET.load, salt="toy-v2")
     run_pipeline(toy_graph(), UNITS, config=ToyConfig(), out_dir=tmp_path, externals={"dataset": new_dataset}, options=RunOptions(scheduler="sync", progress=False))
     assert rerun_tasks(before, finished_at(tmp_path)) == set(before)
+
+
+class _Collect:
+    """A dataset output that records what the engine hands it."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[list[str], dict[str, Any], int]] = []
+
+    def write(self, units: Any, values: Any, manifest: Any) -> None:
+        self.calls.append(([u.unit_id for u in units], dict(values), len(manifest)))
+
+
+def test_a_dataset_output_gets_every_units_stored_value_once_the_graph_ran(tmp_path: Path) -> None:
+    collect = _Collect()
+    outputs = {"counts": DatasetOutput(output="count", write=collect.write)}
+    summary = run_pipeline(toy_graph(), UNITS, config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET},
+                           dataset_outputs=outputs, options=RunOptions(scheduler="sync", progress=False))
+    assert summary.dataset_outputs == ("counts",)
+    (units, values, rows), = collect.calls
+    assert units == [u.unit_id for u in UNITS] and values == {u.unit_id: len(u.samples) for u in UNITS}
+    assert rows == 3 * sum(len(u.samples) for u in UNITS)  # one manifest row per (sample, stage)
+    # A re-run that computes nothing still writes it; one stopped short of its producer does not.
+    again = run_pipeline(toy_graph(), UNITS, config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET},
+                         dataset_outputs=outputs, options=RunOptions(scheduler="sync", progress=False))
+    assert again.dataset_outputs == ("counts",) and len(collect.calls) == 2
+    short = run_pipeline(toy_graph(), UNITS, config=ToyConfig(total=TotalConfig(offset=1)), out_dir=tmp_path,
+                         externals={"dataset": DATASET}, dataset_outputs=outputs,
+                         options=RunOptions(scheduler="sync", progress=False, to_stage="double"))
+    assert short.dataset_outputs == () and len(collect.calls) == 2
+    with pytest.raises(StageError, match="reads 'nothing', which no stage of the graph stores"):
+        run_pipeline(toy_graph(), UNITS, config=ToyConfig(), out_dir=tmp_path, externals={"dataset": DATASET},
+                     dataset_outputs={"bad": DatasetOutput(output="nothing", write=collect.write)},
+                     options=RunOptions(scheduler="sync", progress=False))

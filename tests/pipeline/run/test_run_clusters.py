@@ -13,7 +13,7 @@ import pytest
 import zarr
 
 from superflow.pipeline.dag import ArtifactStore
-from superflow.pipeline.run.clusters import CLUSTERS_FILE, read_cluster_model
+from superflow.pipeline.run.clusters import DATASET_UNIT, STEP_NAME, read_cluster_model
 from superflow.pipeline.base.projection import pixel_of
 from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
 from superflow.pipeline.superpixels.view_consistency import with_instance_classes
@@ -34,7 +34,8 @@ def test_feature_clusters_fit_once_write_semantic_shards_and_refit_on_k(tiny_wor
     out = tmp_path / "out"
     first = run_sync(tiny_world, out, *CLUSTERS)
     assert first.summary.ok and first.frames_written
-    model = read_cluster_model(out / CLUSTERS_FILE)
+    store = ArtifactStore(out / "work")
+    model = read_cluster_model(store)
     assert model.centroids.shape == (6, 64) and model.meta["teacher"] == "demo-random-init"
     assert model.meta["images"] == 10 and model.meta["patches"] == 640
     shard = _shard(out)
@@ -47,13 +48,13 @@ def test_feature_clusters_fit_once_write_semantic_shards_and_refit_on_k(tiny_wor
     assert set(pq.read_table(out / "frames.parquet").column("superpixel_backend").to_pylist()) == {"feature_clusters"}
     assert validate_output(out).ok
 
-    fitted_at = (out / CLUSTERS_FILE).stat().st_mtime_ns
+    fitted_at = store.data_path(STEP_NAME, DATASET_UNIT).stat().st_mtime_ns
     again = run_sync(tiny_world, out, *CLUSTERS)
     assert all(s.units_run == 0 for s in again.summary.stages)
-    assert (out / CLUSTERS_FILE).stat().st_mtime_ns == fitted_at  # reused, not refitted
+    assert store.data_path(STEP_NAME, DATASET_UNIT).stat().st_mtime_ns == fitted_at  # reused, not refitted
 
     refit = run_sync(tiny_world, out, *CLUSTERS, "superpixels.feature_clusters.k=5")
-    assert read_cluster_model(out / CLUSTERS_FILE).centroids.shape == (5, 64)
+    assert read_cluster_model(store).centroids.shape == (5, 64)
     assert refit.summary.stage("superpixels").units_run == 1 and refit.summary.stage("write").units_run == 1
     assert refit.summary.stage("calibrate").units_run == 0 and refit.summary.stage("project").units_run == 0
     assert np.all(np.diff(_shard(out)["superpixels/offsets"][:]) == 5)

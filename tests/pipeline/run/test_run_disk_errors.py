@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from superflow.pipeline.run import outputs as outputs_module
 from superflow.pipeline.run import preprocess as run_module
 from superflow.pipeline.dag import store as store_module
 from tests.pipeline.run_helpers import cli_args, invoke
@@ -42,7 +43,7 @@ def test_read_only_disk_inside_a_stage(tiny_world, tmp_path: Path, monkeypatch: 
     def read_only(path: Path, *args: object, **kwargs: object) -> None:
         raise OSError(errno.EROFS, "Read-only file system", str(path))
 
-    monkeypatch.setattr(run_module, "write_group", read_only)  # the run's sink writes the shard
+    monkeypatch.setattr(outputs_module, "write_group", read_only)  # the run's sink writes the shard
     out = tmp_path / "out"
     result = invoke(cli_args(tiny_world, out))
     assert result.exit_code == 1

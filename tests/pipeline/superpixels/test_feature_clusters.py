@@ -10,15 +10,17 @@ import torch
 import torch.nn.functional as F
 
 from superflow.pipeline.base.errors import StageError, SuperpixelError
-from superflow.pipeline.run.clusters import read_cluster_model, write_cluster_model
-from superflow.pipeline.stages.clusters import ClusterModel, fit_clusters, sample_images
+from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.run.clusters import DATASET_UNIT, STEP_NAME, ClusterModel, read_cluster_model, write_cluster_model
 from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
 from superflow.pipeline.superpixels.settings import FeatureClustersConfig, SuperpixelConfig
 from superflow.pipeline.superpixels.clusters import (
     FeatureClustersBackend,
     centroid_scores,
     cluster_result,
+    fit_clusters,
     patch_features,
+    sample_images,
 )
 from superflow.pipeline.superpixels.kmeans import fit_kmeans, nearest_centroid
 from superflow.pipeline.teachers.catalog import TeacherConfig, build_teacher
@@ -120,24 +122,24 @@ def test_image_sample_is_seeded_and_in_item_order() -> None:
     assert sample_images(items, 50, seed=4) == items
 
 
-def test_artifact_write_then_read_and_bad_files(tmp_path: Path) -> None:
-    path = tmp_path / "clusters" / "clusters.npz"
-    path.parent.mkdir()
-    (path.parent / ".clusters.npz.tmp-0123456789ab").write_bytes(b"half")  # a fit killed mid-write
+def test_stored_fit_reads_back_and_bad_or_other_fits_are_refused(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path / "work")
+    with pytest.raises(StageError, match="fit is missing.*refit"):
+        read_cluster_model(store)
     model = ClusterModel(np.arange(6, dtype=np.float32).reshape(2, 3), {"fingerprint": "abc", "k": 2})
-    write_cluster_model(path, model)
-    back = read_cluster_model(path)
+    write_cluster_model(store, model)
+    back = read_cluster_model(store, "abc")
     np.testing.assert_array_equal(back.centroids, model.centroids)
-    assert back.fingerprint == "abc" and back.meta["format_version"] == 1
-    assert [p.name for p in path.parent.iterdir()] == ["clusters.npz"]  # no temporary left
-    with pytest.raises(StageError, match="missing"):
-        read_cluster_model(tmp_path / "nope.npz")
-    (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(StageError, match="junk.npz.*refit"):
-        read_cluster_model(tmp_path / "junk.npz")
-    np.savez(tmp_path / "old.npz", centroids=model.centroids, meta=np.array('{"format": "superflow.feature-clusters", "format_version": 0}'))
-    with pytest.raises(StageError, match="version 0"):
-        read_cluster_model(tmp_path / "old.npz")
+    assert back.fingerprint == "abc" and store.done(STEP_NAME, DATASET_UNIT, "abc") is not None
+    assert sorted(p.name for p in store.stage_dir(STEP_NAME).iterdir()) == ["dataset.json", "dataset.npz"]
+    with pytest.raises(StageError, match="another recipe"):
+        read_cluster_model(store, "xyz")
+    store.data_path(STEP_NAME, DATASET_UNIT).write_bytes(b"not a zip")
+    with pytest.raises(StageError, match="dataset.npz: not a readable feature_clusters fit.*refit"):
+        read_cluster_model(store, "abc")
+    write_cluster_model(store, ClusterModel(np.arange(6, dtype=np.int64).reshape(2, 3), {"fingerprint": "abc"}))
+    with pytest.raises(StageError, match="float32 centres"):
+        read_cluster_model(store, "abc")
 
 
 def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:
@@ -153,7 +155,7 @@ def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:
 
 def test_recipe_fingerprint_covers_k_seed_sample_teacher_and_dataset_but_not_device() -> None:
     from superflow.pipeline.run.settings import PipelineConfig
-    from superflow.pipeline.stages.clusters import clusters_fingerprint
+    from superflow.pipeline.run.clusters import clusters_fingerprint
     from superflow.schemas.config import resolve_config
 
     def fp(*overrides: str, salt: str = "nuscenes:v1", sample=(("t0", "CAM_FRONT"),)) -> str:
