@@ -56,7 +56,7 @@ demo: install
 preprocess: install
 ifeq ($(DATASET),synthetic)
 	$(BIN)/superflow-pipeline synth --out $(DATAROOT) --skip-existing
-	$(BIN)/superflow-pipeline run --dataset nuscenes --dataroot $(DATAROOT) --version v1.0-trainval --out $(OUT) $(ARGS)
+	$(BIN)/superflow-pipeline run --dataset synthetic --dataroot $(DATAROOT) --version v1.0-trainval --out $(OUT) $(ARGS)
 else
 	$(BIN)/superflow-pipeline run --dataset $(DATASET) --dataroot $(DATAROOT) --version $(VERSION) --out $(OUT) $(ARGS)
 endif

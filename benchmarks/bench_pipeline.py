@@ -65,7 +65,7 @@ from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E
 from superflow.pipeline.run.graph import STAGES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
 from superflow.pipeline.run.outputs import GroupSink  # noqa: E402
-from superflow.pipeline.run.preprocess import WORK_DIR, plan_units, run_externals, run_preprocess  # noqa: E402
+from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units, run_externals, run_preprocess  # noqa: E402
 from superflow.pipeline.run.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
 from superflow.synth.config import SynthConfig, parse_image_size  # noqa: E402
@@ -144,10 +144,11 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
     the wall clock and with this process's CPU time: on a shared machine the CPU time is the steadier
     figure. Only the first `limit` samples are run, as `RunOptions.limit` would."""
     shutil.rmtree(out, ignore_errors=True)
-    all_units = plan_units(config)
+    dataset = open_dataset(config)
+    all_units = plan_units(config, dataset)
     units = limit_units(all_units, limit)
     store = ArtifactStore(out / WORK_DIR)
-    externals, _ = run_externals(config, out, all_units)
+    externals, _ = run_externals(config, out, all_units, dataset)
     sink = GroupSink(str(out))
     producer = {name: stage.name for stage in STAGES for name in stage.outputs}
     totals = {s.name: {p: [0.0, 0.0] for p in PARTS} for s in STAGES}
@@ -239,7 +240,7 @@ def stored_superpixels(out: Path, config: PipelineConfig, limit: int) -> dict[st
     """The pipeline's own per-camera superpixel maps, read back from its work store."""
     store = ArtifactStore(out / WORK_DIR)
     maps: dict[str, list[np.ndarray]] = {}
-    for unit in limit_units(plan_units(config), limit):
+    for unit in limit_units(plan_units(config, open_dataset(config)), limit):
         for token, entry in store.read_outputs("superpixels", unit.unit_id)["superpixels"].items():
             maps[token] = [r.segments for r in entry.results]
     return maps

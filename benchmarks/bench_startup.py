@@ -47,11 +47,12 @@ from pathlib import Path
 HEAVY = ("torch", "cv2", "skimage", "scipy", "onnxruntime", "dask", "distributed", "zarr", "pyarrow", "click")
 LOG_STAMP = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d),(\d{3}) \S+ (\S+): (.*)$")
 PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_workers(['superflow.pipeline.run.graph']); "
-            "from superflow.pipeline.cli import main; main(prog_name='superflow-pipeline')")
+            "from superflow.cli import pipeline_main; pipeline_main(prog_name='superflow-pipeline')")
 
 
 def make_world(root: Path, samples: int) -> Path:
-    from superflow.synth import SynthConfig, generate_world
+    from superflow.synth.config import SynthConfig
+    from superflow.synth.generate import generate_world
 
     world = root / f"world-{samples}"
     if not (world / "v1.0-trainval" / "sample.json").is_file():

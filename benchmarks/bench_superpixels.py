@@ -142,7 +142,7 @@ def blocky_images(count: int, height: int, width: int) -> Iterator[tuple[str, np
 
 def synth_images(count: int, height: int, width: int) -> Iterator[tuple[str, np.ndarray, np.ndarray]]:
     """Camera images of a generated synthetic world (one keyframe per scene, six cameras each)."""
-    from superflow.synth import generate_world
+    from superflow.synth.generate import generate_world
     from superflow.synth.config import SynthConfig
     from superflow.synth.ground_truth import load_camera_gt
 

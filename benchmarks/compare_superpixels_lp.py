@@ -25,7 +25,9 @@ from pathlib import Path
 from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.run.preprocess import run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
-from superflow.synth import SynthConfig, generate_world, parse_image_size
+from superflow.synth.config import SynthConfig, parse_image_size
+from superflow.synth.datasets import ALL_ADAPTERS, SYNTHETIC
+from superflow.synth.generate import generate_world
 from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.demo import DemoSettings, run_trainer_demo
 
@@ -54,10 +56,10 @@ def main() -> None:
     lines = []
     for backend in args.backends.split(","):
         tic = time.perf_counter()
-        config = resolve_config(PipelineConfig, None, (f"dataset.dataroot={world}", f"dataset.version={synth.version}",
-                                                       f"superpixels.backend={backend}"))
+        config = resolve_config(PipelineConfig, None, (f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={world}",
+                                                       f"dataset.version={synth.version}", f"superpixels.backend={backend}"))
         shards = args.workdir / backend / "shards"
-        result = run_preprocess(config, shards, RunOptions(workers=args.workers, progress=False))
+        result = run_preprocess(config, shards, RunOptions(workers=args.workers, progress=False), adapters=ALL_ADAPTERS)
         if not result.summary.ok:
             raise SystemExit(f"{backend}: preprocessing quarantined samples:\n{result.summary.format()}")
         pipeline_s = time.perf_counter() - tic

@@ -34,7 +34,7 @@ import zarr
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fault_kinds import Fault, World, draw_kinds, inject  # noqa: E402
 
-CLI = "import sys; from superflow.pipeline.cli import main; sys.exit(main())"
+CLI = "import sys; from superflow.cli import pipeline_main; sys.exit(pipeline_main())"
 FAST = ("features.teacher.input_size=[56,112]",)
 
 
@@ -190,7 +190,8 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/superflow_faults"))
     args = parser.parse_args()
     args.version, args.sweeps = "v1.0-trainval", 2
-    from superflow.synth import SynthConfig, generate_world
+    from superflow.synth.config import SynthConfig
+    from superflow.synth.generate import generate_world
 
     rng = random.Random(args.seed)
     args.workdir.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,7 @@
 """Ground truth that the nuScenes format lacks, written beside a synthetic dataset.
 
-The nuScenes tables never reference these files; only tests and quality measures read them.
+The nuScenes tables never reference these files; the synthetic world's adapter (`adapter.py`) reads the
+camera maps for the `synthetic_gt` superpixel backend, and tests and quality measures read the rest.
 Layout under `<dataroot>/superflow_gt/<version>/`:
 
 - `meta.json`: generator config, rig summary and the conventions below.
@@ -23,22 +24,61 @@ projected to (u, v) reads the maps at [floor(v), floor(u)].
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from superflow.pipeline.datasets.nuscenes.camera_truth import (  # the read side of the format
-    GT_FOLDER,
-    CameraGroundTruth,
-    camera_gt_paths,
-    gt_root,
-    load_camera_gt,
-)
 from superflow.pipeline.base.errors import DataFileError, MissingTableError
 
-__all__ = ["GT_FOLDER", "CameraGroundTruth", "camera_gt_paths", "gt_root", "load_camera_gt"]
+GT_FOLDER = "superflow_gt"
+
+
+@dataclass(frozen=True)
+class CameraGroundTruth:
+    """Per-pixel truth of one camera image: raw class (H, W) uint8, object id (H, W) uint16 and depth
+    (H, W) float32 metres (0 where nothing was hit)."""
+
+    raw_class: np.ndarray
+    instance: np.ndarray
+    depth_m: np.ndarray
+
+
+def gt_root(dataroot: Path, version: str) -> Path:
+    """The ground-truth folder of a dataset version."""
+    return Path(dataroot) / GT_FOLDER / version
+
+
+def camera_gt_paths(dataroot: Path, version: str, camera_token: str) -> tuple[Path, Path, Path]:
+    """(class, instance, depth) PNG paths of one camera sample_data."""
+    base = gt_root(dataroot, version) / "camera"
+    return tuple(base / f"{camera_token}_{kind}.png" for kind in ("class", "instance", "depth"))  # type: ignore[return-value]
+
+
+def _read_png(path: Path, dtype: type) -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DataFileError(f"ground-truth image {path} is missing or unreadable; regenerate the world with "
+                            "`superflow-pipeline synth`")
+    if image.dtype != dtype or image.ndim != 2:
+        raise DataFileError(f"ground-truth image {path} is {image.dtype} {image.shape}, expected a 2D {dtype.__name__}")
+    return image
+
+
+def load_camera_gt(dataroot: Path, version: str, camera_token: str) -> CameraGroundTruth:
+    """Read the class, object-id and depth maps of one camera sample_data token."""
+    class_path, instance_path, depth_path = camera_gt_paths(dataroot, version, camera_token)
+    depth = _read_png(depth_path, np.uint16).astype(np.float32) / 256.0
+    return CameraGroundTruth(_read_png(class_path, np.uint8), _read_png(instance_path, np.uint16), depth)
+
+
+def load_camera_labels(dataroot: Path, version: str, camera_token: str) -> tuple[np.ndarray, np.ndarray]:
+    """(raw class (H, W) uint8, object id (H, W) uint16) of one camera sample_data: the maps without depth."""
+    class_path, instance_path, _ = camera_gt_paths(dataroot, version, camera_token)
+    return _read_png(class_path, np.uint8), _read_png(instance_path, np.uint16)
+
 
 def lidar_gt_path(dataroot: Path, version: str, lidar_token: str) -> Path:
     """Path of the per-point object ids of one LIDAR_TOP keyframe."""

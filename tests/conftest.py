@@ -11,7 +11,8 @@ from typing import NamedTuple
 
 import pytest
 
-from superflow.synth import generate_world, tiny_config
+from superflow.synth.config import tiny_config
+from superflow.synth.generate import generate_world
 
 
 class TinyWorld(NamedTuple):

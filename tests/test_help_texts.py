@@ -7,7 +7,7 @@ import re
 import pytest
 from click.testing import CliRunner
 
-from superflow.pipeline.cli import main as pipeline_main
+from superflow.cli import pipeline_main
 from superflow.trainer.cli import main as trainer_main
 
 

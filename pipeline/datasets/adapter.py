@@ -6,6 +6,9 @@ pure functions of records and arrays, and the engine's input side (`superflow.pi
 the only caller of the loaders. Adding a dataset is one adapter module, one entry in
 `superflow.pipeline.datasets.catalog.ADAPTERS`, and its tests (docs/ADDING_A_DATASET.md).
 
+A dataset whose cameras also come with annotation maps (a class and an object id per pixel) says so
+by being a `CameraTruthAdapter` too: the `synthetic_gt` superpixel backend reads those maps.
+
 Loaders raise the project's `DatasetError` family (naming the file and what to do); the engine then
 quarantines the one sample that needed it.
 """
@@ -17,8 +20,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from superflow.pipeline.base.records import CameraFrame, CameraTruth, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
-
-__all__ = ["CameraTruth", "DatasetAdapter", "LidarScan", "SceneRecord"]
 
 
 class DatasetAdapter(Protocol):
@@ -59,10 +60,6 @@ class DatasetAdapter(Protocol):
         """(H, W, 3) uint8 RGB of one camera image."""
         ...
 
-    def camera_truth(self, camera: CameraFrame) -> CameraTruth:
-        """The camera image's annotation maps; DataFileError where the dataset has none."""
-        ...
-
     def input_stamp(self, token: str) -> Any:
         """A JSON-able description of everything `record(token)` and the loaders read for the sample
         (table rows, file sizes and mtimes); it must change whenever one of them does."""
@@ -70,4 +67,13 @@ class DatasetAdapter(Protocol):
 
     def dataset_stamp(self) -> Any:
         """A JSON-able description of dataset-wide inputs (a category table, a label map)."""
+        ...
+
+
+class CameraTruthAdapter(DatasetAdapter, Protocol):
+    """An adapter whose camera images come with annotation maps (what `superpixels.backend=synthetic_gt`
+    reads); its `input_stamp` covers the maps' files too."""
+
+    def camera_truth(self, camera: CameraFrame) -> CameraTruth:
+        """The camera image's maps: class (H, W) int16 learning class, instance (H, W) int32 object id."""
         ...

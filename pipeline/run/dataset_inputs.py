@@ -22,6 +22,7 @@ mtime_ns costs one stat per file.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,20 +30,40 @@ import numpy as np
 from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.pipeline.dag.fingerprint import digest
 from superflow.pipeline.datasets.adapter import DatasetAdapter
-from superflow.pipeline.datasets.catalog import open_adapter
-from superflow.pipeline.base.errors import MissingRecordError, StageError
-from superflow.pipeline.base.records import CameraImages, CameraTruth, DatasetInfo, KeyframeRecord, LidarScan, SweepCloud
+from superflow.pipeline.datasets.catalog import AdapterEntry, open_adapter
+from superflow.pipeline.base.errors import DataFileError, MissingRecordError, StageError
+from superflow.pipeline.base.records import (
+    CameraFrame,
+    CameraImages,
+    CameraTruth,
+    DatasetInfo,
+    KeyframeRecord,
+    LidarScan,
+    SweepCloud,
+)
 from superflow.pipeline.run.settings import DatasetConfig
+
+def camera_truth_of(adapter: DatasetAdapter) -> Callable[[CameraFrame], CameraTruth]:
+    """The adapter's `camera_truth` (`CameraTruthAdapter`); DataFileError where its dataset has no maps."""
+    loader = getattr(adapter, "camera_truth", None)
+    if loader is None:
+        raise DataFileError(f"dataset {adapter.name!r} has no per-camera annotation maps, which "
+                            "superpixels.backend=synthetic_gt reads; choose another backend, or a dataset whose "
+                            "adapter reads them (the synthetic world's: --dataset synthetic)")
+    return loader
+
 
 @dataclass(frozen=True)
 class DatasetInputs:
     """Reads one dataset for a run: picklable (it travels to the workers, which open the adapter once).
 
-    `truth`: whether `images` also reads each camera's ground-truth maps (the synthetic_gt backend).
+    `entry`: the catalog entry of `dataset.name` (`superflow.pipeline.datasets.catalog`); `truth`:
+    whether `images` also reads each camera's annotation maps (the synthetic_gt backend).
     """
 
     dataset: DatasetConfig
     num_sweeps: int
+    entry: AdapterEntry
     truth: bool = False
     _fingerprints: dict[str, str] = field(default_factory=dict, compare=False, hash=False, repr=False)
     _opened: dict[str, DatasetAdapter] = field(default_factory=dict, compare=False, hash=False, repr=False)
@@ -52,7 +73,7 @@ class DatasetInputs:
         unpickles its own copy), so its index files are checked per task, not per sample and loader."""
         if "adapter" not in self._opened:
             d = self.dataset
-            self._opened["adapter"] = open_adapter(d.name, d.dataroot, d.version, num_sweeps=self.num_sweeps,
+            self._opened["adapter"] = open_adapter(self.entry, d.dataroot, d.version, num_sweeps=self.num_sweeps,
                                                    scenes=d.scenes, split=d.split)
         return self._opened["adapter"]
 
@@ -84,9 +105,7 @@ class DatasetInputs:
         if missing:
             raise MissingRecordError(f"sample {token} has no camera {missing}; it has {sorted(by_channel)}")
         cameras = [by_channel[c] for c in self.dataset.cameras]
-        truth: tuple[CameraTruth, ...] | None = None
-        if self.truth:
-            truth = tuple(adapter.camera_truth(c) for c in cameras)
+        truth = tuple(camera_truth_of(adapter)(c) for c in cameras) if self.truth else None
         return CameraImages(rgb=tuple(adapter.image(c) for c in cameras), truth=truth)
 
     def camera_image(self, token: str, channel: str) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ from superflow.pipeline.dag import (
 from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE
 from superflow.pipeline.dag.units import WorkUnit
-from superflow.pipeline.datasets.adapter import DatasetAdapter
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, adapter_entry
 from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
 from superflow.pipeline.run.graph import CLUSTERS, DATASET, MODELS, OUTPUT, WORKER_IMPORTS, Layout, layout_named
@@ -62,20 +63,22 @@ class PreprocessResult:
     frames_written: bool
 
 
-def open_dataset(config: PipelineConfig, *, truth: bool | None = None) -> DatasetInputs:
-    """The run's dataset input side (`truth`: read the cameras' annotation maps; default: when the
-    superpixel backend reads them)."""
-    return DatasetInputs(config.dataset, config.sweeps.num_sweeps,
+def open_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS, *,
+                 truth: bool | None = None) -> DatasetInputs:
+    """The run's dataset input side: the entry of `dataset.name` among `adapters` (ConfigError for an
+    unknown name), `truth`: read the cameras' annotation maps (default: when the superpixel backend
+    reads them)."""
+    return DatasetInputs(config.dataset, config.sweeps.num_sweeps, adapter_entry(config.dataset.name, adapters),
                          truth=reads_truth(config.superpixels) if truth is None else truth)
 
 
-def resolve_layout(config: PipelineConfig, adapter: DatasetAdapter | None = None) -> str:
+def resolve_layout(config: PipelineConfig, dataset: DatasetInputs) -> str:
     """"shards" or "scans": `output.layout`, or for "auto" shards exactly when the dataset has cameras.
 
     Raises:
         ConfigError: training shards asked of a camera-free dataset.
     """
-    adapter = adapter or open_dataset(config).adapter()
+    adapter = dataset.adapter()
     layout = config.output.layout
     if layout == "auto":
         return "shards" if adapter.has_cameras else "scans"
@@ -85,10 +88,10 @@ def resolve_layout(config: PipelineConfig, adapter: DatasetAdapter | None = None
     return layout
 
 
-def plan_units(config: PipelineConfig, layout: str | None = None) -> tuple[WorkUnit, ...]:
+def plan_units(config: PipelineConfig, dataset: DatasetInputs, layout: str | None = None) -> tuple[WorkUnit, ...]:
     """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
-    adapter = open_dataset(config).adapter()
-    layout = layout or resolve_layout(config, adapter)
+    adapter = dataset.adapter()
+    layout = layout or resolve_layout(config, dataset)
     size = config.units.max_scans if layout == "scans" else config.units.max_samples
     return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=size)
 
@@ -115,21 +118,24 @@ def preflight(config: PipelineConfig, layout: str) -> None:
         raise ConfigError("superpixels.backend=onnx needs superpixels.onnx.model_path=<an existing .onnx file>")
 
 
-def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions()) -> PreprocessResult:
+def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions(), *,
+                   adapters: Sequence[AdapterEntry] = ADAPTERS) -> PreprocessResult:
     """Bring every selected stage up to date, then write frames.parquet and manifest.parquet.
 
-    Holds `OUT/.lock` for the whole run (OutputLockedError naming the owner if another run has it).
+    `adapters` are the datasets `dataset.name` may name (default: the production ones). Holds
+    `OUT/.lock` for the whole run (OutputLockedError naming the owner if another run has it).
 
     Raises:
         DiskError: the output folder cannot be written (read-only, full, no permission): one line.
     """
-    layout = resolve_layout(config)
+    dataset = open_dataset(config, adapters)
+    layout = resolve_layout(config, dataset)
     preflight(config, layout)
     out = Path(out).absolute()
     try:
         with output_lock(out):
             remove_interrupted_writes(out)
-            return _run_locked(config, out, options, layout)
+            return _run_locked(config, out, options, dataset, layout)
     except OSError as exc:
         logger.debug("OSError under %s", out, exc_info=True)
         raise disk_error(exc, f"writing the output folder {out}") from None
@@ -164,8 +170,9 @@ def remove_interrupted_writes(out: Path) -> int:
     return removed
 
 
-def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: str) -> PreprocessResult:
-    units = plan_units(config, layout)
+def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset: DatasetInputs,
+                layout: str) -> PreprocessResult:
+    units = plan_units(config, dataset, layout)
     if not units:
         raise DatasetError(f"{config.dataset.dataroot}: no samples to write for dataset {config.dataset.name!r} "
                            f"(scenes {list(config.dataset.scenes) or 'all'}, split {config.dataset.split or 'all'}); "
@@ -174,8 +181,9 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: 
     spec = layout_named(layout)
     graph = spec.graph()
     needed = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
-    externals, shards = run_externals(config, out, units, layout=layout, fit_clusters=spec.step_needed(CLUSTERS.name, needed))
-    sinks, dataset_outputs = run_outputs(config, out, spec, shards)
+    externals, shards = run_externals(config, out, units, dataset, layout=layout,
+                                      fit_clusters=spec.step_needed(CLUSTERS.name, needed))
+    sinks, dataset_outputs = run_outputs(config, out, spec, shards, dataset)
     summary = run_pipeline(graph, units, config=config, out_dir=out / WORK_DIR, externals=externals, sinks=sinks,
                            dataset_outputs=dataset_outputs, preload=WORKER_IMPORTS if spec.inputs_from(MODELS) else (),
                            options=options, report_manifest=out / MANIFEST_FILE)
@@ -185,14 +193,13 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, layout: 
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
 
 
-def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], *, layout: str = "shards",
-                  fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
+def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], dataset: DatasetInputs, *,
+                  layout: str = "shards", fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
     """The graph's inputs for a run into `out`, each from the source its layout names (also what
     `validate` recomputes fingerprints with), and where each unit's group goes. With `fit_clusters` the
     dataset-level `clusters` step is brought up to date first (a run does; `validate` only reads its
     recipe)."""
     spec = layout_named(layout)
-    dataset = open_dataset(config)
     shards = ShardPaths.of(units, layout)
     sources: dict[str, Any] = {DATASET: dataset, OUTPUT: shards}
     if spec.inputs_from(MODELS):
@@ -203,11 +210,11 @@ def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...]
     return {i.name: sources[i.source].external(i.name, per_sample=i.per_sample) for i in spec.inputs}, shards
 
 
-def run_outputs(config: PipelineConfig, out: Path, layout: Layout, shards: ShardPaths
+def run_outputs(config: PipelineConfig, out: Path, layout: Layout, shards: ShardPaths, dataset: DatasetInputs
                 ) -> tuple[dict[str, ExternalOutput], dict[str, DatasetOutput]]:
     """The writers of what the layout's graph sends out of the store: its sinks and dataset outputs."""
     backend = config.superpixels.backend if layout.name == "shards" else ""
-    tables = FramesTables(str(out), open_dataset(config).adapter().name, backend, shards)
+    tables = FramesTables(str(out), dataset.adapter().name, backend, shards)
     writers = {SHARD: ExternalOutput(write=GroupSink(str(out)).write)}
     merged = {FRAMES_OUTPUT: DatasetOutput(output=FRAMES_OUTPUT, write=tables.write)}
     unknown = sorted((set(layout.sinks) - set(writers)) | (set(layout.dataset_outputs) - set(merged)))

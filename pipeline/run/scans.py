@@ -13,9 +13,11 @@ A bad scan is quarantined (frames.parquet says why; the trainer skips it); `stri
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from superflow.pipeline.dag import RunOptions
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
 from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
@@ -37,7 +39,9 @@ def scans_config(dataset: str, dataroot: Path | str, *, version: str | None = No
 
 def write_scans(dataset: str, dataroot: Path | str, out: Path | str, *, version: str | None = None,
                 split: str | None = None, max_scans_per_shard: int = 200,
-                options: RunOptions = RunOptions(progress=False)) -> PreprocessResult:
-    """Write every selected scan of a dataset as `superflow.scans` groups plus frames.parquet under `out`."""
+                options: RunOptions = RunOptions(progress=False),
+                adapters: Sequence[AdapterEntry] = ADAPTERS) -> PreprocessResult:
+    """Write every selected scan of a dataset (one of `adapters`) as `superflow.scans` groups plus
+    frames.parquet under `out`."""
     config = scans_config(dataset, dataroot, version=version, split=split, max_scans_per_shard=max_scans_per_shard)
-    return run_preprocess(config, out, options)
+    return run_preprocess(config, out, options, adapters=adapters)

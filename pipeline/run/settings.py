@@ -23,8 +23,9 @@ class DatasetConfig:
     """Which dataset to read.
 
     Attributes:
-        name: the adapter: "nuscenes" (the synthetic world is written in the nuScenes format) or
-            "semantickitti" (`superflow.pipeline.datasets.catalog`).
+        name: the adapter: "nuscenes" or "semantickitti" (`superflow.pipeline.datasets.catalog`), or
+            with `superflow-pipeline`, "synthetic" (the synthetic world with its annotation maps; it
+            reads as "nuscenes" too).
         dataroot: the dataset's root folder.
         version: the nuScenes table folder, e.g. v1.0-trainval, v1.0-mini (unused by SemanticKITTI).
         scenes: only these scene names (nuScenes scenes, SemanticKITTI sequences; empty: all).

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.dag import ArtifactStore
-from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, adapter_entry, open_adapter
 from superflow.pipeline.base.errors import MissingRecordError
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME
@@ -34,13 +34,15 @@ CONFIG_FILE = "config.yaml"
 MAX_REASONS = 5
 
 
-def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str | Path | None = None) -> str:
+def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str | Path | None = None,
+                    adapters: Sequence[AdapterEntry] = ADAPTERS) -> str:
     """A plain-text summary of the output folder `out` and of one sample.
 
     Args:
         out: the folder `superflow-pipeline run --out` wrote.
         sample: the sample token to show; default the first ok sample.
         png_dir: when given, also write `<png_dir>/<token>.png` (see `superflow.pipeline.tools.visualize`).
+        adapters: the datasets config.yaml's `dataset.name` may name (the PNG reads the images).
 
     Raises:
         ArtifactNotFoundError: `out` is not an output folder, or frames.parquet (or, for the PNG,
@@ -65,7 +67,7 @@ def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str 
     group = groups[row["shard"]]
     lines += _sample_details(row, group)
     if png_dir is not None:
-        lines.append(f"png: {write_sample_png(out, row, group, Path(png_dir))}")
+        lines.append(f"png: {write_sample_png(out, row, group, Path(png_dir), adapters)}")
     return "\n".join(lines)
 
 
@@ -167,7 +169,8 @@ def _sample_details(row: dict[str, Any], group: Any) -> list[str]:
     return lines
 
 
-def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) -> Path:
+def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path,
+                     adapters: Sequence[AdapterEntry] = ADAPTERS) -> Path:
     """Draw one ok sample (images from the dataset, maps from the stage store, points from the shard)."""
     config_path = out / CONFIG_FILE
     if not config_path.is_file():
@@ -176,8 +179,8 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path) 
     config = resolve_config(PipelineConfig, config_path)
     ds = config.dataset
     token = row["sample_token"]
-    adapter = open_adapter(ds.name, ds.dataroot, ds.version, num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes,
-                           split=ds.split)
+    adapter = open_adapter(adapter_entry(ds.name, adapters), ds.dataroot, ds.version,
+                           num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes, split=ds.split)
     record = adapter.record(token)
     by_channel = {c.channel: c for c in record.cameras}
     segments = _superpixel_maps(out, token)

@@ -19,7 +19,8 @@ from typing import Any
 from superflow.pipeline.dag import ArtifactStore, make_plan
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.run.graph import pipeline_graph
-from superflow.pipeline.run.preprocess import WORK_DIR, plan_units, resolve_layout, run_externals
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
+from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units, resolve_layout, run_externals
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import SuperFlowError
@@ -37,8 +38,10 @@ class ProvenanceCheck:
     notes: tuple[str, ...] = ()
 
 
-def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]]) -> ProvenanceCheck:
-    """Compare the manifest's per-(sample, stage) fingerprints with those config.yaml gives.
+def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]],
+                      adapters: Sequence[AdapterEntry] = ADAPTERS) -> ProvenanceCheck:
+    """Compare the manifest's per-(sample, stage) fingerprints with those config.yaml gives (its dataset
+    opened through `adapters`).
 
     At most one problem: the earliest stage (in graph order) whose outputs were made with another
     config, with its config keys and how many later stages differ too.
@@ -52,9 +55,10 @@ def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]]) -> Prove
     except SuperFlowError as err:
         return ProvenanceCheck(problems=(f"{path} is not a pipeline config: {err}",))
     try:
-        layout = resolve_layout(config)
-        all_units = plan_units(config, layout)
-        externals, _ = run_externals(config, out.absolute(), all_units, layout=layout)
+        dataset = open_dataset(config, adapters)
+        layout = resolve_layout(config, dataset)
+        all_units = plan_units(config, dataset, layout)
+        externals, _ = run_externals(config, out.absolute(), all_units, dataset, layout=layout)
         units = _as_run(all_units, {record["sample_token"] for record in manifest})
         graph = pipeline_graph(layout)
         plan = make_plan(graph, units, config=config, store=ArtifactStore(out / WORK_DIR), externals=externals,

@@ -37,6 +37,7 @@ from superflow.schemas import (
     read_table,
     verify_group,
 )
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
 from superflow.pipeline.tools.provenance import config_mismatches
 from superflow.schemas.errors import ArtifactNotFoundError
 from superflow.schemas.layout import require_output_folder
@@ -102,13 +103,13 @@ class _Problems:
         return tuple(self.lines + extra)
 
 
-def validate_output(out: str | Path) -> ValidationReport:
+def validate_output(out: str | Path, *, adapters: Sequence[AdapterEntry] = ADAPTERS) -> ValidationReport:
     """Check every artifact under `out` on its own and against the others (see the module docstring).
 
     Schema problems (a missing file, another schema version, a wrong dtype) are reported with the
     schema layer's message, which names the stage to re-run. `OUT/config.yaml` is checked against the
     fingerprints the shards were made with (`superflow.pipeline.tools.provenance`). Raises only for `out`
-    not being an output folder.
+    not being an output folder. `adapters`: the datasets config.yaml's `dataset.name` may name.
     """
     out = Path(out)
     require_output_folder(out)
@@ -140,7 +141,7 @@ def validate_output(out: str | Path) -> ValidationReport:
         notes.append(note)
     if manifest is not None:
         _check_manifest(rows, manifest.to_pylist(), problems)
-        provenance = config_mismatches(out, manifest.to_pylist())
+        provenance = config_mismatches(out, manifest.to_pylist(), adapters)
         for problem in provenance.problems:
             problems.add("config.yaml", problem)
         notes.extend(provenance.notes)

@@ -1,4 +1,4 @@
-"""Shared helpers of the end-to-end pipeline tests (tests/pipeline/test_run*.py, test_inspect, test_validate).
+"""Shared helpers of the end-to-end pipeline tests (tests/pipeline/run/test_run*.py, tests/pipeline/tools/, tests/pipeline/cli/).
 
 `baseline_output` runs the whole pipeline on `tiny_world` once per test session (sync scheduler) and
 hands every caller the same read-only folder; tests that need to change an output copy it first with
@@ -18,11 +18,11 @@ import pytest
 import zarr
 from click.testing import CliRunner, Result
 
-from superflow.pipeline.cli import main
+from superflow.cli import pipeline_main as main
 from superflow.pipeline.dag import RunOptions, RunSummary
 from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
-from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.datasets.catalog import adapter_entry, open_adapter
 from superflow.schemas import SHARD
 from superflow.schemas.config import resolve_config
 
@@ -75,7 +75,7 @@ def copy_output(src: Path, dst: Path) -> Path:
 
 def keyframe_tokens(world: Any) -> list[str]:
     """The world's keyframe tokens in time order (its single scene)."""
-    scenes = open_adapter("nuscenes", str(world.dataroot), world.version, num_sweeps=2).scenes()
+    scenes = open_adapter(adapter_entry("nuscenes"), str(world.dataroot), world.version, num_sweeps=2).scenes()
     return [t for s in scenes for t in s.sample_tokens]
 
 

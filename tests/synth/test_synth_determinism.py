@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from superflow.synth import SynthConfig, generate_world
+from superflow.synth.config import SynthConfig
+from superflow.synth.generate import generate_world
 from superflow.synth.world import build_scene_world
 from superflow.schemas.errors import ConfigError
 

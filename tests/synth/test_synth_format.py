@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from superflow.synth import load_camera_gt, load_lidar_instances, load_tracks
+from superflow.synth.ground_truth import load_camera_gt, load_lidar_instances, load_tracks
 from superflow.synth.categories import CATEGORY_NAMES
 from superflow.synth.rig import CAMERA_CHANNELS
 

@@ -7,7 +7,7 @@ from nuscenes.nuscenes import NuScenes
 from nuscenes.utils.data_classes import LidarPointCloud
 from pyquaternion import Quaternion
 
-from superflow.synth import load_camera_gt
+from superflow.synth.ground_truth import load_camera_gt
 from superflow.synth.categories import RAW_TO_16
 from superflow.synth.rig import CAMERA_CHANNELS
 

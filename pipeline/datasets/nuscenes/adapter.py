@@ -1,5 +1,6 @@
 """The nuScenes adapter: `NuScenesReader` records and the nuScenes file formats behind the protocol
-of `superflow.pipeline.datasets.adapter` (the synthetic world is written in this format too)."""
+of `superflow.pipeline.datasets.adapter`. Any dataroot in the nuScenes v1.0 layout reads through it;
+a dataset that adds to the format (the synthetic world's annotation maps) subclasses it where it lives."""
 
 from __future__ import annotations
 
@@ -8,13 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.datasets.adapter import CameraTruth, LidarScan, SceneRecord
-from superflow.pipeline.datasets.nuscenes.camera_truth import camera_gt_paths, gt_root, load_camera_labels
-from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg, read_points
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.base.errors import DataFileError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
 
 
@@ -34,7 +32,6 @@ class NuScenesAdapter:
             known = ", ".join(s.name for s in self.reader.scenes()[:5])
             raise ConfigError(f"dataset.scenes names {unknown}, which {self.reader.dataroot}/{version} does not have "
                               f"(first known: {known})")
-        self._truth = gt_root(self.reader.dataroot, version).is_dir()
         self._records: dict[str, KeyframeRecord] = {}
 
     @property
@@ -78,27 +75,10 @@ class NuScenesAdapter:
     def image(self, camera: CameraFrame) -> np.ndarray:
         return read_image(camera.image_path, width=camera.width, height=camera.height)
 
-    def camera_truth(self, camera: CameraFrame) -> CameraTruth:
-        """The synthetic world's class and object-id maps of the camera (a real nuScenes has none)."""
-        if not self._truth:
-            raise DataFileError(f"{self.reader.dataroot} has no per-camera ground truth "
-                                f"({gt_root(self.reader.dataroot, self.reader.version)} is missing): the synthetic_gt "
-                                "backend runs on the synthetic world only; choose another superpixels.backend")
-        raw, instance = load_camera_labels(self.reader.dataroot, self.reader.version, camera.sample_data_token)
-        class_map = self.reader.labels16(raw.ravel()).reshape(raw.shape).astype(np.int16)
-        return CameraTruth(class_map=class_map, instance=instance.astype(np.int32))
-
     def input_stamp(self, token: str) -> Any:
-        """The sample's table rows and the (size, mtime_ns) of every file they name, plus the synthetic
-        world's ground-truth maps of its cameras where the dataroot has them."""
+        """The sample's table rows and the (size, mtime_ns) of every file they name."""
         inputs = self.reader.inputs(token)
-        root = self.reader.dataroot
-        stats = inputs.stats(root)
-        if self._truth:
-            for key, row in inputs.rows.items():
-                if key.startswith("sample_data/") and row is not None and row.get("fileformat") != "pcd":
-                    stats.extend(file_stat(p, root) for p in camera_gt_paths(root, self.reader.version, row["token"]))
-        return {"rows": inputs.rows, "files": stats}
+        return {"rows": inputs.rows, "files": inputs.stats(self.reader.dataroot)}
 
     def dataset_stamp(self) -> Any:
         return {"categories": self.reader.categories}

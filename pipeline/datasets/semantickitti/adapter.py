@@ -8,12 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.datasets.adapter import CameraTruth, LidarScan, SceneRecord
 from superflow.pipeline.datasets.files import file_stat
 from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP
 from superflow.pipeline.datasets.semantickitti.reader import KittiScan, SemanticKittiReader
 from superflow.pipeline.base.errors import DataFileError, MissingRecordError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, SweepFrame
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
 
 _SEQUENCE_FILES = ("calib.txt", "poses.txt", "times.txt")
@@ -80,9 +79,6 @@ class SemanticKittiAdapter:
         raise DataFileError("SemanticKITTI records carry no sweeps")
 
     def image(self, camera: CameraFrame) -> np.ndarray:
-        raise DataFileError("the SemanticKITTI adapter reads no camera images")
-
-    def camera_truth(self, camera: CameraFrame) -> CameraTruth:
         raise DataFileError("the SemanticKITTI adapter reads no camera images")
 
     def input_stamp(self, token: str) -> Any:

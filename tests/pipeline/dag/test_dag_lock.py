@@ -1,5 +1,5 @@
 """The output-folder lock's takeover rules: a dead or reused pid on this host, or a garbled file, is stale;
-a live owner or one on another host is not (the two-process tests are in tests/pipeline/test_run_lock.py)."""
+a live owner or one on another host is not (the two-process tests are in tests/pipeline/run/test_run_lock.py)."""
 
 from __future__ import annotations
 

@@ -159,11 +159,10 @@ def check_loaders(adapter: Any, record: KeyframeRecord) -> None:
 
 
 def check_camera_truth(adapter: Any, camera: CameraFrame, where: str) -> None:
-    """camera_truth: maps of the image's size, or a DatasetError where the dataset has none."""
-    try:
-        truth = adapter.camera_truth(camera)
-    except DatasetError:
+    """camera_truth, where the adapter has one (a `CameraTruthAdapter`): maps of the image's size."""
+    if not hasattr(adapter, "camera_truth"):
         return
+    truth = adapter.camera_truth(camera)
     assert isinstance(truth, CameraTruth), f"{where} must be a CameraTruth, got {type(truth).__name__}"
     size = (camera.height, camera.width)
     assert truth.class_map.shape == size and truth.class_map.dtype == np.int16, \

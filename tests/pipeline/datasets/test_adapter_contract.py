@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.datasets.catalog import adapter_entry, open_adapter
 from superflow.pipeline.base.records import LidarScan, SceneRecord
 from superflow.synth.kitti import write_synthetic_kitti
 from tests.conftest import TinyWorld
@@ -38,11 +38,11 @@ def kitti_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def nuscenes(root: Path, version: str) -> Any:
-    return open_adapter("nuscenes", str(root), version, num_sweeps=NUM_SWEEPS)
+    return open_adapter(adapter_entry("nuscenes"), str(root), version, num_sweeps=NUM_SWEEPS)
 
 
 def kitti(root: Path) -> Any:
-    return open_adapter("semantickitti", str(root), "")
+    return open_adapter(adapter_entry("semantickitti"), str(root), "")
 
 
 def test_nuscenes_adapter_meets_the_contract(tiny_world: TinyWorld) -> None:

@@ -1,52 +1,75 @@
-"""docs/ADDING_A_DATASET.md's example adapter, run as written: the block after `<!-- example-adapter -->`
-is exec'd into a module and checked on a toy dataset written here, then run through the engine.
+"""docs/ADDING_A_DATASET.md's example adapter and catalog entry, run as written: the block after
+`<!-- example-adapter -->` is exec'd into the module `superflow.pipeline.datasets.toy.adapter` (the
+path the doc gives it), checked on a toy dataset written here, and run through the engine with the
+block after `<!-- example-entry -->` (exec'd in the catalog's namespace, as the doc says it is written).
 
 Known answers: the toy dataset's points, labels and poses are written here, so the adapter's scans
 and records must give them back exactly; scene "b" frame 1 has no labels file, so its labels are all 0.
-The engine run goes through `run_preprocess` with `output.layout=scans`; there is no catalog entry
-for "toy", so the test puts the adapter behind `open_adapter` in the input side's namespace.
+The engine run goes through `run_preprocess` with `output.layout=scans` and `adapters=(*ADAPTERS, TOY)`.
 """
 
 from __future__ import annotations
 
 import re
-import shutil
+import sys
 import types
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-import superflow.pipeline.run.dataset_inputs as ingest
+import superflow.pipeline.datasets.catalog as catalog
 from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.base.errors import CalibrationError, DataFileError, MissingRecordError, MissingTableError
 from superflow.pipeline.run.preprocess import run_preprocess
 from superflow.pipeline.run.scans import scans_config
 from superflow.schemas import FRAMES, QUARANTINED_PREFIX, STATUS_OK, open_group, read_table
+from superflow.schemas.errors import ConfigError
 from superflow.schemas.scans import SCANS
 from tests.pipeline.datasets.adapter_contract import check_adapter, check_stamp_follows_file, record_files
 
 DOC = Path(__file__).resolve().parents[3] / "docs" / "ADDING_A_DATASET.md"
 MARKER = "<!-- example-adapter -->"
+ENTRY_MARKER = "<!-- example-entry -->"
+MODULE = "superflow.pipeline.datasets.toy.adapter"
 FRAMES_PER_SCENE = {"a": 3, "b": 2}
 T0_US = 1_600_000_000_000_000
 
 
-def example_source() -> str:
-    """The python block right after the marker."""
+def example_source(marker: str = MARKER) -> str:
+    """The python block right after `marker`."""
     text = DOC.read_text()
-    assert text.count(MARKER) == 1, f"{DOC} must hold exactly one {MARKER}"
-    match = re.match(r"\s*```python\n(.*?)\n```", text.split(MARKER, 1)[1], re.DOTALL)
-    assert match, f"{DOC}: a ```python block must follow {MARKER}"
+    assert text.count(marker) == 1, f"{DOC} must hold exactly one {marker}"
+    match = re.match(r"\s*```python\n(.*?)\n```", text.split(marker, 1)[1], re.DOTALL)
+    assert match, f"{DOC}: a ```python block must follow {marker}"
     return match.group(1)
 
 
 @pytest.fixture(scope="module")
-def toy() -> types.ModuleType:
-    module = types.ModuleType("toy_adapter_from_doc")
+def toy() -> Iterator[types.ModuleType]:
+    """The doc's adapter module, importable under the path the doc gives it (its entry imports it)."""
+    module = types.ModuleType(MODULE)
     exec(compile(example_source(), str(DOC), "exec"), module.__dict__)  # noqa: S102 - our own doc
-    return module
+    package = types.ModuleType(MODULE.rsplit(".", 1)[0])
+    package.adapter = module  # type: ignore[attr-defined]
+    saved = {name: sys.modules.get(name) for name in (package.__name__, MODULE)}
+    sys.modules.update({package.__name__: package, MODULE: module})
+    yield module
+    for name, old in saved.items():
+        if old is None:
+            sys.modules.pop(name, None)
+        else:
+            sys.modules[name] = old
+
+
+@pytest.fixture(scope="module")
+def toy_entry(toy: types.ModuleType) -> catalog.AdapterEntry:
+    """The doc's catalog entry, exec'd where the doc says it is written (the catalog's namespace)."""
+    namespace = dict(vars(catalog))
+    exec(compile(example_source(ENTRY_MARKER), str(DOC), "exec"), namespace)  # noqa: S102 - our own doc
+    return namespace["TOY"]
 
 
 def _pose(scene: str, i: int) -> np.ndarray:
@@ -142,19 +165,16 @@ def test_example_raises_the_dataset_errors_the_doc_lists(toy: types.ModuleType, 
         toy.ToyAdapter(root)
 
 
-def test_example_runs_through_the_engine(toy: types.ModuleType, toy_root: tuple[Path, dict], tmp_path: Path,
-                                         monkeypatch: pytest.MonkeyPatch) -> None:
+def test_example_runs_through_the_engine(toy_entry: catalog.AdapterEntry, toy: types.ModuleType,
+                                         toy_root: tuple[Path, dict], tmp_path: Path) -> None:
     root, truth = toy_root
-    original = ingest.open_adapter
-
-    def open_adapter(name: str, dataroot: str, version: str, **kwargs: Any) -> Any:
-        return toy.ToyAdapter(dataroot, scenes=kwargs.get("scenes", ())) if name == "toy" else original(
-            name, dataroot, version, **kwargs)
-
-    monkeypatch.setattr(ingest, "open_adapter", open_adapter)  # run.py reaches it through ingest.DatasetInputs
+    assert toy_entry.name == "toy" and toy_entry.index_files == ("*/poses.txt",)
+    with pytest.raises(ConfigError, match="the toy format has no splits"):
+        catalog.open_adapter(toy_entry, str(root), "", split="train")
+    adapters = (*catalog.ADAPTERS, toy_entry)
     (root / "b" / "000000.npy").write_bytes(b"not a npy file")  # one bad sample: quarantined, not fatal
     out = tmp_path / "out"
-    result = run_preprocess(scans_config("toy", root), out, RunOptions(scheduler="sync", progress=False))
+    result = run_preprocess(scans_config("toy", root), out, RunOptions(scheduler="sync", progress=False), adapters=adapters)
     assert result.frames_written
     rows = {r["sample_token"]: r for r in read_table(out / "frames.parquet", FRAMES).to_pylist()}
     assert list(rows) == list(truth)

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from superflow.pipeline.tools.inspect import describe_output
-from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.datasets.catalog import adapter_entry, open_adapter
 from superflow.pipeline.tools.validate import validate_output
 from superflow.schemas import QUARANTINED_PREFIX
 from tests.conftest import TinyWorld
@@ -30,7 +30,7 @@ def bad_world(tmp_path_factory: pytest.TempPathFactory, tiny_world) -> BadWorld:
     shutil.copytree(tiny_world.dataroot, root)
     world = TinyWorld(dataroot=root, version=tiny_world.version)
     token = keyframe_tokens(world)[2]
-    record = open_adapter("nuscenes", str(root), world.version, num_sweeps=2).record(token)
+    record = open_adapter(adapter_entry("nuscenes"), str(root), world.version, num_sweeps=2).record(token)
     jpeg = next(c.image_path for c in record.cameras if c.channel == "CAM_BACK")
     data = jpeg.read_bytes()
     jpeg.write_bytes(data[: len(data) // 2])

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from superflow.pipeline.datasets.catalog import open_adapter
+from superflow.pipeline.datasets.catalog import adapter_entry, open_adapter
 from superflow.schemas import QUARANTINED_PREFIX
 from tests.conftest import TinyWorld
 from tests.pipeline.run_helpers import (
@@ -25,7 +25,7 @@ from tests.pipeline.world_edits import edit_table, keyframe_rows, row, world_cop
 
 def lidar_file(world: TinyWorld, index: int) -> Path:
     token = keyframe_tokens(world)[index]
-    return open_adapter("nuscenes", str(world.dataroot), world.version, num_sweeps=2).record(token).lidar_path
+    return open_adapter(adapter_entry("nuscenes"), str(world.dataroot), world.version, num_sweeps=2).record(token).lidar_path
 
 
 def statuses(out: Path) -> list[str]:

@@ -22,7 +22,7 @@ def cli_command() -> list[str]:
     script = Path(sys.executable).with_name("superflow-pipeline")
     if script.is_file():
         return [str(script)]
-    return [sys.executable, "-c", "from superflow.pipeline.cli import main; main()"]
+    return [sys.executable, "-c", "from superflow.cli import pipeline_main; pipeline_main()"]
 
 
 def kill_after_first_stage(args: list[str], out: Path) -> set[str]:

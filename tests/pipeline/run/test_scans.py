@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from superflow.pipeline.commands_scans import scans_command, synth_kitti_command
+from superflow.cli import pipeline_main
 from superflow.pipeline.datasets.nuscenes.io import read_lidarseg, read_points
 from superflow.pipeline.datasets.nuscenes.labels import CLASS_NAMES_16
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES
 from superflow.pipeline.datasets.semantickitti.reader import SemanticKittiReader
 from superflow.pipeline.base.errors import DatasetError
-from superflow.pipeline.commands import run as run_command
 from superflow.pipeline.run.scans import write_scans
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
@@ -128,14 +127,14 @@ def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None
 
 def test_commands(tmp_path: Path) -> None:
     runner = CliRunner()
-    result = runner.invoke(synth_kitti_command, ["--out", str(tmp_path / "k"), "--sequences", "08", "--scans", "2",
+    result = runner.invoke(pipeline_main, ["synth-kitti", "--out", str(tmp_path / "k"), "--sequences", "08", "--scans", "2",
                                                  "--azimuth-steps", "64", "--beams", "32"])
     assert result.exit_code == 0, result.output
-    result = runner.invoke(scans_command, ["--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
+    result = runner.invoke(pipeline_main, ["scans", "--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
                                            "--split", "valid", "--out", str(tmp_path / "o")])
     assert result.exit_code == 0, result.output
     assert [r["sample_token"] for r in _frames(tmp_path / "o")] == ["08_000000", "08_000001"]
-    result = runner.invoke(scans_command, ["--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
+    result = runner.invoke(pipeline_main, ["scans", "--dataset", "semantickitti", "--dataroot", str(tmp_path / "k"),
                                            "--version", "v1", "--out", str(tmp_path / "o")])
     assert result.exit_code != 0 and "no versions" in result.output
 
@@ -164,14 +163,14 @@ def test_scans_resume_quarantine_and_repair(kitti: SyntheticKitti, tmp_path: Pat
 
 
 def test_run_command_writes_scans_for_a_camera_free_dataset(kitti: SyntheticKitti, tmp_path: Path) -> None:
-    result = CliRunner().invoke(run_command, ["--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
+    result = CliRunner().invoke(pipeline_main, ["run", "--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
                                               str(tmp_path / "o"), "--scheduler", "sync", "--limit", "4",
                                               "--no-progress"])
     assert result.exit_code == 0, result.output
     rows = _frames(tmp_path / "o")
     assert [r["sample_token"] for r in rows] == ["00_000000", "00_000001", "00_000002", "08_000000"]
     assert {r["shard"] for r in rows} == {"scans/scan-00000.zarr", "scans/scan-00001.zarr"}
-    refused = CliRunner().invoke(run_command, ["--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
+    refused = CliRunner().invoke(pipeline_main, ["run", "--dataset", "semantickitti", "--dataroot", str(kitti.root), "--out",
                                                str(tmp_path / "p"), "output.layout=shards"])
     assert refused.exit_code != 0 and "has no cameras" in refused.output
 

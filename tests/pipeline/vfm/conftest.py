@@ -8,7 +8,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from superflow.pipeline.cli import main
+from superflow.cli import pipeline_main as main
 
 torch.set_num_threads(1)
 

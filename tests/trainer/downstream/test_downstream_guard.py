@@ -15,7 +15,9 @@ import pytest
 from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.run.preprocess import run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
-from superflow.synth import SynthConfig, generate_world
+from superflow.synth.config import SynthConfig
+from superflow.synth.datasets import ALL_ADAPTERS, SYNTHETIC
+from superflow.synth.generate import generate_world
 from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.demo import DemoSettings, format_demo, run_trainer_demo
 
@@ -33,9 +35,10 @@ def semantic_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
                         azimuth_steps=180)
     generate_world(world)
     config = resolve_config(PipelineConfig, None, [
-        f"dataset.dataroot={world.out}", f"dataset.version={world.version}", "superpixels.backend=synthetic_gt",
+        f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={world.out}", f"dataset.version={world.version}",
+        "superpixels.backend=synthetic_gt",
     ])
-    result = run_preprocess(config, root / "shards", RunOptions(scheduler="sync", progress=False))
+    result = run_preprocess(config, root / "shards", RunOptions(scheduler="sync", progress=False), adapters=ALL_ADAPTERS)
     assert result.summary.ok
     return root / "shards"
 

@@ -1,4 +1,4 @@
-"""`superflow-pipeline export-vfm`: a thin command over `superflow.pipeline.vfm.export`."""
+"""`superflow-pipeline export-vfm`: a thin command over `superflow.pipeline.vfm.export` (listed by `commands.py`)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """The pipeline half of `make demo`: generate the default synthetic world, read it back through our
-nuScenes adapter, preprocess it into shards and validate them."""
+nuScenes reader, preprocess it into shards (as `--dataset synthetic`, so every superpixel backend,
+`synthetic_gt` included, runs on it) and validate them."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.run.preprocess import PreprocessResult, run_preprocess
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
-from superflow.synth import SynthConfig, generate_world
+from superflow.synth.config import SynthConfig
+from superflow.synth.datasets import ALL_ADAPTERS, SYNTHETIC
+from superflow.synth.generate import generate_world
 
 logger = logging.getLogger(__name__)
 
@@ -69,11 +72,12 @@ def run_pipeline_demo(workdir: Path, *, synth: SynthConfig | None = None, worker
     paths = DemoPaths.under(Path(workdir))
     config = synth or SynthConfig(out=paths.world, skip_existing=True)
     # The settings first: a bad override is refused before minutes of world generation.
-    base = (f"dataset.dataroot={paths.world}", f"dataset.version={config.version}")
+    base = (f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={paths.world}", f"dataset.version={config.version}")
     backend = (f"superpixels.backend={superpixels}",) if superpixels is not None else ()
     pipeline_config = resolve_config(PipelineConfig, None, base + backend + tuple(overrides))
     summary = generate_world(config)
     logger.info("world ready in %.1f s", summary.seconds)
     text = describe_dataset(paths.world, config.version)
-    result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress))
+    result = run_preprocess(pipeline_config, paths.shards, RunOptions(workers=workers, progress=progress),
+                            adapters=ALL_ADAPTERS)
     return text, result
