@@ -116,40 +116,8 @@ def load_tables(dataroot: Path, version: str) -> NuScenesTables:
     calibrated = index_by_token(raw["calibrated_sensor"], "calibrated_sensor")
     sample = index_by_token(raw["sample"], "sample")
     sample_data = index_by_token(raw["sample_data"], "sample_data")
-
-    # A bad sensor or calibrated_sensor row is a record-level problem: the keyframes whose sample_data
-    # use it are quarantined (`key_data_errors`, raised by the reader for that sample), not the dataset.
-    channel_of: dict[str, str] = {}
-    modality_of: dict[str, str] = {}
-    sensor_errors: dict[str, str] = {}
-    for cs_token, cs in calibrated.items():
-        sensor_row = sensor.get(cs.get("sensor_token"))
-        if sensor_row is None or "channel" not in sensor_row or "modality" not in sensor_row:
-            sensor_errors[cs_token] = (f"sensor record {cs.get('sensor_token')!r} (referenced by calibrated_sensor "
-                                       f"{cs_token}) is missing or malformed in {table_root / 'sensor.json'}")
-            continue
-        channel_of[cs_token] = sensor_row["channel"]
-        modality_of[cs_token] = sensor_row["modality"]
-
-    # One pass over sample_data, as the devkit's reverse index does, so a keyframe lookup is O(1).
-    key_data: dict[str, dict[str, str]] = {token: {} for token in sample}
-    key_data_errors: dict[str, str] = {}
-    for sd_token, sd in sample_data.items():
-        if not sd.get("is_key_frame"):
-            continue
-        if sd.get("sample_token") not in key_data:
-            logger.warning("sample_data %s names sample %r, which is not in %s: ignored", sd_token,
-                           sd.get("sample_token"), table_root / "sample.json")
-            continue
-        cs_token = sd.get("calibrated_sensor_token")
-        channel = channel_of.get(cs_token)
-        if channel is None:
-            key_data_errors.setdefault(sd["sample_token"], sensor_errors.get(cs_token) or (
-                f"calibrated_sensor record {cs_token!r} (referenced by sample_data {sd_token}) "
-                f"is not in {table_root / 'calibrated_sensor.json'}"))
-            continue
-        key_data[sd["sample_token"]][channel] = sd_token
-
+    channel_of, modality_of, sensor_errors = _sensors(calibrated, sensor, table_root)
+    key_data, key_data_errors = _key_data(sample, sample_data, channel_of, sensor_errors, table_root)
     lidarseg_by_sd = {row["sample_data_token"]: row for row in raw["lidarseg"]}
     logger.info(
         "loaded nuScenes %s: %d scenes, %d samples, %d sample_data, %d lidarseg",
@@ -169,3 +137,48 @@ def load_tables(dataroot: Path, version: str) -> NuScenesTables:
         channel_of=channel_of,
         modality_of=modality_of,
     )
+
+
+def _sensors(calibrated: Mapping[str, Record], sensor: Mapping[str, Record], table_root: Path
+             ) -> tuple[dict[str, str], dict[str, str], dict[str, str]]:
+    """(channel_of, modality_of, sensor_errors) per calibrated_sensor token.
+
+    A bad sensor or calibrated_sensor row is a record-level problem: the keyframes whose sample_data
+    use it are quarantined (`key_data_errors`, raised by the reader for that sample), not the dataset.
+    """
+    channel_of: dict[str, str] = {}
+    modality_of: dict[str, str] = {}
+    sensor_errors: dict[str, str] = {}
+    for cs_token, cs in calibrated.items():
+        sensor_row = sensor.get(cs.get("sensor_token"))
+        if sensor_row is None or "channel" not in sensor_row or "modality" not in sensor_row:
+            sensor_errors[cs_token] = (f"sensor record {cs.get('sensor_token')!r} (referenced by calibrated_sensor "
+                                       f"{cs_token}) is missing or malformed in {table_root / 'sensor.json'}")
+            continue
+        channel_of[cs_token] = sensor_row["channel"]
+        modality_of[cs_token] = sensor_row["modality"]
+    return channel_of, modality_of, sensor_errors
+
+
+def _key_data(sample: Mapping[str, Record], sample_data: Mapping[str, Record], channel_of: Mapping[str, str],
+              sensor_errors: Mapping[str, str], table_root: Path) -> tuple[dict[str, dict[str, str]], dict[str, str]]:
+    """(key_data, key_data_errors): each sample's keyframe sample_data per channel, in one pass over
+    sample_data as the devkit's reverse index does (a keyframe lookup is then O(1))."""
+    key_data: dict[str, dict[str, str]] = {token: {} for token in sample}
+    key_data_errors: dict[str, str] = {}
+    for sd_token, sd in sample_data.items():
+        if not sd.get("is_key_frame"):
+            continue
+        if sd.get("sample_token") not in key_data:
+            logger.warning("sample_data %s names sample %r, which is not in %s: ignored", sd_token,
+                           sd.get("sample_token"), table_root / "sample.json")
+            continue
+        cs_token = sd.get("calibrated_sensor_token")
+        channel = channel_of.get(cs_token)
+        if channel is None:
+            key_data_errors.setdefault(sd["sample_token"], sensor_errors.get(cs_token) or (
+                f"calibrated_sensor record {cs_token!r} (referenced by sample_data {sd_token}) "
+                f"is not in {table_root / 'calibrated_sensor.json'}"))
+            continue
+        key_data[sd["sample_token"]][channel] = sd_token
+    return key_data, key_data_errors
