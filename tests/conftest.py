@@ -24,7 +24,7 @@ class TinyWorld(NamedTuple):
 
 @pytest.fixture(scope="session")
 def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> TinyWorld:
-    """A session-wide tiny synthetic world (seed 0); see `superflow.synth.tiny_config`."""
+    """A session-wide tiny synthetic world (seed 0); see `superflow.synth.config.tiny_config`."""
     config = tiny_config(tmp_path_factory.mktemp("tiny_world"))
     generate_world(config)
     return TinyWorld(dataroot=config.out, version=config.version)
