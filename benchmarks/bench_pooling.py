@@ -42,18 +42,16 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits beside this script
 from photo_world import PHOTOS, photograph  # noqa: E402
 
-from superflow.pipeline.records import CameraImages  # noqa: E402
+from superflow.pipeline.base.records import CameraImages  # noqa: E402
 from superflow.pipeline.stages.features import FeatureSettings, SampleFeatures, pool_features  # noqa: E402
 from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps, segment_sample  # noqa: E402
-from superflow.pipeline.stages.unify import Superpoints, aligned_results, image_id_map, superpixel_table  # noqa: E402
-from superflow.pipeline.superpixels import SuperpixelConfig, make_segmenter  # noqa: E402
+from superflow.pipeline.stages.unify import Superpoints, image_id_map, segment_superpixels, superpixel_table  # noqa: E402
+from superflow.pipeline.superpixels.backends import make_segmenter  # noqa: E402
 from superflow.pipeline.superpixels.result import SuperpixelResult  # noqa: E402
-from superflow.pipeline.teachers import (  # noqa: E402
-    TeacherConfig,
-    bilinear_axis_weights,
-    build_teacher,
-    pooled_features_views,
-)
+from superflow.pipeline.superpixels.settings import SuperpixelConfig  # noqa: E402
+from superflow.pipeline.teachers.catalog import build_teacher  # noqa: E402
+from superflow.pipeline.teachers.pooling import bilinear_axis_weights, pooled_features_views  # noqa: E402
+from superflow.pipeline.teachers.settings import TeacherConfig  # noqa: E402
 
 SEMANTIC_CLASSES = 17
 VIT_B = (768, (16, 32))
@@ -87,8 +85,7 @@ def before_weights(segments: np.ndarray, grid: tuple[int, int], num_segments: in
 def before_pooled(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
                   settings: FeatureSettings) -> np.ndarray:
     """The (M, E) float32 pooled vectors of main's features stage core before issue 22 (frozen)."""
-    results = aligned_results(superpixels, superpoints)
-    id_maps = [image_id_map(result, superpoints.table, c) for c, result in enumerate(results)]
+    id_maps = [image_id_map(result, ids) for result, ids in zip(superpixels.results, superpoints.segment_superpixel)]
     num_segments, dim = len(superpoints.table), teacher_maps.maps.shape[1]
     sums = torch.zeros(num_segments, dim, dtype=torch.float64)
     counts = torch.zeros(num_segments, dtype=torch.int64)
@@ -110,8 +107,7 @@ def before_pool_features(superpixels: SampleSuperpixels, superpoints: Superpoint
 def after_pooled(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
                  settings: FeatureSettings) -> np.ndarray:
     """The (M, E) float32 pooled vectors of the stage as it runs now (before its float16 cast)."""
-    results = aligned_results(superpixels, superpoints)
-    id_maps = [image_id_map(result, superpoints.table, c) for c, result in enumerate(results)]
+    id_maps = [image_id_map(result, ids) for result, ids in zip(superpixels.results, superpoints.segment_superpixel)]
     views = list(zip(torch.from_numpy(teacher_maps.maps), id_maps))
     pooled = pooled_features_views(views, len(superpoints.table), align_corners=settings.align_corners)
     return pooled.features.numpy()
@@ -130,7 +126,8 @@ def semantic_version(superpixels: SampleSuperpixels) -> SampleSuperpixels:
 def superpoints_of(superpixels: SampleSuperpixels) -> Superpoints:
     table = superpixel_table(list(superpixels.results), semantic=superpixels.semantic,
                              num_classes=superpixels.num_classes)
-    return Superpoints(table, np.zeros(0, np.int32), np.zeros(len(table), np.int32), None)
+    return Superpoints(table, np.zeros(0, np.int32), np.zeros(len(table), np.int32),
+                       segment_superpixels(list(superpixels.results), table))
 
 
 def timed(fn: Callable[[], SampleFeatures], repeats: int) -> tuple[float, float, SampleFeatures]:

@@ -46,12 +46,13 @@ from pathlib import Path
 
 HEAVY = ("torch", "cv2", "skimage", "scipy", "onnxruntime", "dask", "distributed", "zarr", "pyarrow", "click")
 LOG_STAMP = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d),(\d{3}) \S+ (\S+): (.*)$")
-PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_workers(['superflow.pipeline.graph']); "
-            "from superflow.pipeline.cli import main; main(prog_name='superflow-pipeline')")
+PRESTART = ("from superflow.pipeline.dag.pool import prestart_workers; prestart_workers(['superflow.pipeline.run.graph']); "
+            "from superflow.cli import pipeline_main; pipeline_main(prog_name='superflow-pipeline')")
 
 
 def make_world(root: Path, samples: int) -> Path:
-    from superflow.synth import SynthConfig, generate_world
+    from superflow.synth.config import SynthConfig
+    from superflow.synth.generate import generate_world
 
     world = root / f"world-{samples}"
     if not (world / "v1.0-trainval" / "sample.json").is_file():
@@ -132,7 +133,7 @@ def main() -> None:
     parser.add_argument("--python", default=sys.executable)
     parser.add_argument("--prestart", action="store_true", help="also a processes pass that prestarts the forkserver")
     parser.add_argument("--world", type=Path, default=Path(tempfile.gettempdir()) / "superflow_bench_startup")
-    parser.add_argument("--modules", default="superflow.pipeline.graph", help="what the workers import (for -X importtime)")
+    parser.add_argument("--modules", default="superflow.pipeline.run.graph", help="what the workers import (for -X importtime)")
     args = parser.parse_args()
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

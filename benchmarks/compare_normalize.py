@@ -41,10 +41,12 @@ import torch.nn.functional as F  # noqa: E402
 from torch import Tensor, nn  # noqa: E402
 
 from superflow.pipeline.dag import RunOptions  # noqa: E402
-from superflow.pipeline.run import run_preprocess  # noqa: E402
-from superflow.pipeline.settings import PipelineConfig  # noqa: E402
+from superflow.pipeline.run.preprocess import run_preprocess  # noqa: E402
+from superflow.pipeline.run.settings import PipelineConfig  # noqa: E402
 from superflow.schemas.config import resolve_config  # noqa: E402
-from superflow.synth import SynthConfig, generate_world  # noqa: E402
+from superflow.synth.config import SynthConfig  # noqa: E402
+from superflow.synth.datasets import ALL_ADAPTERS, SYNTHETIC  # noqa: E402
+from superflow.synth.generate import generate_world  # noqa: E402
 from superflow.trainer.downstream.config import DownstreamConfig  # noqa: E402
 from superflow.trainer.demo import PRETRAIN, PROBE  # noqa: E402
 from superflow.trainer.downstream.evaluate import evaluate_model  # noqa: E402
@@ -97,9 +99,10 @@ def make_shards(workdir: Path, keyframes: int) -> Path:
     world = SynthConfig(out=workdir / "world", scenes=2, keyframes=keyframes, image_width=192, image_height=108,
                         azimuth_steps=180, skip_existing=True)
     generate_world(world)
-    config = resolve_config(PipelineConfig, None, (f"dataset.dataroot={world.out}", f"dataset.version={world.version}",
-                                                   "superpixels.backend=synthetic_gt"))
-    result = run_preprocess(config, workdir / "shards", RunOptions(scheduler="sync", progress=False))
+    config = resolve_config(PipelineConfig, None, (f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={world.out}",
+                                                   f"dataset.version={world.version}", "superpixels.backend=synthetic_gt"))
+    result = run_preprocess(config, workdir / "shards", RunOptions(scheduler="sync", progress=False),
+                            adapters=ALL_ADAPTERS)
     if not result.summary.ok:
         raise SystemExit(f"preprocessing quarantined samples:\n{result.summary.format()}")
     return workdir / "shards"

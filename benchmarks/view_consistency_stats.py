@@ -41,11 +41,11 @@ import numpy as np  # noqa: E402
 
 from superflow.pipeline.dag import RunOptions  # noqa: E402
 from superflow.pipeline.dag.store import ArtifactStore  # noqa: E402
+from superflow.pipeline.base.projection import PixelPairs, pixel_of  # noqa: E402
 from superflow.pipeline.datasets.catalog import open_adapter  # noqa: E402
-from superflow.pipeline.run import run_preprocess  # noqa: E402
-from superflow.pipeline.settings import PipelineConfig  # noqa: E402
-from superflow.pipeline.stages.project import PixelPairs, pixel_of  # noqa: E402
-from superflow.pipeline.stages.view_consistency import (  # noqa: E402
+from superflow.pipeline.run.preprocess import run_preprocess  # noqa: E402
+from superflow.pipeline.run.settings import PipelineConfig  # noqa: E402
+from superflow.pipeline.superpixels.view_consistency import (  # noqa: E402
     MIN_SHARE,
     MIN_VOTES,
     dominant_instance_classes,
@@ -53,7 +53,9 @@ from superflow.pipeline.stages.view_consistency import (  # noqa: E402
 )
 from superflow.pipeline.superpixels.result import SuperpixelResult  # noqa: E402
 from superflow.schemas.config import resolve_config  # noqa: E402
-from superflow.synth import SynthConfig, generate_world  # noqa: E402
+from superflow.synth.config import SynthConfig  # noqa: E402
+from superflow.synth.datasets import ALL_ADAPTERS, SYNTHETIC  # noqa: E402
+from superflow.synth.generate import generate_world  # noqa: E402
 
 TRUE_CLASSES = 17  # the world's learning classes, 0 = sky and ignored
 VOTE_BINS = ((1, 1), (2, 2), (3, 5), (6, 10), (11, 1 << 30))
@@ -213,9 +215,11 @@ def _prepare(args: argparse.Namespace) -> tuple[ArtifactStore, Path, str]:
                         azimuth_steps=args.azimuth_steps, skip_existing=True)
     generate_world(synth)
     out = args.workdir / f"out-{args.superpixels}"
-    config = resolve_config(PipelineConfig, None, (f"dataset.dataroot={world}", f"dataset.version={synth.version}",
+    config = resolve_config(PipelineConfig, None, (f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={world}",
+                                                   f"dataset.version={synth.version}",
                                                    f"superpixels.backend={args.superpixels}"))
-    result = run_preprocess(config, out, RunOptions(workers=args.workers, to_stage="unify", progress=False))
+    result = run_preprocess(config, out, RunOptions(workers=args.workers, to_stage="unify", progress=False),
+                            adapters=ALL_ADAPTERS)
     if not result.summary.ok:
         raise SystemExit(f"the pipeline run under {out} failed: see {out}/manifest.parquet")
     return ArtifactStore(out / "work"), world, synth.version
@@ -237,7 +241,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args()
     store, world, version = _prepare(args)
-    adapter = open_adapter("nuscenes", str(world), version)
+    adapter = open_adapter(SYNTHETIC, str(world), version)  # its camera_truth: the world's own class maps
     rules = dict.fromkeys([(1, 0.0), (MIN_VOTES, MIN_SHARE), *args.rule])
     totals = Totals(rules={rule: RuleTotals() for rule in rules})
     for unit in sorted(p.stem for p in store.stage_dir("project").glob("*.json")):
@@ -246,7 +250,7 @@ def main() -> None:
         for token, pairs in project["pairs"].items():
             sample = superpixels[token]
             truths = [adapter.camera_truth(cam).class_map for cam in adapter.record(token).cameras]
-            add_sample(totals, len(project["points"][token]), pairs, list(sample.results), truths, sample.num_classes)
+            add_sample(totals, pairs.num_points, pairs, list(sample.results), truths, sample.num_classes)
     print(f"world {world} ({args.scenes} scenes x {args.keyframes} keyframes, azimuth steps "
           f"{args.azimuth_steps}), superpixels {args.superpixels}")
     report(totals)

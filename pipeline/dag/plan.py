@@ -16,7 +16,7 @@ from superflow.pipeline.dag.fingerprint import canonical, config_slice, stage_fi
 from superflow.pipeline.dag.graph import Selection, StageGraph
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.units import WorkUnit
-from superflow.pipeline.errors import StageError
+from superflow.pipeline.base.errors import StageError
 
 logger = logging.getLogger(__name__)
 
@@ -53,6 +53,22 @@ class ExternalOutput:
     the value to `write` instead of storing it. `write` must be atomic and picklable, as `load` is."""
 
     write: Callable[[WorkUnit, Any], None]
+
+
+@dataclass(frozen=True)
+class DatasetOutput:
+    """An output of the whole run rather than of one unit (for example one table of every unit's rows).
+
+    Once the graph has run, the engine calls `write(units, values, manifest)`: the run's units, `values`
+    (unit id -> that unit's stored value of the stage output `output`, None where the unit stored none
+    because every one of its samples was quarantined upstream) and the engine's manifest rows (one dict
+    per (sample, stage)). It does so only when the producing stage is current for every unit (a run
+    stopped short of it writes nothing; `RunSummary.dataset_outputs` says what was written). `output`
+    stays a stored output, so a re-run that computes nothing can still write it.
+    """
+
+    output: str
+    write: Callable[[Sequence[WorkUnit], Mapping[str, Any], Sequence[Mapping[str, Any]]], None]
 
 
 @dataclass(frozen=True)

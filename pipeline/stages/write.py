@@ -11,49 +11,36 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from superflow.pipeline.dag.fingerprint import digest
-from superflow.pipeline.records import KeyframeRecord, LidarScan
-from superflow.pipeline.stages.calibrate import Calibration, Neighbours
+from superflow.pipeline.base.records import DatasetInfo, KeyframeRecord, LidarScan
+from superflow.pipeline.stages.calibrate import Calibration
 from superflow.pipeline.stages.features import SampleFeatures
-from superflow.pipeline.stages.project import PixelPairs
+from superflow.pipeline.stages.neighbours import Neighbours
+from superflow.pipeline.base.projection import PixelPairs
 from superflow.pipeline.stages.sweeps import DenseCloud
 from superflow.pipeline.stages.unify import Superpoints
 from superflow.schemas import CLASS_NAMES, SHARD, STATUS_OK, FrameRow, pack_group
-
-
-@dataclass(frozen=True)
-class GroupContent:
-    """A spec'd Zarr group ready to be written: its schema id, its path under the output root, its
-    packed arrays ("subgroup/name" -> array) and attributes."""
-
-    spec_id: str
-    path: str
-    arrays: dict[str, np.ndarray]
-    attrs: dict[str, Any]
+from superflow.schemas.packing import GroupContent
 
 
 @dataclass(frozen=True)
 class WriteSettings:
-    """What the shard records about its run: `dataset.name`, `dataset.version`, `dataset.cameras`,
-    `superpixels.backend`."""
+    """What the shard records about its run besides its dataset: `dataset.cameras`, `superpixels.backend`."""
 
-    name: str
-    version: str
     cameras: tuple[str, ...]
     backend: str
 
 
-def shard_sample(points: LidarScan, pairs: PixelPairs, superpoints: Superpoints, dense: DenseCloud,
+def shard_sample(scan: LidarScan, pairs: PixelPairs, superpoints: Superpoints, dense: DenseCloud,
                  features: SampleFeatures, calibration: Calibration, record: KeyframeRecord) -> dict[str, np.ndarray]:
     """One sample's rows of every shard array ("subgroup/name" -> array; offsets are derived)."""
     table = superpoints.table
     return {
-        "points/xyz": points.xyz, "points/intensity": points.intensity, "points/ring": points.ring,
-        "points/label": points.label, "points/superpoint": superpoints.superpoint,
+        "points/xyz": scan.xyz, "points/intensity": scan.intensity, "points/ring": scan.ring,
+        "points/label": scan.label, "points/superpoint": superpoints.superpoint,
         "dense/xyz": dense.xyz, "dense/intensity": dense.intensity, "dense/time_lag_s": dense.time_lag_s,
         "dense/superpoint": dense.superpoint,
         "pairs/point_index": pairs.point_index, "pairs/camera": pairs.camera, "pairs/uv": pairs.uv,
@@ -86,17 +73,19 @@ def frame_rows(samples: Sequence[str], record: Mapping[str, KeyframeRecord], *, 
     return rows
 
 
-def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, KeyframeRecord],
+def write_shard(samples: tuple[str, ...], shard_path: str, dataset_info: DatasetInfo, record: Mapping[str, KeyframeRecord],
                 calibration: Mapping[str, Calibration], neighbours: Mapping[str, Neighbours],
-                points: Mapping[str, LidarScan], pairs: Mapping[str, PixelPairs], superpoints: Mapping[str, Superpoints],
+                scan: Mapping[str, LidarScan], pairs: Mapping[str, PixelPairs], superpoints: Mapping[str, Superpoints],
                 dense: Mapping[str, DenseCloud], features: Mapping[str, SampleFeatures],
                 settings: WriteSettings) -> tuple[GroupContent | None, list[FrameRow]]:
-    """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows."""
+    """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows.
+    The shard and its rows name their dataset as its adapter does (`DatasetInfo.name`, e.g.
+    "nuscenes/v1.0-trainval")."""
     if not samples:
         return None, []
-    dataset = f"{settings.name}/{settings.version}"
+    dataset = dataset_info.name
     first = features[samples[0]]
-    arrays = pack_group(SHARD, [shard_sample(points[t], pairs[t], superpoints[t], dense[t], features[t], calibration[t],
+    arrays = pack_group(SHARD, [shard_sample(scan[t], pairs[t], superpoints[t], dense[t], features[t], calibration[t],
                                              record[t]) for t in samples], dims={"E": first.feature_dim})
     attrs = {
         "dataset": dataset,
@@ -107,9 +96,9 @@ def write_shard(samples: tuple[str, ...], shard_path: str, record: Mapping[str, 
         "superpixel_backend": settings.backend,
         "teacher": first.teacher,
         "feature_dim": first.feature_dim,
-        "config_fingerprint": digest({"config": settings, "samples": list(samples)}),
+        "config_fingerprint": digest({"dataset": dataset, "config": settings, "samples": list(samples)}),
     }
-    counts = {t: (len(points[t]), int(dense[t].xyz.shape[0]), len(superpoints[t].table)) for t in samples}
+    counts = {t: (len(scan[t]), int(dense[t].xyz.shape[0]), len(superpoints[t].table)) for t in samples}
     rows = frame_rows(samples, record, dataset=dataset, shard=shard_path, prev={t: neighbours[t].prev for t in samples},
                       next_={t: neighbours[t].next for t in samples}, counts=counts, backend=settings.backend,
                       teacher=first.teacher)

@@ -7,8 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from superflow.pipeline.errors import SuperpixelError
-from superflow.pipeline.records import CameraImages
+from superflow.pipeline.base.errors import SuperpixelError
+from superflow.pipeline.base.records import CameraImages
 from superflow.pipeline.superpixels import ground_truth
 from superflow.pipeline.superpixels.clusters import FeatureClustersBackend
 from superflow.pipeline.superpixels.onnx_backend import OnnxBackend
@@ -78,7 +78,7 @@ class TruthSegmenter:
 
 def make_segmenter(config: SuperpixelConfig, *, teacher: Any = None, centroids: Any = None) -> ImageSegmenter | TruthSegmenter:
     """The backend named by `config.backend`, as the superpixels stage sees it. `feature_clusters`
-    needs the teacher and the dataset's fitted centres (`pipeline/stages/clusters.py`)."""
+    needs the teacher and the dataset's fitted centres (the run's step `pipeline/run/clusters.py`)."""
     if config.backend == ground_truth.BACKEND_NAME:
         return TruthSegmenter()
     if config.backend == "feature_clusters":

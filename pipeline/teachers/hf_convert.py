@@ -33,7 +33,7 @@ from typing import Any
 
 import torch
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers.resnet import STAGE_SHAPES, ResNetConfig
 from superflow.pipeline.teachers.vit import VitConfig
 

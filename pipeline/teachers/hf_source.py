@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 
 logger = logging.getLogger(__name__)
 

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers.base import IMAGENET_MEAN, IMAGENET_STD, Teacher, TorchTeacher
 from superflow.pipeline.teachers.checkpoints import check_state_dict
 from superflow.pipeline.teachers.hf_convert import (

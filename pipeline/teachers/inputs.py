@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from superflow.pipeline.errors import CheckpointError
+from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers.hf_source import (
     HF_TEACHER_NAME,
     hf_teacher_files,

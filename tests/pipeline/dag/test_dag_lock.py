@@ -1,5 +1,5 @@
 """The output-folder lock's takeover rules: a dead or reused pid on this host, or a garbled file, is stale;
-a live owner or one on another host is not (the two-process tests are in tests/pipeline/test_run_lock.py)."""
+a live owner or one on another host is not (the two-process tests are in tests/pipeline/run/test_run_lock.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from superflow.pipeline.dag.lock import LOCK_FILE, acquire_lock, output_lock, release_lock
-from superflow.pipeline.errors import OutputLockedError
+from superflow.pipeline.base.errors import OutputLockedError
 
 
 def write_lock(folder: Path, **fields: object) -> Path:

@@ -23,21 +23,20 @@ from tests.pipeline.teachers.hf_helpers import (
 from tests.pipeline.teachers.teacher_helpers import randomise
 from transformers import Dinov2Backbone, Dinov2Config, Dinov2ForImageClassification, Dinov2Model
 
-from superflow.pipeline.errors import CheckpointError
-from superflow.pipeline.teachers import (
-    VIT_CONFIGS,
-    DinoVisionTransformer,
-    TeacherConfig,
-    VitConfig,
-    build_teacher,
+from superflow.pipeline.base.errors import CheckpointError
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.checkpoints import load_teacher_weights
+from superflow.pipeline.teachers.hf_convert import (
     dinov2_state_from_vit,
-    load_teacher_weights,
+    resnet_config_from_hf,
+    vit_config_from_dinov2,
     vit_state_from_dinov2,
 )
-from superflow.pipeline.teachers.hf_convert import resnet_config_from_hf, vit_config_from_dinov2
 from superflow.pipeline.teachers.hf_source import HfFolder
 from superflow.pipeline.teachers.hf_teacher import transformers_config
 from superflow.pipeline.teachers.resnet import ResNetConfig as OurResNetConfig
+from superflow.pipeline.teachers.settings import TeacherConfig
+from superflow.pipeline.teachers.vit import VIT_CONFIGS, DinoVisionTransformer, VitConfig
 
 
 def _images(size: tuple[int, int], seed: int, batch: int = 2) -> torch.Tensor:

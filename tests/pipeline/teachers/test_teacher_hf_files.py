@@ -11,9 +11,11 @@ import pytest
 import torch
 from tests.pipeline.teachers.hf_helpers import cache_snapshot, dinov2_features, save_folder, tiny_dinov2
 
-from superflow.pipeline.errors import CheckpointError
-from superflow.pipeline.models import file_stats
-from superflow.pipeline.teachers import TeacherConfig, build_teacher, check_teacher_inputs, teacher_files
+from superflow.pipeline.base.errors import CheckpointError
+from superflow.pipeline.run.model_inputs import file_stats
+from superflow.pipeline.teachers.catalog import build_teacher
+from superflow.pipeline.teachers.inputs import check_teacher_inputs, teacher_files
+from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.schemas.errors import ConfigError
 
 

@@ -1,0 +1,220 @@
+"""`run_preprocess`: the whole pipeline for one dataset, from raw files to validated shards.
+
+Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
+
+    OUT/frames.parquet, OUT/manifest.parquet, OUT/shards/shard-NNNNN.zarr   the training contract
+    OUT/scans/scan-NNNNN.zarr                                                (layout scans: camera-free)
+    OUT/config.yaml                                                          the resolved config
+    OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
+    OUT/work/stages/clusters/dataset.{npz,json}                              feature_clusters k-means (dataset-level step)
+
+The work folder is what makes a run resumable: kill it at any moment, run it again, and only
+unfinished (stage, unit) pairs are recomputed.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from superflow.pipeline.base.errors import DatasetError, StageError, disk_error
+from superflow.pipeline.dag import (
+    ArtifactStore,
+    DatasetOutput,
+    ExternalInput,
+    ExternalOutput,
+    RunOptions,
+    RunSummary,
+    make_units,
+    run_pipeline,
+)
+from superflow.pipeline.dag.lock import output_lock
+from superflow.pipeline.dag.manifest import MANIFEST_FILE
+from superflow.pipeline.dag.units import WorkUnit
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, adapter_entry
+from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
+from superflow.pipeline.run.dataset_inputs import DatasetInputs
+from superflow.pipeline.run.graph import CLUSTERS, DATASET, MODELS, OUTPUT, WORKER_IMPORTS, Layout, layout_named
+from superflow.pipeline.run.model_inputs import ModelInputs
+from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, GroupSink, ShardPaths
+from superflow.pipeline.run.settings import PipelineConfig
+from superflow.pipeline.superpixels.settings import reads_truth
+from superflow.pipeline.teachers.inputs import check_teacher_inputs
+from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS, SCANS_DIR
+from superflow.schemas.atomic import stale_temporaries
+from superflow.schemas.config import save_resolved_config
+from superflow.schemas.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+WORK_DIR = "work"
+SHARDS_DIR = "shards"
+
+
+@dataclass(frozen=True)
+class PreprocessResult:
+    """What a run did: the engine's summary and where the training contract was written."""
+
+    summary: RunSummary
+    out: Path
+    frames_written: bool
+
+
+def open_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS, *,
+                 truth: bool | None = None) -> DatasetInputs:
+    """The run's dataset input side: the entry of `dataset.name` among `adapters` (ConfigError for an
+    unknown name), `truth`: read the cameras' annotation maps (default: when the superpixel backend
+    reads them)."""
+    return DatasetInputs(config.dataset, config.sweeps.num_sweeps, adapter_entry(config.dataset.name, adapters),
+                         truth=reads_truth(config.superpixels) if truth is None else truth)
+
+
+def resolve_layout(config: PipelineConfig, dataset: DatasetInputs) -> str:
+    """"shards" or "scans": `output.layout`, or for "auto" shards exactly when the dataset has cameras.
+
+    Raises:
+        ConfigError: training shards asked of a camera-free dataset.
+    """
+    adapter = dataset.adapter()
+    layout = config.output.layout
+    if layout == "auto":
+        return "shards" if adapter.has_cameras else "scans"
+    if layout == "shards" and not adapter.has_cameras:
+        raise ConfigError(f"dataset {config.dataset.name!r} has no cameras, so it cannot make training shards; "
+                          "use output.layout=scans (labelled scans for downstream training and evaluation)")
+    return layout
+
+
+def plan_units(config: PipelineConfig, dataset: DatasetInputs, layout: str | None = None) -> tuple[WorkUnit, ...]:
+    """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
+    adapter = dataset.adapter()
+    layout = layout or resolve_layout(config, dataset)
+    size = config.units.max_scans if layout == "scans" else config.units.max_samples
+    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=size)
+
+
+def preflight(config: PipelineConfig, layout: str) -> None:
+    """Refuse, before any work, what would otherwise quarantine every sample one by one.
+
+    Raises:
+        ConfigError: the cameras are not the six of the shard schema, or the teacher or superpixel
+            model file does not exist.
+    """
+    if layout == "scans":
+        return
+    if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
+        raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
+                          f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
+    check_teacher_inputs(config.features.teacher)
+    onnx = config.superpixels.onnx
+    if config.superpixels.backend == "onnx" and (onnx is None or not Path(onnx.model_path).is_file()):
+        raise ConfigError("superpixels.backend=onnx needs superpixels.onnx.model_path=<an existing .onnx file>")
+
+
+def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions = RunOptions(), *,
+                   adapters: Sequence[AdapterEntry] = ADAPTERS) -> PreprocessResult:
+    """Bring every selected stage up to date, then write frames.parquet and manifest.parquet.
+
+    `adapters` are the datasets `dataset.name` may name (default: the production ones). Holds
+    `OUT/.lock` for the whole run (OutputLockedError naming the owner if another run has it).
+
+    Raises:
+        DiskError: the output folder cannot be written (read-only, full, no permission): one line.
+    """
+    dataset = open_dataset(config, adapters)
+    layout = resolve_layout(config, dataset)
+    preflight(config, layout)
+    out = Path(out).absolute()
+    try:
+        with output_lock(out):
+            remove_interrupted_writes(out)
+            return _run_locked(config, out, options, dataset, layout)
+    except OSError as exc:
+        logger.debug("OSError under %s", out, exc_info=True)
+        raise disk_error(exc, f"writing the output folder {out}") from None
+
+
+def remove_stale_groups(out: Path, current: set[str]) -> int:
+    """Delete the groups under OUT/shards and OUT/scans that no unit of this run writes: an earlier run
+    over more scenes (or another split) left them, and frames.parquet no longer lists them."""
+    removed = 0
+    for folder in (SHARDS_DIR, SCANS_DIR):
+        for path in sorted((out / folder).glob("*.zarr")) if (out / folder).is_dir() else ():
+            if f"{folder}/{path.name}" not in current and path.is_dir():
+                logger.info("removing %s, left by an earlier run", path)
+                shutil.rmtree(path)
+                removed += 1
+    return removed
+
+
+def remove_interrupted_writes(out: Path) -> int:
+    """Delete the hidden temporaries a killed run left in OUT and OUT/shards. Only with the lock held."""
+    removed = 0
+    for folder in (out, out / SHARDS_DIR, out / SCANS_DIR):
+        if folder.is_dir():
+            for path in stale_temporaries(folder):
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink(missing_ok=True)
+                removed += 1
+    if removed:
+        logger.info("removed %d temporaries left by an interrupted run in %s", removed, out)
+    return removed
+
+
+def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset: DatasetInputs,
+                layout: str) -> PreprocessResult:
+    units = plan_units(config, dataset, layout)
+    if not units:
+        raise DatasetError(f"{config.dataset.dataroot}: no samples to write for dataset {config.dataset.name!r} "
+                           f"(scenes {list(config.dataset.scenes) or 'all'}, split {config.dataset.split or 'all'}); "
+                           "check dataset.scenes and dataset.split")
+    save_resolved_config(config, out / "config.yaml")
+    spec = layout_named(layout)
+    graph = spec.graph()
+    needed = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
+    externals, shards = run_externals(config, out, units, dataset, layout=layout,
+                                      fit_clusters=spec.step_needed(CLUSTERS.name, needed))
+    sinks, dataset_outputs = run_outputs(config, out, spec, shards, dataset)
+    summary = run_pipeline(graph, units, config=config, out_dir=out / WORK_DIR, externals=externals, sinks=sinks,
+                           dataset_outputs=dataset_outputs, preload=WORKER_IMPORTS if spec.inputs_from(MODELS) else (),
+                           options=options, report_manifest=out / MANIFEST_FILE)
+    frames_written = FRAMES_OUTPUT in summary.dataset_outputs
+    if frames_written and options.limit is None:
+        remove_stale_groups(out, {p for _, p in shards.paths})
+    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+
+
+def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], dataset: DatasetInputs, *,
+                  layout: str = "shards", fit_clusters: bool = False) -> tuple[dict[str, ExternalInput], ShardPaths]:
+    """The graph's inputs for a run into `out`, each from the source its layout names (also what
+    `validate` recomputes fingerprints with), and where each unit's group goes. With `fit_clusters` the
+    dataset-level `clusters` step is brought up to date first (a run does; `validate` only reads its
+    recipe)."""
+    spec = layout_named(layout)
+    shards = ShardPaths.of(units, layout)
+    sources: dict[str, Any] = {DATASET: dataset, OUTPUT: shards}
+    if spec.inputs_from(MODELS):
+        recipe = ClustersRecipe(store=None, recipe="")
+        if CLUSTERS in spec.dataset_steps:
+            recipe = prepare_clusters(config, ArtifactStore(out / WORK_DIR), units, dataset, fit=fit_clusters)
+        sources[MODELS] = ModelInputs(config.superpixels, config.features.teacher, recipe.store, recipe.recipe)
+    return {i.name: sources[i.source].external(i.name, per_sample=i.per_sample) for i in spec.inputs}, shards
+
+
+def run_outputs(config: PipelineConfig, out: Path, layout: Layout, shards: ShardPaths, dataset: DatasetInputs
+                ) -> tuple[dict[str, ExternalOutput], dict[str, DatasetOutput]]:
+    """The writers of what the layout's graph sends out of the store: its sinks and dataset outputs."""
+    backend = config.superpixels.backend if layout.name == "shards" else ""
+    tables = FramesTables(str(out), dataset.adapter().name, backend, shards)
+    writers = {SHARD: ExternalOutput(write=GroupSink(str(out)).write)}
+    merged = {FRAMES_OUTPUT: DatasetOutput(output=FRAMES_OUTPUT, write=tables.write)}
+    unknown = sorted((set(layout.sinks) - set(writers)) | (set(layout.dataset_outputs) - set(merged)))
+    if unknown:
+        raise StageError(f"layout {layout.name!r} declares outputs {unknown} that the run has no writer for")
+    return {n: writers[n] for n in layout.sinks}, {n: merged[n] for n in layout.dataset_outputs}
