@@ -9,17 +9,18 @@ plain nuScenes dataset it also is.
 from __future__ import annotations
 
 from superflow.pipeline.datasets.adapter import DatasetAdapter
-from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
+from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, AdapterOptions, no_label_config
 from superflow.schemas.errors import ConfigError
 
 
-def _open_synthetic(dataroot: str, version: str, num_sweeps: int, scenes: tuple[str, ...], split: str) -> DatasetAdapter:
+def _open_synthetic(options: AdapterOptions) -> DatasetAdapter:
     from superflow.synth.adapter import SyntheticAdapter
 
-    if split:
-        raise ConfigError(f"dataset.split={split!r}: the synthetic world has no splits; give scenes as "
+    if options.split:
+        raise ConfigError(f"dataset.split={options.split!r}: the synthetic world has no splits; give scenes as "
                           "dataset.scenes=[...] and leave dataset.split empty")
-    return SyntheticAdapter(dataroot, version, num_sweeps=num_sweeps, scenes=scenes)
+    no_label_config(options, "the synthetic world")
+    return SyntheticAdapter(options.dataroot, options.version, num_sweeps=options.num_sweeps, scenes=options.scenes)
 
 
 SYNTHETIC = AdapterEntry("synthetic", "the synthetic world (superflow.synth): nuScenes tables plus per-camera "

@@ -40,6 +40,13 @@ class DatasetAdapter(Protocol):
         """Whether records carry cameras (training shards need them; scans do not)."""
         ...
 
+    @property
+    def has_poses(self) -> bool:
+        """Whether `KeyframeRecord.global_from_lidar` is a real pose of each scan in one frame per scene
+        (temporal voting and sweeps need it); False: the dataset has none (or none usable) and the
+        records carry the identity, which nothing may treat as a pose."""
+        ...
+
     def scenes(self) -> tuple[SceneRecord, ...]:
         """Every selected scene, sorted by name, each with its samples in time order."""
         ...

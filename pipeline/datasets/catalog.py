@@ -19,12 +19,37 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from superflow.pipeline.base.errors import DatasetError
 from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.schemas.errors import ConfigError
 
-# open(dataroot, version, num_sweeps, scenes, split) -> the adapter; ConfigError for a setting the
-# dataset does not have.
-Opener = Callable[[str, str, int, tuple[str, ...], str], DatasetAdapter]
+
+
+@dataclass(frozen=True)
+class AdapterOptions:
+    """What an opener gets: the dataset settings an adapter may use (`dataset.*`, docs/CONFIG.md).
+
+    Attributes:
+        dataroot: the dataset's root folder.
+        version: a table folder (nuScenes) or "" where the dataset has none.
+        num_sweeps: previous sweeps each record lists (0: none).
+        scenes: only these scene names (empty: all).
+        split: the dataset's own split name ("" : every scene).
+        label_config: the learning map to use instead of the dataset's default: a packaged label config
+            of that dataset by name, or a YAML file (`superflow.pipeline.datasets.label_config`); "" for
+            the default.
+    """
+
+    dataroot: str
+    version: str = ""
+    num_sweeps: int = 0
+    scenes: tuple[str, ...] = ()
+    split: str = ""
+    label_config: str = ""
+
+
+# open(options) -> the adapter; ConfigError for a setting the dataset does not have.
+Opener = Callable[[AdapterOptions], DatasetAdapter]
 
 
 @dataclass(frozen=True)
@@ -39,19 +64,28 @@ class AdapterEntry:
     open: Opener
 
 
-def _open_nuscenes(dataroot: str, version: str, num_sweeps: int, scenes: tuple[str, ...], split: str) -> DatasetAdapter:
+def no_label_config(options: AdapterOptions, dataset: str) -> None:
+    """ConfigError when `dataset.label_config` is set for a dataset with one fixed learning map."""
+    if options.label_config:
+        raise ConfigError(f"dataset.label_config={options.label_config!r}: {dataset} has one learning map; "
+                          "leave dataset.label_config empty")
+
+
+def _open_nuscenes(options: AdapterOptions) -> DatasetAdapter:
     from superflow.pipeline.datasets.nuscenes.adapter import NuScenesAdapter
 
-    if split:
-        raise ConfigError(f"dataset.split={split!r}: nuScenes splits are scene lists; give them as "
+    if options.split:
+        raise ConfigError(f"dataset.split={options.split!r}: nuScenes splits are scene lists; give them as "
                           "dataset.scenes=[...] (docs/CONFIG.md) and leave dataset.split empty")
-    return NuScenesAdapter(dataroot, version, num_sweeps=num_sweeps, scenes=scenes)
+    no_label_config(options, "nuScenes-lidarseg")
+    return NuScenesAdapter(options.dataroot, options.version, num_sweeps=options.num_sweeps, scenes=options.scenes)
 
 
-def _open_semantickitti(dataroot: str, version: str, num_sweeps: int, scenes: tuple[str, ...], split: str) -> DatasetAdapter:
+def _open_semantickitti(options: AdapterOptions) -> DatasetAdapter:
     from superflow.pipeline.datasets.semantickitti.adapter import SemanticKittiAdapter
 
-    return SemanticKittiAdapter(dataroot, split=split, scenes=scenes)
+    no_label_config(options, "SemanticKITTI")
+    return SemanticKittiAdapter(options.dataroot, split=options.split, scenes=options.scenes)
 
 
 ADAPTERS: tuple[AdapterEntry, ...] = (
@@ -92,17 +126,39 @@ def index_signature(entry: AdapterEntry, dataroot: str, version: str) -> tuple[t
 
 
 def open_adapter(entry: AdapterEntry, dataroot: str, version: str, *, num_sweeps: int = 0,
-                 scenes: tuple[str, ...] = (), split: str = "") -> DatasetAdapter:
+                 scenes: tuple[str, ...] = (), split: str = "", label_config: str = "",
+                 adapters: Sequence[AdapterEntry] = ()) -> DatasetAdapter:
     """The adapter of `entry` over `dataroot` (cached per process while its index files are unchanged).
+
+    `adapters`: the other datasets the caller knows; when `dataroot` is not an `entry` dataset, the error
+    also names those whose layout the folder has (`layout_hint`).
 
     Raises:
         ConfigError: a setting the dataset does not have.
         DatasetError: the folder is not such a dataset (the adapter's message names what is missing).
     """
-    return _open(entry, dataroot, version, num_sweeps, scenes, split, index_signature(entry, dataroot, version))
+    options = AdapterOptions(dataroot, version, num_sweeps, tuple(scenes), split, label_config)
+    try:
+        return _open(entry, options, index_signature(entry, dataroot, version))
+    except DatasetError as error:
+        hint = layout_hint(entry, dataroot, version, adapters)
+        if not hint:
+            raise
+        raise type(error)(f"{error}; {hint}") from error
+
+
+def layout_hint(entry: AdapterEntry, dataroot: str, version: str, adapters: Sequence[AdapterEntry]) -> str:
+    """"the folder looks like X (--dataset x)" for the other entries of `adapters` whose index files
+    exist under `dataroot`, or "" (none, or `entry`'s own index files are there)."""
+    if index_signature(entry, dataroot, version):
+        return ""
+    others = [other for other in adapters if other.name != entry.name and index_signature(other, dataroot, version)]
+    if not others:
+        return ""
+    names = ", ".join(f"{other.name} ({other.description})" for other in others)
+    return f"{dataroot} looks like another dataset instead: {names}; pass --dataset {others[0].name}"
 
 
 @functools.lru_cache(maxsize=4)
-def _open(entry: AdapterEntry, dataroot: str, version: str, num_sweeps: int, scenes: tuple[str, ...], split: str,
-          signature: Any) -> DatasetAdapter:
-    return entry.open(dataroot, version, num_sweeps, scenes, split)
+def _open(entry: AdapterEntry, options: AdapterOptions, signature: Any) -> DatasetAdapter:
+    return entry.open(options)

@@ -65,6 +65,7 @@ class DatasetInputs:
     num_sweeps: int
     entry: AdapterEntry
     truth: bool = False
+    known: tuple[AdapterEntry, ...] = ()  # the other datasets: a dataroot of another layout is named as such
     _fingerprints: dict[str, str] = field(default_factory=dict, compare=False, hash=False, repr=False)
     _opened: dict[str, DatasetAdapter] = field(default_factory=dict, compare=False, hash=False, repr=False)
 
@@ -74,7 +75,8 @@ class DatasetInputs:
         if "adapter" not in self._opened:
             d = self.dataset
             self._opened["adapter"] = open_adapter(self.entry, d.dataroot, d.version, num_sweeps=self.num_sweeps,
-                                                   scenes=d.scenes, split=d.split)
+                                                   scenes=d.scenes, split=d.split, label_config=d.label_config,
+                                                   adapters=self.known)
         return self._opened["adapter"]
 
     def __getstate__(self) -> dict[str, object]:

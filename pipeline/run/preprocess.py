@@ -70,7 +70,7 @@ def open_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAP
     unknown name), `truth`: read the cameras' annotation maps (default: when the superpixel backend
     reads them)."""
     return DatasetInputs(config.dataset, config.sweeps.num_sweeps, adapter_entry(config.dataset.name, adapters),
-                         truth=reads_truth(config.superpixels) if truth is None else truth)
+                         truth=reads_truth(config.superpixels) if truth is None else truth, known=tuple(adapters))
 
 
 def resolve_layout(config: PipelineConfig, dataset: DatasetInputs) -> str:

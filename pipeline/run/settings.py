@@ -29,7 +29,11 @@ class DatasetConfig:
         dataroot: the dataset's root folder.
         version: the nuScenes table folder, e.g. v1.0-trainval, v1.0-mini (unused by SemanticKITTI).
         scenes: only these scene names (nuScenes scenes, SemanticKITTI sequences; empty: all).
-        split: SemanticKITTI's official split "train" | "valid" | "test" (empty: every sequence).
+        split: the dataset's own split, e.g. SemanticKITTI's "train" | "valid" | "test" (empty: every
+            sequence; nuScenes takes scene lists in `scenes` instead).
+        label_config: the learning map, for datasets that offer more than one: the name of one of the
+            dataset's packaged label configs or a YAML file of the same form
+            (`superflow.pipeline.datasets.label_config`; empty: the dataset's default).
         cameras: camera channels, in shard order.
     """
 
@@ -38,6 +42,7 @@ class DatasetConfig:
     version: str = "v1.0-trainval"
     scenes: tuple[str, ...] = ()
     split: str = ""
+    label_config: str = ""
     cameras: tuple[str, ...] = CAMERA_CHANNELS
 
 

@@ -180,7 +180,8 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path,
     ds = config.dataset
     token = row["sample_token"]
     adapter = open_adapter(adapter_entry(ds.name, adapters), ds.dataroot, ds.version,
-                           num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes, split=ds.split)
+                           num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes, split=ds.split,
+                           label_config=ds.label_config)
     record = adapter.record(token)
     by_channel = {c.channel: c for c in record.cameras}
     segments = _superpixel_maps(out, token)

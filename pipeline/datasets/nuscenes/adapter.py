@@ -23,6 +23,7 @@ class NuScenesAdapter:
     """One nuScenes dataroot/version (`scenes` narrows it to those scene names, in any order)."""
 
     has_cameras = True
+    has_poses = True
 
     def __init__(self, dataroot: Path | str, version: str, *, num_sweeps: int, scenes: tuple[str, ...] = ()) -> None:
         self.reader = NuScenesReader(dataroot, version, n_sweeps=num_sweeps)

@@ -22,6 +22,7 @@ class SemanticKittiAdapter:
     """The sequences of one SemanticKITTI root (those of the official `split`, or of `scenes`, if given)."""
 
     has_cameras = False
+    has_poses = True
 
     def __init__(self, dataroot: Path | str, *, split: str = "", scenes: tuple[str, ...] = ()) -> None:
         self.reader = SemanticKittiReader(dataroot)

@@ -14,21 +14,18 @@ Formats (FORMATS.md section 1, semantic-kitti-api `auxiliary/laserscan.py`, `gen
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from superflow.pipeline.base.errors import CalibrationError, DataFileError
 from superflow.pipeline.datasets.files import read_float_records
-from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 POINT_DIMS = 4  # x, y, z, remission
 LABEL_BYTES = np.dtype(np.uint32).itemsize
 SEMANTIC_MASK = 0xFFFF
-_UNDEFINED = 255  # marks raw ids the learning map does not define, so a stray id is caught, not mislabelled
 
 
 def read_scan(path: Path | str) -> np.ndarray:
@@ -70,57 +67,6 @@ def read_raw_labels(path: Path | str, n_points: int) -> np.ndarray:
             "the label file belongs to another scan or is truncated"
         )
     return labels.astype(np.uint32, copy=False)
-
-
-def learning_lut(learning_map: Mapping[int, int]) -> np.ndarray:
-    """A lookup table semantic id -> learning class.
-
-    Args:
-        learning_map: raw semantic id (0..65535) -> learning class (0..254, 0 = ignore).
-
-    Returns:
-        (65536,) uint8; ids the map does not define hold 255.
-
-    Raises:
-        ConfigError: a key or value is not an int in range.
-    """
-    lut = np.full(SEMANTIC_MASK + 1, _UNDEFINED, dtype=np.uint8)
-    for raw, learned in learning_map.items():
-        ok_raw = isinstance(raw, int) and not isinstance(raw, bool) and 0 <= raw <= SEMANTIC_MASK
-        ok_learned = isinstance(learned, int) and not isinstance(learned, bool) and 0 <= learned < _UNDEFINED
-        if not (ok_raw and ok_learned):
-            raise ConfigError(
-                f"learning_map entry {raw!r}: {learned!r} must map a raw id 0..{SEMANTIC_MASK} to a class "
-                f"0..{_UNDEFINED - 1}"
-            )
-        lut[raw] = learned
-    return lut
-
-
-def learning_labels(raw: np.ndarray, lut: np.ndarray, *, where: Path | str) -> np.ndarray:
-    """Map raw `.label` values to learning classes.
-
-    Args:
-        raw: (N,) uint32 raw labels (instance bits are dropped here).
-        lut: (65536,) uint8 table from `learning_lut`.
-        where: the file the labels came from, for the error message.
-
-    Returns:
-        (N,) uint8 learning classes, 0 = ignore.
-
-    Raises:
-        DataFileError: a semantic id is not in the learning map.
-    """
-    semantic = np.asarray(raw, dtype=np.uint32) & SEMANTIC_MASK
-    out = lut[semantic]
-    bad = out == _UNDEFINED
-    if np.any(bad):
-        ids = np.unique(semantic[bad]).tolist()
-        raise DataFileError(
-            f"label file {where} holds semantic ids {ids[:10]} that the learning map does not define "
-            f"({int(bad.sum())} points); the file is corrupt or needs another learning_map"
-        )
-    return out
 
 
 def _matrix_rows(path: Path, kind: str) -> list[tuple[int, str]]:

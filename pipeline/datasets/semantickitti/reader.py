@@ -26,9 +26,9 @@ from superflow.pipeline.datasets.semantickitti.constants import (
     LEARNING_MAP,
     SPLITS,
 )
+from superflow.pipeline.datasets.label_config import learning_labels, learning_lut
 from superflow.pipeline.datasets.semantickitti.io import (
-    learning_labels,
-    learning_lut,
+    SEMANTIC_MASK,
     read_calibration,
     read_poses,
     read_raw_labels,
@@ -109,7 +109,7 @@ class SemanticKittiReader:
         elif class_names is None:
             raise ConfigError("SemanticKittiReader: pass class_names together with a custom learning_map")
         self._class_names = tuple(class_names)
-        self._lut = learning_lut(learning_map)
+        self._lut = learning_lut(learning_map, max_raw=SEMANTIC_MASK)
         top = max(learning_map.values(), default=0)
         if top > len(self._class_names):
             raise ConfigError(
@@ -204,7 +204,7 @@ class SemanticKittiReader:
         Raises:
             DataFileError: wrong length, or a semantic id the learning map does not define.
         """
-        return learning_labels(read_raw_labels(path, n_points), self._lut, where=path)
+        return learning_labels(read_raw_labels(path, n_points) & SEMANTIC_MASK, self._lut, where=path)
 
     def _sequence_dir(self, sequence: str | int) -> Path:
         name = f"{sequence:02d}" if isinstance(sequence, int) else str(sequence)

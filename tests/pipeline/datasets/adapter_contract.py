@@ -35,6 +35,7 @@ def check_adapter(adapter: Any, *, max_samples: int = 3) -> None:
     assert isinstance(classes, tuple) and classes, f"{name}: class_names must be a non-empty tuple, got {classes!r}"
     assert all(isinstance(c, str) and c for c in classes), f"{name}: class_names must be non-empty strs: {classes!r}"
     assert isinstance(adapter.has_cameras, bool), f"{name}: has_cameras must be a bool, got {adapter.has_cameras!r}"
+    assert isinstance(adapter.has_poses, bool), f"{name}: has_poses must be a bool, got {adapter.has_poses!r}"
 
     scenes = check_scenes(adapter)
     for scene in scenes:

@@ -170,3 +170,18 @@ def test_stamp_check_catches_a_stamp_blind_to_mtimes(kitti_root: Path, tmp_path:
     blind = Broken(adapter, input_stamp=lambda t: {"token": t})
     with pytest.raises(AssertionError, match="did not change when"):
         check_stamp_follows_file(blind, token, adapter.record(token).lidar_path)
+
+
+def test_a_dataroot_of_another_layout_is_named_as_such(tiny_world: TinyWorld, kitti_root: Path) -> None:
+    """Opening SemanticKITTI on a nuScenes folder says what the folder looks like and which --dataset to pass."""
+    from superflow.pipeline.base.errors import DatasetError
+    from superflow.pipeline.datasets.catalog import ADAPTERS, layout_hint
+
+    with pytest.raises(DatasetError, match=r"looks like another dataset instead: nuscenes .*pass --dataset nuscenes"):
+        open_adapter(adapter_entry("semantickitti"), str(tiny_world.dataroot), tiny_world.version, adapters=ADAPTERS)
+    with pytest.raises(DatasetError) as plain:  # without the list of known datasets: the adapter's own message
+        open_adapter(adapter_entry("semantickitti"), str(tiny_world.dataroot), tiny_world.version)
+    assert "looks like" not in str(plain.value)
+    assert layout_hint(adapter_entry("semantickitti"), str(kitti_root), "", ADAPTERS) == ""
+    assert layout_hint(adapter_entry("nuscenes"), str(kitti_root), "v1.0-trainval", ADAPTERS).startswith(
+        f"{kitti_root} looks like another dataset instead: semantickitti")

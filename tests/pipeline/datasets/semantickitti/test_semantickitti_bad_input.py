@@ -61,7 +61,7 @@ def test_unknown_raw_label_ids(kitti_copy: Path) -> None:
     raw = np.fromfile(label_path, dtype="<u4")
     raw[:5] = (7 << 16) | 77  # instance 7, semantic id 77: not a SemanticKITTI class
     raw.tofile(label_path)
-    with pytest.raises(DataFileError, match=r"000000\.label holds semantic ids \[77\]"):
+    with pytest.raises(DataFileError, match=r"000000\.label holds ids \[77\]"):
         reader.read_labels(label_path, len(raw))
 
 
