@@ -13,7 +13,7 @@ from torch.nn.parallel import DistributedDataParallel
 from superflow.trainer.data.loader import build_loader
 from superflow.trainer.data.summary import describe_data
 from superflow.trainer.losses import _gather_keys, contrastive_loss
-from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler
+from superflow.trainer.pretrain.build import build_model, build_optimizer, build_scheduler, resolve_for_data
 from superflow.trainer.pretrain.checkpoint import seed_everything
 from superflow.trainer.pretrain.distributed import DistContext
 from superflow.trainer.pretrain.step import train_step
@@ -55,9 +55,11 @@ def test_one_process_group_collectives_and_a_ddp_step(cuda_semantic_data: Path) 
         assert torch.allclose(contrastive_loss(q, k.detach(), valid, gather_negatives=True), local)
 
         # One step through DistributedDataParallel equals the same step without it (world size 1).
-        config = tiny_config("loss.negatives=gathered")
+        # Resolved against the data as the loop does (`_set_up`): loss.itl / loss.ctl are "auto" until then.
+        summary = describe_data(cuda_semantic_data)
+        config = resolve_for_data(tiny_config("loss.negatives=gathered"), summary)
         seed_everything(0)
-        model = build_model(config, describe_data(cuda_semantic_data)).to(DEVICE)
+        model = build_model(config, summary).to(DEVICE)
         plain = copy.deepcopy(model)
         batch = next(iter(build_loader(cuda_semantic_data, config.data, seed=0))).to(DEVICE)
         ctx = DistContext(0, 1, 0, DEVICE, False)
