@@ -18,6 +18,7 @@ import zarr
 import zarr.errors
 
 from superflow.schemas import SHARD
+from superflow.schemas.scans import SCANS
 from superflow.schemas.config import config_to_dict
 from superflow.schemas.errors import ConfigError, SchemaError
 from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, check_identity
@@ -37,6 +38,15 @@ SEMANTIC_HINT = (
     "by t - dt, t and t + dt. Run `superflow-pipeline run` again with a semantic superpixel backend: "
     "superpixels.backend=onnx with a model from `superflow-pipeline export-vfm`, or "
     "superpixels.backend=feature_clusters (label-free); the stages that depend on it are redone"
+)
+
+SCANS_FOLDER_HINT = (
+    "{root} is a labelled-scans folder (superflow.scans: points, labels and poses; no camera pairs, "
+    "superpixels or teacher features), the input of linear-probe, finetune and evaluate. Pretraining "
+    "reads a training shard folder (superflow.shard) instead: make one in a new folder from a dataset with "
+    "cameras (nuScenes or the synthetic world; SemanticKITTI has none), e.g. `superflow-pipeline run "
+    "--dataroot <dataset root> --out <new folder>` or `make preprocess`, and pass that folder as --data; "
+    "this scans folder needs no change"
 )
 
 
@@ -84,19 +94,21 @@ def check_data(config: PretrainConfig, summary: DataSummary) -> None:
 def preflight_shards(index: DataIndex) -> None:
     """Fail before the first step on the shard faults the loader would only meet mid-epoch.
 
-    Checks every shard's schema id and version, its features/ group and that it holds samples. Only
-    the group metadata is read (about a millisecond a shard); the loader validates the rest when it
-    opens a shard.
+    Checks every shard's schema id and version (a labelled-scans folder is named as such: it cannot be
+    pretrained on), its features/ group and that it holds samples. Only the group metadata is read
+    (about a millisecond a shard); the loader validates the rest when it opens a shard.
     """
     for shard in range(len(index.shards)):
         path = index.shard_path(shard)
-        if not (path / "features").is_dir():
-            raise TrainerError(f"{path}: the shard has no features/ group (teacher features missing); " + FEATURES_HINT)
         try:
             attrs = zarr.open_group(path, mode="r", zarr_format=3).attrs.asdict()
         except (zarr.errors.GroupNotFoundError, FileNotFoundError) as exc:
             raise SchemaError(f"{path}: not a Zarr v3 group ({exc}); {SHARD.rerun_hint()}") from exc
+        if attrs.get(ZARR_ID_ATTR) == SCANS.id:
+            raise TrainerError(f"{path}: " + SCANS_FOLDER_HINT.format(root=index.root))
         check_identity(attrs.get(ZARR_ID_ATTR), attrs.get(ZARR_VERSION_ATTR), SHARD, str(path))
+        if not (path / "features").is_dir():
+            raise TrainerError(f"{path}: the shard has no features/ group (teacher features missing); " + FEATURES_HINT)
         if not attrs.get("sample_tokens"):
             raise TrainerError(
                 f"{path}: the shard holds no sample although frames.parquet lists samples in it; "

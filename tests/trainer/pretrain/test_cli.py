@@ -86,3 +86,17 @@ def test_pretrain_defaults_train_on_class_agnostic_shards(slic_data: Path, tmp_p
     assert (run / "backbone.pt").is_file() and load_backbone(run / "backbone.pt")[1].pretrain["steps"] == 2
     refused = invoke("--data", str(slic_data), "--out", str(tmp_path / "refused"), *tiny_args("loss.ctl=true"))
     assert refused.exit_code != 0 and "class-agnostic" in refused.output
+
+
+def test_a_scans_folder_is_refused_with_how_to_make_shards(tmp_path: Path) -> None:
+    from tests.trainer.downstream.helpers import write_scans_folder
+
+    scans = write_scans_folder(tmp_path / "scans")
+    before = sorted(p.relative_to(scans) for p in scans.rglob("*"))
+    result = invoke("--data", str(scans), "--out", str(tmp_path / "run"), *tiny_args())
+    assert result.exit_code == 1
+    text = " ".join(result.output.split())
+    assert "is a labelled-scans folder" in text and "superflow-pipeline run --dataroot" in text
+    assert "--force" not in text  # no advice that rewrites (and so deletes) the scans
+    assert sorted(p.relative_to(scans) for p in scans.rglob("*")) == before
+    assert not (tmp_path / "run").exists()
