@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,23 +42,28 @@ class RunDocument:
         logger.info("wrote %s", path)
         return path
 
-    def read(self, run_dir: str | os.PathLike[str], *, make: str, remake: str) -> dict[str, Any]:
+    def read(self, run_dir: str | os.PathLike[str], *, make: str | Callable[[], str],
+             remake: str | Callable[[], str]) -> dict[str, Any]:
         """The document of ``run_dir``, format-checked.
 
         Args:
             run_dir: the run folder.
-            make: what to run when the file is missing.
-            remake: what to run when it has another format or version.
+            make: what to run when the file is missing (or a function giving it, called only then).
+            remake: what to run when it has another format or version (likewise).
         Raises:
             TrainerError: naming the file and saying which of the two to run.
         """
         path = Path(run_dir) / self.file
         if not path.is_file():
-            raise TrainerError(f"{path}: no {self.holds}; {make}")
+            raise TrainerError(f"{path}: no {self.holds}; {_text(make)}")
         document = json.loads(path.read_text(encoding="utf-8"))
         if document.get("format") != self.format or document.get("format_version") != self.version:
-            raise TrainerError(f"{path}: not a {self.format} v{self.version} file; {remake}")
+            raise TrainerError(f"{path}: not a {self.format} v{self.version} file; {_text(remake)}")
         return document
+
+
+def _text(hint: str | Callable[[], str]) -> str:
+    return hint if isinstance(hint, str) else hint()
 
 
 EVAL = RunDocument("superflow.eval", 1, "eval.json", "evaluation")

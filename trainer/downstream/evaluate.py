@@ -288,8 +288,20 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
 def read_eval_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``eval.json`` of a run folder, format-checked."""
     hint = "" if (Path(run_dir) / MODEL_FILE).is_file() else " (and no model.pt: train it first)"
-    return EVAL.read(run_dir, make=f"run `superflow-train evaluate --model {run_dir}`{hint}",
-                     remake="re-run `superflow-train evaluate`")
+    return EVAL.read(run_dir, make=lambda: f"run `{evaluate_command(run_dir)}`{hint}",
+                     remake=lambda: f"re-run `{evaluate_command(run_dir)}`")
+
+
+def evaluate_command(run_dir: str | os.PathLike[str], *extra: str) -> str:
+    """The ``superflow-train evaluate`` command (plus ``extra`` arguments) that scores a run: its data
+    folder as model.pt records it (``--data D`` when model.pt is missing or unreadable)."""
+    data = "D"
+    try:
+        record = torch.load(Path(run_dir) / MODEL_FILE, map_location="cpu", weights_only=True)
+        data = str(record["data"]["root"])
+    except Exception:  # noqa: BLE001 - a hint only: any unreadable model.pt leaves the placeholder
+        logger.debug("no data folder recorded in %s", Path(run_dir) / MODEL_FILE)
+    return " ".join(("superflow-train evaluate", "--data", data, "--model", str(run_dir), *extra))
 
 
 def write_bev(path: Path, scan: Scan, pred: NDArray[np.int64], voted: NDArray[np.int64]) -> Path:

@@ -26,7 +26,7 @@ import torch
 
 from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.checkpoint import load_segmentation
-from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans
+from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, evaluate_command, score_scans
 from superflow.trainer.downstream.model import SegmentationModel
 from superflow.trainer.downstream.scans import ScanReader, ScanRef, load_scan_index
 from superflow.trainer.downstream.selection import time_ordered, validation_scenes
@@ -245,8 +245,8 @@ def write_robustness_json(path: Path, result: RobustnessResult, *, model: Path, 
 
 def read_robustness_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``robustness.json`` of a run folder, format-checked."""
-    return ROBUSTNESS.read(run_dir, make=f"run `superflow-train evaluate --model {run_dir} --data D --corruptions all`",
-                           remake="evaluate again")
+    return ROBUSTNESS.read(run_dir, make=lambda: f"run `{evaluate_command(run_dir, '--corruptions', 'all')}`",
+                           remake=lambda: f"evaluate again: `{evaluate_command(run_dir, '--corruptions', 'all')}`")
 
 
 def format_robustness(result: RobustnessResult) -> str:

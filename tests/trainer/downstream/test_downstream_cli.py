@@ -59,3 +59,14 @@ def test_commands_report_errors_without_a_traceback(scans_dir: Path, tmp_path: P
     assert result.exit_code != 0 and "data.fraction must lie in (0, 1]" in result.output
     result = CliRunner().invoke(main, ["report", "--runs", str(scans_dir), "--out", str(tmp_path / "r")])
     assert result.exit_code != 0 and "no evaluation" in result.output
+
+
+def test_report_on_an_unevaluated_run_gives_an_evaluate_command_that_works(scans_dir: Path, tmp_path: Path) -> None:
+    run = tmp_path / "lp"
+    _invoke("linear-probe", "--data", str(scans_dir), "--out", str(run), "--init", "random", *TINY, "optim.epochs=1")
+    result = CliRunner().invoke(main, ["report", "--runs", str(run), "--out", str(tmp_path / "r")])
+    assert result.exit_code != 0
+    command = " ".join(result.output.split()).split("`")[1]
+    assert command == f"superflow-train evaluate --data {scans_dir} --model {run}"
+    _invoke(*command.split()[1:], "--device", "cpu")  # the advice, as given, is a complete command
+    _invoke("report", "--runs", str(run), "--out", str(tmp_path / "r"))
