@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import click
@@ -17,7 +18,7 @@ def main(log_level: str) -> None:
 
 @main.command("pretrain")
 @click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Pipeline output folder (frames.parquet, shards/).")
+              help="Training shard folder of `superflow-pipeline run` (frames.parquet, shards/; not a scans folder).")
 @click.option("--out", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run folder: config.yaml, metrics.csv, checkpoints/, backbone.pt.")
 @click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -49,8 +50,12 @@ def pretrain_command(data_dir: Path, run_dir: Path, config_path: Path | None, re
 _DATA_HELP = "A pipeline shard folder or a `superflow-pipeline scans` folder (frames.parquet + groups)."
 
 
-def _train_options(command: click.Command) -> click.Command:
-    """The options linear-probe and finetune share."""
+def _train_options(section: str) -> Callable[[click.Command], click.Command]:
+    """The options linear-probe, finetune and semi share; ``section`` is the command's docs/CONFIG.md heading."""
+    return lambda command: _add_train_options(command, section)
+
+
+def _add_train_options(command: click.Command, section: str) -> click.Command:
     options = [
         click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
                      help=_DATA_HELP),
@@ -63,7 +68,7 @@ def _train_options(command: click.Command) -> click.Command:
         click.option("--split-file", default=None, type=click.Path(dir_okay=False, path_type=Path),
                      help="Label-splits JSON, written once and reused [default: DATA/label_splits.json]."),
         click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                     help="YAML file over the defaults (every key: docs/CONFIG.md, `linear-probe / finetune`)."),
+                     help=f"YAML file over the defaults (every key: docs/CONFIG.md, `{section}`)."),
         click.argument("overrides", nargs=-1),
     ]
     for option in reversed(options):
@@ -89,7 +94,7 @@ def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction:
 
 
 @main.command("linear-probe")
-@_train_options
+@_train_options("superflow-train linear-probe / finetune")
 def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
                          config_path: Path | None, overrides: tuple[str, ...]) -> None:
     """Train a linear head on a frozen backbone (eval mode, BatchNorm included); OVERRIDES are key=value
@@ -98,7 +103,7 @@ def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: flo
 
 
 @main.command("finetune")
-@_train_options
+@_train_options("superflow-train linear-probe / finetune")
 def finetune_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
                      config_path: Path | None, overrides: tuple[str, ...]) -> None:
     """Fine-tune backbone (lr 0.001) and head (lr 0.01) with CE + Lovasz; OVERRIDES are key=value
@@ -126,7 +131,8 @@ def _floats(text: str | None) -> tuple[float, ...]:
 @click.option("--val-scenes", default=None, help="Comma-separated validation scenes [default: those of model.pt].")
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
 @click.option("--corruptions", default=None,
-              help="Also score nuScenes-C corruptions -> RUN/robustness.json: `all`, or e.g. fog,snow:heavy,beam_missing:1.")
+              help="Also score Robo3D's corruptions at nuScenes-C's severities -> RUN/robustness.json: `all`, "
+                   "or e.g. fog,snow:heavy,beam_missing:1.")
 @click.option("--reference", default=None, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Run folder of the CE reference model (e.g. the random-init run); without it: RR and mRR only.")
 @click.option("--seed", default=None, type=int, help="Base seed of the corruptions [default 1205, Robo3D's].")
@@ -186,8 +192,10 @@ def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) 
 @click.option("--workdir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for the pretraining run, both linear probes and the report.")
 @click.option("--fresh", is_flag=True, help="Replace the runs an earlier demo left in --workdir.")
-@click.option("--pretrain-epochs", default=5, show_default=True, type=click.IntRange(min=1))
-@click.option("--probe-epochs", default=100, show_default=True, type=click.IntRange(min=1))
+@click.option("--pretrain-epochs", default=5, show_default=True, type=click.IntRange(min=1),
+              help="Pretraining epochs over the demo shards (optim.epochs of the pretraining run).")
+@click.option("--probe-epochs", default=100, show_default=True, type=click.IntRange(min=1),
+              help="Epochs of each linear probe, pretrained and random-init (optim.epochs of the probes).")
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
 def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: int, probe_epochs: int,
                  no_progress: bool) -> None:
@@ -204,11 +212,12 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
 
 
 @main.command("semi")
-@_train_options
+@_train_options("superflow-train semi")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its newest checkpoint.")
 def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
                  config_path: Path | None, overrides: tuple[str, ...], resume: bool) -> None:
-    """LaserMix semi-supervised fine-tuning with a mean teacher (model.pt = the teacher); OVERRIDES are key=value."""
+    """LaserMix semi-supervised fine-tuning with a mean teacher (model.pt = the teacher); OVERRIDES are key=value
+    (every key: docs/CONFIG.md)."""
     from superflow.schemas.config import resolve_config
     from superflow.schemas.errors import SuperFlowError
     from superflow.trainer.downstream.config import SemiConfig
