@@ -199,6 +199,7 @@ def training_state(
     summary: DataSummary,
     position: Position,
     rng: list[dict[str, Any]],
+    window: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """The checkpoint dict (layout: `superflow.trainer.pretrain.checkpoint`)."""
     arch = model.backbone.config
@@ -215,6 +216,7 @@ def training_state(
         "scheduler": scheduler.state_dict(),
         "scaler": amp.scaler.state_dict() if amp.scaler is not None else None,
         "rng": rng,
+        "window": window if window is not None else [{"sums": {}, "steps": 0} for _ in rng],
         "config": config_to_dict(config),
         "schema_version": SHARD.version,
         "backbone": config.model.backbone,

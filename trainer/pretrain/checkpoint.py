@@ -17,6 +17,8 @@ optimizer          AdamW ``state_dict``
 scheduler          OneCycleLR ``state_dict``
 scaler             GradScaler ``state_dict`` (fp16 AMP) or None
 rng                one entry per rank: ``{"torch", "numpy", "python", "cuda"}`` states
+window             one entry per rank: the open metrics window ``{"sums": {term: float}, "steps"}``
+                   (`metrics_log.WindowMeter`; absent in older checkpoints: an empty window)
 config             the resolved `PretrainConfig` as a plain dict
 schema_version     version of the shards trained on (``superflow.shard``)
 backbone           backbone name, e.g. ``"minkunet34"``

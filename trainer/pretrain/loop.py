@@ -112,6 +112,7 @@ def _pretrain(
     config = run.config  # resolved against the data
     step, losses, state = start.step, {}, saved
     meter, rates = WindowMeter(), {}
+    meter.restore(_saved_window(saved, ctx))  # the metrics window open at the checkpoint goes on
     bar = progress_bar(total=run.last_step, initial=step, unit="step", desc="pretrain",
                        enabled=ctx.is_main and config.run.progress)
     for epoch in range(start.epoch, config.optim.epochs):
@@ -129,13 +130,15 @@ def _pretrain(
             meter.update(values, samples=len(batch.current.sample_tokens), wait_s=wait)
             if config.run.record_samples:
                 _record_samples(run_dir, ctx.rank, epoch, batch)
-            if step % config.run.log_every == 0 or step == run.last_step:
+            if step % config.run.log_every == 0 or step == run.last_step:  # a stop logs the window, open
                 lr = run.scheduler.get_last_lr()[0]
-                losses, rates = _log_window(meter, run.metrics, ctx, step=step, epoch=epoch, lr=lr)
+                losses, rates = _log_window(meter, run.metrics, ctx, step=step, epoch=epoch, lr=lr,
+                                            close=step % config.run.log_every == 0)
             bar.set_postfix({**{k: f"{v:.3f}" for k, v in values.items()}, **rates}, refresh=False)
             bar.update(1)
             if step % config.run.checkpoint_every == 0 or step == run.last_step:
-                state = _checkpoint(run, _position(step, epoch, step_in_epoch, run.steps_per_epoch), run_dir, ctx)
+                state = _checkpoint(run, _position(step, epoch, step_in_epoch, run.steps_per_epoch), meter,
+                                    run_dir, ctx)
             if step >= run.last_step:
                 break
     bar.close()
@@ -191,22 +194,28 @@ def _set_up(
     amp = amp_setup(config.optim.amp, ctx.device)
     start = restore_training_state(saved, model, optimizer, scheduler, amp) if saved else Position()
     net = ddp.wrap_model(model, ctx, find_unused_parameters=not config.loss.uses_image_head)
+    last_step = min(total_steps, config.run.max_steps or total_steps)
     metrics = None
     if ctx.is_main:
         save_resolved_config(config, run_dir / "config.yaml")
-        metrics = MetricsLog(run_dir / "metrics.csv", resume_step=start.step if saved else None)
+        # A window left open at the checkpoint is logged again when it closes, if any step is left to run.
+        reopen = bool(_saved_window(saved, ctx)) and start.step < last_step
+        metrics = MetricsLog(run_dir / "metrics.csv", resume_step=start.step if saved else None, reopen=reopen)
     run = _Run(config, summary, model, net, loader, optimizer, scheduler, amp, steps_per_epoch, total_steps,
-               min(total_steps, config.run.max_steps or total_steps), metrics)
+               last_step, metrics)
     logger.info("pretraining %s: %d steps per epoch, steps %d..%d of %d", config.model.backbone,
                 steps_per_epoch, start.step, run.last_step, total_steps)
     return run, saved, start
 
 
-def _checkpoint(run: _Run, position: Position, run_dir: Path, ctx: ddp.DistContext) -> dict[str, Any]:
+def _checkpoint(run: _Run, position: Position, meter: WindowMeter, run_dir: Path,
+                ctx: ddp.DistContext) -> dict[str, Any]:
     """Checkpoint the run at ``position`` (rank 0 writes, every rank waits); returns the state saved."""
     check_finite_parameters([run.model], position.step)  # on every rank, so all stop together
     rng = ddp.gather_objects(capture_rng(), ctx)  # every rank's RNG, so each resumes its own
-    state = training_state(run.model, run.optimizer, run.scheduler, run.amp, run.config, run.summary, position, rng)
+    window = ddp.gather_objects(meter.state(), ctx)  # and its open metrics window
+    state = training_state(run.model, run.optimizer, run.scheduler, run.amp, run.config, run.summary, position, rng,
+                           window)
     if ctx.is_main:
         save_checkpoint(state, run_dir, keep_last=run.config.run.keep_last, modules=[run.model])
     ddp.barrier(ctx)
@@ -278,10 +287,18 @@ def _position(step: int, epoch: int, step_in_epoch: int, steps_per_epoch: int) -
     return Position(step, epoch, step_in_epoch)
 
 
+def _saved_window(saved: dict[str, Any] | None, ctx: ddp.DistContext) -> dict[str, Any] | None:
+    """This rank's metrics window open at the checkpoint (None when empty, fresh, or an older checkpoint)."""
+    windows = saved.get("window") if saved is not None else None
+    return windows[ctx.rank] if windows and windows[ctx.rank]["steps"] > 0 else None
+
+
 def _log_window(
-    meter: WindowMeter, metrics: MetricsLog | None, ctx: ddp.DistContext, *, step: int, epoch: int, lr: float
+    meter: WindowMeter, metrics: MetricsLog | None, ctx: ddp.DistContext, *, step: int, epoch: int, lr: float,
+    close: bool,
 ) -> tuple[dict[str, float], dict[str, str]]:
-    """Average the window over the ranks, append a metrics row (rank 0) and start a new window.
+    """Average the window over the ranks, append a metrics row (rank 0) and, with ``close``, start a new
+    window (a run that stops mid-window logs it and leaves it open: its checkpoint keeps the sums).
 
     Returns the window's mean losses and the throughput fields shown on the progress bar.
     """
@@ -291,7 +308,8 @@ def _log_window(
         row: dict[str, float | int | None] = {f"loss_{k}": v for k, v in losses.items()}
         row.update(step=step, epoch=epoch, lr=lr, samples_per_s=samples_per_s, data_wait_share=wait_share)
         metrics.append(row)
-    meter.reset()
+    if close:
+        meter.reset()
     return losses, {"smp/s": f"{samples_per_s:.1f}", "wait": f"{wait_share:.0%}"}
 
 

@@ -5,8 +5,13 @@ data_wait_share. Loss columns are means over the steps since the previous row, a
 DDP ranks; a switched-off term's column is empty. ``samples_per_s`` counts every rank's samples;
 ``data_wait_share`` is the share of the window's wall time spent waiting for the loader.
 
-On resume, rows logged after the checkpoint's step (written before a crash) are dropped, so the file
-reads as one uninterrupted run.
+A window ends at every multiple of ``run.log_every``. A run that stops elsewhere (``run.max_steps``, or
+the schedule's last step) logs the window so far without closing it, and every checkpoint stores each
+rank's open window (its loss sums and step count). On resume, rows logged after the checkpoint's step
+(written before a crash) are dropped, and so is the row of a window left open at that step: the
+resumed run carries the stored sums on, so with ``run.log_every`` unchanged the file reads as one
+uninterrupted run, loss for loss. ``samples_per_s`` and ``data_wait_share`` of a window that spans a
+resume cover its resumed part only (wall time does not survive a restart).
 
 TensorBoard: where the optional ``tensorboard`` package is installed (``pip install
 'superflow[tensorboard]'``), every row is also written as scalars to event files in
@@ -40,16 +45,19 @@ class MetricsLog:
     Args:
         path: the CSV file (created with a header if absent).
         resume_step: on resume, drop existing rows with a step above this one; None starts afresh.
+        reopen: on resume, also drop the row at ``resume_step``: its window was left open there and the
+            resumed run logs it again when it closes (see the module docstring).
     """
 
-    def __init__(self, path: Path, *, resume_step: int | None = None) -> None:
+    def __init__(self, path: Path, *, resume_step: int | None = None, reopen: bool = False) -> None:
         self.path = path
-        self.tensorboard = open_tensorboard(path.parent, purge_step=None if resume_step is None else resume_step + 1)
-        if resume_step is None or not path.is_file():
+        first_new = None if resume_step is None else resume_step + (0 if reopen else 1)
+        self.tensorboard = open_tensorboard(path.parent, purge_step=first_new)
+        if first_new is None or not path.is_file():
             _write_rows(path, [])
         else:
             with path.open(newline="", encoding="utf-8") as handle:
-                kept = [row for row in csv.DictReader(handle) if int(row["step"]) <= resume_step]
+                kept = [row for row in csv.DictReader(handle) if int(row["step"]) < first_new]
             _write_rows(path, kept)
 
     def append(self, row: dict[str, float | int | None]) -> None:
@@ -133,7 +141,8 @@ def _write_rows(path: Path, rows: list[dict[str, str]]) -> None:
 
 
 class WindowMeter:
-    """Running means of the loss terms, throughput and data-wait share since the last `reset`."""
+    """Running means of the loss terms, throughput and data-wait share since the last `reset`; `state`
+    and `restore` carry the loss sums through a checkpoint."""
 
     def __init__(self) -> None:
         self.reset()
@@ -151,6 +160,17 @@ class WindowMeter:
         self.steps += 1
         self.samples += samples
         self.wait_s += wait_s
+
+    def state(self) -> dict[str, Any]:
+        """The window's loss sums and step count, as a checkpoint stores them."""
+        return {"sums": dict(self.sums), "steps": self.steps}
+
+    def restore(self, state: Mapping[str, Any] | None) -> None:
+        """Start again from a `state` (None: an empty window); throughput counts from now."""
+        self.reset()
+        if state:
+            self.sums = {str(k): float(v) for k, v in state["sums"].items()}
+            self.steps = int(state["steps"])
 
     def means(self) -> dict[str, float]:
         """Mean of each loss term over the window."""
