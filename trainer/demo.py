@@ -44,6 +44,7 @@ from superflow.trainer.report import build_report
 from superflow.trainer.downstream.train import train_downstream
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.robustness.evaluate import RobustnessResult, evaluate_robustness
+from superflow.trainer.robustness.table import describe_entries
 from superflow.trainer.settings import PretrainConfig
 
 logger = logging.getLogger(__name__)
@@ -177,9 +178,7 @@ def _robustness_lines(result: DemoResult) -> list[str]:
                   for mode in ("without_voting", "with_voting")]
         return " / ".join("—" if v is None else f"{100 * v:.2f}" for v in values)
 
-    entries = ", ".join(f"{n.replace('_', ' ')}" for n, _ in pretrained.results)
-    severities = sorted({s for _, s in pretrained.results})
-    lines = [f"robustness ({entries} at {', '.join(severities)}; CE reference: the random-init probe; "
+    lines = [f"robustness ({describe_entries(list(pretrained.results))}; CE reference: the random-init probe; "
              "without / with voting): pretrained mCE " + pair(pretrained, "mce") + ", mRR " + pair(pretrained, "mrr")
              + "; random init (the reference) mCE " + pair(random, "mce") + ", mRR " + pair(random, "mrr")]
     cells = [f"{name.replace('_', ' ')} {100 * pretrained.results[(name, level)][0]:.2f} vs "

@@ -37,7 +37,8 @@ from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
 from superflow.trainer.robustness.evaluate import read_robustness_json
-from superflow.trainer.robustness.table import SEVERITIES
+from superflow.trainer.robustness.dataset import is_kitti, is_nuscenes
+from superflow.trainer.robustness.table import describe_entries
 
 logger = logging.getLogger(__name__)
 
@@ -142,15 +143,25 @@ def _pct(value: float | None) -> float | None:
     return None if value is None else 100.0 * float(value)
 
 
-def robustness_row(score: RunScores) -> tuple[dict[str, object], str]:
-    """The Robo3D-table row of an evaluated run with ``robustness.json``, and a footnote (reference, seed)."""
+def robustness_row(score: RunScores, referenced_by: Sequence[str] = ()) -> tuple[dict[str, object], str]:
+    """The Robo3D-table row of an evaluated run with ``robustness.json``, and its footnote: the corruptions
+    and severities run, the scans, the seed and the CE reference.
+
+    Args:
+        score: the run's table cell.
+        referenced_by: the report's rows that use this run as their CE reference: its mCE is 100 by
+            definition (every CE_i = 1), shown as such even when it was evaluated without ``--reference``.
+    """
     doc = read_robustness_json(score.run_dir)
     metrics = doc["metrics"]
     plain, voted = metrics.get("without_voting", {}), metrics.get("with_voting", {})
     eval_doc = read_eval_json(score.run_dir)
+    mce = (_pct(plain.get("mce")), _pct(voted.get("mce")))
+    if mce[0] is None and referenced_by:
+        mce = (100.0, 100.0 if voted else None)
     row: dict[str, object] = {
         "#": score.column, "Initial": score.row, "Backbone": str(eval_doc["init"].get("backbone")),
-        "mCE": (_pct(plain.get("mce")), _pct(voted.get("mce"))), "mRR": (_pct(plain.get("mrr")), _pct(voted.get("mrr"))),
+        "mCE": mce, "mRR": (_pct(plain.get("mrr")), _pct(voted.get("mrr"))),
     }
     columns: dict[str, list[tuple[float, float | None]]] = {}
     for result in doc["results"]:
@@ -159,12 +170,54 @@ def robustness_row(score: RunScores) -> tuple[dict[str, object], str]:
         plain_mean = sum(v[0] for v in values) / len(values)
         voted_mean = None if any(v[1] is None for v in values) else sum(float(v[1]) for v in values) / len(values)
         row[column] = (_pct(plain_mean), _pct(voted_mean))
-    levels = [level for level in SEVERITIES if any(r["severity"] == level for r in doc["results"])]
-    reference = doc.get("reference")
-    note = (f"{score.row} / {score.column}: {len(columns)} corruptions at {', '.join(levels)}; seed {doc['seed']}; "
-            f"CE against {Path(reference).name if reference else 'no reference (no mCE)'}"
+    entries = [(r["corruption"], r["severity"]) for r in doc["results"]]
+    note = (f"{score.row} / {score.column}: {describe_entries(entries)}; {_scenes(doc)} of {doc['dataset']}; "
+            f"seed {doc['seed']}; {_reference_note(score.run_dir, doc.get('reference'), referenced_by)}"
             f"{'; ring ids derived from elevation' if doc['rings'] != 'stored' else ''}")
     return row, note
+
+
+def _scenes(doc: dict[str, object]) -> str:
+    scenes = [str(s) for s in doc["val_scenes"]]  # type: ignore[attr-defined]
+    shown = ", ".join(scenes[:3]) + (", ..." if len(scenes) > 3 else "")
+    return f"the validation scans of {len(scenes)} scene{'s' if len(scenes) != 1 else ''} ({shown})"
+
+
+def _reference_note(run_dir: Path, reference: str | None, referenced_by: Sequence[str]) -> str:
+    if reference is not None and Path(reference).resolve() == run_dir.resolve():
+        return "CE reference: itself (mCE 100 by definition)"
+    if reference is not None:
+        return f"CE against {Path(reference).name}"
+    if referenced_by:
+        return f"the CE reference of {', '.join(referenced_by)} (mCE 100 by definition)"
+    return "no CE reference (no mCE)"
+
+
+def robustness_title(datasets: Sequence[str]) -> str:
+    """The robustness table's heading: "nuScenes-C" only when every row's scans are nuScenes data."""
+    names = ", ".join(sorted(set(datasets)))
+    if all(is_nuscenes(d) for d in datasets):
+        return (f"Robustness (nuScenes-C, Robo3D protocol: corruptions of the {names} validation scans; "
+                "each row's note says which corruptions and severities ran):")
+    kitti = "; SemanticKITTI-C's own severities were not used" if any(is_kitti(d) for d in datasets) else ""
+    return (f"Robustness (Robo3D's corruptions at nuScenes-C's severities, applied to the {names} validation "
+            f"scans, so not a nuScenes-C score{kitti}; each row's note says which corruptions and severities ran):")
+
+
+def robustness_section(scores: Sequence[RunScores]) -> str:
+    """The Robo3D-shaped table of the runs with robustness.json, its title and one note per row ("" if none)."""
+    robust = [s for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
+    if not robust:
+        return ""
+    docs = {s.run_dir: read_robustness_json(s.run_dir) for s in robust}
+    referenced: dict[Path, list[str]] = {}
+    for s in robust:
+        reference = docs[s.run_dir].get("reference")
+        if reference is not None and Path(reference).resolve() != s.run_dir.resolve():
+            referenced.setdefault(Path(reference).resolve(), []).append(f"{s.row} / {s.column}")
+    rows = [robustness_row(s, referenced.get(s.run_dir.resolve(), ())) for s in robust]
+    title = robustness_title([str(d["dataset"]) for d in docs.values()])
+    return "\n".join([title, "", robo3d_table([row for row, _ in rows]).rstrip(), *(f"- {n}" for _, n in rows), ""])
 
 
 def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str]) -> Report:
@@ -180,10 +233,9 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
     text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
-    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
+    robust = robustness_section(scores)
     if robust:
-        text += "\n" + "\n".join(["Robustness (nuScenes-C corruptions, Robo3D protocol):", "",
-                                  robo3d_table([row for row, _ in robust]).rstrip(), *(f"- {n}" for _, n in robust), ""])
+        text += "\n" + robust
     results = out / "results.md"
     with atomic_path(results) as tmp:
         tmp.write_text("# Semantic segmentation (mIoU %)\n\n" + text, encoding="utf-8")

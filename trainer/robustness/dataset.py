@@ -33,6 +33,11 @@ def is_kitti(dataset: str) -> bool:
     return dataset.lower().startswith("semantickitti")
 
 
+def is_nuscenes(dataset: str) -> bool:
+    """A nuScenes-layout dataset (frames.parquet ``dataset`` starts with nuscenes; the synthetic world too)."""
+    return dataset.lower().startswith("nuscenes")
+
+
 def num_beams(dataset: str) -> int:
     """The sensor's beam count: 64 for SemanticKITTI, else 32 (nuScenes, the synthetic world)."""
     return KITTI_BEAMS if is_kitti(dataset) else NUSCENES_BEAMS

@@ -15,7 +15,7 @@ A spec string picks entries: ``all`` (8 x 3), or comma-separated ``name[:severit
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -112,3 +112,17 @@ def corrupt(points: NDArray[np.float32], labels: NDArray[np.uint8], *, name: str
     params: dict[str, Any] = dict(entry.levels[SEVERITIES.index(severity_name(severity))])
     return entry.apply(np.asarray(points, dtype=np.float32), np.asarray(labels, dtype=np.uint8), rng,
                        context=context, **params)
+
+
+def describe_entries(entries: Sequence[tuple[str, str]]) -> str:
+    """What was run, in words: ``fog, crosstalk at moderate`` when every corruption ran at the same
+    severities, else each with its own: ``fog (light, moderate, heavy), snow (heavy)``."""
+    levels: dict[str, list[str]] = {}
+    for name, severity in entries:
+        levels.setdefault(name, []).append(severity)
+    ordered = {name: [s for s in SEVERITIES if s in found] for name, found in levels.items()}
+    words = {name: name.replace("_", " ") for name in ordered}
+    shared = {tuple(found) for found in ordered.values()}
+    if len(shared) == 1:
+        return f"{', '.join(words.values())} at {', '.join(next(iter(shared)))}"
+    return ", ".join(f"{words[name]} ({', '.join(found)})" for name, found in ordered.items())

@@ -131,3 +131,31 @@ def test_a_reference_scored_with_older_corruptions_is_evaluated_again(runs: tupl
     assert "evaluating it on the same corrupted scans" in caplog.text
     assert fresh.scores["without_voting"].ce["crosstalk"] != pytest.approx((1 - mine) / 0.5)
     assert json.loads(path.read_text())["corruptions_version"] == CORRUPTIONS_VERSION  # rewritten
+
+
+def test_report_notes_say_exactly_what_ran_on_which_data(runs: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    data, ref, model = runs
+    _cli("evaluate", "--data", str(data), "--model", str(ref), "--device", "cpu",
+         "--corruptions", "crosstalk,beam_missing:light")  # the reference, scored without a reference of its own
+    _cli("evaluate", "--data", str(data), "--model", str(model), "--device", "cpu",
+         "--corruptions", "crosstalk,beam_missing:light", "--reference", str(ref))
+    output = _cli("report", "--runs", str(ref), str(model), "--out", str(tmp_path / "report"))
+    text = " ".join(output.split())
+    # tiny-static data: Robo3D's corruptions at nuScenes-C's severities, not a nuScenes-C score
+    assert "nuScenes-C's severities, applied to the tiny-static validation scans, so not a nuScenes-C score" in text
+    assert "nuScenes-C, Robo3D protocol" not in text
+    assert "beam missing (light), crosstalk (light, moderate, heavy)" in text
+    assert "the validation scans of 1 scene (scene-0001) of tiny-static" in text
+    assert "LP / Random init" not in text and "Random init / LP: " in text
+    assert "the CE reference of Random init / Full (mCE 100 by definition)" in text
+    random_row = next(line for line in output.splitlines() if line.startswith("| LP ") and "Random init" in line)
+    assert random_row.split("|")[4].strip() == "100.00 / 100.00"  # mCE of the reference, as the demo shows it
+
+
+def test_robustness_title_names_nuscenes_c_only_for_nuscenes_data() -> None:
+    from superflow.trainer.report import robustness_title
+
+    assert robustness_title(["nuscenes/v1.0-trainval"]).startswith("Robustness (nuScenes-C, Robo3D protocol")
+    kitti = robustness_title(["semantickitti"])
+    assert "not a nuScenes-C score" in kitti and "SemanticKITTI-C's own severities were not used" in kitti
+    assert "not a nuScenes-C score" in robustness_title(["nuscenes/v1.0-mini", "semantickitti"])
