@@ -13,8 +13,9 @@ paper's Robo3D table (`robustness_row`, `trainer.eval.report.robo3d_table`): mCE
 mIoU averaged over its severities, without / with voting, and the CE reference named below it.
 
 Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
-(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
-prediction | labels | errors, `trainer.eval.report.plot_bev`).
+(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run, named
+with its run: prediction | labels | errors, a scale bar, the error key and the class-colour legend,
+`trainer.eval.report.plot_bev`).
 """
 
 from __future__ import annotations
@@ -248,7 +249,8 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
             logger.warning("%s: no %s (evaluate it again to draw its bird's-eye view)", s.run_dir, BEV_FILE)
             continue
         with np.load(bev) as arrays:
+            title = f"run {s.run_dir.name} ({s.row} / {s.column}), scan {arrays['token']}, prediction without voting"
             files.append(plot_bev(arrays["xyz"], arrays["pred"], arrays["label"], colors,
-                                  out / f"bev_{k}_{s.run_dir.name}.png"))
+                                  out / f"bev_{k}_{s.run_dir.name}.png", class_names=("ignore", *names), title=title))
     logger.info("report of %d runs in %s", len(scores), out)
     return Report(text=text, files=tuple(files))

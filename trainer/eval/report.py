@@ -4,7 +4,8 @@
   pretrained variant; columns: linear probing and the label fractions), each cell "without / with"
   temporal voting (Sec. 4.4), e.g. ``48.86 / 49.51``.
 * `plot_per_class_iou`: grouped bars of per-class IoU, one group per class, one bar per model.
-* `plot_bev`: a bird's-eye view of one scan: prediction | ground truth | errors, side by side.
+* `plot_bev`: a bird's-eye view of one scan: prediction | ground truth | errors, side by side, with
+  the run and scan named, a scale bar, the error panel's key and the class-colour legend.
 * `robo3d_table`: a markdown table shaped like the paper's Robo3D (nuScenes-C) table: mCE, mRR and the
   eight corruptions' mIoU per model.
 
@@ -35,6 +36,11 @@ MISSING = "—"
 IOU_FIGSIZE = (12.0, 4.5)
 IOU_DPI = 100
 BEV_PANEL_PX = 600
+BEV_HEADER_PX = 40
+BEV_LEGEND_COLUMNS = 8
+BEV_LEGEND_ROW_PX = 24
+BEV_LEGEND_PAD_PX = 12
+_SWATCH_PX = 14
 _ERROR_COLORS = {"ignored": (40, 40, 40), "correct": (170, 170, 170), "wrong": (230, 30, 30)}
 
 
@@ -149,17 +155,25 @@ def plot_bev(
     *,
     extent_m: float = 50.0,
     ignore_index: int | None = 0,
+    class_names: Sequence[str] = (),
+    title: str = "",
 ) -> Path:
     """Bird's-eye view of one scan: prediction, ground truth and errors side by side, as a PNG.
+
+    Layout (`bev_size`): a header line (``title``, the orientation), the three panels, each with a scale
+    bar, the error panel with its key (red: wrong, light grey: correct, dark grey: no label, not
+    scored), and below them the class-colour legend (id and name of every class id).
 
     Args:
         xyz: (N, 3) float, the scan in its LiDAR frame (x forward is drawn up, y left is drawn left).
         pred: (N,) integer predicted class ids.
         label: (N,) integer ground-truth class ids (``ignore_index`` is drawn dark in the error panel).
         class_colors: (C, 3) uint8 RGB colour of every class id.
-        path: the PNG to write, 3 * BEV_PANEL_PX wide and BEV_PANEL_PX high.
+        path: the PNG to write, `bev_size` (C) pixels.
         extent_m: half-width of the square drawn around the sensor, in metres.
         ignore_index: label id without a ground truth.
+        class_names: names of ids 0..C-1 for the legend (default: the ids alone).
+        title: what the figure shows, e.g. the run and the scan token.
     Returns:
         The PNG path.
     """
@@ -174,18 +188,77 @@ def plot_bev(
     order = np.flatnonzero(inside)[np.argsort(points[inside, 2], kind="stable")]
     error, accuracy = _errors(pred, label, inside, ignore_index)
     panels = []
-    for title, panel_colors in (("prediction", colors[pred]), ("ground truth", colors[label]),
-                                (f"errors (acc {100 * accuracy:.1f}%)", error)):
+    for title_text, panel_colors in (("prediction", colors[pred]), ("ground truth", colors[label]),
+                                     (f"errors (acc {100 * accuracy:.1f}%)", error)):
         panel = _rasterise(uv, panel_colors, order, size)
-        cv2.putText(panel, title, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 2, cv2.LINE_AA)
+        _text(panel, title_text, (10, 24), 0.7, 2)
+        _scale_bar(panel, scale, extent_m)
         panel[:, -1] = 0  # a thin separator between panels
         panels.append(panel)
+    _error_key(panels[2])
+    names = list(class_names) or [str(i) for i in range(colors.shape[0])]
+    header = np.full((BEV_HEADER_PX, 3 * size, 3), 255, dtype=np.uint8)
+    _text(header, f"{title}{' - ' if title else ''}bird's-eye view, forward up, {2 * extent_m:g} m across", (10, 26), 0.6, 1)
+    image = np.concatenate([header, np.concatenate(panels, axis=1), _class_legend(names, colors, 3 * size)], axis=0)
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate(panels, axis=1), cv2.COLOR_RGB2BGR)):
+    if not cv2.imwrite(str(final), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
         raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
     logger.info("wrote BEV plot %s", final)
     return final
+
+
+def bev_size(num_ids: int) -> tuple[int, int]:
+    """(width, height) in pixels of `plot_bev`'s PNG for ``num_ids`` class ids (the legend grows with them)."""
+    rows = -(-num_ids // BEV_LEGEND_COLUMNS)
+    return 3 * BEV_PANEL_PX, BEV_HEADER_PX + BEV_PANEL_PX + rows * BEV_LEGEND_ROW_PX + BEV_LEGEND_PAD_PX
+
+
+def bev_legend_swatch(class_id: int) -> tuple[int, int]:
+    """(x, y) pixel at the centre of class ``class_id``'s legend swatch in `plot_bev`'s PNG."""
+    row, column = divmod(class_id, BEV_LEGEND_COLUMNS)
+    x = column * (3 * BEV_PANEL_PX // BEV_LEGEND_COLUMNS) + 10 + _SWATCH_PX // 2
+    y = BEV_HEADER_PX + BEV_PANEL_PX + BEV_LEGEND_PAD_PX // 2 + row * BEV_LEGEND_ROW_PX + BEV_LEGEND_ROW_PX // 2
+    return x, y
+
+
+def _text(image: NDArray[np.uint8], text: str, origin: tuple[int, int], scale: float, thickness: int) -> None:
+    import cv2
+
+    cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thickness, cv2.LINE_AA)
+
+
+def _scale_bar(panel: NDArray[np.uint8], px_per_m: float, extent_m: float) -> None:
+    """A black bar of a round length (about a fifth of the view) at the panel's bottom left, labelled."""
+    metres = next((m for m in (100, 50, 20, 10, 5, 2, 1) if m <= 0.4 * extent_m), 1)
+    length = int(round(metres * px_per_m))
+    bottom = panel.shape[0] - 16
+    panel[bottom - 3:bottom + 1, 12:12 + length] = 0
+    _text(panel, f"{metres:g} m", (12, bottom - 8), 0.5, 1)
+
+
+def _error_key(panel: NDArray[np.uint8]) -> None:
+    """The error panel's key, bottom right: what red, light grey and dark grey mean."""
+    entries = (("wrong", "wrong"), ("correct", "correct"), ("ignored", "no label (not scored)"))
+    for row, (key, text) in enumerate(entries):
+        y = panel.shape[0] - 16 - 22 * (len(entries) - 1 - row)
+        panel[y - _SWATCH_PX:y, 380:380 + _SWATCH_PX] = _ERROR_COLORS[key]
+        _text(panel, text, (380 + _SWATCH_PX + 6, y - 2), 0.5, 1)
+
+
+def _class_legend(names: Sequence[str], colors: NDArray[np.uint8], width: int) -> NDArray[np.uint8]:
+    """The strip under the panels: a swatch, the id and the name of every class id, in rows."""
+    num_ids = colors.shape[0]
+    height = bev_size(num_ids)[1] - BEV_HEADER_PX - BEV_PANEL_PX
+    strip = np.full((height, width, 3), 255, dtype=np.uint8)
+    for class_id in range(num_ids):
+        x, y = bev_legend_swatch(class_id)
+        y -= BEV_HEADER_PX + BEV_PANEL_PX
+        half = _SWATCH_PX // 2
+        strip[y - half:y + half, x - half:x + half] = colors[class_id]
+        name = names[class_id] if class_id < len(names) else str(class_id)
+        _text(strip, f"{class_id} {name}", (x + half + 6, y + 5), 0.45, 1)
+    return strip
 
 
 def _bev_inputs(

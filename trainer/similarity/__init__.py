@@ -29,4 +29,5 @@ def similarity_figure(backbone: str | os.PathLike[str], data_dir: str | os.PathL
     maps = similarity_maps(features, sample.superpoint, sample.pooled, sample.pair_point, sample.pair_camera,
                            sample.pair_uv, sample.image_size, query)
     picture = load_camera_image(image, maps.image_size) if image is not None else None
-    return maps, draw_similarity(maps, out, teacher=sample.teacher, image=picture)
+    channel = sample.cameras[maps.camera] if maps.camera < len(sample.cameras) else f"camera {maps.camera}"
+    return maps, draw_similarity(maps, out, teacher=sample.teacher, image=picture, camera=channel, token=token)

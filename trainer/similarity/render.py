@@ -1,6 +1,7 @@
 """Draw `SimilarityMaps` as one PNG: the 3D backbone panel beside the 2D teacher panel (OpenCV + numpy).
 
-Each panel is the query camera's image (``--image FILE``, when the user supplies the camera's picture:
+A header names the sample, the camera (channel and index) and the query point. Each panel is the
+query camera's image (``--image FILE``, when the user supplies the camera's picture:
 the shards do not store images or their paths) or a black canvas of the image's size, with every
 projected point drawn as a small disc coloured by its similarity and the query point marked by a white
 cross. Colours are OpenCV's JET map stretched over each panel's own [min, max] (blue = least, red = most
@@ -24,7 +25,7 @@ from superflow.trainer.similarity.maps import SimilarityMaps
 logger = logging.getLogger(__name__)
 
 POINT_RADIUS_PX = 2
-_TITLE_BAND_PX = 36
+TITLE_BAND_PX = 36
 
 
 def similarity_range(similarity: NDArray[np.floating]) -> tuple[float, float]:
@@ -62,7 +63,7 @@ def _panel(maps: SimilarityMaps, similarity: NDArray[np.float64], background: ND
         cv2.circle(canvas, (u, v), POINT_RADIUS_PX, tuple(int(c) for c in colors[k]), -1, cv2.LINE_AA)
     qu, qv = (int(round(float(c))) for c in maps.query_uv)
     cv2.drawMarker(canvas, (qu, qv), (255, 255, 255), cv2.MARKER_CROSS, 14, 2)
-    band = np.full((_TITLE_BAND_PX, width, 3), 255, np.uint8)
+    band = np.full((TITLE_BAND_PX, width, 3), 255, np.uint8)
     low, high = similarity_range(similarity)
     cv2.putText(band, title, (6, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(band, f"cos {low:.3f} (blue) .. {high:.3f} (red)", (6, 31), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
@@ -86,15 +87,21 @@ def load_camera_image(path: str | os.PathLike[str], image_size: tuple[int, int])
 
 
 def draw_similarity(maps: SimilarityMaps, path: str | os.PathLike[str], *, teacher: str,
-                    image: NDArray[np.uint8] | None = None) -> Path:
-    """Write the two-panel PNG (3D backbone | 2D teacher per superpixel); returns its path."""
+                    image: NDArray[np.uint8] | None = None, camera: str = "", token: str = "") -> Path:
+    """Write the two-panel PNG (3D backbone | 2D teacher per superpixel) under a header naming the
+    sample, the camera (its channel, e.g. CAM_FRONT, and index) and the query point; returns its path."""
     import cv2
 
     left = _panel(maps, maps.sim3d, image, f"3D backbone, point {maps.query}")
     right = _panel(maps, maps.sim2d, image, f"2D teacher {teacher} (superpixels)")
+    panels = np.concatenate([left, right], axis=1)
+    header = np.full((TITLE_BAND_PX, panels.shape[1], 3), 255, np.uint8)
+    name = f"{camera} (camera {maps.camera})" if camera else f"camera {maps.camera}"
+    cv2.putText(header, f"{name}, {'sample ' + token + ', ' if token else ''}query point {maps.query} (white cross)",
+                (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate([left, right], axis=1), cv2.COLOR_RGB2BGR)):
+    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate([header, panels], axis=0), cv2.COLOR_RGB2BGR)):
         raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
-    logger.info("wrote similarity map %s (camera %d, %d points)", final, maps.camera, len(maps.point_index))
+    logger.info("wrote similarity map %s (%s, %d points)", final, name, len(maps.point_index))
     return final

@@ -37,6 +37,7 @@ class ShardSample:
         pair_point, pair_camera, pair_uv: (P,) int32, (P,) uint8, (P, 2) float32.
         image_size: (6, 2) int32 (width, height).
         teacher: the teacher named by the folder.
+        cameras: the camera channel of each camera index (shard attr ``camera_channels``).
     """
 
     token: str
@@ -49,6 +50,7 @@ class ShardSample:
     pair_uv: NDArray[np.float32]
     image_size: NDArray[np.int32]
     teacher: str
+    cameras: tuple[str, ...] = ()
 
 
 def read_shard_sample(data_dir: str | os.PathLike[str], token: str) -> ShardSample:
@@ -79,6 +81,7 @@ def read_shard_sample(data_dir: str | os.PathLike[str], token: str) -> ShardSamp
         pair_uv=rows("pairs/uv").astype(np.float32),
         image_size=np.asarray(group["calib/image_size"][i], dtype=np.int32),
         teacher=index.teacher,
+        cameras=tuple(str(c) for c in group.attrs["camera_channels"]),
     )
 
 

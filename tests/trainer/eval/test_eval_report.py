@@ -5,12 +5,23 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.errors import TrainerError
-from superflow.trainer.eval.report import BEV_PANEL_PX, IOU_DPI, IOU_FIGSIZE, paper_table, plot_bev, plot_per_class_iou
+from superflow.trainer.eval.report import (
+    BEV_HEADER_PX,
+    BEV_PANEL_PX,
+    IOU_DPI,
+    IOU_FIGSIZE,
+    bev_legend_swatch,
+    bev_size,
+    paper_table,
+    plot_bev,
+    plot_per_class_iou,
+)
 
 NUSCENES_CLASSES = [
     "barrier", "bicycle", "bus", "car", "construction_vehicle", "motorcycle", "pedestrian", "traffic_cone",
@@ -67,7 +78,18 @@ def test_bev_png(tmp_path: Path) -> None:
     label = np.clip((radius // 3).astype(np.int64), 0, 16)
     pred = np.where(rng.random(20000) < 0.8, label, rng.integers(1, 17, 20000))
     colors = (rng.random((17, 3)) * 255).astype(np.uint8)
-    path = plot_bev(xyz, pred, label, colors, tmp_path / "bev.png")
-    assert png_size(path) == (3 * BEV_PANEL_PX, BEV_PANEL_PX)
+    path = plot_bev(xyz, pred, label, colors, tmp_path / "bev.png", class_names=["ignore", *NUSCENES_CLASSES],
+                    title="run lp, scan tok-1")
+    assert png_size(path) == bev_size(17) == (3 * BEV_PANEL_PX, BEV_HEADER_PX + BEV_PANEL_PX + 3 * 24 + 12)
+    image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    for class_id in range(17):  # the legend shows every class id in its own colour
+        x, y = bev_legend_swatch(class_id)
+        assert tuple(image[y, x]) == tuple(colors[class_id])
+    assert (image[:BEV_HEADER_PX] < 128).any()  # the header line is written
+    panels = image[BEV_HEADER_PX:BEV_HEADER_PX + BEV_PANEL_PX]
+    wrong = np.all(panels[:, 2 * BEV_PANEL_PX:] == (230, 30, 30), axis=-1)
+    assert wrong.sum() > 0
+    bar = np.all(image[BEV_HEADER_PX + BEV_PANEL_PX - 17, :BEV_PANEL_PX - 1] == 0, axis=-1)
+    assert np.flatnonzero(bar).tolist() == list(range(12, 12 + 120))  # 20 m at 600 px / 100 m
     with pytest.raises(TrainerError, match="colour"):
         plot_bev(xyz, pred + 20, label, colors, tmp_path / "bad.png")

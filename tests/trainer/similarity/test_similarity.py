@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from superflow.schemas import CAMERA_CHANNELS
 from superflow.trainer.cli import main
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.similarity import similarity_figure
 from superflow.trainer.similarity.maps import cosine_to, default_query, similarity_maps
+from superflow.trainer.similarity.render import TITLE_BAND_PX, draw_similarity
 from superflow.trainer.similarity.sample import backbone_point_features, read_shard_sample
 from tests.trainer.data.data_fixtures import Fixture
 
@@ -91,7 +93,16 @@ def test_figure_from_shards_and_a_backbone(shards: tuple[Fixture, Path], tmp_pat
     import cv2
 
     picture = cv2.imread(str(png))
-    assert picture.shape[1] == 2 * 64 and picture.shape[0] > 64  # two panels of the 64x64 camera image
+    assert picture.shape[1] == 2 * 64 and picture.shape[0] == 64 + 2 * TITLE_BAND_PX  # header + two titled panels
+    assert sample.cameras == tuple(CAMERA_CHANNELS)
+    # The header names the camera: another channel name changes the header and nothing else.
+    other = cv2.imread(str(draw_similarity(maps, tmp_path / "other.png", teacher=sample.teacher, camera="CAM_OTHER",
+                                           token=token)))
+    again = cv2.imread(str(draw_similarity(maps, tmp_path / "again.png", teacher=sample.teacher,
+                                           camera=sample.cameras[maps.camera], token=token)))
+    assert np.array_equal(again, picture)
+    assert not np.array_equal(other[:TITLE_BAND_PX], picture[:TITLE_BAND_PX])
+    assert np.array_equal(other[TITLE_BAND_PX:], picture[TITLE_BAND_PX:])
 
 
 def test_cli_similarity(shards: tuple[Fixture, Path], tmp_path: Path) -> None:
