@@ -165,6 +165,58 @@ def evaluate_command(data_dir: Path, model_path: Path, sigma: float | None, no_v
         raise click.ClickException(str(error)) from error
 
 
+def _meta(items: tuple[str, ...]) -> dict[str, bool]:
+    meta = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or value.strip().lower() not in ("true", "false"):
+            raise click.BadParameter(f"expected KEY=true|false such as use_external=true; got {item!r}", param_hint="--meta")
+        meta[key.strip()] = value.strip().lower() == "true"
+    return meta
+
+
+@main.command("predict")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help=_DATA_HELP)
+@click.option("--model", "model_path", required=True, type=click.Path(exists=True, path_type=Path),
+              help="RUN/model.pt (or the run folder) of linear-probe / finetune / semi.")
+@click.option("--format", "format_name", required=True, type=click.Choice(["nuscenes-lidarseg", "semantickitti"]),
+              help="The benchmark's layout: nuScenes-lidarseg results folder or SemanticKITTI sequences/NN/predictions/.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="The results folder to write (new or empty).")
+@click.option("--voting", is_flag=True, help="Predict with temporal voting (the t-1 / t+1 scans vote, as in evaluate).")
+@click.option("--sigma", default=None, type=float, help="Temporal-voting distance threshold in metres [default 0.3].")
+@click.option("--scenes", default=None, help="Comma-separated scenes (sequences) to predict [default: every scene].")
+@click.option("--dataroot", default=None, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The dataset root the scans came from: nuScenes needs its tables for the file names; both "
+                   "check every stored scan against its point file [default: none; required for nuScenes].")
+@click.option("--split", default=None, help="nuScenes only: the split these scans are, lidarseg/<split>/ (e.g. val, test).")
+@click.option("--meta", multiple=True,
+              help="nuScenes only, repeatable: a submission.json meta value, e.g. use_external=true "
+                   "[default: use_lidar=true, the other four false].")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda or cuda:N.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def predict_command(data_dir: Path, model_path: Path, format_name: str, out_dir: Path, voting: bool,
+                    sigma: float | None, scenes: str | None, dataroot: Path | None, split: str | None,
+                    meta: tuple[str, ...], device: str, no_progress: bool) -> None:
+    """A trained model's class for every point of every scan, written in a benchmark's own format for its
+    official scorer (nuscenes-devkit lidarseg, semantic-kitti-api)."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA
+    from superflow.trainer.predict.run import PredictOptions, format_predict, predict_folder
+
+    if sigma is not None and not voting:
+        raise click.UsageError("--sigma sets temporal voting's threshold; pass --voting too")
+    chosen = tuple(s.strip() for s in scenes.split(",") if s.strip()) if scenes else ()
+    options = PredictOptions(sigma=(DEFAULT_SIGMA if sigma is None else sigma) if voting else None, scenes=chosen,
+                             dataroot=dataroot, split=split, meta=_meta(meta), device=device, progress=not no_progress)
+    try:
+        result = predict_folder(model_path, data_dir, format_name, out_dir, options)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(format_predict(result))
+
+
 @main.command("report")
 @click.option("--runs", "first_run", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Evaluated run folders (RUN/eval.json): --runs RUN1 RUN2 ...")

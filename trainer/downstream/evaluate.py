@@ -210,7 +210,7 @@ def score_scans(val: Sequence[ScanRef], predictions: Predictions, num_classes: i
         points += label.size
         voted_pred = pred
         for s in sigmas:
-            labels, votes = _vote(current, ref, predictions, s)
+            labels, votes = vote_labels(current, ref, predictions, s)
             voted[s].update(labels, label)
             if s == sigma:
                 voted_pred, votes_sum = labels, votes_sum + int(votes.sum())
@@ -228,7 +228,7 @@ def score_scans(val: Sequence[ScanRef], predictions: Predictions, num_classes: i
     return result, bev
 
 
-def _vote(current: ScanPrediction, ref: ScanRef, predictions: Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def vote_labels(current: ScanPrediction, ref: ScanRef, predictions: Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """(labels 1..C, votes n) of scan t after temporal voting with its t-1 / t+1 scans."""
     prev = predictions.get(ref.prev_token) if ref.prev_token is not None else None
     nxt = predictions.get(ref.next_token) if ref.next_token is not None else None
