@@ -119,11 +119,14 @@ def run_scores(run_dir: str | os.PathLike[str]) -> RunScores:
 
 
 def class_colors(num_ids: int) -> NDArray[np.uint8]:
-    """(num_ids, 3) uint8 RGB: id 0 (ignore) black, the classes evenly spread hues (golden-ratio order)."""
+    """(num_ids, 3) uint8 RGB: id 0 (ignore) black; class i an evenly spread hue (golden-ratio order) at
+    one of three brightness / saturation steps in turn, so classes whose hues come close still differ."""
     colors = np.zeros((num_ids, 3), dtype=np.uint8)
+    steps = ((0.8, 0.95), (1.0, 0.6), (0.45, 0.85))  # (saturation, value)
     for i in range(1, num_ids):
         hue = (i * 0.618033988749895) % 1.0
-        colors[i] = [round(255 * c) for c in colorsys.hsv_to_rgb(hue, 0.75, 0.9)]
+        saturation, value = steps[i % len(steps)]
+        colors[i] = [round(255 * c) for c in colorsys.hsv_to_rgb(hue, saturation, value)]
     return colors
 
 
