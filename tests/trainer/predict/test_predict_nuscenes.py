@@ -28,7 +28,8 @@ import nuscenes.eval.lidarseg.validate_submission as devkit_validate  # noqa: E4
 from nuscenes.nuscenes import NuScenes  # noqa: E402
 
 from superflow.pipeline.scans import write_scans  # noqa: E402
-from superflow.synth import generate_world, tiny_config as world_config  # noqa: E402
+from superflow.synth.config import tiny_config as world_config  # noqa: E402
+from superflow.synth.generate import generate_world  # noqa: E402
 from superflow.trainer.cli import main  # noqa: E402
 from superflow.trainer.downstream.evaluate import EvalResult, evaluate_model  # noqa: E402
 from superflow.trainer.downstream.train import train_downstream  # noqa: E402

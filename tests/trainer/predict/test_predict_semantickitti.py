@@ -16,8 +16,8 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from superflow.pipeline.datasets.semantickitti import CLASS_NAMES as PIPELINE_NAMES
-from superflow.pipeline.datasets.semantickitti import LEARNING_MAP, LEARNING_MAP_INV as PIPELINE_INV
+from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES as PIPELINE_NAMES
+from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP, LEARNING_MAP_INV as PIPELINE_INV
 from superflow.pipeline.scans import write_scans
 from superflow.synth.kitti import write_synthetic_kitti
 from superflow.trainer.cli import main
