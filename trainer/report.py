@@ -13,8 +13,9 @@ paper's Robo3D table (`robustness_row`, `trainer.eval.report.robo3d_table`): mCE
 mIoU averaged over its severities, without / with voting, and the CE reference named below it.
 
 Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
-(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
-prediction | labels | errors, `trainer.eval.report.plot_bev`).
+(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run, named
+with its run: prediction | labels | errors, a scale bar, the error key and the class-colour legend,
+`trainer.eval.report.plot_bev`).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
 from superflow.trainer.robustness.evaluate import read_robustness_json
-from superflow.trainer.robustness.table import SEVERITIES
+from superflow.trainer.robustness.dataset import is_kitti, is_nuscenes
+from superflow.trainer.robustness.table import describe_entries
 
 logger = logging.getLogger(__name__)
 
@@ -117,11 +119,14 @@ def run_scores(run_dir: str | os.PathLike[str]) -> RunScores:
 
 
 def class_colors(num_ids: int) -> NDArray[np.uint8]:
-    """(num_ids, 3) uint8 RGB: id 0 (ignore) black, the classes evenly spread hues (golden-ratio order)."""
+    """(num_ids, 3) uint8 RGB: id 0 (ignore) black; class i an evenly spread hue (golden-ratio order) at
+    one of three brightness / saturation steps in turn, so classes whose hues come close still differ."""
     colors = np.zeros((num_ids, 3), dtype=np.uint8)
+    steps = ((0.8, 0.95), (1.0, 0.6), (0.45, 0.85))  # (saturation, value)
     for i in range(1, num_ids):
         hue = (i * 0.618033988749895) % 1.0
-        colors[i] = [round(255 * c) for c in colorsys.hsv_to_rgb(hue, 0.75, 0.9)]
+        saturation, value = steps[i % len(steps)]
+        colors[i] = [round(255 * c) for c in colorsys.hsv_to_rgb(hue, saturation, value)]
     return colors
 
 
@@ -142,15 +147,25 @@ def _pct(value: float | None) -> float | None:
     return None if value is None else 100.0 * float(value)
 
 
-def robustness_row(score: RunScores) -> tuple[dict[str, object], str]:
-    """The Robo3D-table row of an evaluated run with ``robustness.json``, and a footnote (reference, seed)."""
+def robustness_row(score: RunScores, referenced_by: Sequence[str] = ()) -> tuple[dict[str, object], str]:
+    """The Robo3D-table row of an evaluated run with ``robustness.json``, and its footnote: the corruptions
+    and severities run, the scans, the seed and the CE reference.
+
+    Args:
+        score: the run's table cell.
+        referenced_by: the report's rows that use this run as their CE reference: its mCE is 100 by
+            definition (every CE_i = 1), shown as such even when it was evaluated without ``--reference``.
+    """
     doc = read_robustness_json(score.run_dir)
     metrics = doc["metrics"]
     plain, voted = metrics.get("without_voting", {}), metrics.get("with_voting", {})
     eval_doc = read_eval_json(score.run_dir)
+    mce = (_pct(plain.get("mce")), _pct(voted.get("mce")))
+    if mce[0] is None and referenced_by:
+        mce = (100.0, 100.0 if voted else None)
     row: dict[str, object] = {
         "#": score.column, "Initial": score.row, "Backbone": str(eval_doc["init"].get("backbone")),
-        "mCE": (_pct(plain.get("mce")), _pct(voted.get("mce"))), "mRR": (_pct(plain.get("mrr")), _pct(voted.get("mrr"))),
+        "mCE": mce, "mRR": (_pct(plain.get("mrr")), _pct(voted.get("mrr"))),
     }
     columns: dict[str, list[tuple[float, float | None]]] = {}
     for result in doc["results"]:
@@ -159,12 +174,54 @@ def robustness_row(score: RunScores) -> tuple[dict[str, object], str]:
         plain_mean = sum(v[0] for v in values) / len(values)
         voted_mean = None if any(v[1] is None for v in values) else sum(float(v[1]) for v in values) / len(values)
         row[column] = (_pct(plain_mean), _pct(voted_mean))
-    levels = [level for level in SEVERITIES if any(r["severity"] == level for r in doc["results"])]
-    reference = doc.get("reference")
-    note = (f"{score.row} / {score.column}: {len(columns)} corruptions at {', '.join(levels)}; seed {doc['seed']}; "
-            f"CE against {Path(reference).name if reference else 'no reference (no mCE)'}"
+    entries = [(r["corruption"], r["severity"]) for r in doc["results"]]
+    note = (f"{score.row} / {score.column}: {describe_entries(entries)}; {_scenes(doc)} of {doc['dataset']}; "
+            f"seed {doc['seed']}; {_reference_note(score.run_dir, doc.get('reference'), referenced_by)}"
             f"{'; ring ids derived from elevation' if doc['rings'] != 'stored' else ''}")
     return row, note
+
+
+def _scenes(doc: dict[str, object]) -> str:
+    scenes = [str(s) for s in doc["val_scenes"]]  # type: ignore[attr-defined]
+    shown = ", ".join(scenes[:3]) + (", ..." if len(scenes) > 3 else "")
+    return f"the validation scans of {len(scenes)} scene{'s' if len(scenes) != 1 else ''} ({shown})"
+
+
+def _reference_note(run_dir: Path, reference: str | None, referenced_by: Sequence[str]) -> str:
+    if reference is not None and Path(reference).resolve() == run_dir.resolve():
+        return "CE reference: itself (mCE 100 by definition)"
+    if reference is not None:
+        return f"CE against {Path(reference).name}"
+    if referenced_by:
+        return f"the CE reference of {', '.join(referenced_by)} (mCE 100 by definition)"
+    return "no CE reference (no mCE)"
+
+
+def robustness_title(datasets: Sequence[str]) -> str:
+    """The robustness table's heading: "nuScenes-C" only when every row's scans are nuScenes data."""
+    names = ", ".join(sorted(set(datasets)))
+    if all(is_nuscenes(d) for d in datasets):
+        return (f"Robustness (nuScenes-C, Robo3D protocol: corruptions of the {names} validation scans; "
+                "each row's note says which corruptions and severities ran):")
+    kitti = "; SemanticKITTI-C's own severities were not used" if any(is_kitti(d) for d in datasets) else ""
+    return (f"Robustness (Robo3D's corruptions at nuScenes-C's severities, applied to the {names} validation "
+            f"scans, so not a nuScenes-C score{kitti}; each row's note says which corruptions and severities ran):")
+
+
+def robustness_section(scores: Sequence[RunScores]) -> str:
+    """The Robo3D-shaped table of the runs with robustness.json, its title and one note per row ("" if none)."""
+    robust = [s for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
+    if not robust:
+        return ""
+    docs = {s.run_dir: read_robustness_json(s.run_dir) for s in robust}
+    referenced: dict[Path, list[str]] = {}
+    for s in robust:
+        reference = docs[s.run_dir].get("reference")
+        if reference is not None and Path(reference).resolve() != s.run_dir.resolve():
+            referenced.setdefault(Path(reference).resolve(), []).append(f"{s.row} / {s.column}")
+    rows = [robustness_row(s, referenced.get(s.run_dir.resolve(), ())) for s in robust]
+    title = robustness_title([str(d["dataset"]) for d in docs.values()])
+    return "\n".join([title, "", robo3d_table([row for row, _ in rows]).rstrip(), *(f"- {n}" for _, n in rows), ""])
 
 
 def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str]) -> Report:
@@ -180,10 +237,9 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
     text = "\n".join([_table(scores), *notes, ""]) if notes else _table(scores)
-    robust = [robustness_row(s) for s in scores if (s.run_dir / ROBUSTNESS.file).is_file()]
+    robust = robustness_section(scores)
     if robust:
-        text += "\n" + "\n".join(["Robustness (nuScenes-C corruptions, Robo3D protocol):", "",
-                                  robo3d_table([row for row, _ in robust]).rstrip(), *(f"- {n}" for _, n in robust), ""])
+        text += "\n" + robust
     results = out / "results.md"
     with atomic_path(results) as tmp:
         tmp.write_text("# Semantic segmentation (mIoU %)\n\n" + text, encoding="utf-8")
@@ -196,7 +252,8 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
             logger.warning("%s: no %s (evaluate it again to draw its bird's-eye view)", s.run_dir, BEV_FILE)
             continue
         with np.load(bev) as arrays:
+            title = f"run {s.run_dir.name} ({s.row} / {s.column}), scan {arrays['token']}, prediction without voting"
             files.append(plot_bev(arrays["xyz"], arrays["pred"], arrays["label"], colors,
-                                  out / f"bev_{k}_{s.run_dir.name}.png"))
+                                  out / f"bev_{k}_{s.run_dir.name}.png", class_names=("ignore", *names), title=title))
     logger.info("report of %d runs in %s", len(scores), out)
     return Report(text=text, files=tuple(files))

@@ -210,7 +210,7 @@ def score_scans(val: Sequence[ScanRef], predictions: Predictions, num_classes: i
         points += label.size
         voted_pred = pred
         for s in sigmas:
-            labels, votes = _vote(current, ref, predictions, s)
+            labels, votes = vote_labels(current, ref, predictions, s)
             voted[s].update(labels, label)
             if s == sigma:
                 voted_pred, votes_sum = labels, votes_sum + int(votes.sum())
@@ -228,7 +228,7 @@ def score_scans(val: Sequence[ScanRef], predictions: Predictions, num_classes: i
     return result, bev
 
 
-def _vote(current: ScanPrediction, ref: ScanRef, predictions: Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def vote_labels(current: ScanPrediction, ref: ScanRef, predictions: Predictions, sigma: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """(labels 1..C, votes n) of scan t after temporal voting with its t-1 / t+1 scans."""
     prev = predictions.get(ref.prev_token) if ref.prev_token is not None else None
     nxt = predictions.get(ref.next_token) if ref.next_token is not None else None
@@ -288,8 +288,20 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
 def read_eval_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """The ``eval.json`` of a run folder, format-checked."""
     hint = "" if (Path(run_dir) / MODEL_FILE).is_file() else " (and no model.pt: train it first)"
-    return EVAL.read(run_dir, make=f"run `superflow-train evaluate --model {run_dir}`{hint}",
-                     remake="re-run `superflow-train evaluate`")
+    return EVAL.read(run_dir, make=lambda: f"run `{evaluate_command(run_dir)}`{hint}",
+                     remake=lambda: f"re-run `{evaluate_command(run_dir)}`")
+
+
+def evaluate_command(run_dir: str | os.PathLike[str], *extra: str) -> str:
+    """The ``superflow-train evaluate`` command (plus ``extra`` arguments) that scores a run: its data
+    folder as model.pt records it (``--data D`` when model.pt is missing or unreadable)."""
+    data = "D"
+    try:
+        record = torch.load(Path(run_dir) / MODEL_FILE, map_location="cpu", weights_only=True)
+        data = str(record["data"]["root"])
+    except Exception:  # noqa: BLE001 - a hint only: any unreadable model.pt leaves the placeholder
+        logger.debug("no data folder recorded in %s", Path(run_dir) / MODEL_FILE)
+    return " ".join(("superflow-train evaluate", "--data", data, "--model", str(run_dir), *extra))
 
 
 def write_bev(path: Path, scan: Scan, pred: NDArray[np.int64], voted: NDArray[np.int64]) -> Path:
