@@ -27,7 +27,7 @@ import nuscenes.eval.lidarseg.evaluate as devkit_evaluate  # noqa: E402
 import nuscenes.eval.lidarseg.validate_submission as devkit_validate  # noqa: E402
 from nuscenes.nuscenes import NuScenes  # noqa: E402
 
-from superflow.pipeline.scans import write_scans  # noqa: E402
+from superflow.pipeline.run.scans import write_scans  # noqa: E402
 from superflow.synth.config import tiny_config as world_config  # noqa: E402
 from superflow.synth.generate import generate_world  # noqa: E402
 from superflow.trainer.cli import main  # noqa: E402

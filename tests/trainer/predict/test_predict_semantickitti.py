@@ -18,7 +18,7 @@ from click.testing import CliRunner
 
 from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES as PIPELINE_NAMES
 from superflow.pipeline.datasets.semantickitti.constants import LEARNING_MAP, LEARNING_MAP_INV as PIPELINE_INV
-from superflow.pipeline.scans import write_scans
+from superflow.pipeline.run.scans import write_scans
 from superflow.synth.kitti import write_synthetic_kitti
 from superflow.trainer.cli import main
 from superflow.trainer.downstream.checkpoint import load_segmentation
