@@ -71,6 +71,37 @@ def no_label_config(options: AdapterOptions, dataset: str) -> None:
                           "leave dataset.label_config empty")
 
 
+def _open_scribblekitti(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.scribblekitti.adapter import ScribbleKittiAdapter
+
+    return ScribbleKittiAdapter(options.dataroot, split=options.split, scenes=options.scenes,
+                                label_config=options.label_config)
+
+
+def _open_semanticposs(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.semanticposs.adapter import SemanticPossAdapter
+
+    return SemanticPossAdapter(options.dataroot, split=options.split, scenes=options.scenes,
+                               label_config=options.label_config)
+
+
+def _open_semanticstf(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.semanticstf.adapter import SemanticStfAdapter
+
+    return SemanticStfAdapter(options.dataroot, split=options.split, scenes=options.scenes,
+                              label_config=options.label_config)
+
+
+# Index files reached through a folder only that dataset has (ScribbleKITTI's scribbles/, SemanticPOSS's
+# tag/), so that a plain SemanticKITTI root matches none of them (`layout_hint`): `..` climbs back to the
+# sequence files the constructor reads.
+_SCRIBBLE_INDEX = tuple(f"{top}sequences/*/scribbles{rest}" for top in ("", "dataset/")
+                        for rest in ("", "/../../*/calib.txt", "/../../*/poses.txt", "/../../*/times.txt"))
+_POSS_INDEX = tuple(f"{top}sequences/*/tag{rest}" for top in ("", "dataset/") for rest in ("", "/../velodyne"))
+_STF_INDEX = tuple(f"{top}{split}/{folder}" for top in ("", "SemanticSTF/") for split in ("train", "val", "test")
+                   for folder in ("velodyne", "labels"))
+
+
 def _open_nuscenes(options: AdapterOptions) -> DatasetAdapter:
     from superflow.pipeline.datasets.nuscenes.adapter import NuScenesAdapter
 
@@ -95,6 +126,13 @@ ADAPTERS: tuple[AdapterEntry, ...] = (
                  ("sequences/*/calib.txt", "sequences/*/poses.txt", "sequences/*/times.txt",
                   "dataset/sequences/*/calib.txt", "dataset/sequences/*/poses.txt", "dataset/sequences/*/times.txt"),
                  _open_semantickitti),
+    # kitti-family (issue 18): ScribbleKITTI, SemanticPOSS, SemanticSTF
+    AdapterEntry("scribblekitti", "ScribbleKITTI: SemanticKITTI sequences with scribbles/ in the train sequences; "
+                 "camera-free", _SCRIBBLE_INDEX, _open_scribblekitti),
+    AdapterEntry("semanticposs", "SemanticPOSS sequences (velodyne, labels, tag); camera-free", _POSS_INDEX,
+                 _open_semanticposs),
+    AdapterEntry("semanticstf", "SemanticSTF split folders {train,val,test}/{velodyne,labels}; camera-free",
+                 _STF_INDEX, _open_semanticstf),
 )
 
 
