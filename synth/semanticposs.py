@@ -13,7 +13,8 @@ pipeline (DATASETS.md section 5), traps included:
 - `.tag`: one byte per cell, row-major, 1 where a point was written; the points are in the order of
   the 1-cells, so sum(tag) == N;
 - `.label`: int32 per point, the raw SemanticPOSS id in the lower 16 bits and the instance id (people,
-  riders, cars, bikes) in the upper 16; ids 1, 18, 19, 20 ("not know") appear, which the map ignores;
+  riders, cars, bikes) in the upper 16; about 1 % of the points are 0 (unlabeled) or 1, 18, 19, 20
+  ("not know", the generator's unknown / split / merged object codes), which the map ignores;
 - `poses.txt` (KITTI form, cam0 poses with Tr of `kitti.cam0_from_velo`) and `calib.txt` (a `Tr:` line
   only: the release's calib content is UNVERIFIED). The adapter reads neither (`has_poses = False`).
 Sequence NN is scene 100 + int(NN) of the synthetic world, driven at 10 Hz.
@@ -42,6 +43,8 @@ COLUMNS = 1800
 ELEVATIONS_DEG: np.ndarray = np.linspace(-16.0, 7.0, BEAMS)
 HEIGHT_M = 1.9
 DROPPED_SHARE = 0.01  # returns written as intensity 0, so not written at all
+UNKNOWN_SHARE = 0.01  # points the annotators left unlabelled (0) or "not know" (1, 18, 19, 20)
+UNKNOWN_IDS = (0, 1, 18, 19, 20)
 SCENE_OFFSET = 100
 
 # raw SemanticKITTI id (synthetic labels) -> raw SemanticPOSS id; 99 (other-object) and 30 are refined below.
@@ -67,8 +70,9 @@ class SyntheticPoss:
     lidar_poses: dict[str, np.ndarray]
 
 
-def poss_labels(scan: WorldScan) -> np.ndarray:
-    """(N,) uint32 SemanticPOSS label words: raw id | instance << 16 (things only)."""
+def poss_labels(scan: WorldScan, rng: np.random.Generator) -> np.ndarray:
+    """(N,) uint32 SemanticPOSS label words: raw id | instance << 16 (things only); `UNKNOWN_SHARE` of the
+    points get an id of `UNKNOWN_IDS` instead."""
     semantic_kitti, instance = scan.kitti & 0xFFFF, scan.kitti >> 16
     poss = POSS_OF_KITTI[semantic_kitti]
     other = semantic_kitti == 99
@@ -76,6 +80,8 @@ def poss_labels(scan: WorldScan) -> np.ndarray:
     poss[other & (scan.raw_class == RAW_INDEX["movable_object.pushable_pullable"])] = 14
     poss[other & (scan.raw_class == RAW_INDEX["static_object.bicycle_rack"])] = 18
     poss[(poss == 4) & (instance % 2 == 0)] = 5  # "2+ person" for every other pedestrian
+    unknown = rng.random(poss.size) < UNKNOWN_SHARE
+    poss[unknown] = rng.choice(np.array(UNKNOWN_IDS, dtype=np.uint32), int(unknown.sum()))
     things = np.isin(poss, POSS_THINGS)
     return poss | np.where(things, instance, 0).astype(np.uint32) << 16
 
@@ -99,9 +105,10 @@ def _write_sequence(folder: Path, sequence: str, *, scans: int, seed: int, colum
     lidar = lidar_model(ELEVATIONS_DEG, azimuth_steps=columns, height_m=HEIGHT_M)
     poses = []
     for i, scan in enumerate(world_scans(SCENE_OFFSET + int(sequence), scans, seed=seed, lidar=lidar)):
-        tag, order = range_image(scan, columns, np.random.default_rng([seed, int(sequence), i, 41]))
+        rng = np.random.default_rng([seed, int(sequence), i, 41])
+        tag, order = range_image(scan, columns, rng)
         points = np.column_stack([scan.xyz[order], scan.intensity[order]]).astype("<f4")
-        labels = poss_labels(scan)[order].astype("<i4")  # int32 as the generator writes (l += instance << 16)
+        labels = poss_labels(scan, rng)[order].astype("<i4")  # int32 as the generator writes (l += instance << 16)
         atomic_write_bytes(folder / "velodyne" / f"{i:06d}.bin", points.tobytes())
         atomic_write_bytes(folder / "labels" / f"{i:06d}.label", labels.tobytes())
         atomic_write_bytes(folder / "tag" / f"{i:06d}.tag", tag.tobytes())

@@ -158,7 +158,7 @@ def index_signature(entry: AdapterEntry, dataroot: str, version: str) -> tuple[t
             for path in sorted(root.glob(pattern.format(version=version))):
                 st = path.stat()
                 out.append((str(path.relative_to(root)), int(st.st_size), int(st.st_mtime_ns)))
-    except (OSError, ValueError):
+    except (OSError, ValueError, NotImplementedError):  # NotImplementedError: "{version}/..." with no version
         return ()  # the adapter itself says what is wrong with the folder
     return tuple(out)
 

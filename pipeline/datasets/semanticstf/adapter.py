@@ -54,17 +54,23 @@ def stf_root(dataroot: Path) -> Path:
 
 
 def _splits(root: Path, split: str, scenes: tuple[str, ...]) -> tuple[str, ...]:
-    """The split folders to read, sorted (ConfigError for a name SemanticSTF has not, or one absent)."""
-    present = tuple(sorted(s for s in SPLITS if (root / s / "velodyne").is_dir()))
+    """The split folders to read, sorted: `split` ("" : every one present) narrowed to `scenes`.
+
+    Raises:
+        ConfigError: a name SemanticSTF has not, a scene outside `split`, or a split folder absent.
+    """
     for what, names in (("dataset.split", (split,) if split else ()), ("dataset.scenes", scenes)):
         unknown = sorted(set(names) - set(SPLITS))
         if unknown:
             raise ConfigError(f"{what}={list(names)}: SemanticSTF's scenes are its split folders {list(SPLITS)}")
-    chosen = tuple(s for s in present if (not split or s == split) and (not scenes or s in scenes))
-    missing = sorted({*((split,) if split else ()), *scenes} - set(present))
+    if split and set(scenes) - {split}:
+        raise ConfigError(f"dataset.scenes={list(scenes)} names split folders outside dataset.split={split!r}")
+    present = tuple(sorted(s for s in SPLITS if (root / s / "velodyne").is_dir()))
+    wanted = scenes or ((split,) if split else present)
+    missing = sorted(set(wanted) - set(present))
     if missing:
         raise ConfigError(f"{root} holds no {', '.join(m + '/velodyne/' for m in missing)} (present: {list(present)})")
-    return chosen
+    return tuple(s for s in present if s in wanted)
 
 
 class SemanticStfAdapter:
