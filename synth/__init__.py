@@ -4,7 +4,9 @@ truth, and a SemanticKITTI-format counterpart; a dataset writer outside the pipe
 `generate.generate_world(config.SynthConfig(out=...))` writes tables, LiDAR sweeps (32 beams, 20 Hz),
 six camera images per keyframe, lidarseg labels and a map; `ground_truth.py` documents and loads the
 per-pixel class/instance/depth maps and object tracks stored in `superflow_gt/` beside the dataset;
-`kitti.py` writes the SemanticKITTI counterpart. For the pipeline, `adapter.py` reads the world with its
-annotation maps (catalog entry: `datasets.SYNTHETIC`); `demo.py` is the pipeline half of `make demo`
-and `cli.py` the commands that drive the world. Import each name from the module that defines it.
+`kitti.py` writes the SemanticKITTI counterpart, and `scribblekitti.py`, `semanticposs.py` and
+`semanticstf.py` those datasets' formats (their scans cast by `scan_world.py`). For the pipeline,
+`adapter.py` reads the world with its annotation maps (catalog entry: `datasets.SYNTHETIC`); `demo.py`
+is the pipeline half of `make demo` and `cli.py` the commands that drive the world. Import each name
+from the module that defines it.
 """
