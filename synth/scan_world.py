@@ -79,7 +79,8 @@ def world_scans(scene: int, scans: int, *, seed: int, lidar: LidarModel, period_
         azimuth = np.arctan2(xyz[:, 1], xyz[:, 0]) % (2.0 * np.pi)
         yield WorldScan(
             xyz=sweep.points[:, :3].copy(), intensity=sweep.points[:, 3].copy(),
-            ring=sweep.points[:, 4].astype(np.int64), column=np.rint(azimuth / step).astype(np.int64) % lidar.azimuth_steps,
+            ring=sweep.points[:, 4].astype(np.int64),
+            column=np.rint(azimuth / step).astype(np.int64) % lidar.azimuth_steps,
             raw_class=sweep.raw_class, kitti=kitti_labels(sweep.raw_class, sweep.instance, xyz_global, world, prims),
             velo0_from_velo=velo0_from_velo[i],
         )

@@ -50,7 +50,8 @@ def assert_run_equals_adapter(out: Path, rows: list[dict], adapter: Any) -> None
         np.testing.assert_array_equal(stored["intensity"], scan.intensity)
         np.testing.assert_array_equal(stored["ring"], scan.ring)
         np.testing.assert_array_equal(stored["label"], scan.label)
-        np.testing.assert_array_equal(stored["global_from_lidar"], adapter.record(row["sample_token"]).global_from_lidar)
+        pose = adapter.record(row["sample_token"]).global_from_lidar
+        np.testing.assert_array_equal(stored["global_from_lidar"], pose)
         assert stored["class_names"] == list(adapter.class_names)
 
 

@@ -103,7 +103,8 @@ def test_a_user_label_config(synthetic_poss: SyntheticPoss, tmp_path: Path) -> N
     path = tmp_path / "ground-only.yaml"
     names = "".join(f"  {raw}: id{raw}\n" for raw in ORACLE)
     mapping = "".join(f"  {raw}: {1 if raw == 22 else 0}\n" for raw in ORACLE)
-    path.write_text(f"dataset: semanticposs\nlabels:\n{names}learning_map:\n{mapping}learning_map_inv:\n  0: 0\n  1: 22\n")
+    inverse = "learning_map_inv:\n  0: 0\n  1: 22\n"
+    path.write_text(f"dataset: semanticposs\nlabels:\n{names}learning_map:\n{mapping}{inverse}")
     adapter = _open(synthetic_poss.root, label_config=str(path))
     assert adapter.class_names == ("id22",)
     label = adapter.scan(adapter.record("00_000000")).label
