@@ -88,6 +88,51 @@ def _open_semantickitti(options: AdapterOptions) -> DatasetAdapter:
     return SemanticKittiAdapter(options.dataroot, split=options.split, scenes=options.scenes)
 
 
+# --- RELLIS-3D, SynLiDAR, DAPS-3D, Synth4D (issue 18): camera-free scans layouts -------------------------------
+# `dataset.version` picks a dataset's release folder (DAPS-1 or DAPS-2; Synth4D's sensor set), as it picks
+# nuScenes' table folder; left at the pipeline's default (nuScenes' v1.0-trainval, what every run carries
+# when no --version is given) it means the dataset's own default release.
+PIPELINE_DEFAULT_VERSION = "v1.0-trainval"
+
+
+def release_choice(options: AdapterOptions, releases: Sequence[str], dataset: str) -> str:
+    """The release `dataset.version` names among `releases` (the first when it is "" or the default)."""
+    if options.version in ("", PIPELINE_DEFAULT_VERSION):
+        return releases[0]
+    if options.version not in releases:
+        raise ConfigError(f"dataset.version={options.version!r}: {dataset} has the releases {list(releases)} "
+                          f"(default {releases[0]}); pass one of them with --version")
+    return options.version
+
+
+def _open_rellis3d(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.rellis3d.adapter import Rellis3dAdapter
+
+    return Rellis3dAdapter(options.dataroot, split=options.split, scenes=options.scenes,
+                           label_config=options.label_config)
+
+
+def _open_synlidar(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.synlidar.adapter import SynLidarAdapter
+
+    return SynLidarAdapter(options.dataroot, split=options.split, scenes=options.scenes,
+                           label_config=options.label_config)
+
+
+def _open_daps3d(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.daps3d.adapter import RELEASES, Daps3dAdapter
+
+    return Daps3dAdapter(options.dataroot, release=release_choice(options, RELEASES, "DAPS-3D"), split=options.split,
+                         scenes=options.scenes, label_config=options.label_config)
+
+
+def _open_synth4d(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.synth4d.adapter import SENSOR_SETS, Synth4dAdapter
+
+    return Synth4dAdapter(options.dataroot, sensor_set=release_choice(options, tuple(SENSOR_SETS), "Synth4D"),
+                          split=options.split, scenes=options.scenes, label_config=options.label_config)
+
+
 ADAPTERS: tuple[AdapterEntry, ...] = (
     AdapterEntry("nuscenes", "nuScenes v1.0 tables + lidarseg (the synthetic world is written in this format too)",
                  ("{version}/*.json",), _open_nuscenes),
@@ -95,6 +140,18 @@ ADAPTERS: tuple[AdapterEntry, ...] = (
                  ("sequences/*/calib.txt", "sequences/*/poses.txt", "sequences/*/times.txt",
                   "dataset/sequences/*/calib.txt", "dataset/sequences/*/poses.txt", "dataset/sequences/*/times.txt"),
                  _open_semantickitti),
+    # --- RELLIS-3D, SynLiDAR, DAPS-3D, Synth4D (issue 18) ---
+    AdapterEntry("rellis3d", "RELLIS-3D sequences (Ouster os1_cloud_node_kitti_bin + labels, poses, pt_*.lst); "
+                 "camera-free", ("pt_*.lst", "*/poses.txt", "*/calib.txt", "*/os1_cloud_node_kitti_bin",
+                                 "*/os1_cloud_node_semantickitti_label_id"), _open_rellis3d),
+    AdapterEntry("synlidar", "SynLiDAR sequences (NN/velodyne, NN/labels); camera-free",
+                 ("[0-9][0-9]/velodyne", "[0-9][0-9]/labels"), _open_synlidar),
+    AdapterEntry("daps3d", "DAPS-3D (daps-1/ or daps-2/: data/NN/clouds, data/NN/labels); camera-free",
+                 tuple(f"{folder}data/*/{sub}" for folder in ("", "daps-1/", "daps1/", "daps-2/", "daps2/")
+                       for sub in ("clouds", "labels")), _open_daps3d),
+    AdapterEntry("synth4d", "Synth4D (kitti_synth/ or nuscenes_synth/: <Town>/velodyne/*.npy, labels; splits/); "
+                 "camera-free", ("kitti_synth/*/velodyne", "kitti_synth/*/labels", "nuscenes_synth/*/velodyne",
+                                 "nuscenes_synth/*/labels", "splits/*/*.pkl"), _open_synth4d),
 )
 
 
