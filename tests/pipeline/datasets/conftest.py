@@ -22,6 +22,9 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
+# The synthetic RELLIS-3D, SynLiDAR, DAPS-3D and Synth4D datasets (session-wide, read-only).
+from tests.pipeline.datasets.scan_folder_fixtures import daps3d, rellis3d, synlidar, synth4d  # noqa: E402, F401
+
 VERSION = "v1.0-handmade"
 W, H, FX, CX, CY = 64, 48, 40.0, 32.0, 24.0
 N_POINTS = 300
