@@ -27,7 +27,9 @@ class DatasetConfig:
             with `superflow-pipeline`, "synthetic" (the synthetic world with its annotation maps; it
             reads as "nuscenes" too).
         dataroot: the dataset's root folder.
-        version: the nuScenes table folder, e.g. v1.0-trainval, v1.0-mini (unused by SemanticKITTI).
+        version: the nuScenes table folder, e.g. v1.0-trainval, v1.0-mini; a dataset's release folder where
+            it has several (DAPS-3D: daps-1 | daps-2, Synth4D: kitti_synth | nuscenes_synth; this default
+            means their first); unused by the others.
         scenes: only these scene names (nuScenes scenes, SemanticKITTI sequences; empty: all).
         split: the dataset's own split, e.g. SemanticKITTI's "train" | "valid" | "test" (empty: every
             sequence; nuScenes takes scene lists in `scenes` instead).
