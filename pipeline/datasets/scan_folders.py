@@ -54,7 +54,8 @@ def scan_token(scene: str, number: int) -> str:
 
 
 def numbered_files(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
-    """number -> file of the files in `folder` named `<digits><suffix>` (other names are logged and skipped).
+    """number -> file of the files in `folder` named `<digits><suffix>`, in number order (other names are
+    logged and skipped).
 
     Raises:
         MissingTableError: `folder` is not a folder, or two files have the same number (`000001.bin` and
@@ -71,7 +72,7 @@ def numbered_files(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
         if number in found:
             raise MissingTableError(f"{found[number]} and {path} are both scan {number}; keep one of them")
         found[number] = path
-    return found
+    return dict(sorted(found.items()))
 
 
 def check_rigid(pose: np.ndarray, where: str) -> np.ndarray:
