@@ -22,7 +22,8 @@ def run_command(adapters: Sequence[AdapterEntry]) -> click.Command:
                        "or as synthetic with its annotation maps).")
     @click.option("--dataroot", required=True, type=click.Path(exists=True, file_okay=False, resolve_path=True),
                   help="Dataset root folder (saved absolute in OUT/config.yaml, so inspect works from anywhere).")
-    @click.option("--version", "version", default="v1.0-trainval", show_default=True, help="Table folder, e.g. v1.0-mini.")
+    @click.option("--version", "version", default="v1.0-trainval", show_default=True,
+                  help="Table folder, e.g. v1.0-mini; or a release folder (daps3d: daps-2, synth4d: nuscenes_synth).")
     @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output folder for shards.")
     @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False),
                   help="Optional YAML config file (every key: docs/CONFIG.md).")
