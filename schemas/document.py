@@ -212,6 +212,8 @@ def _group_body(spec: GroupSpec) -> str:
         extra = f"; length {attr.length}" if attr.length else ""
         if attr.dim:
             extra += f"; length {attr.dim}" if attr.kind == "str_list" else f"; equals {attr.dim}"
+        if attr.choices:
+            extra += "; one of " + ", ".join(f"`{c}`" for c in attr.choices)
         out.append(f"| `{attr.name}` | {attr.kind} | {_cell(attr.description + extra)} |")
     return "\n".join(out) + "\n"
 

@@ -107,6 +107,8 @@ def check_attrs(attrs: Mapping[str, Any], spec: GroupSpec, dims: Mapping[str, in
             raise SchemaError(f"{where}: attribute {attr.name!r} has unknown kind {attr.kind!r}")
         if not ok:
             raise SchemaError(f"{where}: attribute {attr.name!r} must be {attr.kind}, got {value!r:.80}")
+        if attr.choices and value not in attr.choices:
+            raise SchemaError(f"{where}: attribute {attr.name!r} is {value!r:.80}, {spec.id} allows {list(attr.choices)}")
         if attr.length and len(value) != attr.length:
             raise SchemaError(
                 f"{where}: attribute {attr.name!r} has {len(value)} entries, {spec.id} declares {attr.length}"

@@ -12,6 +12,11 @@ training output, prev/next neighbours are scans of the same sequence/scene *in t
 
 Labels are the dataset's own learning classes, 1..C with 0 = ignore; attr `class_names` names them,
 so C is a property of the data (16 for nuScenes-lidarseg, 19 for SemanticKITTI), not of the spec.
+
+Attr `poses` says whether `calib/global_from_lidar` is a pose: "dataset" (the dataset's own pose of
+each scan, one frame per scene: temporal voting may use it) or "none" (the dataset has no usable
+poses; the array holds the identity, which no reader may treat as a pose). Version 3 added it; a
+version-2 group (no `poses`) is refused with the re-run advice.
 """
 
 from __future__ import annotations
@@ -22,6 +27,10 @@ SCANS_DIR = "scans"
 SCANS_PATTERN = SCANS_DIR + "/scan-{index:05d}.zarr"
 
 _LIDAR = "LiDAR (the scan's own, at its timestamp)"
+
+POSES_DATASET = "dataset"
+POSES_NONE = "none"
+POSES_CHOICES: tuple[str, ...] = (POSES_DATASET, POSES_NONE)
 
 
 def scans_relpath(index: int) -> str:
@@ -65,7 +74,7 @@ SCAN_CALIB = SubgroupSpec(
         ArraySpec(
             "global_from_lidar", "float64", ("S", 4, 4),
             "scan LiDAR frame -> global frame (nuScenes: the map frame; SemanticKITTI: the LiDAR frame of "
-            "the sequence's first scan, from poses.txt)",
+            "the sequence's first scan, from poses.txt); the identity, and no pose, where attr poses is none",
             unit="m", frame="global <- LiDAR",
         ),
         ArraySpec(
@@ -78,7 +87,7 @@ SCAN_CALIB = SubgroupSpec(
 
 SCANS = GroupSpec(
     id="superflow.scans",
-    version=2,
+    version=3,
     produced_by="write",
     path=SCANS_PATTERN,
     description=(
@@ -98,5 +107,8 @@ SCANS = GroupSpec(
         AttrSpec("dataset", "str", "dataset name and version, e.g. semantickitti or nuscenes/v1.0-mini"),
         AttrSpec("sample_tokens", "str_list", "token of each scan, in storage order", dim="S"),
         AttrSpec("class_names", "str_list", "name of label id i+1; 0 is ignore; any length C"),
+        AttrSpec("poses", "str", "whether calib/global_from_lidar is a pose: `dataset` (the dataset's pose of "
+                 "each scan in one frame per scene; temporal voting may use it) or `none` (no usable poses: the "
+                 "identity is stored, and evaluate does not vote)", choices=POSES_CHOICES),
     ),
 )

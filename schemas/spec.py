@@ -119,7 +119,7 @@ class AttrSpec:
 
     kind "str" | "int" | "str_list". With `dim`, a "str_list" must have that length and an "int" must
     equal that dim (for example feature_dim == E). With `length` > 0, a "str_list" must have exactly
-    that many entries.
+    that many entries. With `choices`, a "str" must be one of them.
     """
 
     name: str
@@ -127,10 +127,13 @@ class AttrSpec:
     description: str
     dim: str = ""
     length: int = 0
+    choices: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.kind not in ATTR_KINDS:
             raise SchemaError(f"attr {self.name!r}: kind {self.kind!r} is not one of {ATTR_KINDS}")
+        if self.choices and self.kind != "str":
+            raise SchemaError(f"attr {self.name!r}: choices apply to a str attr, not to kind {self.kind!r}")
 
 
 @dataclass(frozen=True)

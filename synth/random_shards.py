@@ -102,7 +102,7 @@ def _attr_value(attr: AttrSpec, dims: Mapping[str, int]) -> Any:
     if attr.kind == "str_list":
         n = dims[attr.dim] if attr.dim else (attr.length or 2)
         return [f"{attr.name}-{i}" for i in range(n)]
-    return f"{attr.name}-0"
+    return attr.choices[0] if attr.choices else f"{attr.name}-0"
 
 
 def random_table_data(spec: TableSpec, rng: np.random.Generator, *, rows: int = 5) -> dict[str, Any]:

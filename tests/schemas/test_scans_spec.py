@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from superflow.schemas import SHARD, SchemaError, SchemaVersionError, open_group, spec_by_id, write_group
-from superflow.schemas.scans import SCANS, scans_relpath
+from superflow.schemas.scans import POSES_DATASET, POSES_NONE, SCANS, scans_relpath
 from superflow.synth.random_shards import random_group_data
 
 
@@ -22,7 +22,9 @@ def test_scans_is_a_strict_subset_of_the_shard_layout() -> None:
         # Same unit; only the clock's origin may differ (SemanticKITTI times start at its sequence).
         assert arr.unit.split(" ")[0] == other.unit.split(" ")[0], path
     assert len(list(SCANS.arrays())) < len(shard)
-    assert {a.name for a in SCANS.attrs} < {a.name for a in SHARD.attrs}
+    # Attributes: the shard's, less the camera and teacher ones, plus `poses` (training shards are written
+    # for camera datasets, whose poses are always the dataset's; a scans folder may come from one without).
+    assert {a.name for a in SCANS.attrs} - {"poses"} < {a.name for a in SHARD.attrs}
     assert spec_by_id("superflow.scans") is SCANS
     assert scans_relpath(3) == "scans/scan-00003.zarr"
     assert SCANS.produced_by == "write" and "superflow-pipeline run --stage write" in SCANS.rerun_hint()
@@ -55,6 +57,34 @@ def test_version_and_id_mismatch(tmp_path: Path, rng: np.random.Generator) -> No
     meta["attributes"]["schema_version"] = SCANS.version + 1
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(SchemaVersionError, match=rf"found schema superflow.scans v{SCANS.version + 1}.*superflow-pipeline run --stage write"):
+        open_group(path, SCANS)
+
+
+def test_poses_attr_is_declared_and_checked(tmp_path: Path, rng: np.random.Generator) -> None:
+    arrays, attrs = random_group_data(SCANS, rng, samples=2)
+    assert attrs["poses"] == POSES_DATASET  # the first of the declared choices
+    for value in (POSES_DATASET, POSES_NONE):
+        path = write_group(tmp_path / f"{value}.zarr", SCANS, arrays, {**attrs, "poses": value})
+        assert open_group(path, SCANS).attrs["poses"] == value
+    with pytest.raises(SchemaError, match=r"attribute 'poses' is 'identity', superflow.scans allows \['dataset', 'none'\]"):
+        write_group(tmp_path / "bad.zarr", SCANS, arrays, {**attrs, "poses": "identity"})
+    without = {k: v for k, v in attrs.items() if k != "poses"}
+    with pytest.raises(SchemaError, match="missing attribute 'poses'"):
+        write_group(tmp_path / "none.zarr", SCANS, arrays, without)
+
+
+def test_a_version_2_group_gets_the_rerun_advice(tmp_path: Path, rng: np.random.Generator) -> None:
+    # What the write stage wrote before `poses` existed: version 2, no `poses` attribute.
+    arrays, attrs = random_group_data(SCANS, rng, samples=2)
+    path = write_group(tmp_path / "g.zarr", SCANS, arrays, attrs)
+    meta_path = path / "zarr.json"
+    meta = json.loads(meta_path.read_text())
+    meta["attributes"]["schema_version"] = 2
+    del meta["attributes"]["poses"]
+    meta_path.write_text(json.dumps(meta))
+    assert SCANS.version == 3
+    with pytest.raises(SchemaVersionError, match=r"found schema superflow.scans v2, this code expects superflow.scans "
+                                                 r"v3; re-run the 'write' stage: superflow-pipeline run --stage write --force"):
         open_group(path, SCANS)
 
 
