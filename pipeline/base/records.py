@@ -129,10 +129,12 @@ class CameraImages:
 
 @dataclass(frozen=True)
 class DatasetInfo:
-    """What a scans group records of its dataset: the name outputs store and the learning classes."""
+    """What a scans group records of its dataset: the name outputs store, the learning classes, and
+    whether its records carry real poses (`DatasetAdapter.has_poses`)."""
 
     name: str
     class_names: tuple[str, ...]
+    has_poses: bool
 
 
 @dataclass(frozen=True)

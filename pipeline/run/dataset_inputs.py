@@ -129,9 +129,9 @@ class DatasetInputs:
         return self._fingerprints[unit.unit_id]
 
     def dataset_info(self, unit: WorkUnit) -> DatasetInfo:
-        """The dataset's name and learning classes (what a group records of its dataset)."""
+        """The dataset's name, learning classes and whether it has poses (what a group records of its dataset)."""
         adapter = self.adapter()
-        return DatasetInfo(adapter.name, adapter.class_names)
+        return DatasetInfo(adapter.name, adapter.class_names, bool(adapter.has_poses))
 
     def info_fingerprint(self, unit: WorkUnit) -> str:
         return digest({"salt": self.salt(), "dataset": digest(self.adapter().dataset_stamp())})

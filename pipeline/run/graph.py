@@ -71,7 +71,7 @@ STAGES: tuple[Stage, ...] = (
 
 SCAN_STAGES: tuple[Stage, ...] = (
     sample_stage("points", 2, check_scan, outputs=("points",), unit_inputs=("dataset_info",)),
-    unit_stage("write", 1, write_scans, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info")),
+    unit_stage("write", 2, write_scans, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info")),
 )
 
 # The sources of the run inputs (`RunInput.source`): who reads or builds them on the workers.

@@ -3,7 +3,9 @@
 `points` checks each scan's labels against the dataset's classes; `write` packs the unit's scans into
 one `superflow.scans` group (by the schema's declaration, `superflow.schemas.pack_group`) and gives
 their frame rows (prev/next: the adjacent scans of the unit, which is a time-ordered chunk of one
-scene). The group is the declared output "shard", which the run's sink writes under OUT/scans/.
+scene). The group is the declared output "shard", which the run's sink writes under OUT/scans/. Its
+attr `poses` is "dataset" when the adapter has poses (`DatasetAdapter.has_poses`), else "none": the
+records then carry the identity, and the trainer's evaluation does not vote with it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from superflow.pipeline.base.records import DatasetInfo, KeyframeRecord, LidarSc
 from superflow.pipeline.stages.write import frame_rows
 from superflow.schemas import SCANS, FrameRow, pack_group
 from superflow.schemas.packing import GroupContent
+from superflow.schemas.scans import POSES_DATASET, POSES_NONE
 
 
 def check_scan(scan: LidarScan, dataset_info: DatasetInfo) -> LidarScan:
@@ -36,7 +39,8 @@ def write_scans(samples: tuple[str, ...], shard_path: str, record: Mapping[str, 
                  "points/label": points[t].label,
                  "calib/global_from_lidar": np.asarray(record[t].global_from_lidar, dtype=np.float64),
                  "calib/timestamp_us": np.int64(record[t].timestamp_us)} for t in samples]
-    attrs = {"dataset": dataset_info.name, "sample_tokens": list(samples), "class_names": list(dataset_info.class_names)}
+    attrs = {"dataset": dataset_info.name, "sample_tokens": list(samples), "class_names": list(dataset_info.class_names),
+             "poses": POSES_DATASET if dataset_info.has_poses else POSES_NONE}
     prev = {t: samples[i - 1] for i, t in enumerate(samples) if i > 0}
     next_ = {t: samples[i + 1] for i, t in enumerate(samples) if i + 1 < len(samples)}
     rows = frame_rows(samples, record, dataset=dataset_info.name, shard=shard_path, prev=prev, next_=next_,

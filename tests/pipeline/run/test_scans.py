@@ -16,13 +16,15 @@ from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
 from superflow.pipeline.datasets.semantickitti.constants import CLASS_NAMES
 from superflow.pipeline.datasets.semantickitti.reader import SemanticKittiReader
 from superflow.pipeline.base.errors import DatasetError
+from superflow.pipeline.dag import RunOptions
 from superflow.pipeline.run.scans import write_scans
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.synth.kitti import SyntheticKitti, write_synthetic_kitti
 from superflow.schemas import FRAMES, open_group, read_table
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import ConfigError
-from superflow.schemas.scans import SCANS
+from superflow.schemas.scans import POSES_DATASET, POSES_NONE, SCANS
+from tests.pipeline.run.poseless_adapter import POSELESS, WITH_POSELESS
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +71,7 @@ def test_semantickitti_scans_equal_the_reader(kitti: SyntheticKitti, tmp_path: P
         assert row["prev_sample_token"] == (scan.prev_token or None)
         assert row["next_sample_token"] == (scan.next_token or None)
     assert open_group(out / rows[0]["shard"], SCANS).attrs["class_names"] == list(CLASS_NAMES)
+    assert {open_group(out / r["shard"], SCANS).attrs["poses"] for r in rows} == {POSES_DATASET}
     config = resolve_config(PipelineConfig, out / "config.yaml")
     assert (config.dataset.name, config.dataset.split, config.units.max_scans) == ("semantickitti", "", 4)
 
@@ -111,6 +114,19 @@ def test_nuscenes_scans_equal_the_reader(tiny_world, tmp_path: Path) -> None:
         assert row["dataset"] == f"nuscenes/{tiny_world.version}"
     assert labelled > 0
     assert open_group(out / rows[0]["shard"], SCANS).attrs["class_names"] == list(CLASS_NAMES_16[1:])
+    assert open_group(out / rows[0]["shard"], SCANS).attrs["poses"] == POSES_DATASET
+
+
+def test_a_dataset_without_poses_is_written_as_such(kitti: SyntheticKitti, tmp_path: Path) -> None:
+    # The adapter's has_poses reaches the groups' attr; its records carry the identity, which is stored as is.
+    out = write_scans(POSELESS.name, kitti.root, tmp_path / "out", options=RunOptions(scheduler="sync", progress=False),
+                      adapters=WITH_POSELESS).out
+    rows = _frames(out)
+    assert len(rows) == 6 and {r["dataset"] for r in rows} == {POSELESS.name}
+    for row in rows:
+        group = open_group(out / row["shard"], SCANS)
+        assert group.attrs["poses"] == POSES_NONE
+        np.testing.assert_array_equal(group["calib/global_from_lidar"][row["index_in_shard"]], np.eye(4))
 
 
 def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None:
