@@ -10,7 +10,11 @@ Temporal voting: the softmax probabilities of scan t and of its t-1 / t+1 scans 
 frames.parquet; a neighbour may be a training scan: only its prediction is used, never its labels) are
 moved into the global frame with each scan's own ``global_from_lidar`` (`to_global`), and
 `temporal_voting` averages, for every point of t, the probabilities of its nearest t-1 and t+1 points
-closer than sigma. A scene's first and last scans vote with one neighbour.
+closer than sigma. A scene's first and last scans vote with one neighbour. A folder whose dataset has no
+poses (a scans folder with attr ``poses`` = ``none``: `ScanIndex.has_poses`) cannot vote: its stored
+``global_from_lidar`` is the identity, and the neighbours' points would be matched in frames that do not
+line up. It is scored without voting only, and the result, eval.json (``voting_unavailable``) and the
+printed summary say why (`voting_unavailable`).
 
 Default sigma (``DEFAULT_SIGMA`` = 0.3 m), chosen by a sweep on the synthetic validation scene of
 ``make demo`` (the world's last scene: 20 scans, 330,827 points, 16 classes; 1/4-width MinkUNet-18 on
@@ -53,10 +57,11 @@ from superflow.trainer.documents import EVAL
 from superflow.trainer.downstream.batching import collate_scans
 from superflow.trainer.downstream.checkpoint import MODEL_FILE, SegmentationInfo, load_segmentation
 from superflow.trainer.downstream.model import SegmentationModel
-from superflow.trainer.downstream.scans import Scan, ScanReader, ScanRef, load_scan_index
+from superflow.trainer.downstream.scans import Scan, ScanIndex, ScanReader, ScanRef, load_scan_index
 from superflow.trainer.downstream.selection import time_ordered, validation_scenes
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.metrics import SegmentationMeter
+from superflow.trainer.eval.portions import portion_label
 from superflow.trainer.eval.voting import temporal_voting, to_global
 from superflow.trainer.pretrain.distributed import resolve_device
 
@@ -93,6 +98,7 @@ class EvalResult:
         num_scans, num_points, num_labelled: scans and points scored.
         mean_votes: mean of n (1 + neighbours used) over the points, with voting on.
         path: the eval.json written (None when not written).
+        voting_unavailable: why voting was asked for but not done (the data has no poses), else None.
     """
 
     miou: float
@@ -107,6 +113,7 @@ class EvalResult:
     mean_votes: float | None = None
     class_names: tuple[str, ...] = ()
     path: Path | None = None
+    voting_unavailable: str | None = None
 
 
 def predict_scan(model: SegmentationModel, scan: Scan, device: torch.device) -> NDArray[np.float32]:
@@ -152,6 +159,14 @@ def _check_sigmas(sigma: float, sweep: Sequence[float]) -> list[float]:
     return sigmas
 
 
+def voting_unavailable(index: ScanIndex) -> str | None:
+    """Why temporal voting cannot run on ``index``'s scans (None when it can)."""
+    if index.has_poses:
+        return None
+    return (f"cannot vote: {index.dataset} has no poses (its scans folder {index.root} records poses = "
+            f"{index.poses!r}), so the t-1 / t+1 scans cannot be brought into scan t's frame; scored without voting")
+
+
 def evaluate_model(
     model_path: str | os.PathLike[str],
     data_dir: str | os.PathLike[str],
@@ -181,16 +196,21 @@ def evaluate_model(
     index = load_scan_index(data_dir)
     if index.class_names != info.class_names:
         raise TrainerError(f"{data_dir} labels {list(index.class_names)}, the model predicts {list(info.class_names)}")
+    unavailable = voting_unavailable(index) if voting else None
+    if unavailable is not None:
+        logger.warning("%s", unavailable)
+        sigmas = []
     scenes = validation_scenes(index, list(val_scenes) if val_scenes is not None else info.data.get("val_scenes", []))
     val = time_ordered([r for r in index.scans if r.scene in scenes])
     result, bev = score_scans(val, Predictions(model, ScanReader(index), torch_device), index.num_classes, sigmas, float(sigma))
     result.class_names = index.class_names
+    result.voting_unavailable = unavailable
     logger.info("evaluated %d scans (%d points): mIoU %.2f%%%s", len(val), result.num_points, 100 * result.miou,
                 f", with voting {100 * result.voted_miou:.2f}% (sigma {sigma} m)" if result.voted_miou is not None else "")
     if write:
         run_dir = Path(model_path) if Path(model_path).is_dir() else Path(model_path).parent
         result.path = write_eval_json(run_dir / EVAL.file, result, info, model_path=Path(model_path),
-                                      data_dir=Path(data_dir), val_scenes=scenes)
+                                      data_dir=Path(data_dir), val_scenes=scenes, dataset=index.dataset)
         if bev is not None:
             write_bev(run_dir / BEV_FILE, *bev)
     return result
@@ -248,6 +268,8 @@ def format_result(result: EvalResult) -> str:
     if result.voted_miou is not None:
         lines.append(f"mIoU with temporal voting (sigma {result.sigma:g} m): {100 * result.voted_miou:.2f} "
                      f"(mean votes per point {result.mean_votes or 0:.2f})")
+    if result.voting_unavailable is not None:
+        lines.append(f"temporal voting: {result.voting_unavailable}")
     if len(result.sweep) > 1:
         lines.append("sigma sweep: " + ", ".join(f"{s:g} m {100 * m:.2f}" for s, m in sorted(result.sweep.items())))
     names = result.class_names or tuple(str(i + 1) for i in range(result.iou.size))
@@ -263,8 +285,13 @@ def _nan_to_none(value: float) -> float | None:
 
 
 def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, model_path: Path, data_dir: Path,
-                    val_scenes: Sequence[str]) -> Path:
-    """Write ``eval.json``: scores (IoU fractions, null where a class never occurs) plus what was scored."""
+                    val_scenes: Sequence[str], dataset: str) -> Path:
+    """Write ``eval.json``: scores (IoU fractions, null where a class never occurs) plus what was scored.
+
+    ``dataset`` (frames.parquet's name, e.g. ``semantickitti``), ``portion`` (``1%``, ``Half``...) and
+    ``voting_unavailable`` (why ``with_voting`` is null although voting was asked for) place the run in
+    `report`'s tables; older files lack them.
+    """
     names = list(info.class_names)
 
     def scores(miou: float | None, iou: NDArray[np.float64] | None) -> dict[str, Any] | None:
@@ -274,7 +301,9 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
 
     return EVAL.write(path, {
         "model": str(model_path), "data": str(data_dir), "mode": info.mode,
-        "fraction": info.data.get("fraction"), "init": dict(info.init.__dict__), "demo_teacher": info.init.demo_teacher,
+        "fraction": info.data.get("fraction"), "dataset": dataset,
+        "portion": info.data.get("portion") or _portion_of(info.data.get("fraction")),
+        "init": dict(info.init.__dict__), "demo_teacher": info.init.demo_teacher,
         "class_names": names, "val_scenes": list(val_scenes), "num_scans": result.num_scans,
         "num_points": result.num_points, "num_labelled_points": result.num_labelled,
         "without_voting": scores(result.miou, result.iou),
@@ -282,7 +311,12 @@ def write_eval_json(path: Path, result: EvalResult, info: SegmentationInfo, *, m
         "sigma": result.sigma if result.voted_miou is not None else None,
         "mean_votes": result.mean_votes,
         "sigma_sweep": [{"sigma": s, "miou": _nan_to_none(m)} for s, m in sorted(result.sweep.items())],
+        "voting_unavailable": result.voting_unavailable,
     })
+
+
+def _portion_of(fraction: object) -> str | None:
+    return portion_label(float(fraction)) if isinstance(fraction, (int, float)) else None
 
 
 def read_eval_json(run_dir: str | os.PathLike[str]) -> dict[str, Any]:

@@ -8,23 +8,31 @@ picks the spec it is validated against, and only the shared arrays are read.
 
 Labels are the dataset's learning classes 1..C with 0 = ignore; C and the class names come from the
 group attribute ``class_names`` (16 for nuScenes-lidarseg, 19 for SemanticKITTI).
+
+Poses: a scans group says in attr ``poses`` whether ``calib/global_from_lidar`` is the dataset's pose
+("dataset") or a stored identity ("none", a dataset without usable poses; `ScanIndex.has_poses` is
+False and evaluation does not vote). Training shards always hold the dataset's poses: the shard layout
+is written for camera datasets, whose calibration and sweeps need them.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 import zarr
 import zarr.errors
 from numpy.typing import NDArray
 
 from superflow.schemas import FRAMES, STATUS_OK, ArtifactNotFoundError, open_group, read_table, spec_by_id
-from superflow.schemas.errors import SchemaError
-from superflow.schemas.spec import ZARR_ID_ATTR, GroupSpec
+from superflow.schemas.errors import SchemaError, SchemaVersionError
+from superflow.schemas.scans import POSES_DATASET, SCANS
+from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, GroupSpec, check_identity
 from superflow.trainer.errors import TrainerError
 
 logger = logging.getLogger(__name__)
@@ -74,6 +82,8 @@ class ScanIndex:
         dataset: the dataset name (frames.parquet ``dataset``).
         schema_id: ``superflow.shard`` or ``superflow.scans``.
         teacher, superpixel_backend: of a pipeline shard folder ("" for a scans folder).
+        poses: "dataset" (the scans' ``global_from_lidar`` are poses) or "none" (attr ``poses`` of a
+            scans folder written from a dataset without usable poses).
     """
 
     root: Path
@@ -83,11 +93,17 @@ class ScanIndex:
     schema_id: str
     teacher: str
     superpixel_backend: str
+    poses: str = POSES_DATASET
 
     @property
     def num_classes(self) -> int:
         """C, the number of real classes (label ids 1..C)."""
         return len(self.class_names)
+
+    @property
+    def has_poses(self) -> bool:
+        """Whether each scan's ``global_from_lidar`` is a pose (temporal voting needs one)."""
+        return self.poses == POSES_DATASET
 
     def scenes(self) -> list[str]:
         """Scene names in order of first appearance."""
@@ -140,10 +156,34 @@ def load_scan_index(data_dir: str | os.PathLike[str]) -> ScanIndex:
     index = ScanIndex(
         root=root, scans=scans, class_names=tuple(attrs["class_names"]), dataset=str(rows[0]["dataset"]),
         schema_id=spec.id, teacher=str(rows[0]["teacher"]), superpixel_backend=str(rows[0]["superpixel_backend"]),
+        poses=_poses(root / scans[0].group, spec, attrs, root),
     )
-    logger.info("indexed %s: %d scans in %d scenes (%s, %d classes)", root, len(scans), len(index.scenes()),
-                spec.id, index.num_classes)
+    logger.info("indexed %s: %d scans in %d scenes (%s, %d classes, poses: %s)", root, len(scans),
+                len(index.scenes()), spec.id, index.num_classes, index.poses)
     return index
+
+
+def _poses(path: Path, spec: GroupSpec, attrs: dict[str, object], root: Path) -> str:
+    """What a group says of its poses; a scans group of another version is refused with the re-run advice."""
+    if spec.id != SCANS.id:
+        return POSES_DATASET
+    try:
+        check_identity(attrs.get(ZARR_ID_ATTR), attrs.get(ZARR_VERSION_ATTR), SCANS, str(path))
+    except SchemaVersionError as error:
+        raise SchemaVersionError(f"{error}{rerun_command(root)}") from error
+    return str(attrs["poses"])
+
+
+def rerun_command(root: Path) -> str:
+    """``; for this folder: <the run command>``, from the folder's config.yaml ("" when it cannot be read)."""
+    try:
+        dataset = yaml.safe_load((root / "config.yaml").read_text(encoding="utf-8"))["dataset"]
+        name, dataroot, version = dataset["name"], dataset["dataroot"], dataset["version"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return ""
+    words = ["--config", root / "config.yaml", "--dataset", name, "--dataroot", dataroot, "--version", version, "--out", root]
+    return "; for this folder: superflow-pipeline run " + " ".join(shlex.quote(str(w)) for w in words) + \
+        " --stage write --force"
 
 
 def _group_spec(path: Path) -> tuple[GroupSpec, dict[str, object]]:
@@ -197,13 +237,20 @@ class ScanReader:
             return cached
         path = self.index.root / rel
         spec, _ = _group_spec(path)
-        group = open_group(path, spec)  # SchemaVersionError passes through: it names the command to re-run
+        try:
+            group = open_group(path, spec)
+        except SchemaVersionError as error:  # it names the stage to re-run; add this folder's command
+            raise SchemaVersionError(f"{error}{rerun_command(self.index.root)}") from error
         names = tuple(group.attrs["class_names"])
         if names != self.index.class_names:
             raise TrainerError(
                 f"{path}: class_names {list(names)} differ from the folder's first group "
                 f"({list(self.index.class_names)}); one folder must hold one label set"
             )
+        poses = _poses(path, spec, group.attrs.asdict(), self.index.root)
+        if poses != self.index.poses:
+            raise TrainerError(f"{path}: poses {poses!r} differ from the folder's first group ({self.index.poses!r}); "
+                               "one folder must hold one dataset: rebuild it")
         tokens = list(group.attrs["sample_tokens"])
         for ref in self.index.scans:
             if ref.group == rel and (ref.index >= len(tokens) or tokens[ref.index] != ref.token):

@@ -26,7 +26,7 @@ import torch
 
 from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.checkpoint import load_segmentation
-from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans
+from superflow.trainer.downstream.evaluate import DEFAULT_SIGMA, EvalResult, Predictions, score_scans, voting_unavailable
 from superflow.trainer.downstream.model import SegmentationModel
 from superflow.trainer.downstream.scans import ScanReader, ScanRef, load_scan_index
 from superflow.trainer.downstream.selection import time_ordered, validation_scenes
@@ -105,6 +105,9 @@ def evaluate_robustness(
         raise TrainerError(f"{data_dir} labels {list(index.class_names)}, the model predicts {list(info.class_names)}")
     scenes = validation_scenes(index, list(val_scenes) if val_scenes is not None else info.data.get("val_scenes", []))
     val = time_ordered([r for r in index.scans if r.scene in scenes])
+    if voting and voting_unavailable(index) is not None:  # no poses: scored without voting, as evaluate does
+        logger.warning("robustness: %s", voting_unavailable(index))
+        voting = False
     sigmas = [float(sigma)] if voting else []
     reader = ScanReader(index)
     if clean is None:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from superflow.schemas import FRAMES, STATUS_OK, write_group, write_table
-from superflow.schemas.scans import SCANS, scans_relpath
+from superflow.schemas.scans import POSES_DATASET, POSES_NONE, SCANS, scans_relpath
 from superflow.schemas.config import resolve_config
 from superflow.trainer.downstream.config import DownstreamConfig
 
@@ -62,20 +62,26 @@ def _static_world(rng: np.random.Generator, points: int) -> tuple[np.ndarray, np
     return np.stack([x, y, z], axis=1), intensity.astype(np.float32), label
 
 
-def write_scans_folder(root: Path, *, scenes: int = 2, scans_per_scene: int = 3, points: int = 400, seed: int = 0) -> Path:
-    """Write ``root/frames.parquet`` + one scans group per scene (scene-0000, scene-0001, ...)."""
+def write_scans_folder(root: Path, *, scenes: int = 2, scans_per_scene: int = 3, points: int = 400, seed: int = 0,
+                       poses: str = POSES_DATASET, dataset: str = "tiny-static") -> Path:
+    """Write ``root/frames.parquet`` + one scans group per scene (scene-0000, scene-0001, ...).
+
+    ``poses`` is the groups' attr: ``"none"`` writes a dataset without poses (the identity is stored, as
+    the scans layout does for one; the scans' points are then each in their own frame only).
+    """
     rng = np.random.default_rng(seed)
     frames: dict[str, list[Any]] = {c.name: [] for c in FRAMES.columns}
     for scene in range(scenes):
         world_xyz, intensity, label = _static_world(rng, points)
         world_xyz[:, 0] += 100.0 * scene  # scenes lie apart in the global frame, each scan near its own origin
         tokens = [f"scan-{scene:02d}-{i:02d}" for i in range(scans_per_scene)]
-        poses = []
+        ego = []
         for i in range(scans_per_scene):
             pose = np.eye(4)
             pose[0, 3] = EGO_STEP_M * i + 100.0 * scene
-            poses.append(pose)
-        xyz = [(world_xyz - pose[:3, 3]).astype(np.float32) for pose in poses]
+            ego.append(pose)
+        xyz = [(world_xyz - pose[:3, 3]).astype(np.float32) for pose in ego]
+        stored = [np.eye(4) for _ in ego] if poses == POSES_NONE else ego
         start = 1_700_000_000_000_000 + scene * 3_600_000_000
         arrays = {
             "points/xyz": np.concatenate(xyz),
@@ -83,20 +89,20 @@ def write_scans_folder(root: Path, *, scenes: int = 2, scans_per_scene: int = 3,
             "points/ring": np.zeros(points * scans_per_scene, np.uint8),
             "points/label": np.tile(label, scans_per_scene),
             "points/offsets": np.arange(0, points * (scans_per_scene + 1), points, dtype=np.int64),
-            "calib/global_from_lidar": np.stack(poses),
+            "calib/global_from_lidar": np.stack(stored),
             "calib/timestamp_us": start + _DT_US * np.arange(scans_per_scene, dtype=np.int64),
         }
-        attrs = {"dataset": "tiny-static", "sample_tokens": tokens, "class_names": list(CLASS_NAMES)}
+        attrs = {"dataset": dataset, "sample_tokens": tokens, "class_names": list(CLASS_NAMES), "poses": poses}
         write_group(root / scans_relpath(scene), SCANS, arrays, attrs)
         for i, token in enumerate(tokens):
             row = {
                 "sample_token": token, "scene_token": f"tok-{scene}", "scene_name": f"scene-{scene:04d}",
-                "dataset": "tiny-static", "timestamp_us": int(arrays["calib/timestamp_us"][i]),
+                "dataset": dataset, "timestamp_us": int(arrays["calib/timestamp_us"][i]),
                 "shard": scans_relpath(scene), "index_in_shard": i,
                 "prev_sample_token": tokens[i - 1] if i > 0 else None,
                 "next_sample_token": tokens[i + 1] if i + 1 < scans_per_scene else None,
                 "num_points": points, "num_dense_points": 0, "num_superpixels": 0,
-                "global_from_lidar": poses[i].ravel().tolist(), "superpixel_backend": "", "teacher": "",
+                "global_from_lidar": stored[i].ravel().tolist(), "superpixel_backend": "", "teacher": "",
                 "status": STATUS_OK,
             }
             for name, value in row.items():
