@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import click
@@ -58,10 +59,15 @@ def _train_options(command: click.Command) -> click.Command:
                      help="Run folder: config.yaml, metrics.csv, model.pt."),
         click.option("--init", "init", required=True,
                      help="A pretraining export (RUN/backbone.pt or the pretraining run folder), or `random`."),
-        click.option("--fraction", default=None, type=float,
-                     help="Label fraction of the training scans (0.01 = 1%); sets data.fraction [default 1.0]."),
+        click.option("--fraction", "--portion", "fraction", default=None,
+                     help="Data portion of the training scans: 1%, 10%, half, full, or a fraction (0.01 = 1%); "
+                          "sets data.fraction [default full]. Chosen by data.portion_rule (docs/DATASETS.md)."),
+        click.option("--portion-file", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                     help="A list of the training scans (one token a line; e.g. a published list, or RUN/portion.txt) "
+                          "instead of the rule's; its '# portion:' header or --fraction names its portion."),
         click.option("--split-file", default=None, type=click.Path(dir_okay=False, path_type=Path),
-                     help="Label-splits JSON, written once and reused [default: DATA/label_splits.json]."),
+                     help="Label-splits JSON of the scene_nested rule, written once and reused; the stride rule's "
+                          "lists go to portions/ beside it [default: DATA/label_splits.json, DATA/portions/]."),
         click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
                      help="YAML file over the defaults (every key: docs/CONFIG.md, `linear-probe / finetune`)."),
         click.argument("overrides", nargs=-1),
@@ -71,17 +77,34 @@ def _train_options(command: click.Command) -> click.Command:
     return command
 
 
-def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
-                  config_path: Path | None, overrides: tuple[str, ...]) -> None:
+def _fraction_overrides(fraction: str | None, portion_file: Path | None) -> tuple[str, ...]:
+    """``data.fraction=...`` from --fraction (a portion name or a number), else from --portion-file's header."""
+    from superflow.trainer.downstream.selection import header_portion
+    from superflow.trainer.eval.portions import parse_portion, read_portion_file
+
+    if fraction is not None:
+        return (f"data.fraction={parse_portion(fraction)!r}",)
+    if portion_file is None:
+        return ()
+    named = header_portion(portion_file, read_portion_file(portion_file).header)
+    if named is None:
+        raise click.UsageError(f"{portion_file} names no portion (no '# portion:' line): say which it is, "
+                               "e.g. --fraction 1%")
+    return (f"data.fraction={named!r}",)
+
+
+def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction: str | None, portion_file: Path | None,
+                  split_file: Path | None, config_path: Path | None, overrides: tuple[str, ...]) -> None:
     from superflow.schemas.config import resolve_config
     from superflow.schemas.errors import SuperFlowError
     from superflow.trainer.downstream.config import DownstreamConfig
     from superflow.trainer.downstream.train import train_downstream
 
-    extra = (f"data.fraction={fraction}",) if fraction is not None else ()
     try:
+        extra = _fraction_overrides(fraction, portion_file)
         config = resolve_config(DownstreamConfig, config_path, (*overrides, *extra))
-        result = train_downstream(config, data_dir, run_dir, mode=mode, init=init, split_file=split_file)
+        result = train_downstream(config, data_dir, run_dir, mode=mode, init=init, split_file=split_file,
+                                  portion_file=portion_file)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
@@ -90,20 +113,50 @@ def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction:
 
 @main.command("linear-probe")
 @_train_options
-def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
-                         config_path: Path | None, overrides: tuple[str, ...]) -> None:
+def linear_probe_command(data_dir: Path, run_dir: Path, init: str, fraction: str | None, portion_file: Path | None,
+                         split_file: Path | None, config_path: Path | None, overrides: tuple[str, ...]) -> None:
     """Train a linear head on a frozen backbone (eval mode, BatchNorm included); OVERRIDES are key=value
     (every key: docs/CONFIG.md)."""
-    _run_training("linear_probe", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
+    _run_training("linear_probe", data_dir, run_dir, init, fraction, portion_file, split_file, config_path, overrides)
 
 
 @main.command("finetune")
 @_train_options
-def finetune_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
-                     config_path: Path | None, overrides: tuple[str, ...]) -> None:
+def finetune_command(data_dir: Path, run_dir: Path, init: str, fraction: str | None, portion_file: Path | None,
+                     split_file: Path | None, config_path: Path | None, overrides: tuple[str, ...]) -> None:
     """Fine-tune backbone (lr 0.001) and head (lr 0.01) with CE + Lovasz; OVERRIDES are key=value
     (every key: docs/CONFIG.md)."""
-    _run_training("finetune", data_dir, run_dir, init, fraction, split_file, config_path, overrides)
+    _run_training("finetune", data_dir, run_dir, init, fraction, portion_file, split_file, config_path, overrides)
+
+
+@main.command("portions")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help=_DATA_HELP)
+@click.option("--val-scenes", default=None, help="Comma-separated validation scenes [default: the last scene by name].")
+@click.option("--rule", default="auto", show_default=True, type=click.Choice(["auto", "stride", "scene_nested"]),
+              help="data.portion_rule: auto = scene_nested for nuScenes, stride for every other dataset.")
+@click.option("--split-file", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="As finetune's [default: DATA/label_splits.json; the stride lists in DATA/portions/].")
+def portions_command(data_dir: Path, val_scenes: str | None, rule: str, split_file: Path | None) -> None:
+    """Write the data portions' list files (1%, 10%, half, full) and print their sizes, before any training."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.downstream.scans import load_scan_index
+    from superflow.trainer.downstream.selection import SPLIT_FILE_NAME, rule_portions
+    from superflow.trainer.eval.portions import portion_label
+
+    scenes = [s.strip() for s in val_scenes.split(",") if s.strip()] if val_scenes else []
+    if split_file is None and not os.access(data_dir, os.W_OK):
+        raise click.UsageError(f"{data_dir} is read-only: pass --split-file DIR/{SPLIT_FILE_NAME} (the stride lists then go to DIR/portions/)")
+    try:
+        index = load_scan_index(data_dir)
+        chosen = rule_portions(index, val_scenes=scenes, rule=rule, split_file=split_file or data_dir / SPLIT_FILE_NAME)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    first = chosen[0]
+    click.echo(f"{index.dataset}: {len(first.universe)} training scans, validation {', '.join(first.val_scenes)} "
+               f"({len(first.val)} scans); rule {first.rule}")
+    for selection in chosen:
+        click.echo(f"  {portion_label(selection.fraction):>5} {len(selection.train):>7} scans  {selection.split_file}")
 
 
 def _floats(text: str | None) -> tuple[float, ...]:
@@ -206,18 +259,19 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
 @main.command("semi")
 @_train_options
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its newest checkpoint.")
-def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: float | None, split_file: Path | None,
-                 config_path: Path | None, overrides: tuple[str, ...], resume: bool) -> None:
+def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: str | None, portion_file: Path | None,
+                 split_file: Path | None, config_path: Path | None, overrides: tuple[str, ...], resume: bool) -> None:
     """LaserMix semi-supervised fine-tuning with a mean teacher (model.pt = the teacher); OVERRIDES are key=value."""
     from superflow.schemas.config import resolve_config
     from superflow.schemas.errors import SuperFlowError
     from superflow.trainer.downstream.config import SemiConfig
     from superflow.trainer.semi.train import train_semi
 
-    extra = (f"data.fraction={fraction}",) if fraction is not None else ()
     try:
+        extra = _fraction_overrides(fraction, portion_file)
         config = resolve_config(SemiConfig, config_path, (*overrides, *extra))
-        result = train_semi(config, data_dir, run_dir, init=init, split_file=split_file, resume=resume)
+        result = train_semi(config, data_dir, run_dir, init=init, split_file=split_file, portion_file=portion_file,
+                            resume=resume)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())

@@ -15,3 +15,7 @@ class NonFiniteLossError(TrainerError):
 
 class CheckpointError(TrainerError):
     """A checkpoint or exported backbone is missing, unreadable, of another format, or does not fit the run."""
+
+
+class PortionFileError(TrainerError):
+    """A data-portion list is not a list of scan tokens, or names repeated, validation or unknown scans."""

@@ -1,19 +1,22 @@
-"""`build_report`: evaluated runs -> a Table-2-shaped markdown table and figures.
+"""`build_report`: evaluated runs -> markdown tables shaped like the paper's Tables 2 and 3, and figures.
 
 Each run folder holds ``eval.json`` (and ``eval_bev.npz``) from `downstream.evaluate`. A run fills one cell:
 
 * row: "Random init" for ``--init random``, else "Pretrained: <pretraining run folder name>"; the
   footnotes name each pretrained row's teacher and superpixel backend, and say so when the teacher was
   the random-init demo teacher (a smoke test, not a paper result);
-* column: "LP" for linear probing (all labels), else the label fraction: 1%, 5%, 10%, 25%, Full;
-* cell: mIoU (%) without / with temporal voting (`trainer.eval.report.paper_table`); "—" where not run.
+* column: its dataset's group (`trainer.eval.tables`: Table 2's nuScenes, KITTI, Waymo; Table 3's seven
+  datasets), and "LP" for linear probing (all labels), else the portion: 1%, 5%, 10%, 25%, Half, Full;
+* cell: mIoU (%) without / with temporal voting (`trainer.eval.report.paper_table`); "—" where not run,
+  "n/a" after the slash where the data has no poses (a footnote says why).
 
 Runs that also hold ``robustness.json`` (``evaluate --corruptions``) fill a second table shaped like the
 paper's Robo3D table (`robustness_row`, `trainer.eval.report.robo3d_table`): mCE, mRR and each corruption's
 mIoU averaged over its severities, without / with voting, and the CE reference named below it.
 
 Files written to the output folder: ``results.md`` (the tables and footnotes), ``per_class_iou.png``
-(per-class IoU bars, one bar per run) and ``bev_<k>_<run>.png`` (one validation scan per run:
+(per-class IoU bars, one bar per run; with runs of several datasets, one ``per_class_iou_<k>_<dataset>.png``
+per dataset and class list) and ``bev_<k>_<run>.png`` (one validation scan per run:
 prediction | labels | errors, `trainer.eval.report.plot_bev`).
 """
 
@@ -34,15 +37,15 @@ from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.documents import ROBUSTNESS
 from superflow.trainer.downstream.evaluate import BEV_FILE, read_eval_json
-from superflow.trainer.errors import TrainerError
-from superflow.trainer.eval.report import TV_SUFFIX, paper_table, plot_bev, plot_per_class_iou, robo3d_table
+from superflow.trainer.eval.report import NO_VOTE, plot_bev, plot_per_class_iou, robo3d_table
+from superflow.trainer.eval.tables import Cell, dataset_group, render_tables
 from superflow.trainer.robustness.evaluate import read_robustness_json
 from superflow.trainer.robustness.table import SEVERITIES
 
 logger = logging.getLogger(__name__)
 
 RANDOM_ROW = "Random init"
-FRACTION_COLUMNS: dict[float, str] = {0.01: "1%", 0.05: "5%", 0.10: "10%", 0.25: "25%", 1.0: "Full"}
+FRACTION_COLUMNS: dict[float, str] = {0.01: "1%", 0.05: "5%", 0.10: "10%", 0.25: "25%", 0.5: "Half", 1.0: "Full"}
 DEMO_TEACHER_NOTE = (
     "pretrained against the random-init demo teacher (`demo-random-init`): its image features carry no "
     "learned knowledge, so this row measures the pipeline and the losses (with the superpixels used), "
@@ -62,6 +65,8 @@ class RunScores:
     iou: NDArray[np.float64]
     class_names: tuple[str, ...]
     note: str | None
+    dataset: str = ""
+    voting_unavailable: str | None = None
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,7 @@ def row_name(init: dict[str, object]) -> str:
 
 
 def column_name(mode: str, fraction: float) -> str:
-    """The table column of (mode, label fraction); ConfigError for a cell Table 2 has not."""
+    """The table column of (mode, label fraction); ConfigError for a cell Tables 2 and 3 have not."""
     if mode == "linear_probe":
         if not math.isclose(fraction, 1.0):
             raise ConfigError(f"a linear probe on {fraction:g} of the labels has no Table 2 column (LP uses all labels)")
@@ -89,7 +94,7 @@ def column_name(mode: str, fraction: float) -> str:
     for value, name in FRACTION_COLUMNS.items():
         if math.isclose(fraction, value):
             return name
-    raise ConfigError(f"label fraction {fraction:g} is not a Table 2 column; use one of {sorted(FRACTION_COLUMNS)}")
+    raise ConfigError(f"label fraction {fraction:g} is not a column of Table 2 or 3; use one of {sorted(FRACTION_COLUMNS)}")
 
 
 def _percent(value: float | None) -> float | None:
@@ -112,7 +117,8 @@ def run_scores(run_dir: str | os.PathLike[str]) -> RunScores:
     return RunScores(
         run_dir=Path(run_dir), row=row_name(init), column=column_name(doc["mode"], float(doc["fraction"])),
         miou=_percent(plain["miou"]), voted_miou=_percent(voted["miou"]) if voted else None,
-        iou=iou, class_names=names, note=note,
+        iou=iou, class_names=names, note=note, dataset=str(doc.get("dataset") or ""),
+        voting_unavailable=doc.get("voting_unavailable"),
     )
 
 
@@ -126,16 +132,24 @@ def class_colors(num_ids: int) -> NDArray[np.uint8]:
 
 
 def _table(scores: Sequence[RunScores]) -> str:
-    rows: dict[str, dict[str, float | None]] = {}
-    if any(s.row == RANDOM_ROW for s in scores):
-        rows[RANDOM_ROW] = {}  # first, as in the paper
+    """Tables 2 and 3 (`trainer.eval.tables`), then one footnote per dataset that could not vote."""
+    cells = [Cell(s.row, s.dataset, s.column, s.miou, NO_VOTE if s.voting_unavailable else s.voted_miou, str(s.run_dir))
+             for s in scores]
+    text = render_tables(cells, random_row=RANDOM_ROW)
+    no_vote = {dataset_group(s.dataset)[1].title: s.voting_unavailable for s in scores if s.voting_unavailable}
+    return text + "".join(f"- {title}: {reason}\n" for title, reason in sorted(no_vote.items()))
+
+
+def _iou_plots(scores: Sequence[RunScores], out: Path) -> list[Path]:
+    """``per_class_iou.png`` of the runs, or ``per_class_iou_<k>_<dataset>.png`` per dataset and class list."""
+    groups: dict[tuple[str, tuple[str, ...]], list[RunScores]] = {}
     for s in scores:
-        cells = rows.setdefault(s.row, {})
-        if s.column in cells:
-            raise ConfigError(f"two runs fill row {s.row!r}, column {s.column!r} (the second: {s.run_dir}); pass one")
-        cells[s.column] = s.miou
-        cells[f"{s.column}{TV_SUFFIX}"] = s.voted_miou
-    return paper_table(rows)
+        groups.setdefault((s.dataset.split("/")[0], s.class_names), []).append(s)
+    paths = []
+    for k, ((dataset, names), runs) in enumerate(groups.items()):
+        name = "per_class_iou.png" if len(groups) == 1 else f"per_class_iou_{k}_{dataset or 'dataset'}.png"
+        paths.append(plot_per_class_iou({f"{s.row} / {s.column}": s.iou for s in runs}, names, out / name))
+    return paths
 
 
 def _pct(value: float | None) -> float | None:
@@ -172,10 +186,6 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     if not run_dirs:
         raise ConfigError("build_report needs at least one evaluated run folder")
     scores = [run_scores(run) for run in run_dirs]
-    names = scores[0].class_names
-    for s in scores[1:]:
-        if s.class_names != names:
-            raise TrainerError(f"{s.run_dir} was scored on other classes than {scores[0].run_dir}; report them apart")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     notes = sorted({f"- {s.row}: {s.note}" for s in scores if s.note})
@@ -187,10 +197,9 @@ def build_report(run_dirs: Sequence[str | os.PathLike[str]], out_dir: str | os.P
     results = out / "results.md"
     with atomic_path(results) as tmp:
         tmp.write_text("# Semantic segmentation (mIoU %)\n\n" + text, encoding="utf-8")
-    files = [results, plot_per_class_iou({f"{s.row} / {s.column}": s.iou for s in scores}, names,
-                                         out / "per_class_iou.png")]
-    colors = class_colors(len(names) + 1)
+    files = [results, *_iou_plots(scores, out)]
     for k, s in enumerate(scores):
+        colors = class_colors(len(s.class_names) + 1)
         bev = s.run_dir / BEV_FILE
         if not bev.is_file():
             logger.warning("%s: no %s (evaluate it again to draw its bird's-eye view)", s.run_dir, BEV_FILE)

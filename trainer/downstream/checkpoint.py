@@ -17,8 +17,9 @@ state_dict        ``{"backbone": ..., "head": ...}``
 config            the resolved `DownstreamConfig` as a plain dict
 init              ``{"kind": "random" | "pretrained", "path", "backbone", "teacher",
                   "superpixel_backend", "pretrain_steps"}``
-data              ``{"root", "dataset", "val_scenes", "fraction", "split_file", "num_train_scans",
-                  "num_val_scans"}``
+data              ``{"root", "dataset", "val_scenes", "fraction", "portion", "portion_rule",
+                  "split_file", "num_train_scans", "num_val_scans"}`` (portion, portion_rule since
+                  the stride portions; older files lack them)
 steps, losses     optimizer steps done; the last logged window's mean losses
 ================  ===============================================================================
 """

@@ -12,8 +12,11 @@ probing keeps the backbone frozen and in eval mode, BatchNorm included, for the 
 Keys::
 
     data.val_scenes        validation scenes by name; () = the last scene (scene names sorted)
-    data.fraction          label fraction of the training scans (1%: 0.01; 1.0: all)
-    data.split_seed        seed of the label-fraction split file (`trainer.eval.splits`)
+    data.fraction          label fraction of the training scans (1%: 0.01; Half: 0.5; 1.0: all)
+    data.portion_rule      how the fraction's scans are chosen: auto (nuScenes: scene_nested, any other
+                           dataset: stride), stride (SLidR's every-k-th scan, f = 1/k) or scene_nested
+                           (`trainer.downstream.selection`)
+    data.split_seed        seed of the scene_nested rule's split file (`trainer.eval.splits`)
     data.batch_size        scans per step
     data.augment.*         rotation about z, x/y flips, scaling (`trainer.data.config.AugmentConfig`)
     data.intensity_scale   stored reflectance factor; null = the pretrained backbone's (random: 1/255)
@@ -40,6 +43,7 @@ from typing import Literal, NamedTuple
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.data.config import AugmentConfig
+from superflow.trainer.eval.portions import PORTION_RULES
 from superflow.trainer.settings import BackboneConfig, check_run, check_schedule
 
 Mode = Literal["linear_probe", "finetune"]
@@ -55,8 +59,9 @@ class ScanDataConfig:
     Attributes:
         val_scenes: scene names held out for validation; empty = the last scene by sorted name (the
             synthetic world: its last scene).
-        fraction: label fraction in (0, 1] of the training scans (the splits file fixes which).
-        split_seed: seed the splits file is drawn with.
+        fraction: label fraction in (0, 1] of the training scans (the portion's list file fixes which).
+        portion_rule: ``auto``, ``stride`` or ``scene_nested`` (`trainer.downstream.selection.resolve_rule`).
+        split_seed: seed the scene_nested splits file is drawn with.
         batch_size: scans per optimizer step.
         augment: training augmentation (evaluation never augments).
         intensity_scale: factor applied to the stored reflectance; None takes the pretrained
@@ -65,6 +70,7 @@ class ScanDataConfig:
 
     val_scenes: tuple[str, ...] = ()
     fraction: float = 1.0
+    portion_rule: str = "auto"
     split_seed: int = 0
     batch_size: int = 2
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -73,6 +79,8 @@ class ScanDataConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.fraction <= 1.0:
             raise ConfigError(f"data.fraction must lie in (0, 1] (1% is 0.01), got {self.fraction}")
+        if self.portion_rule not in PORTION_RULES:
+            raise ConfigError(f"data.portion_rule must be one of {list(PORTION_RULES)}, got {self.portion_rule!r}")
         if self.batch_size < 1:
             raise ConfigError(f"data.batch_size must be >= 1, got {self.batch_size}")
         if self.intensity_scale is not None and not self.intensity_scale > 0:

@@ -8,6 +8,7 @@ only; its backbone is frozen and stays in eval mode throughout (`model.Segmentat
 Run folder::
 
     <run>/config.yaml     the resolved DownstreamConfig
+    <run>/portion.txt     the training scans, one token a line (``--portion-file`` takes it back)
     <run>/metrics.csv     step, epoch, lr_head, lr_backbone, loss_ce, loss_lovasz, loss_total, accuracy
     <run>/tensorboard/    the same rows as TensorBoard scalars (only where the package is installed)
     <run>/model.pt        see checkpoint.py (written at the end)
@@ -38,7 +39,13 @@ from superflow.trainer.downstream.checkpoint import MODEL_FILE, save_segmentatio
 from superflow.trainer.downstream.config import DEFAULT_INTENSITY_SCALE, DownstreamConfig, check_mode
 from superflow.trainer.downstream.model import InitRecord, SegmentationModel, build_backbone_from_init, set_bn_momentum
 from superflow.trainer.downstream.scans import ScanIndex, ScanReader, load_scan_index
-from superflow.trainer.downstream.selection import ScanSelection, default_split_file, select_scans
+from superflow.trainer.downstream.selection import (
+    ScanSelection,
+    default_split_file,
+    select_scans,
+    selection_record,
+    write_run_portion,
+)
 from superflow.trainer.errors import CheckpointError, NonFiniteLossError
 from superflow.trainer.eval.lovasz import lovasz_softmax
 from superflow.trainer.pretrain.checkpoint import seed_everything
@@ -105,6 +112,7 @@ def train_downstream(
     mode: str,
     init: str | Path,
     split_file: str | os.PathLike[str] | None = None,
+    portion_file: str | os.PathLike[str] | None = None,
 ) -> DownstreamResult:
     """Linear-probe (``mode="linear_probe"``) or fine-tune (``"finetune"``) on the scans of ``data_dir``.
 
@@ -114,7 +122,10 @@ def train_downstream(
         run_dir: the run folder (must not hold a model.pt yet).
         mode: ``"linear_probe"`` or ``"finetune"``.
         init: an exported backbone (``backbone.pt`` or its pretraining run folder) or ``"random"``.
-        split_file: the label-splits file; default ``<data>/label_splits.json`` (see `selection`).
+        split_file: the label-splits file; default ``<data>/label_splits.json``, the stride lists in
+            ``portions/`` beside it (see `selection`).
+        portion_file: a list of the training scans to use instead of the rule's (``data.fraction`` names
+            its portion).
     """
     check_mode(config, mode)
     data_dir, run_dir = Path(data_dir), Path(run_dir)
@@ -123,19 +134,17 @@ def train_downstream(
     index = load_scan_index(data_dir)
     split_path = Path(split_file) if split_file is not None else default_split_file(data_dir, run_dir)
     selection = select_scans(index, val_scenes=config.data.val_scenes, fraction=config.data.fraction,
-                             split_file=split_path, seed=config.data.split_seed)
+                             split_file=split_path, seed=config.data.split_seed, rule=config.data.portion_rule,
+                             portion_file=Path(portion_file) if portion_file is not None else None)
     seed_everything(config.run.seed)
     device = resolve_device(config.run.device, 0)
     model, record = build_model(config, mode, init, index.num_classes)
     model.to(device)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_resolved_config(config, run_dir / "config.yaml")
+    write_run_portion(selection, run_dir, index.dataset)
     steps, losses = _fit(model, config, mode, index, selection, device, run_dir)
-    data = {
-        "root": str(data_dir), "dataset": index.dataset, "val_scenes": list(selection.val_scenes),
-        "fraction": selection.fraction, "split_file": str(selection.split_file),
-        "num_train_scans": len(selection.train), "num_val_scans": len(selection.val),
-    }
+    data = {"root": str(data_dir), "dataset": index.dataset, **selection_record(selection)}
     state = segmentation_record(model, mode=mode, init=record, class_names=index.class_names,
                                 config=config_to_dict(config), data=data, steps=steps, losses=losses)
     path = save_segmentation(state, run_dir / MODEL_FILE)

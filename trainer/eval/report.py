@@ -2,7 +2,8 @@
 
 * `paper_table`: a markdown table shaped like the paper's Table 2 (rows: "Random init" and each
   pretrained variant; columns: linear probing and the label fractions), each cell "without / with"
-  temporal voting (Sec. 4.4), e.g. ``48.86 / 49.51``.
+  temporal voting (Sec. 4.4), e.g. ``48.86 / 49.51``; `trainer.eval.tables` lays out Tables 2 and 3
+  with it.
 * `plot_per_class_iou`: grouped bars of per-class IoU, one group per class, one bar per model.
 * `plot_bev`: a bird's-eye view of one scan: prediction | ground truth | errors, side by side.
 * `robo3d_table`: a markdown table shaped like the paper's Robo3D (nuScenes-C) table: mCE, mRR and the
@@ -32,33 +33,39 @@ PAPER_COLUMNS: tuple[str, ...] = ("LP", "1%", "5%", "10%", "25%", "Full")
 TV_SUFFIX = " +TV"
 """A row key ``"1% +TV"`` holds the score of column ``"1%"`` with temporal voting."""
 MISSING = "—"
+NO_VOTE = "n/a"
+"""A "with voting" score given as this string prints as it: the run could not vote (its data has no poses)."""
 IOU_FIGSIZE = (12.0, 4.5)
 IOU_DPI = 100
 BEV_PANEL_PX = 600
 _ERROR_COLORS = {"ignored": (40, 40, 40), "correct": (170, 170, 170), "wrong": (230, 30, 30)}
 
 
-def _format(value: float | None) -> str:
+def _format(value: float | str | None) -> str:
+    if isinstance(value, str):
+        return value
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return MISSING
     return f"{value:.2f}"
 
 
-def _cell(plain: float | None, voted: float | None) -> str:
+def _cell(plain: float | None, voted: float | str | None) -> str:
     if plain is None and voted is None:
         return MISSING
     return f"{_format(plain)} / {_format(voted)}"
 
 
 def paper_table(
-    rows: Mapping[str, Mapping[str, float | None]], columns: Sequence[str] = PAPER_COLUMNS
+    rows: Mapping[str, Mapping[str, float | str | None]], columns: Sequence[str] = PAPER_COLUMNS
 ) -> str:
     """Markdown table of mIoU scores (in percent, as the paper prints them), one row per model.
 
     Args:
         rows: model name -> {column: mIoU without voting, column + TV_SUFFIX: mIoU with voting}; a key
-            left out or ``None`` (or NaN) prints as "—". Pass ``100 * SegmentationMeter.miou()``.
-        columns: column names in order (Table 2: LP, 1%, 5%, 10%, 25%, Full).
+            left out or ``None`` (or NaN) prints as "—", `NO_VOTE` as itself (and the legend says what it
+            means). Pass ``100 * SegmentationMeter.miou()``.
+        columns: column names in order (Table 2: LP, 1%, 5%, 10%, 25%, Full; `trainer.eval.tables` builds
+            Table 3's).
     Returns:
         The table text: a header, an alignment line, one line per row, and a one-line legend.
     Raises:
@@ -79,6 +86,8 @@ def paper_table(
         return "| " + " | ".join(padded) + " |"
 
     legend = "mIoU (%), each cell: without / with temporal voting; — : not run."
+    if any(value == NO_VOTE for scores in rows.values() for value in scores.values()):
+        legend = legend[:-1] + f"; {NO_VOTE} : cannot vote (the dataset has no poses)."
     return "\n".join([line(header), line(align), *(line(cells) for cells in body), "", legend]) + "\n"
 
 

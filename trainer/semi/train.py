@@ -51,7 +51,13 @@ from superflow.trainer.downstream.checkpoint import MODEL_FILE, save_segmentatio
 from superflow.trainer.downstream.config import SegLossConfig, SemiConfig, SemiDefaults
 from superflow.trainer.downstream.model import SegmentationModel
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
-from superflow.trainer.downstream.selection import ScanSelection, default_split_file, select_scans
+from superflow.trainer.downstream.selection import (
+    ScanSelection,
+    default_split_file,
+    select_scans,
+    selection_record,
+    write_run_portion,
+)
 from superflow.trainer.downstream.train import (
     DownstreamResult, MetricsCsv, _optimizer_step, build_model, build_optimization, segmentation_loss,
 )
@@ -171,7 +177,7 @@ def split_labelled(selection: ScanSelection) -> tuple[list[str], list[str]]:
 
 def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: str | os.PathLike[str], *,
                init: str | Path, split_file: str | os.PathLike[str] | None = None,
-               resume: bool = False) -> DownstreamResult:
+               portion_file: str | os.PathLike[str] | None = None, resume: bool = False) -> DownstreamResult:
     """LaserMix + mean-teacher fine-tuning (module docstring); ``model.pt`` holds the teacher.
 
     Args:
@@ -179,7 +185,8 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
         data_dir: a pipeline shard folder or a ``superflow-pipeline scans`` folder.
         run_dir: the run folder (no model.pt yet; with ``resume``, its newest checkpoint is continued).
         init: an exported backbone (``backbone.pt`` or its pretraining run folder) or ``"random"``.
-        split_file: the label-splits file; default ``<data>/label_splits.json``.
+        split_file: the label-splits file; default ``<data>/label_splits.json`` (`downstream.selection`).
+        portion_file: a list of the labelled training scans instead of the rule's.
         resume: continue from ``<run>/checkpoints/`` (a fresh start when there is none).
     """
     data_dir, run_dir = Path(data_dir), Path(run_dir)
@@ -197,7 +204,8 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
         raise ConfigError("loss.ce_weight=0 with semi.lovasz_weight=0 leaves no supervised loss; raise one of them")
     split_path = Path(split_file) if split_file is not None else default_split_file(data_dir, run_dir)
     selection = select_scans(index, val_scenes=config.data.val_scenes, fraction=config.data.fraction,
-                             split_file=split_path, seed=config.data.split_seed)
+                             split_file=split_path, seed=config.data.split_seed, rule=config.data.portion_rule,
+                             portion_file=Path(portion_file) if portion_file is not None else None)
     labelled, unlabelled = split_labelled(selection)
     seed_everything(config.run.seed)
     device = resolve_device(config.run.device, 0)
@@ -206,6 +214,7 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     teacher = make_teacher(student)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_resolved_config(config, run_dir / "config.yaml")
+    write_run_portion(selection, run_dir, index.dataset)
     total_steps = config.optim.epochs * math.ceil(len(unlabelled) / config.data.batch_size)
     optimizer, scheduler = build_optimization(student, config, total_steps)
     parts = _Parts(student, teacher, optimizer, scheduler)
@@ -220,11 +229,8 @@ def train_semi(config: SemiConfig, data_dir: str | os.PathLike[str], run_dir: st
     finally:
         log.close()
     teacher.eval()
-    data = {
-        "root": str(data_dir), "dataset": index.dataset, "val_scenes": list(selection.val_scenes),
-        "fraction": selection.fraction, "split_file": str(selection.split_file),
-        "num_train_scans": len(labelled), "num_val_scans": len(selection.val), "num_unlabelled_scans": len(unlabelled),
-    }
+    data = {"root": str(data_dir), "dataset": index.dataset, **selection_record(selection),
+            "num_unlabelled_scans": len(unlabelled)}
     model_state = segmentation_record(teacher, mode=SEMI_MODE, init=record, class_names=index.class_names,
                                       config=config_to_dict(config), data=data, steps=last, losses=losses)
     path = save_segmentation(model_state, run_dir / MODEL_FILE)

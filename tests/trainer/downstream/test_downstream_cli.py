@@ -36,7 +36,10 @@ def test_commands_end_to_end(scans_dir: Path, tmp_path: Path) -> None:
         assert {"config.yaml", "metrics.csv", "model.pt"} <= {p.name for p in run.iterdir()}
         out = _invoke("evaluate", "--data", str(scans_dir), "--model", str(run / "model.pt"), "--device", "cpu")
         assert "mIoU without voting" in out and "with temporal voting (sigma 0.3 m)" in out
-    assert (scans_dir / "label_splits.json").is_file()  # one splits file for every run on this data
+    # One list per portion for every run on this data (the stride rule: this folder is not nuScenes).
+    assert sorted(p.name for p in (scans_dir / "portions").iterdir()) == ["10pct.txt", "1pct.txt", "25pct.txt",
+                                                                         "full.txt", "half.txt"]
+    assert (ft / "portion.txt").read_text().splitlines()[-1] == "scan-00-00"  # 25%: every 4th of 3 scans
     report_dir = tmp_path / "report"
     out = _invoke("report", "--runs", str(lp_random), str(lp_pretrained), str(ft), "--out", str(report_dir))
     lines = out.splitlines()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -62,21 +63,24 @@ def test_validation_defaults_to_the_last_scene_and_checks_names(scans_master: Pa
 
 
 def test_split_file_is_written_once_and_reused(scans_dir: Path) -> None:
+    # The scene_nested rule (nuScenes' under data.portion_rule=auto; named here, the folder is not nuScenes).
     index = load_scan_index(scans_dir)
     split = scans_dir / "label_splits.json"
-    first = select_scans(index, val_scenes=(), fraction=0.25, split_file=split)
+    select = partial(select_scans, rule="scene_nested")
+    first = select(index, val_scenes=(), fraction=0.25, split_file=split)
+    assert first.rule == "scene_nested" and first.split_file == split
     assert [r.scene for r in first.val] == ["scene-0001"] * 3
     assert {r.scene for r in first.universe} == {"scene-0000"} and len(first.train) == 1
     written = split.read_text()
     stamp = split.stat().st_mtime_ns
-    again = select_scans(index, val_scenes=(), fraction=0.25, split_file=split)
+    again = select(index, val_scenes=(), fraction=0.25, split_file=split)
     assert [r.token for r in again.train] == [r.token for r in first.train]
     assert split.stat().st_mtime_ns == stamp and split.read_text() == written  # reused, not rewritten
-    full = select_scans(index, val_scenes=(), fraction=1.0, split_file=split)
+    full = select(index, val_scenes=(), fraction=1.0, split_file=split)
     assert len(full.train) == 3 and set(json.loads(written)["splits"]) >= {"0.01", "0.25", "1.0"}
     # Another validation scene is another training universe: the stored splits must not be reused.
     with pytest.raises(TrainerError, match="drawn from"):
-        select_scans(index, val_scenes=("scene-0000",), fraction=0.25, split_file=split)
+        select(index, val_scenes=("scene-0000",), fraction=0.25, split_file=split)
 
 
 def test_holding_out_every_scene_is_refused(scans_dir: Path) -> None:

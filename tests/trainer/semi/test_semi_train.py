@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 from pathlib import Path
 
 import pytest
@@ -16,6 +15,7 @@ from superflow.trainer.downstream.checkpoint import load_segmentation
 from superflow.trainer.downstream.config import SemiConfig
 from superflow.trainer.downstream.evaluate import evaluate_model
 from superflow.trainer.errors import CheckpointError
+from superflow.trainer.eval.portions import read_portion_file
 from superflow.trainer.pretrain.checkpoint import list_checkpoints
 from superflow.trainer.semi.checkpoint import load_semi_checkpoint
 from superflow.trainer.semi.train import SEMI_COLUMNS, batch_tokens, train_semi
@@ -50,7 +50,10 @@ def test_semi_run_writes_teacher_model_and_metrics(scans_dir: Path, tmp_path: Pa
     run = tmp_path / "semi"
     result = train_semi(_config(), scans_dir, run, init="random")
     assert result.steps == 4
-    splits = json.loads((scans_dir / "label_splits.json").read_text())
+    # The fine-tuning portion (the stride rule's 1% of this non-nuScenes folder) was written and used.
+    portion = read_portion_file(scans_dir / "portions" / "1pct.txt")
+    assert [r.token for r in result.selection.train] == list(portion.tokens) == ["scan-00-00"]
+    assert read_portion_file(run / "portion.txt").tokens == portion.tokens
     assert result.selection.fraction == pytest.approx(0.01)
     rows = _rows(run)
     assert tuple(rows[0]) == SEMI_COLUMNS and [int(r["step"]) for r in rows] == [1, 2, 3, 4]
@@ -63,7 +66,6 @@ def test_semi_run_writes_teacher_model_and_metrics(scans_dir: Path, tmp_path: Pa
     assert info.mode == "semi" and info.data["num_unlabelled_scans"] == 2 and info.data["num_train_scans"] == 1
     state = load_semi_checkpoint(list_checkpoints(run)[-1])
     assert not torch.equal(state["teacher"]["head.1.weight"], state["student"]["head.1.weight"])
-    assert splits  # the fine-tuning split file was written and used
     # `evaluate` works unchanged on it
     evaluated = evaluate_model(run, scans_dir, voting=False, device="cpu")
     assert 0.0 <= evaluated.miou <= 1.0
