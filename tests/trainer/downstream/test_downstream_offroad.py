@@ -54,5 +54,6 @@ def test_scans_finetune_on_half_and_evaluate(dataset: str, tmp_path: Path) -> No
     report = json.loads((run / "eval.json").read_text())
     assert len(report["without_voting"]["iou"]) == classes  # the dataset's classes, read from the scans
     assert 0.0 <= report["without_voting"]["miou"] <= 1.0
-    assert (scans / "label_splits.json").is_file()  # the one label-splits file every run on this data reuses
+    # the stride rule's list, written once beside the data and reused by every run on it, and the run's copy
+    assert (scans / "portions" / "half.txt").is_file() and (run / "portion.txt").is_file()
     assert {row["dataset"] for row in read_table(scans / "frames.parquet", FRAMES).to_pylist()} == {stored_name}
