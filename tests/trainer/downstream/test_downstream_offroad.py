@@ -1,6 +1,6 @@
 """RELLIS-3D, SynLiDAR, DAPS-3D and Synth4D feed the downstream path as they are today: synthetic release ->
-scans through the engine -> finetune on half the training scans -> evaluate on a held-out scene, each with
-its own learning classes."""
+scans through the engine -> finetune on half the training scans -> evaluate on a held-out scene -> report
+(its Table 3 cell), each with its own learning classes."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from superflow.synth.synlidar import write_synthetic_synlidar
 from superflow.synth.synth4d import write_synthetic_synth4d
 from superflow.trainer.cli import main
 from tests.trainer.downstream.helpers import NO_AUGMENT, TINY
+from tests.trainer.downstream.table3_cell import assert_cell_is_the_evaluation, report_cell
 
 # dataset -> (writer of a tiny release, the held-out scene, the learning classes, the dataset name stored)
 DATASETS: dict[str, tuple[Callable[[Path], Any], str, int, str]] = {
@@ -57,3 +58,7 @@ def test_scans_finetune_on_half_and_evaluate(dataset: str, tmp_path: Path) -> No
     # the stride rule's list, written once beside the data and reused by every run on it, and the run's copy
     assert (scans / "portions" / "half.txt").is_file() and (run / "portion.txt").is_file()
     assert {row["dataset"] for row in read_table(scans / "frames.parquet", FRAMES).to_pylist()} == {stored_name}
+    # the Table 3 cell is this evaluation; the family name picks the column ("daps3d/daps-1" -> DAPS-3D)
+    column = {"rellis3d": "Rellis-3D", "synlidar": "SynLiDAR", "daps3d": "DAPS-3D", "synth4d": "Synth4D"}[dataset]
+    assert_cell_is_the_evaluation(report_cell(run, tmp_path / "report", f"{column} Half"), run,
+                                  voted=report.get("with_voting") is not None)
