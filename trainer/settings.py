@@ -29,6 +29,7 @@ from superflow.trainer.sparse import VoxelSpec
 Negatives = Literal["batch", "sample", "gathered"]
 Switch = bool | Literal["auto"]
 Normalize = Literal["point", "pooled"]
+Neighbours = Literal["both", "prev", "next"]
 AmpMode = Literal["auto", "off", "bf16", "fp16"]
 
 # Keys that only change how a run is observed or where it stops, never what it computes: a resumed
@@ -104,6 +105,11 @@ class LossConfig:
             superpoint takes their mean, and the mean is normalised again so that Eq. 2 compares
             unit vectors (a cosine similarity); ``"pooled"``: raw point embeddings are averaged and
             only the mean is normalised (the superpixel side is pooled the same way in both modes).
+        temporal_neighbours: the frames beside t that the objectives use (with data.temporal on):
+            ``"both"`` t - dt and t + dt (the paper's three frames), ``"prev"`` t - dt only or
+            ``"next"`` t + dt only (the paper's two-frame ablation row). The spatial term averages over
+            t and the neighbours used, ITL / CTL over the directions used; the unused neighbour never
+            enters the backbone (`objectives.used_frames`, `model.PretrainModel`).
     """
 
     temperature: float = 0.07
@@ -117,6 +123,7 @@ class LossConfig:
     ctl_weight: float = 1.0
     negatives: Negatives = "batch"
     normalize: Normalize = "point"
+    temporal_neighbours: Neighbours = "both"
 
     def __post_init__(self) -> None:
         if self.temperature <= 0:
@@ -265,6 +272,9 @@ class PretrainConfig:
             raise ConfigError("loss.d2s needs the dense cloud: set data.dense=true, or loss.d2s=false")
         # Only an explicit true needs the frames: "auto" turns itself off without them.
         temporal = [name for name, on in (("loss.itl", self.loss.itl), ("loss.ctl", self.loss.ctl)) if on is True]
+        if self.loss.temporal_neighbours != "both" and not self.data.temporal:
+            raise ConfigError(f"loss.temporal_neighbours={self.loss.temporal_neighbours} picks a frame beside t: "
+                              "set data.temporal=true, or loss.temporal_neighbours=both")
         if temporal and not self.data.temporal:
             raise ConfigError(
                 f"{' and '.join(temporal)} need the frames at t - dt and t + dt: set data.temporal=true, "

@@ -114,6 +114,7 @@ def build_model(config: PretrainConfig, summary: DataSummary) -> PretrainModel:
         use_image=config.loss.uses_image_head,
         use_dense=config.loss.d2s,
         normalize=config.loss.normalize,
+        neighbours=config.loss.temporal_neighbours,
     )
 
 

@@ -93,6 +93,9 @@ class PretrainModel(nn.Module):
         use_image: compute the 2D embeddings (some objective needs them).
         use_dense: run the dense cloud (dense-to-sparse objective on).
         normalize: ``loss.normalize`` of the point head (``"point"`` or ``"pooled"``).
+        neighbours: ``loss.temporal_neighbours``: ``"both"``, or ``"prev"`` / ``"next"`` to leave the
+            other neighbour frame of the batch out of the step (it never reaches the backbone, so it
+            does not enter the BatchNorm statistics either).
     """
 
     def __init__(
@@ -106,6 +109,7 @@ class PretrainModel(nn.Module):
         use_image: bool,
         use_dense: bool,
         normalize: str = "point",
+        neighbours: str = "both",
     ) -> None:
         super().__init__()
         self.backbone = MinkUNet(architecture, in_channels)
@@ -115,6 +119,7 @@ class PretrainModel(nn.Module):
         self.voxel = voxel
         self.use_image = use_image
         self.use_dense = use_dense
+        self.neighbours = neighbours
 
     def forward(self, batch: TripletBatch) -> StepEmbeddings:
         """All embeddings of one step."""
@@ -125,7 +130,7 @@ class PretrainModel(nn.Module):
 
     def clouds(self, batch: TripletBatch) -> list[CloudBatch]:
         """The clouds of one step in a fixed order: sparse t, [sparse t - dt, sparse t + dt], [dense t]."""
-        out = [frame.sparse for frame in _frames(batch)]
+        out = [frame.sparse for _, frame in _frames(batch, self.neighbours)]
         if self.use_dense:
             if batch.current.dense is None:
                 raise TrainerError(
@@ -151,16 +156,13 @@ class PretrainModel(nn.Module):
     def embed(self, batch: TripletBatch, clouds: list[CloudBatch], point_features: Tensor) -> StepEmbeddings:
         """Pool per superpoint, apply both heads and normalise."""
         slices = _split_rows(point_features, [int(c.xyz.shape[0]) for c in clouds])
-        frames = _frames(batch)
-        embedded = [self._embed_frame(f, slices[i]) for i, f in enumerate(frames)]
+        embedded = {name: self._embed_frame(f, slices[i]) for i, (name, f) in enumerate(_frames(batch, self.neighbours))}
         dense_q = dense_count = None
         if self.use_dense:
             current = batch.current
             dense = clouds[-1]
             dense_q, dense_count = self.point_head(slices[-1], dense.superpoint, int(current.pooled.shape[0]))
-        prev = embedded[1] if batch.prev is not None else None
-        nxt = embedded[-1] if batch.next is not None else None
-        return StepEmbeddings(embedded[0], prev, nxt, dense_q, dense_count)
+        return StepEmbeddings(embedded["current"], embedded.get("prev"), embedded.get("next"), dense_q, dense_count)
 
     def _embed_frame(self, frame: FrameBatch, point_features: Tensor) -> FrameEmbeddings:
         num = int(frame.pooled.shape[0])
@@ -179,8 +181,12 @@ class PretrainModel(nn.Module):
         return cloud.features
 
 
-def _frames(batch: TripletBatch) -> list[FrameBatch]:
-    return [f for f in (batch.current, batch.prev, batch.next) if f is not None]
+def _frames(batch: TripletBatch, neighbours: str = "both") -> list[tuple[str, FrameBatch]]:
+    """(name, frame) of the batch's frames the step uses, t first: t, then t - dt and t + dt where
+    present and picked by ``neighbours``."""
+    picked = {"current": batch.current, "prev": batch.prev if neighbours in ("both", "prev") else None,
+              "next": batch.next if neighbours in ("both", "next") else None}
+    return [(name, frame) for name, frame in picked.items() if frame is not None]
 
 
 def _split_rows(x: Tensor, sizes: list[int]) -> list[Tensor]:

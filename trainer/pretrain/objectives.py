@@ -6,6 +6,10 @@ Each function reads `StepEmbeddings` (unit rows, see `model.py`) and calls the l
 * a row takes part in a 2D-3D term when its superpoint has a point and its superpixel a pixel;
 * temporal terms use only rows valid at both times, and skip every row of a sample whose neighbour
   at t - dt / t + dt is a fallback (the sample standing in for a missing neighbour at a scene end);
+* ``loss.temporal_neighbours`` picks the neighbours: ``both`` (t - dt and t + dt, the paper's three
+  frames), ``prev`` (t - dt only) or ``next`` (t + dt only, the paper's two-frame rows). Every
+  objective then reads only those frames: the spatial term averages over t and the neighbours used,
+  ITL and CTL over the directions used;
 * the row-to-row correspondence across time comes from semantic superpixels (the same batch-global id
   names the same class of the same sample at every time step), so the frames must share one id space.
 
@@ -59,11 +63,12 @@ def _negative_kwargs(config: LossConfig, sample_index: Tensor) -> dict[str, Any]
 
 
 def spatial_objective(emb: StepEmbeddings, config: LossConfig) -> Tensor:
-    """Spatial contrastive loss, Eq. 5: L_sc(Q^f, K^f) averaged over the frames f in {t, t - dt, t + dt}.
+    """Spatial contrastive loss, Eq. 5: L_sc(Q^f, K^f) averaged over the frames f in {t, t - dt, t + dt}
+    present in the step and picked by ``loss.temporal_neighbours`` (`used_frames`).
 
     A fallback neighbour frame is a real LiDAR-camera pair (the sample itself), so it counts here.
     """
-    frames = emb.frames()
+    frames = used_frames(emb, config)
     qs, ks, valids = [f.q for f in frames], [_image(f) for f in frames], [f.valid for f in frames]
     if config.negatives == "sample":
         return spatial_loss(
@@ -84,7 +89,8 @@ def dense_to_sparse_objective(emb: StepEmbeddings, config: LossConfig) -> Tensor
 
 
 def intra_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor], config: LossConfig) -> Tensor:
-    """Intra-sensor temporal contrastive loss, Eq. 6: mean of L_tc(Q^t, Q^{t+dt}) and L_tc(Q^t, Q^{t-dt}).
+    """Intra-sensor temporal contrastive loss, Eq. 6: mean of L_tc(Q^t, Q^{t+dt}) and L_tc(Q^t, Q^{t-dt})
+    (only the direction ``loss.temporal_neighbours`` names when it is ``next`` or ``prev``).
 
     Args:
         emb: the step's embeddings (needs prev and next).
@@ -98,12 +104,12 @@ def intra_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor
         kwargs = _negative_kwargs(config, current.sample_index)
         return temporal_loss(current.q, other.q, valid, config.temperature, normalize=False, **kwargs), valid
 
-    prev, nxt = _neighbours(emb, "loss.itl")
-    return _mean_of_directions([term(nxt, fallback[1]), term(prev, fallback[0])])
+    return _mean_of_directions([term(other, fallback[d]) for other, d in _neighbours(emb, config, "loss.itl")])
 
 
 def cross_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor], config: LossConfig) -> Tensor:
-    """Cross-sensor temporal contrastive loss, Eq. 7: mean of L_cc(Q^t, K^{t+dt}) and L_cc(Q^t, K^{t-dt}).
+    """Cross-sensor temporal contrastive loss, Eq. 7: mean of L_cc(Q^t, K^{t+dt}) and L_cc(Q^t, K^{t-dt})
+    (only the direction ``loss.temporal_neighbours`` names when it is ``next`` or ``prev``).
 
     Args: as in `intra_temporal_objective`.
     """
@@ -117,8 +123,7 @@ def cross_temporal_objective(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor
         )
         return loss, valid
 
-    prev, nxt = _neighbours(emb, "loss.ctl")
-    return _mean_of_directions([term(nxt, fallback[1]), term(prev, fallback[0])])
+    return _mean_of_directions([term(other, fallback[d]) for other, d in _neighbours(emb, config, "loss.ctl")])
 
 
 def pretrain_objectives(emb: StepEmbeddings, fallback: tuple[Tensor, Tensor], config: LossConfig) -> LossTerms:
@@ -156,17 +161,33 @@ def _image(frame: FrameEmbeddings) -> Tensor:
     return frame.k
 
 
-def _neighbours(emb: StepEmbeddings, switch: str) -> tuple[FrameEmbeddings, FrameEmbeddings]:
-    if emb.prev is None or emb.next is None:
-        raise TrainerError(f"{switch} needs the frames at t - dt and t + dt; set data.temporal=true or {switch}=false")
-    for other in (emb.prev, emb.next):
+def used_frames(emb: StepEmbeddings, config: LossConfig) -> list[FrameEmbeddings]:
+    """The frames the objectives read, t first: t, then t - dt and t + dt where present and picked by
+    ``loss.temporal_neighbours``."""
+    picked = {"both": ("prev", "next"), "prev": ("prev",), "next": ("next",)}[config.temporal_neighbours]
+    others = [getattr(emb, name) for name in ("prev", "next") if name in picked]
+    return [emb.current, *(f for f in others if f is not None)]
+
+
+def _neighbours(emb: StepEmbeddings, config: LossConfig, switch: str) -> list[tuple[FrameEmbeddings, int]]:
+    """(frame, index into the step's (prev, next) fallback flags) of each neighbour used: t + dt first."""
+    which = config.temporal_neighbours
+    picked = [(emb.next, 1, "t + dt")] if which in ("both", "next") else []
+    picked += [(emb.prev, 0, "t - dt")] if which in ("both", "prev") else []
+    missing = [label for other, _, label in picked if other is None]
+    if missing:
+        raise TrainerError(
+            f"{switch} needs the frame(s) at {' and '.join(missing)} (loss.temporal_neighbours={which}); "
+            f"set data.temporal=true or {switch}=false"
+        )
+    for other, _, _ in picked:
         if not torch.equal(other.superpixel_offsets, emb.current.superpixel_offsets):
             raise TrainerError(
                 f"{switch} needs one superpixel id space shared by t - dt, t and t + dt (semantic superpixels), "
                 "but the frames' superpixel counts differ. Preprocess with a semantic superpixel backend, "
                 f"or set {switch}=false."
             )
-    return emb.prev, emb.next
+    return [(other, index) for other, index, _ in picked]
 
 
 def _temporal_valid(current: FrameEmbeddings, other: FrameEmbeddings, is_fallback: Tensor) -> Tensor:
@@ -176,7 +197,7 @@ def _temporal_valid(current: FrameEmbeddings, other: FrameEmbeddings, is_fallbac
 
 
 def _mean_of_directions(terms: list[tuple[Tensor, Tensor]]) -> Tensor:
-    """Mean over the directions (+dt, -dt) that have a valid row.
+    """Mean over the directions used (+dt, -dt) that have a valid row.
 
     Why: at a scene end one direction is all fallback and its term is a graph-attached 0; averaging it
     in would halve the other direction's weight for that batch.
@@ -195,4 +216,5 @@ __all__ = [
     "intra_temporal_objective",
     "pretrain_objectives",
     "spatial_objective",
+    "used_frames",
 ]
