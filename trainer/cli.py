@@ -203,6 +203,62 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
     click.echo(format_demo(result))
 
 
+@main.command("ablate")
+@click.option("--grid", "grid", required=True,
+              help="components, sweeps, timespan, teacher, or a FILE.yaml of rows (docs/ABLATE.md).")
+@click.option("--data", "data_dir", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Shards every row pretrains on (unless --row-data) and every probe trains and evaluates on.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Ablation folder: one run folder per cell, ablation.md/.json/.png.")
+@click.option("--seeds", default=3, show_default=True, type=click.IntRange(min=1), help="Seeds 0..N-1 per row.")
+@click.option("--probe", default="lp", show_default=True, type=click.Choice(["lp", "finetune", "both"]),
+              help="Linear probing, a few-shot fine-tune, or both, per cell.")
+@click.option("--fraction", default=0.01, show_default=True, type=float, help="Label fraction of the fine-tune.")
+@click.option("--preset", "preset_name", default="paper", show_default=True, type=click.Choice(["paper", "demo"]),
+              help="Base sizes: the trainer's defaults (paper) or superflow-train demo's (a CPU-sized network).")
+@click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Pretraining YAML over the defaults (e.g. a run's config.yaml).")
+@click.option("--probe-config", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Downstream YAML over the defaults, for both probes.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Pretraining override for every row, e.g. --set optim.epochs=2 (repeatable; rows override it).")
+@click.option("--probe-set", "probe_sets", multiple=True, metavar="KEY=VALUE",
+              help="Downstream override for both probes of every row (repeatable).")
+@click.option("--row-data", multiple=True, metavar="ROW=DIR",
+              help="This row pretrains on DIR, e.g. --row-data baseline=SHARDS_WITHOUT_VC (repeatable).")
+@click.option("--cell", "cell", default=None, metavar="I/N", help="Run only every N-th unit from I (0 <= I < N).")
+@click.option("--only", multiple=True, metavar="ROW", help="Run only this row's cells (repeatable).")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Units run side by side on this machine (worker processes).")
+@click.option("--threads", default=1, show_default=True, type=click.IntRange(min=1), help="Torch threads per job.")
+@click.option("--device", default="auto", show_default=True, help="run.device of every run: auto, cpu, cuda, cuda:N.")
+@click.option("--report-only", is_flag=True, help="Run nothing: collect the finished cells into the table.")
+def ablate_command(grid: str, data_dir: Path, out_dir: Path, seeds: int, probe: str, fraction: float,
+                   preset_name: str, config_path: Path | None, probe_config: Path | None, sets: tuple[str, ...],
+                   probe_sets: tuple[str, ...], row_data: tuple[str, ...], cell: str | None, only: tuple[str, ...],
+                   jobs: int, threads: int, device: str, report_only: bool) -> None:
+    """Run an ablation grid over seeds (each row x seed x probe its own resumable run folder) and print
+    the table: mean +- std, the difference to the first and previous rows, and whether it exceeds the
+    seed spread."""
+    from superflow.schemas.errors import SuperFlowError
+    from superflow.trainer.ablate import parse_cell, run_ablation
+    from superflow.trainer.ablate.options import settings_from_options
+
+    try:
+        settings = settings_from_options(
+            grid=grid, data=data_dir, out=out_dir, seeds=seeds, probe=probe, fraction=fraction,
+            preset_name=preset_name, config=config_path, probe_config=probe_config, sets=sets, probe_sets=probe_sets,
+            row_data=row_data, device=device, threads=threads)
+        report = run_ablation(settings, cell=parse_cell(cell) if cell else None, only=only, jobs=jobs,
+                              report_only=report_only)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(report.text)
+    click.echo(f"wrote {report.markdown}, {report.document}" + (f", {report.plot}" if report.plot else ""))
+    if report.summary.failures:
+        raise click.ClickException("cells failed: " + "; ".join(f"{k}: {v}" for k, v in report.summary.failures.items()))
+
+
 @main.command("semi")
 @_train_options
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its newest checkpoint.")

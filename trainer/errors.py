@@ -15,3 +15,7 @@ class NonFiniteLossError(TrainerError):
 
 class CheckpointError(TrainerError):
     """A checkpoint or exported backbone is missing, unreadable, of another format, or does not fit the run."""
+
+
+class AblationError(TrainerError):
+    """An ablation cell cannot run or be read: its folder holds another config, or a cell failed."""
