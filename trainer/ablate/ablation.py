@@ -61,7 +61,7 @@ def run_ablation(settings: AblationSettings, *, cell: tuple[int, int] | None = N
     results = collect(plan)
     text, markdown, document = write_table(plan, results)
     png = plot_table(results, settings.probes, settings.out / PLOT_FILE,
-                     title=f"ablation {settings.grid.name}: {settings.seeds} seeds")
+                     title=f"ablation {settings.grid.name}: {settings.seeds} seeds", fraction=settings.fraction)
     return AblationReport(text, markdown, document, png, summary, results)
 
 

@@ -39,7 +39,9 @@ logger = logging.getLogger(__name__)
 REQUEST_FORMAT = "superflow.ablate.request"
 REQUEST_VERSION = 1
 PROBE_NAMES = {"lp": ("linear_probe",), "finetune": ("finetune",), "both": ("linear_probe", "finetune")}
-# Downstream keys that only observe a run (as RESUMABLE_KEYS for pretraining): not part of a request.
+# Keys that only observe a run or say where it runs: not part of a request. For pretraining, the keys a
+# resume may change, except run.max_steps (where a run stops changes what it computes).
+OBSERVED_PRETRAIN_KEYS = RESUMABLE_KEYS - {"run.max_steps"}
 OBSERVED_PROBE_KEYS = frozenset({"run.device", "run.progress", "run.log_every"})
 SPLIT_FILE = "label_splits.json"
 
@@ -203,7 +205,7 @@ def _unit(settings: AblationSettings, row: Row, seed: int, data: Path, pretrain:
     request = {
         "format": REQUEST_FORMAT, "format_version": REQUEST_VERSION, "seed": seed, "init": row.init,
         "data": _digest(data, digests) if pretrain is not None else None,
-        "pretrain": _flat_request(config_to_dict(pretrain), RESUMABLE_KEYS) if pretrain is not None else None,
+        "pretrain": _flat_request(config_to_dict(pretrain), OBSERVED_PRETRAIN_KEYS) if pretrain is not None else None,
     }
     cells = tuple(
         CellSpec(mode, folder / probe_folder(mode, settings.fraction), config, probe_data,

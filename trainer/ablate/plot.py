@@ -10,14 +10,15 @@ import logging
 from pathlib import Path
 
 from superflow.schemas.atomic import atomic_path
-from superflow.trainer.ablate.table import PROBE_TITLES, RowResult
+from superflow.trainer.ablate.table import RowResult, probe_title
 
 logger = logging.getLogger(__name__)
 
 PLOT_FILE = "ablation.png"
 
 
-def plot_table(results: list[RowResult], probes: tuple[str, ...], path: Path, *, title: str) -> Path | None:
+def plot_table(results: list[RowResult], probes: tuple[str, ...], path: Path, *, title: str,
+               fraction: float) -> Path | None:
     """Write the PNG; returns its path, or None when matplotlib is missing or no cell is finished."""
     try:
         import matplotlib
@@ -34,7 +35,7 @@ def plot_table(results: list[RowResult], probes: tuple[str, ...], path: Path, *,
     for axis, mode in zip(axes[0], probes):
         _panel(axis, results, mode)
         axis.set_xticks(range(len(results)), labels, rotation=30, ha="right", fontsize=8)
-        axis.set_title(f"{PROBE_TITLES[mode]} mIoU (%)", fontsize=10)
+        axis.set_title(f"{probe_title(mode, fraction)} mIoU (%)", fontsize=10)
         axis.grid(axis="y", alpha=0.3)
     figure.suptitle(title, fontsize=10)
     figure.tight_layout()

@@ -30,6 +30,11 @@ TABLE_VERSION = 1
 PROBE_TITLES = {"linear_probe": "LP", "finetune": "FT"}
 
 
+def probe_title(mode: str, fraction: float) -> str:
+    """``LP``, or ``FT 1%`` for a fine-tune at fraction 0.01."""
+    return PROBE_TITLES[mode] if mode == "linear_probe" else f"{PROBE_TITLES[mode]} {fraction:.0%}"
+
+
 @dataclass
 class RowResult:
     """One row's per-seed scores (mIoU in %) by probe, peak memory per seed, teachers and notes."""
@@ -109,7 +114,7 @@ def _delta_text(diff: Difference | None) -> str:
 def format_table(plan: Plan, results: list[RowResult]) -> str:
     """The markdown table with its header and legend lines."""
     settings, probes = plan.settings, plan.settings.probes
-    titles = [f"{PROBE_TITLES[m]}{'' if m == 'linear_probe' else f' {settings.fraction:.0%}'}" for m in probes]
+    titles = [probe_title(m, settings.fraction) for m in probes]
     header = ["#", "Row", "n"] + [c for t in titles for c in (f"{t} mIoU", "Δ first", "Δ prev")] + ["Peak mem (GiB)"]
     comparisons = {mode: _comparisons(results, mode) for mode in probes}
     lines = [f"Ablation `{settings.grid.name}`: {settings.grid.description}".rstrip(": "), "",

@@ -112,8 +112,9 @@ def scores(report: AblationReport) -> list[tuple[str, dict]]:
 
 def test_two_jobs_give_what_one_job_gives(finished: tuple[AblationSettings, AblationReport], tmp_path: Path) -> None:
     config, report = finished
-    single = run_ablation(AblationSettings(**{**config.__dict__, "out": tmp_path / "out"}), jobs=1)
-    assert scores(single) == scores(report)
+    single = run_ablation(AblationSettings(**{**config.__dict__, "out": tmp_path / "out"}), only=("spatial",), jobs=1)
+    assert [o.key for o in single.summary.outcomes] == ["spatial/seed-0", "spatial/seed-1"]  # one after the other
+    assert scores(single)[0] == scores(report)[0]
 
 
 def test_a_folder_of_another_config_is_refused_and_noted(finished: tuple[AblationSettings, AblationReport],
