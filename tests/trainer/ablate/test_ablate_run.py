@@ -10,6 +10,7 @@ import statistics
 from pathlib import Path
 
 import pytest
+import torch
 from click.testing import CliRunner
 
 from superflow.trainer.ablate import AblationReport, AblationSettings, load_grid, run_ablation
@@ -83,24 +84,28 @@ def test_finished_cells_are_not_rerun(finished: tuple[AblationSettings, Ablation
     assert json.loads(again.document.read_text())["rows"] == json.loads(report.document.read_text())["rows"]
 
 
-def test_an_interrupted_unit_resumes_to_the_same_result(finished: tuple[AblationSettings, AblationReport],
-                                                          tmp_path: Path) -> None:
+def test_interrupted_units_resume_or_restart_to_the_same_result(finished: tuple[AblationSettings, AblationReport],
+                                                                tmp_path: Path) -> None:
     config, report = finished
     out = Path(shutil.copytree(config.out, tmp_path / "out"))
-    unit = out / "every" / "seed-0"
-    # As if killed after the step-2 checkpoint: later checkpoints, the export and the probes' outputs are gone,
-    # and the fine-tune was half-way (its config and metrics written, no model).
-    for checkpoint in list_checkpoints(unit / "pretrain")[1:]:
+    resumable, restart = out / "every" / "seed-0", out / "every" / "seed-1"
+    # seed 0 as if killed after the step-2 checkpoint: later checkpoints, the export and the probes' outputs
+    # are gone, and the fine-tune was half-way (its config and metrics written, no model).
+    for checkpoint in list_checkpoints(resumable / "pretrain")[1:]:
         checkpoint.unlink()
     for name in ("pretrain/backbone.pt", "pretrain.json", "lp/result.json", "lp/model.pt", "lp/eval.json",
                  "finetune-0.5/result.json", "finetune-0.5/model.pt", "finetune-0.5/eval.json"):
-        (unit / name).unlink()
-    untouched = _stamps(out / "every" / "seed-1")
-    resumed = run_ablation(AblationSettings(**{**config.__dict__, "out": out}), only=("every",), jobs=1)
-    assert [o.key for o in resumed.summary.outcomes] == ["every/seed-0"]
-    record = json.loads((unit / "pretrain.json").read_text())
-    assert record["resumed"] is True and record["steps"] == 6
-    assert _stamps(out / "every" / "seed-1") == untouched
+        (resumable / name).unlink()
+    # seed 1 as if killed before its first checkpoint: a pretraining folder with a config and metrics only.
+    shutil.rmtree(restart / "pretrain" / "checkpoints")
+    for name in ("pretrain/backbone.pt", "pretrain.json", "lp/result.json", "finetune-0.5/result.json"):
+        (restart / name).unlink()
+    untouched = _stamps(out / "spatial")
+    resumed = run_ablation(AblationSettings(**{**config.__dict__, "out": out}), only=("every-tv",), jobs=2)
+    assert sorted(o.key for o in resumed.summary.outcomes) == ["every/seed-0", "every/seed-1"]
+    first, second = (json.loads((unit / "pretrain.json").read_text()) for unit in (resumable, restart))
+    assert (first["resumed"], first["steps"], second["resumed"], second["steps"]) == (True, 6, False, 6)
+    assert _stamps(out / "spatial") == untouched
     assert scores(resumed) == scores(report)
 
 
@@ -131,6 +136,15 @@ def test_a_folder_of_another_config_is_refused_and_noted(finished: tuple[Ablatio
     table = run_ablation(changed, report_only=True)
     spatial = json.loads(table.document.read_text())["rows"][0]
     assert spatial["probes"]["linear_probe"]["n"] == 1 and "another config" in spatial["notes"][0]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks a failing unit by asking for CUDA where there is none")
+def test_a_failed_unit_is_reported_and_the_table_still_printed(ablate_data: Path, tmp_path: Path) -> None:
+    args = ["ablate", "--grid", str(write_grid(tmp_path / "grid.yaml")), "--data", str(ablate_data), "--out",
+            str(tmp_path / "out"), "--seeds", "1", "--only", "spatial", "--device", "cuda"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 1 and "cells failed: spatial/seed-0: ConfigError" in result.output
+    assert "| 1 | spatial only | 0/1 |" in result.output
 
 
 def test_the_command_collects_what_exists(finished: tuple[AblationSettings, AblationReport], tmp_path: Path) -> None:
