@@ -16,6 +16,7 @@ from superflow.trainer.cli import main as trainer_main
     (trainer_main, "pretrain"),
     (trainer_main, "linear-probe"),
     (trainer_main, "finetune"),
+    (trainer_main, "ablate"),
 ])
 def test_help_points_to_the_config_reference(main, command: str) -> None:
     result = CliRunner().invoke(main, [command, "--help"], terminal_width=200)

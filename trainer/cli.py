@@ -221,7 +221,8 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
 @click.option("--probe-config", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Downstream YAML over the defaults, for both probes.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="Pretraining override for every row, e.g. --set optim.epochs=2 (repeatable; rows override it).")
+              help="Pretraining override for every row, e.g. --set optim.epochs=2 (repeatable; rows override it; "
+                   "every key: docs/CONFIG.md).")
 @click.option("--probe-set", "probe_sets", multiple=True, metavar="KEY=VALUE",
               help="Downstream override for both probes of every row (repeatable).")
 @click.option("--row-data", multiple=True, metavar="ROW=DIR",

@@ -9,7 +9,7 @@ Which setting each ablation varies, and where it lives:
   give them with ``--row-data baseline=DIR``). Temporal voting (TV) is an *evaluation* setting: the
   +TV row trains exactly what +CTL trains and is scored with voting, so the two share their cells.
 * **sweeps** (the number of sweeps in the dense cloud of D2S). The pipeline stores ``sweeps.num_sweeps``
-  previous sweeps with per-point time lags (docs/SHARDS.md, ``dense/time_lag``); the trainer keeps the
+  previous sweeps with per-point time lags (docs/SHARDS.md, ``dense/time_lag_s``); the trainer keeps the
   K nearest (`data.max_dense_sweeps`). Rows asking for more sweeps than the shards hold need shards
   made with a larger ``sweeps.num_sweeps``. Peak memory of the pretraining is reported per cell.
 * **timespan** (the temporal objectives' frames and Δt). One neighbour (the paper's two-frame row
