@@ -302,7 +302,7 @@ def _sweeps_problem(config: PretrainConfig, data: Path) -> str | None:
     wanted = config.data.max_dense_sweeps
     if not config.data.dense or wanted is None:
         return None
-    from superflow.trainer.data import describe_data  # opens a shard
+    from superflow.trainer.data.summary import describe_data  # opens a shard
 
     stored = describe_data(data).num_sweeps
     if wanted > stored:
