@@ -15,7 +15,7 @@ from superflow.trainer.settings import PretrainConfig
 
 SECTIONS = (
     ("superflow-pipeline run", "superflow.pipeline.run.settings.PipelineConfig", PipelineConfig()),
-    ("superflow-train pretrain", "superflow.trainer.settings.PretrainConfig", PretrainConfig()),
+    ("superflow-train pretrain / ablate", "superflow.trainer.settings.PretrainConfig", PretrainConfig()),
     ("superflow-train linear-probe / finetune", "superflow.trainer.downstream.config.DownstreamConfig",
      DownstreamConfig()),
     ("superflow-train semi", "superflow.trainer.downstream.config.SemiConfig", SemiConfig()),

@@ -19,3 +19,7 @@ class CheckpointError(TrainerError):
 
 class PortionFileError(TrainerError):
     """A data-portion list is not a list of scan tokens, or names repeated, validation or unknown scans."""
+
+
+class AblationError(TrainerError):
+    """An ablation cell cannot run or be read: its folder holds another config, or a cell failed."""
