@@ -16,16 +16,40 @@ from superflow.trainer.downstream.evaluate import evaluate_model, predict_scan
 from superflow.trainer.downstream.scans import ScanReader, load_scan_index
 from superflow.trainer.downstream.train import train_downstream
 from superflow.trainer.sparse import voxelize
-from tests.trainer.downstream.helpers import CLASS_NAMES, NO_AUGMENT, tiny_config
+from tests.trained_checks import TrainedCheck
+from tests.trainer.downstream.helpers import CLASS_NAMES, NO_AUGMENT, tiny_config, write_scans_folder
+
+
+# The tests below need a non-trivial probe (every class partly right, voting changes some point): a
+# trained precondition, so it must hold on any CPU (issue 16). Measured: per-class IoU 0.75 / 0.43 / 0.32
+# and voting moves an IoU by 0.01 under every kernel x thread setting (benchmarks/trained_tests_matrix.py).
+NONTRIVIAL_IOU = 0.05
+VOTING_MOVES = 1e-4  # some IoU changes by more than this with voting
+
+
+def train_probe(scans: Path, run: Path, seed: int = 0) -> Path:
+    """A linear probe of a random tiny backbone, trained on scene-0000 into ``run``."""
+    config = tiny_config("optim.epochs=30", "run.cache_features=true", "model.width_scale=0.25", f"run.seed={seed}",
+                         *NO_AUGMENT)
+    train_downstream(config, scans, run, mode="linear_probe", init="random", split_file=run.parent / "splits.json")
+    return run
+
+
+def trained_checks(workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """The trained preconditions of this module's tests, for `benchmarks/trained_tests_matrix.py`."""
+    scans = write_scans_folder(workdir / "scans")
+    result = evaluate_model(train_probe(scans, workdir / "probe" / "lp", seed), scans, sigma=0.3, device="cpu",
+                            write=False)
+    assert result.voted_iou is not None
+    moved = float(np.abs(np.asarray(result.voted_iou) - np.asarray(result.iou)).max())
+    return [TrainedCheck("least class IoU", float(np.min(result.iou)), NONTRIVIAL_IOU, above=True),
+            TrainedCheck("largest IoU change by voting", moved, VOTING_MOVES, above=True)]
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory, scans_master: Path) -> Path:
     """A linear probe of a random tiny backbone, trained on scene-0000 (its predictions vary by point)."""
-    run = tmp_path_factory.mktemp("trained") / "lp"
-    config = tiny_config("optim.epochs=30", "run.cache_features=true", "model.width_scale=0.25", *NO_AUGMENT)
-    train_downstream(config, scans_master, run, mode="linear_probe", init="random", split_file=run.parent / "splits.json")
-    return run
+    return train_probe(scans_master, tmp_path_factory.mktemp("trained") / "lp")
 
 
 def _evaluate(data: Path, model: Path, *args: str) -> dict:
@@ -78,7 +102,7 @@ def test_every_point_is_scored_through_the_voxel_inverse_index(trained: Path, sc
             fp[c] += np.sum((pred == c) & (scan.label != c) & keep)
             fn[c] += np.sum((pred != c) & (scan.label == c))
     iou = {name: tp[c] / (tp[c] + fp[c] + fn[c]) for c, name in enumerate(CLASS_NAMES, start=1)}
-    assert all(v > 0.05 for v in iou.values()) and len(set(iou.values())) == 3  # a non-trivial case
+    assert all(v > NONTRIVIAL_IOU for v in iou.values()) and len(set(iou.values())) == 3  # a non-trivial case
     assert doc["without_voting"]["iou"] == pytest.approx(iou)
     assert doc["without_voting"]["miou"] == pytest.approx(np.mean(list(iou.values())))
     assert doc["with_voting"] is None and doc["sigma"] is None
@@ -99,7 +123,7 @@ def test_voting_averages_the_neighbour_scans(trained: Path, scans_master: Path) 
 
     expected_iou = iou_per_class(confusion_matrix(meter_pred, labels.astype(np.int64), 4))[1:]
     np.testing.assert_allclose(result.voted_iou, expected_iou)
-    assert not np.allclose(result.voted_iou, result.iou)  # voting changed something here
+    assert np.abs(result.voted_iou - result.iou).max() > VOTING_MOVES  # voting changed something here
     # sigma 0: no neighbour is strictly closer than 0, so voting leaves the prediction alone.
     none = evaluate_model(trained, scans_master, sigma=0.0, device="cpu", write=False)
     assert none.mean_votes == pytest.approx(1.0) and none.voted_miou == pytest.approx(none.miou)

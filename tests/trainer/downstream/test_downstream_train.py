@@ -22,7 +22,8 @@ from superflow.trainer.models import MinkUNet
 from superflow.trainer.pretrain.export import BACKBONE_FORMAT, BACKBONE_VERSION, INPUT_COLUMNS, save_backbone
 from superflow.trainer.pretrain.model import scaled_architecture
 from superflow.trainer.sparse import VoxelSpec
-from tests.trainer.downstream.helpers import NO_AUGMENT, tiny_config
+from tests.trained_checks import TrainedCheck, assert_checks, loss_falls
+from tests.trainer.downstream.helpers import NO_AUGMENT, tiny_config, write_scans_folder
 
 
 def export_backbone_file(path: Path, *, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -97,15 +98,33 @@ def test_cached_features_give_the_live_logits(scans_dir: Path, tmp_path: Path) -
     assert torch.equal(cached_targets, live_targets) and int((live_targets == -1).sum()) > 0
 
 
+# A trained figure, so its bound must hold on any CPU (issue 16). Last/first epoch loss, measured over
+# seeds 0-5 (backbone and run): 0.25-0.39 after 24 epochs (12 gave 0.58-0.69, too near the bound); the
+# kernel x thread matrix moves seed 0's by < 0.01 (benchmarks/trained_tests_matrix.py).
+FINETUNE_FALL = 0.7
+FINETUNE = ("optim.epochs=24", *NO_AUGMENT)
+
+
+def finetune_checks(scans: Path, workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """Fine-tune a `export_backbone_file` backbone in ``workdir / "ft"``; its falling loss as a check."""
+    export_backbone_file(workdir / "backbone.pt", seed=seed)
+    train_downstream(tiny_config(*FINETUNE, f"run.seed={seed}"), scans, workdir / "ft", mode="finetune",
+                     init=workdir / "backbone.pt")
+    return loss_falls(_rows(workdir / "ft"), ("total",), FINETUNE_FALL)
+
+
+def trained_checks(workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """The figures this module's tests assert, for `benchmarks/trained_tests_matrix.py`."""
+    return finetune_checks(write_scans_folder(workdir / "scans"), workdir, seed)
+
+
 def test_finetune_lowers_the_loss_and_moves_the_backbone(scans_dir: Path, tmp_path: Path) -> None:
-    before = export_backbone_file(tmp_path / "backbone.pt")
-    config = tiny_config("optim.epochs=12", *NO_AUGMENT)
-    result = train_downstream(config, scans_dir, tmp_path / "ft", mode="finetune", init=tmp_path / "backbone.pt")
+    checks = finetune_checks(scans_dir, tmp_path)
+    before = torch.load(tmp_path / "backbone.pt", weights_only=True)["state_dict"]
     rows = _rows(tmp_path / "ft")
-    losses = [float(r["loss_total"]) for r in rows]
-    assert len(losses) == 24 and rows[0]["loss_lovasz"] != ""  # CE + Lovasz when fine-tuning
-    assert np.mean(losses[-4:]) < 0.7 * np.mean(losses[:4])
-    model, info = load_segmentation(result.model_path)
+    assert len(rows) == 48 and rows[0]["loss_lovasz"] != ""  # CE + Lovasz when fine-tuning
+    assert_checks(checks)
+    model, info = load_segmentation(tmp_path / "ft")
     assert info.mode == "finetune" and not model.frozen
     after = model.backbone.state_dict()
     assert not torch.equal(before["stem.conv.weight"], after["stem.conv.weight"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -10,6 +12,7 @@ from superflow.schemas.errors import ConfigError
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.eval.lovasz import lovasz_softmax
 from superflow.trainer.eval.metrics import confusion_matrix, iou_per_class
+from tests.trained_checks import TrainedCheck
 
 torch.set_num_threads(1)
 
@@ -81,8 +84,9 @@ def test_hard_prediction_gives_one_minus_iou() -> None:
     assert lovasz_softmax(probs, torch.from_numpy(labels)).item() == pytest.approx(expected)
 
 
-def test_gradients_flow_and_lower_the_loss() -> None:
-    torch.manual_seed(0)
+def one_gradient_step(seed: int = 0) -> tuple[float, float]:
+    """Lovasz-softmax of random logits before and after one gradient step of size 5 on the logits."""
+    torch.manual_seed(seed)
     logits = torch.randn(64, 4, requires_grad=True)
     labels = torch.randint(1, 4, (64,))
     loss = lovasz_softmax(logits.softmax(dim=1), labels)
@@ -90,7 +94,18 @@ def test_gradients_flow_and_lower_the_loss() -> None:
     assert logits.grad is not None and logits.grad.abs().sum() > 0
     with torch.no_grad():
         stepped = logits - 5.0 * logits.grad
-    assert lovasz_softmax(stepped.softmax(dim=1), labels) < loss
+    return loss.item(), lovasz_softmax(stepped.softmax(dim=1), labels).item()
+
+
+def trained_checks(workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """The step's drop, 0.0026 under every kernel x thread setting (`benchmarks/trained_tests_matrix.py`)."""
+    before, after = one_gradient_step(seed)
+    return [TrainedCheck("Lovasz drop in one step", before - after, 0.0, above=True)]
+
+
+def test_gradients_flow_and_lower_the_loss() -> None:
+    before, after = one_gradient_step()
+    assert after < before
 
 
 def test_ignore_only_and_class_selection() -> None:

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import pytest
 import torch
 
 from superflow.schemas.errors import ConfigError
 from superflow.trainer.models import BACKBONES, build_backbone
 from superflow.trainer.sparse import SparseTensor, VoxelSpec, voxelize
+from tests.trained_checks import TrainedCheck
 
 torch.set_num_threads(1)
 
@@ -95,8 +99,14 @@ def test_output_depends_only_on_the_neighbourhood_and_own_sample() -> None:
     torch.testing.assert_close(without_other_sample, ref[first_only], rtol=1e-5, atol=1e-5)
 
 
-def test_one_training_step_reduces_a_toy_loss() -> None:
-    torch.manual_seed(0)
+# A trained figure, so its bound must hold on any CPU (issue 16): the step lowers the loss by 5.35 under
+# every kernel x thread setting (benchmarks/trained_tests_matrix.py), far above the bound.
+STEP_DROP = 1e-3
+
+
+def one_step_drop(seed: int = 0) -> tuple[float, float]:
+    """Cross-entropy of a toy position-only labelling before and after one AdamW step of MinkUNet-18."""
+    torch.manual_seed(seed)
     net = build_backbone("minkunet18", in_channels=4, out_channels=3).train()
     x = scene(5)
     labels = (x.coords[:, 3] > 0).long() + (x.coords[:, 1] > 0).long()  # depends on position only
@@ -106,7 +116,18 @@ def test_one_training_step_reduces_a_toy_loss() -> None:
     before.backward()
     optimizer.step()
     after = torch.nn.functional.cross_entropy(net(x).features, labels)
-    assert torch.isfinite(before) and after.item() < before.item() - 1e-3
+    return before.item(), after.item()
+
+
+def trained_checks(workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """The figure `test_one_training_step_reduces_a_toy_loss` asserts, for `benchmarks/trained_tests_matrix.py`."""
+    before, after = one_step_drop(seed)
+    return [TrainedCheck("loss drop in one step", before - after, STEP_DROP, above=True)]
+
+
+def test_one_training_step_reduces_a_toy_loss() -> None:
+    before, after = one_step_drop()
+    assert math.isfinite(before) and after < before - STEP_DROP
 
 
 def test_unknown_backbone_lists_the_known_ones() -> None:

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from superflow.schemas.synthetic import write_synthetic_output
-from superflow.trainer.pretrain.synthetic import write_semantic_output
+from tests.trainer.pretrain.pretrain_helpers import write_tiny_semantic
 
 torch.set_num_threads(1)
 
@@ -17,9 +17,7 @@ torch.set_num_threads(1)
 @pytest.fixture(scope="session")
 def semantic_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 scenes x 6 keyframes, 120 points each, 2 sweeps, 6 semantic classes, E = 16."""
-    root = tmp_path_factory.mktemp("semantic_data")
-    return write_semantic_output(root, seed=0, shards=2, samples_per_shard=6, points_per_sample=120,
-                                 sweeps=2, num_classes=6, feature_dim=16)
+    return write_tiny_semantic(tmp_path_factory.mktemp("semantic_data"))
 
 
 @pytest.fixture(scope="session")

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 
 from superflow.schemas.config import resolve_config
 from superflow.trainer.pretrain.model import FrameEmbeddings, StepEmbeddings
+from superflow.trainer.pretrain.synthetic import write_semantic_output
 from superflow.trainer.settings import PretrainConfig
 
 # A 1/8-width MinkUNet-18 on loader batches of 2 in the main process: fast enough for CPU tests.
@@ -27,6 +29,13 @@ TINY = (
 def tiny_config(*overrides: str) -> PretrainConfig:
     """`PretrainConfig` with `TINY` and then `overrides` applied."""
     return resolve_config(PretrainConfig, None, [*TINY, *overrides])
+
+
+def write_tiny_semantic(root: Path) -> Path:
+    """The `semantic_data` fixture's folder: 2 scenes x 6 keyframes, 120 points each, 2 sweeps, 6 semantic
+    classes, E = 16."""
+    return write_semantic_output(root, seed=0, shards=2, samples_per_shard=6, points_per_sample=120,
+                                 sweeps=2, num_classes=6, feature_dim=16)
 
 
 def tiny_args(*overrides: str) -> list[str]:

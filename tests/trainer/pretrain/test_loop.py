@@ -14,7 +14,8 @@ from superflow.trainer.pretrain import step as step_module
 from superflow.trainer.pretrain.checkpoint import list_checkpoints, load_checkpoint
 from superflow.trainer.pretrain.loop import pretrain
 from superflow.trainer.pretrain.metrics_log import COLUMNS
-from tests.trainer.pretrain.pretrain_helpers import states_close, tiny_config
+from tests.trained_checks import TrainedCheck, assert_checks, loss_falls
+from tests.trainer.pretrain.pretrain_helpers import states_close, tiny_config, write_tiny_semantic
 
 
 def read_metrics(run: Path) -> list[dict[str, str]]:
@@ -22,20 +23,49 @@ def read_metrics(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
+# A trained figure, so its bound must hold on any CPU (issue 16): whole first and last epochs are
+# compared (`tests.trained_checks.loss_falls`). Measured, last/first epoch: with every objective on,
+# spatial <= 0.45, itl <= 0.70, ctl <= 0.39, total <= 0.47 over seeds 0-5 and both loss.normalize modes,
+# while the kernel x thread matrix moves seed 0's ratios by < 0.04 (benchmarks/trained_tests_matrix.py).
+# d2s starts near 0 (the dense cloud holds the keyframe, so both poolings agree at init) and, beside the
+# other terms, may rise as they reshape the features; alone it falls to <= 0.2 of its start.
+LOSS_FALL = 0.8
+EVERY_OBJECTIVE = ("optim.epochs=4", "run.checkpoint_every=8", "run.keep_last=2")
+EVERY_OBJECTIVE_TERMS = ("spatial", "itl", "ctl", "total")
+D2S_ALONE = ("optim.epochs=3", "loss.spatial=false", "loss.itl=false", "loss.ctl=false", "data.temporal=false")
+
+
+def falling_losses(data: Path, run: Path, overrides: tuple[str, ...], terms: tuple[str, ...],
+                   seed: int = 0) -> list[TrainedCheck]:
+    """Pretrain with ``overrides`` into ``run``; `loss_falls` of ``terms`` against `LOSS_FALL`."""
+    pretrain(tiny_config(*overrides, f"run.seed={seed}"), data, run)
+    return loss_falls(read_metrics(run), terms, LOSS_FALL)
+
+
+def trained_checks(workdir: Path, seed: int = 0) -> list[TrainedCheck]:
+    """The figures this module's tests assert, for `benchmarks/trained_tests_matrix.py`."""
+    data = write_tiny_semantic(workdir / "data")
+    return [*falling_losses(data, workdir / "every", EVERY_OBJECTIVE, EVERY_OBJECTIVE_TERMS, seed),
+            *falling_losses(data, workdir / "d2s", D2S_ALONE, ("d2s",), seed)]
+
+
 def test_losses_fall_with_every_objective_on(semantic_data: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    cfg = tiny_config("optim.epochs=4", "run.checkpoint_every=8", "run.keep_last=2")
-    result = pretrain(cfg, semantic_data, run)
+    checks = falling_losses(semantic_data, run, EVERY_OBJECTIVE, EVERY_OBJECTIVE_TERMS)
     rows = read_metrics(run)
-    assert result.steps == 24 and len(rows) == 24
-    assert list(rows[0]) == list(COLUMNS)
-    for term in ("spatial", "d2s", "itl", "ctl", "total"):
-        first = sum(float(r[f"loss_{term}"]) for r in rows[:3]) / 3
-        last = sum(float(r[f"loss_{term}"]) for r in rows[-3:]) / 3
-        assert last < 0.8 * first, f"{term}: {first:.3f} -> {last:.3f}"
+    assert len(rows) == 24 and list(rows[0]) == list(COLUMNS)
+    assert all(r["loss_d2s"] not in ("", "nan") for r in rows)  # on, though its ratio is checked alone
+    assert_checks(checks)
     assert [p.name for p in list_checkpoints(run)] == ["step-000000016.pt", "step-000000024.pt"]
-    assert (run / "config.yaml").is_file() and result.backbone == run / "backbone.pt"
+    assert (run / "config.yaml").is_file() and (run / "backbone.pt").is_file()
     assert 0.0 <= float(rows[-1]["data_wait_share"]) <= 1.0 and float(rows[-1]["samples_per_s"]) > 0
+
+
+def test_dense_to_sparse_loss_alone_falls(semantic_data: Path, tmp_path: Path) -> None:
+    checks = falling_losses(semantic_data, tmp_path / "run", D2S_ALONE, ("d2s",))
+    rows = read_metrics(tmp_path / "run")
+    assert len(rows) == 18 and all(r["loss_spatial"] == r["loss_itl"] == r["loss_ctl"] == "" for r in rows)
+    assert_checks(checks)
 
 
 @pytest.mark.parametrize(
