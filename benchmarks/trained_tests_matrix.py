@@ -18,9 +18,9 @@ Usage (from the repository root; exit status 1 when any check fails):
     .venv/bin/python benchmarks/trained_tests_matrix.py [--tests guard,pretrain_loop,...]
         [--capabilities default,avx2,avx512] [--threads 1,2] [--seeds 0] [--workdir DIR] [--json FILE]
 
-Cost: the guard ~3 CPU-minutes a setting at one thread (pipeline, pretraining, two probes), more at
-two; the others 5-25 CPU-seconds each, plus ~10 s of imports a subprocess. The full default matrix
-(6 settings) is ~25 CPU-minutes; on a loaded machine run pieces (``--tests guard --capabilities avx2``).
+Cost: the guard ~3 CPU-minutes a setting at one thread (pipeline, pretraining, two probes), ~6 at
+two; the others 5-30 CPU-seconds each, plus ~10 s of imports a subprocess. The full default matrix
+(6 settings) is ~30 CPU-minutes; on a loaded machine run pieces (``--tests guard --capabilities avx2``).
 """
 
 from __future__ import annotations
