@@ -35,7 +35,10 @@ from tests.trained_checks import TrainedCheck, assert_checks
 # pretrained features (the random-init row hardly moves: 11.6 -> 11.8 at 200); 200 epochs cost ~2 s
 # more. 24 pretraining epochs (240 steps) with 200-epoch probes: 12.9 (60-epoch probe) / 12.7 / 16.2 /
 # 7.1 / 15.9. The bound is under half the worst draw; a backbone whose pretraining does not learn
-# (optim.lr=1e-9) scores within ~1 point of random init, so it still fails.
+# (optim.lr=1e-9) scores within ~1 point of random init, so it still fails. With main's loss.normalize
+# default point_mean (issue 16.4), seed 0 over the kernel x thread matrix (this file merged onto main
+# e983e64): 15.96 default / 16.00 avx2 / 21.66 avx512 at one thread, 18.54 / 20.83 / 18.52 at two;
+# 3.0 holds with room on either code, and may be raised once more point_mean seeds are measured.
 GUARD_MARGIN = 3.0
 GUARD_PRETRAIN_EPOCHS = 24
 GUARD_PROBE_EPOCHS = 200
