@@ -100,7 +100,8 @@ def test_the_devkit_scores_the_results_folder_as_evaluate_does(world: World, tmp
         _assert_same(devkit, world.scores.voted_miou, world.scores.voted_iou, world.scores.class_names)
     else:
         _assert_same(devkit, world.scores.miou, world.scores.iou, world.scores.class_names)
-    assert 0.05 < devkit["miou"] < 1.0  # a real score (road, cars, buildings right), not an empty folder's NaN
+    # a real score, not an empty folder's NaN; no trained figure asserted (it moves across CPUs, issue 16)
+    assert np.isfinite(devkit["miou"]) and 0.0 < devkit["miou"] <= 1.0
 
 
 def test_meta_values_are_set_and_checked(world: World, tmp_path: Path) -> None:
