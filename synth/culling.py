@@ -20,8 +20,9 @@ def _to_sensor(corners: np.ndarray, sensor_from_global: np.ndarray) -> np.ndarra
 
 
 def camera_rects(corners: np.ndarray, cam_from_global: np.ndarray, intrinsics: np.ndarray, width: int, height: int,
-                 max_depth: float) -> list[tuple[int, int, int, int, int]]:
-    """(index, row0, row1, col0, col1) pixel rectangles for primitives with world corners (P, 8, 3)."""
+                 max_depth: float, margin_px: int = 0) -> list[tuple[int, int, int, int, int]]:
+    """(index, row0, row1, col0, col1) pixel rectangles for primitives with world corners (P, 8, 3);
+    `margin_px` widens each (a lens whose pixels lie up to that far from the pinhole's)."""
     cam = _to_sensor(corners, cam_from_global)
     z = cam[..., 2]
     candidate = (z.max(axis=1) > _NEAR) & (z.min(axis=1) < max_depth)
@@ -39,8 +40,9 @@ def camera_rects(corners: np.ndarray, cam_from_global: np.ndarray, intrinsics: n
         u = fx * front[:, 0] / front[:, 2] + cx
         v = fy * front[:, 1] / front[:, 2] + cy
         # Pixel j is tested when its centre j + 0.5 may lie inside; one pixel of slack absorbs rounding.
-        c0, c1 = max(0, int(np.floor(u.min())) - 1), min(width, int(np.ceil(u.max())) + 1)
-        r0, r1 = max(0, int(np.floor(v.min())) - 1), min(height, int(np.ceil(v.max())) + 1)
+        slack = 1 + margin_px
+        c0, c1 = max(0, int(np.floor(u.min())) - slack), min(width, int(np.ceil(u.max())) + slack)
+        r0, r1 = max(0, int(np.floor(v.min())) - slack), min(height, int(np.ceil(v.max())) + slack)
         if c0 < c1 and r0 < r1:
             rects.append((int(index), r0, r1, c0, c1))
     return rects

@@ -150,11 +150,13 @@ def _shade(dirs: np.ndarray, ray_length: np.ndarray, hits: RayHits, prims: Primi
 
 
 def render_camera(camera: CameraModel, rays_cam: np.ndarray, global_from_camera: np.ndarray, prims: PrimitiveArrays,
-                  layout: GroundLayout) -> CameraRender:
-    """Ray-cast one image through pixel centres. `rays_cam` is `rig.camera_ray_grid(camera)`."""
+                  layout: GroundLayout, *, margin_px: int = 0) -> CameraRender:
+    """Ray-cast one image through pixel centres. `rays_cam` is `rig.camera_ray_grid(camera)`, or any rays
+    (z = 1) whose pixels lie within `margin_px` of where `camera.intrinsics` puts them (a lens)."""
     height, width = camera.height, camera.width
     cam_from_global = invert_transform(global_from_camera)
-    rects = camera_rects(prims.corners, cam_from_global, camera.intrinsics, width, height, CAMERA_MAX_DEPTH_M)
+    rects = camera_rects(prims.corners, cam_from_global, camera.intrinsics, width, height, CAMERA_MAX_DEPTH_M,
+                         margin_px)
     rgb = np.zeros((height, width, 3), dtype=np.uint8)
     raw_class = np.zeros((height, width), dtype=np.uint8)
     instance = np.zeros((height, width), dtype=np.uint16)

@@ -238,7 +238,7 @@ def test_stage_cores_read_no_dataset_and_no_file() -> None:
 def test_settings_import_no_implementation() -> None:
     """The config layer is dataclasses only: reading a config loads no backend, network or dataset."""
     allowed = ("superflow.pipeline.superpixels.settings", "superflow.pipeline.teachers.settings",
-               "superflow.pipeline.base.errors", "superflow.schemas")
+               "superflow.pipeline.datasets.waymo.options", "superflow.pipeline.base.errors", "superflow.schemas")
     names = {n for n in _imports(ROOT / "pipeline" / "run" / "settings.py") if n.startswith("superflow.")}
     assert sorted(n for n in names if not n.startswith(allowed)) == []
     code = ("import sys, superflow.pipeline.run.settings as s; s.PipelineConfig(); "

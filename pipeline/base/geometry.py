@@ -149,6 +149,30 @@ def transform_points(target_from_source: np.ndarray, points: np.ndarray) -> np.n
     return out
 
 
+def distort(x: np.ndarray, y: np.ndarray, distortion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Brown-Conrady lens distortion of normalised image coordinates (x = X/Z, y = Y/Z, optical frame).
+
+    `distortion` is (k1, k2, p1, p2, k3), OpenCV's order, which is also Waymo's camera model
+    (`camera_model.cc`): with r2 = x^2 + y^2 and d = 1 + k1 r2 + k2 r2^2 + k3 r2^3,
+    x_d = x d + 2 p1 x y + p2 (r2 + 2 x^2) and y_d = y d + p1 (r2 + 2 y^2) + 2 p2 x y.
+    """
+    k1, k2, p1, p2, k3 = (float(v) for v in np.asarray(distortion, dtype=np.float64).reshape(5))
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+
+
+def distortion_radius(distortion: np.ndarray) -> float:
+    """The normalised radius up to which the radial distortion r (1 + k1 r^2 + k2 r^4 + k3 r^6) still grows
+    with r (inf when it always does). Beyond it the polynomial folds back, and points far outside the field
+    of view would land inside the image: `project_to_image` drops them."""
+    k1, k2, _, _, k3 = (float(v) for v in np.asarray(distortion, dtype=np.float64).reshape(5))
+    # d/dr = 1 + 3 k1 r^2 + 5 k2 r^4 + 7 k3 r^6; its smallest positive root in s = r^2.
+    roots = np.roots(np.trim_zeros(np.array([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0]), "f"))
+    positive = [r.real for r in roots if abs(r.imag) < 1e-12 and r.real > 0]
+    return float(np.sqrt(min(positive))) if positive else float("inf")
+
+
 def project_to_image(
     cam_from_lidar: np.ndarray,
     intrinsics: np.ndarray,
@@ -156,12 +180,15 @@ def project_to_image(
     width: int,
     height: int,
     min_depth: float = 1.0,
+    distortion: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Project LiDAR points into a pinhole camera, with the nuScenes devkit's visibility rule.
 
     The rule is that of `NuScenesExplorer.map_pointcloud_to_image`: a point is kept when
     depth > min_depth, 1 < u < width - 1 and 1 < v < height - 1 (strict inequalities; the one-pixel
-    margin and the minimum depth drop points on the camera casing).
+    margin and the minimum depth drop points on the camera casing). With `distortion` (k1, k2, p1, p2,
+    k3) not all zero, the normalised coordinates are distorted (`distort`) before K, and points beyond
+    `distortion_radius` are not kept; all zero (or None) is the plain pinhole, computed as before.
 
     Args:
         cam_from_lidar: (4, 4) transform from the LiDAR frame to the camera frame (x right, y down,
@@ -171,6 +198,7 @@ def project_to_image(
         width: image width in pixels.
         height: image height in pixels.
         min_depth: points at camera depth <= min_depth (metres) are not kept.
+        distortion: (5,) lens distortion (k1, k2, p1, p2, k3), or None for a pinhole camera.
 
     Returns:
         uv: (N, 2) float64 pixel coordinates (u = column, v = row) of every point; meaningless where
@@ -185,6 +213,8 @@ def project_to_image(
     k = np.asarray(intrinsics, dtype=np.float64)
     if k.shape != (3, 3):
         raise ValueError(f"expected (3, 3) intrinsics, got {k.shape}")
+    if distortion is not None and np.any(np.asarray(distortion) != 0):
+        return _project_distorted(p_cam, k, np.asarray(distortion, dtype=np.float64), width, height, min_depth)
     homogeneous = p_cam @ k.T
     with np.errstate(divide="ignore", invalid="ignore"):
         # Per column for the same reason as in `transform_points` (a 2-wide broadcast is ~5x slower).
@@ -193,6 +223,30 @@ def project_to_image(
         np.divide(homogeneous[:, 1], homogeneous[:, 2], out=uv[:, 1])
     # 3. The devkit's keep rule, in its order.
     mask = depth > min_depth
+    mask &= uv[:, 0] > 1
+    mask &= uv[:, 0] < width - 1
+    mask &= uv[:, 1] > 1
+    mask &= uv[:, 1] < height - 1
+    return uv, depth, mask
+
+
+def _project_distorted(p_cam: np.ndarray, k: np.ndarray, distortion: np.ndarray, width: int, height: int,
+                       min_depth: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`project_to_image` for a camera with lens distortion (K's last row must be (0, 0, 1))."""
+    if not np.array_equal(k[2], [0.0, 0.0, 1.0]):
+        raise ValueError(f"a distorted camera needs intrinsics with last row (0, 0, 1), got {k[2].tolist()}")
+    depth = p_cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x, y = p_cam[:, 0] / depth, p_cam[:, 1] / depth
+    limit = distortion_radius(distortion)
+    with np.errstate(invalid="ignore", over="ignore"):
+        inside = x * x + y * y < limit * limit
+        xd, yd = distort(x, y, distortion)
+    uv = np.empty((p_cam.shape[0], 2), dtype=np.float64)
+    uv[:, 0] = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
+    uv[:, 1] = k[1, 1] * yd + k[1, 2]
+    mask = depth > min_depth
+    mask &= inside
     mask &= uv[:, 0] > 1
     mask &= uv[:, 0] < width - 1
     mask &= uv[:, 1] > 1

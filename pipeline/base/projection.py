@@ -25,12 +25,14 @@ class CameraGeometry:
         intrinsics: (3, 3) float64 pinhole matrix K.
         width: image width, pixels.
         height: image height, pixels.
+        distortion: (5,) float64 lens distortion (k1, k2, p1, p2, k3), or None (pinhole).
     """
 
     cam_from_lidar: np.ndarray
     intrinsics: np.ndarray
     width: int
     height: int
+    distortion: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,8 @@ def point_pixel_pairs(xyz: np.ndarray, cameras: Sequence[CameraGeometry], *, min
     n = int(xyz.shape[0])
     indices, cams, uvs = [], [], []
     for c, cam in enumerate(cameras):
-        uv, _, keep = project_to_image(cam.cam_from_lidar, cam.intrinsics, xyz, cam.width, cam.height, min_depth)
+        uv, _, keep = project_to_image(cam.cam_from_lidar, cam.intrinsics, xyz, cam.width, cam.height, min_depth,
+                                       distortion=cam.distortion)
         idx = np.flatnonzero(keep)
         indices.append(idx.astype(np.int32))
         cams.append(np.full(idx.shape[0], c, dtype=np.uint8))

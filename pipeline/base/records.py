@@ -20,7 +20,9 @@ class CameraFrame:
 
     `cam_from_lidar` maps points in the keyframe's LiDAR frame (at the LiDAR timestamp) into this
     camera's frame at the camera's own timestamp: camera <- ego(cam time) <- global <- ego(lidar time)
-    <- lidar. `intrinsics` is the 3x3 pinhole matrix K, so pixel = K @ p_cam / p_cam[2].
+    <- lidar. `intrinsics` is the 3x3 pinhole matrix K, so pixel = K @ p_cam / p_cam[2]; a camera with
+    lens distortion (Waymo's) also gives `distortion` (k1, k2, p1, p2, k3), applied to the normalised
+    coordinates before K (`superflow.pipeline.base.geometry.distort`); None for a pinhole camera.
     """
 
     channel: str
@@ -31,6 +33,7 @@ class CameraFrame:
     timestamp_us: int
     intrinsics: np.ndarray  # (3, 3) float64
     cam_from_lidar: np.ndarray  # (4, 4) float64
+    distortion: np.ndarray | None = None  # (5,) float64, or None (pinhole)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from typing import Any
 
 from superflow.pipeline.base.errors import DatasetError
 from superflow.pipeline.datasets.adapter import DatasetAdapter
+from superflow.pipeline.datasets.waymo.options import WaymoOptions
 from superflow.schemas.errors import ConfigError
 
 
@@ -38,6 +39,7 @@ class AdapterOptions:
         label_config: the learning map to use instead of the dataset's default: a packaged label config
             of that dataset by name, or a YAML file (`superflow.pipeline.datasets.label_config`); "" for
             the default.
+        waymo: `dataset.waymo` (the Waymo adapter's returns and LiDARs; others ignore it).
     """
 
     dataroot: str
@@ -46,6 +48,7 @@ class AdapterOptions:
     scenes: tuple[str, ...] = ()
     split: str = ""
     label_config: str = ""
+    waymo: WaymoOptions = WaymoOptions()
 
 
 # open(options) -> the adapter; ConfigError for a setting the dataset does not have.
@@ -88,6 +91,13 @@ def _open_semantickitti(options: AdapterOptions) -> DatasetAdapter:
     return SemanticKittiAdapter(options.dataroot, split=options.split, scenes=options.scenes)
 
 
+def _open_waymo(options: AdapterOptions) -> DatasetAdapter:
+    from superflow.pipeline.datasets.waymo.adapter import WaymoAdapter
+
+    return WaymoAdapter(options.dataroot, split=options.split, num_sweeps=options.num_sweeps, scenes=options.scenes,
+                        label_config=options.label_config, options=options.waymo)
+
+
 ADAPTERS: tuple[AdapterEntry, ...] = (
     AdapterEntry("nuscenes", "nuScenes v1.0 tables + lidarseg (the synthetic world is written in this format too)",
                  ("{version}/*.json",), _open_nuscenes),
@@ -95,6 +105,9 @@ ADAPTERS: tuple[AdapterEntry, ...] = (
                  ("sequences/*/calib.txt", "sequences/*/poses.txt", "sequences/*/times.txt",
                   "dataset/sequences/*/calib.txt", "dataset/sequences/*/poses.txt", "dataset/sequences/*/times.txt"),
                  _open_semantickitti),
+    AdapterEntry("waymo", "Waymo Open Dataset v2 Parquet components (a split folder, or the bucket's level above "
+                 "training/ and validation/); five cameras", ("vehicle_pose/*.parquet", "lidar_segmentation/*.parquet",
+                 "*/vehicle_pose/*.parquet", "*/lidar_segmentation/*.parquet"), _open_waymo),
 )
 
 
@@ -127,7 +140,7 @@ def index_signature(entry: AdapterEntry, dataroot: str, version: str) -> tuple[t
 
 def open_adapter(entry: AdapterEntry, dataroot: str, version: str, *, num_sweeps: int = 0,
                  scenes: tuple[str, ...] = (), split: str = "", label_config: str = "",
-                 adapters: Sequence[AdapterEntry] = ()) -> DatasetAdapter:
+                 adapters: Sequence[AdapterEntry] = (), waymo: WaymoOptions = WaymoOptions()) -> DatasetAdapter:
     """The adapter of `entry` over `dataroot` (cached per process while its index files are unchanged).
 
     `adapters`: the other datasets the caller knows; when `dataroot` is not an `entry` dataset, the error
@@ -137,7 +150,7 @@ def open_adapter(entry: AdapterEntry, dataroot: str, version: str, *, num_sweeps
         ConfigError: a setting the dataset does not have.
         DatasetError: the folder is not such a dataset (the adapter's message names what is missing).
     """
-    options = AdapterOptions(dataroot, version, num_sweeps, tuple(scenes), split, label_config)
+    options = AdapterOptions(dataroot, version, num_sweeps, tuple(scenes), split, label_config, waymo)
     try:
         return _open(entry, options, index_signature(entry, dataroot, version))
     except DatasetError as error:

@@ -76,7 +76,7 @@ class DatasetInputs:
             d = self.dataset
             self._opened["adapter"] = open_adapter(self.entry, d.dataroot, d.version, num_sweeps=self.num_sweeps,
                                                    scenes=d.scenes, split=d.split, label_config=d.label_config,
-                                                   adapters=self.known)
+                                                   adapters=self.known, waymo=d.waymo)
         return self._opened["adapter"]
 
     def __getstate__(self) -> dict[str, object]:

@@ -57,7 +57,7 @@ WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow
                   "superflow.pipeline.teachers.pooling")
 
 STAGES: tuple[Stage, ...] = (
-    sample_stage("calibrate", 2, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
+    sample_stage("calibrate", 3, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
     unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
     sample_stage("superpixels", 3, segment_sample, outputs=("superpixels", "teacher_maps"),
                  config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),

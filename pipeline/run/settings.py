@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from superflow.pipeline.datasets.waymo.options import WaymoOptions
 from superflow.pipeline.superpixels.settings import BACKEND_NAMES, SuperpixelConfig
 from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.schemas.constants import CAMERA_CHANNELS
@@ -35,6 +36,7 @@ class DatasetConfig:
             dataset's packaged label configs or a YAML file of the same form
             (`superflow.pipeline.datasets.label_config`; empty: the dataset's default).
         cameras: camera channels, in shard order.
+        waymo: Waymo only: which range-image returns and LiDARs become points.
     """
 
     name: str = "nuscenes"
@@ -44,6 +46,7 @@ class DatasetConfig:
     split: str = ""
     label_config: str = ""
     cameras: tuple[str, ...] = CAMERA_CHANNELS
+    waymo: WaymoOptions = WaymoOptions()
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """Stage `calibrate`: per keyframe, the geometry every later stage needs, as plain arrays.
 
-For each keyframe: `cam_from_lidar` (V, 4, 4) and intrinsics (V, 3, 3) of its V cameras, their image
-sizes (V, 2) as (W, H), `global_from_lidar` (4, 4), and its sweeps' `lidar_from_sweep` (K, 4, 4) and
-time lags. (The temporal neighbours are the stage `neighbours`, `neighbours.py`.)
+For each keyframe: `cam_from_lidar` (V, 4, 4), intrinsics (V, 3, 3) and lens distortion (V, 5) of its V
+cameras (zeros for a pinhole camera), their image sizes (V, 2) as (W, H), `global_from_lidar` (4, 4), and
+its sweeps' `lidar_from_sweep` (K, 4, 4) and time lags. (The temporal neighbours are the stage `neighbours`, `neighbours.py`.)
 """
 
 from __future__ import annotations
@@ -27,11 +27,13 @@ class Calibration:
     global_from_lidar: np.ndarray  # (4, 4) float64
     lidar_from_sweep: np.ndarray  # (K, 4, 4) float64
     sweep_time_lag_s: np.ndarray  # (K,) float64
+    distortion: np.ndarray  # (V, 5) float64, (k1, k2, p1, p2, k3); zeros for a pinhole camera
 
     def cameras(self) -> list[CameraGeometry]:
         """The cameras as projection inputs, in order."""
         return [
-            CameraGeometry(self.cam_from_lidar[c], self.intrinsics[c], int(self.image_size[c, 0]), int(self.image_size[c, 1]))
+            CameraGeometry(self.cam_from_lidar[c], self.intrinsics[c], int(self.image_size[c, 0]), int(self.image_size[c, 1]),
+                           distortion=self.distortion[c])
             for c in range(self.cam_from_lidar.shape[0])
         ]
 
@@ -59,6 +61,8 @@ def calibrate(record: KeyframeRecord, channels: Sequence[str]) -> Calibration:
         lidar_from_sweep=np.stack([s.lidar_from_sweep for s in record.sweeps]).astype(np.float64)
         if record.sweeps else np.zeros((0, 4, 4), np.float64),
         sweep_time_lag_s=np.array([s.time_lag_s for s in record.sweeps], dtype=np.float64),
+        distortion=np.array([np.zeros(5) if c.distortion is None else np.asarray(c.distortion, np.float64).reshape(5)
+                             for c in cams], dtype=np.float64).reshape(-1, 5),
     )
 
 

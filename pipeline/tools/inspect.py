@@ -181,7 +181,7 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path,
     token = row["sample_token"]
     adapter = open_adapter(adapter_entry(ds.name, adapters), ds.dataroot, ds.version,
                            num_sweeps=config.sweeps.num_sweeps, scenes=ds.scenes, split=ds.split,
-                           label_config=ds.label_config)
+                           label_config=ds.label_config, waymo=ds.waymo)
     record = adapter.record(token)
     by_channel = {c.channel: c for c in record.cameras}
     segments = _superpixel_maps(out, token)

@@ -8,6 +8,7 @@ from pyquaternion import Quaternion
 
 from superflow.pipeline.base.errors import CalibrationError
 from superflow.pipeline.base.geometry import (
+    distortion_radius,
     invert_transform,
     project_to_image,
     quaternion_from_rotation,
@@ -124,3 +125,38 @@ def test_project_zero_depth_is_masked_without_warnings() -> None:
     with np.errstate(all="raise"):
         _, _, mask = project_to_image(np.eye(4), K, np.zeros((1, 3)), width=100, height=80)
     assert not mask[0]
+
+
+def test_distorted_projection_matches_opencv() -> None:
+    """With (k1, k2, p1, p2, k3) the projection is OpenCV's `projectPoints` (an independent implementation)."""
+    import cv2
+
+    distortion = np.array([-0.12, 0.03, 8e-4, -5e-4, 0.002])
+    rng = np.random.default_rng(4)
+    points = np.column_stack([rng.uniform(-3, 3, 200), rng.uniform(-2, 2, 200), rng.uniform(4, 30, 200)])
+    cam_from_lidar = transform_from(rotation_from_quaternion([0.99, 0.05, -0.08, 0.02] / np.linalg.norm([0.99, 0.05, -0.08, 0.02])),
+                                    [0.3, -0.1, 0.2])
+    uv, depth, mask = project_to_image(cam_from_lidar, K, points, 100, 80, distortion=distortion)
+    rvec, _ = cv2.Rodrigues(cam_from_lidar[:3, :3])
+    expected, _ = cv2.projectPoints(points, rvec, cam_from_lidar[:3, 3], K, distortion)
+    np.testing.assert_allclose(uv, expected.reshape(-1, 2), atol=1e-8)
+    inside = (expected[:, 0, 0] > 1) & (expected[:, 0, 0] < 99) & (expected[:, 0, 1] > 1) & (expected[:, 0, 1] < 79)
+    np.testing.assert_array_equal(mask, inside & (depth > 1.0))
+    # All-zero coefficients are the pinhole, bit for bit.
+    plain = project_to_image(cam_from_lidar, K, points, 100, 80)
+    zero = project_to_image(cam_from_lidar, K, points, 100, 80, distortion=np.zeros(5))
+    for a, b in zip(plain, zero):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_points_beyond_the_lens_fold_are_dropped() -> None:
+    distortion = np.array([-0.3, 0.0, 0.0, 0.0, 0.0])  # r (1 - 0.3 r^2) grows until r = 1 / sqrt(0.9)
+    limit = distortion_radius(distortion)
+    np.testing.assert_allclose(limit, 1.0 / np.sqrt(0.9))
+    assert distortion_radius(np.zeros(5)) == float("inf")
+    # Far outside the field of view the polynomial folds back into the image; such points are not kept.
+    far = np.array([[1.6 * 10.0, 0.0, 10.0], [0.5 * 10.0, 0.0, 10.0]])
+    uv, _, mask = project_to_image(np.eye(4), K, far, 100, 80, distortion=distortion)
+    assert 1 < uv[0, 0] < 99 and not mask[0]  # lands inside, but beyond the fold
+    assert mask[1]
+

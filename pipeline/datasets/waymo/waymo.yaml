@@ -1,0 +1,100 @@
+# Waymo Open Dataset v2 3D semantic segmentation: the 23 types of protos/segmentation.proto as 22
+# learning classes: TYPE_UNDEFINED is ignore (0), type k is class k, so
+# the scores are the official 22-class metric (compute_segmentation_metrics_main.cc skips TYPE_UNDEFINED).
+dataset: waymo
+source: "waymo-research/waymo-open-dataset @99a4cb3 src/waymo_open_dataset/protos/segmentation.proto (Type enum)"
+labels:
+  0: TYPE_UNDEFINED
+  1: TYPE_CAR
+  2: TYPE_TRUCK
+  3: TYPE_BUS
+  4: TYPE_OTHER_VEHICLE
+  5: TYPE_MOTORCYCLIST
+  6: TYPE_BICYCLIST
+  7: TYPE_PEDESTRIAN
+  8: TYPE_SIGN
+  9: TYPE_TRAFFIC_LIGHT
+  10: TYPE_POLE
+  11: TYPE_CONSTRUCTION_CONE
+  12: TYPE_BICYCLE
+  13: TYPE_MOTORCYCLE
+  14: TYPE_BUILDING
+  15: TYPE_VEGETATION
+  16: TYPE_TREE_TRUNK
+  17: TYPE_CURB
+  18: TYPE_ROAD
+  19: TYPE_LANE_MARKER
+  20: TYPE_OTHER_GROUND
+  21: TYPE_WALKABLE
+  22: TYPE_SIDEWALK
+learning_map:
+  0: 0
+  1: 1
+  2: 2
+  3: 3
+  4: 4
+  5: 5
+  6: 6
+  7: 7
+  8: 8
+  9: 9
+  10: 10
+  11: 11
+  12: 12
+  13: 13
+  14: 14
+  15: 15
+  16: 16
+  17: 17
+  18: 18
+  19: 19
+  20: 20
+  21: 21
+  22: 22
+learning_map_inv:
+  0: 0
+  1: 1
+  2: 2
+  3: 3
+  4: 4
+  5: 5
+  6: 6
+  7: 7
+  8: 8
+  9: 9
+  10: 10
+  11: 11
+  12: 12
+  13: 13
+  14: 14
+  15: 15
+  16: 16
+  17: 17
+  18: 18
+  19: 19
+  20: 20
+  21: 21
+  22: 22
+class_names:
+  - car
+  - truck
+  - bus
+  - other_vehicle
+  - motorcyclist
+  - bicyclist
+  - pedestrian
+  - sign
+  - traffic_light
+  - pole
+  - construction_cone
+  - bicycle
+  - motorcycle
+  - building
+  - vegetation
+  - tree_trunk
+  - curb
+  - road
+  - lane_marker
+  - other_ground
+  - walkable
+  - sidewalk
