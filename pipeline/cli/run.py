@@ -59,6 +59,9 @@ def run_command(adapters: Sequence[AdapterEntry]) -> click.Command:
         except OSError as error:  # the disk, not the data: one line, never a traceback
             raise click.ClickException(str(disk_error(error, f"writing {out}"))) from None
         click.echo(result.summary.format())
+        if result.unlabelled_skipped:
+            click.echo(f"{result.unlabelled_skipped} sample(s) without labels skipped (the scans layout holds "
+                       "labelled samples only)")
         if not result.summary.ok:
             click.echo(f"{len(result.summary.quarantined_samples)} sample(s) quarantined; reasons in "
                        f"{result.summary.manifest}. Repair the inputs named above and run the same command again: the "
@@ -98,6 +101,9 @@ def scans_command(adapters: Sequence[AdapterEntry]) -> click.Command:
         except SuperFlowError as error:
             raise click.ClickException(str(error)) from error
         click.echo(result.summary.format())
+        if result.unlabelled_skipped:
+            click.echo(f"{result.unlabelled_skipped} sample(s) without labels skipped (the scans layout holds "
+                       "labelled samples only)")
         click.echo(f"wrote scans of {dataset} to {out}")
 
     return scans

@@ -7,7 +7,10 @@ the only caller of the loaders. Adding a dataset is one adapter module, one entr
 `superflow.pipeline.datasets.catalog.ADAPTERS`, and its tests (docs/ADDING_A_DATASET.md).
 
 A dataset whose cameras also come with annotation maps (a class and an object id per pixel) says so
-by being a `CameraTruthAdapter` too: the `synthetic_gt` superpixel backend reads those maps.
+by being a `CameraTruthAdapter` too: the `synthetic_gt` superpixel backend reads those maps. A dataset
+with cameras names them in shard order (`CameraAdapter.camera_channels`). A dataset whose labels cover
+only some samples (Waymo: about one frame in five) says which (`LabelledSubsetAdapter.has_labels`): the
+scans layout, for downstream training and evaluation, takes only those and counts the others as skipped.
 
 Loaders raise the project's `DatasetError` family (naming the file and what to do); the engine then
 quarantines the one sample that needed it.
@@ -84,3 +87,20 @@ class CameraTruthAdapter(DatasetAdapter, Protocol):
     def camera_truth(self, camera: CameraFrame) -> CameraTruth:
         """The camera image's maps: class (H, W) int16 learning class, instance (H, W) int32 object id."""
         ...
+
+
+class CameraAdapter(DatasetAdapter, Protocol):
+    """An adapter with cameras (`has_cameras`): their channels, in the order training shards store them
+    (the default of `dataset.cameras`; every record carries a `CameraFrame` of each)."""
+
+    @property
+    def camera_channels(self) -> tuple[str, ...]: ...
+
+
+class LabelledSubsetAdapter(DatasetAdapter, Protocol):
+    """An adapter whose labels cover only some samples, and says which."""
+
+    def has_labels(self, token: str) -> bool:
+        """Whether sample `token` has point labels (the others' scans carry label 0 everywhere)."""
+        ...
+

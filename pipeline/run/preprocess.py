@@ -35,6 +35,7 @@ from superflow.pipeline.dag import (
 from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE
 from superflow.pipeline.dag.units import WorkUnit
+from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, adapter_entry
 from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
@@ -57,11 +58,13 @@ SHARDS_DIR = "shards"
 
 @dataclass(frozen=True)
 class PreprocessResult:
-    """What a run did: the engine's summary and where the training contract was written."""
+    """What a run did: the engine's summary, where the training contract was written, and how many samples
+    the scans layout left out for having no labels (`scans_selection`)."""
 
     summary: RunSummary
     out: Path
     frames_written: bool
+    unlabelled_skipped: int = 0
 
 
 def open_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS, *,
@@ -89,12 +92,29 @@ def resolve_layout(config: PipelineConfig, dataset: DatasetInputs) -> str:
     return layout
 
 
+def scans_selection(adapter: DatasetAdapter) -> tuple[list[tuple[str, tuple[str, ...]]], int]:
+    """The (scene, tokens) a scans run writes, and how many samples it skips: all of them, unless the
+    adapter says which have labels (`LabelledSubsetAdapter`), then only those (downstream needs labels)."""
+    scenes = [(s.name, s.sample_tokens) for s in adapter.scenes()]
+    has_labels = getattr(adapter, "has_labels", None)
+    if has_labels is None:
+        return scenes, 0
+    kept = [(name, tuple(t for t in tokens if has_labels(t))) for name, tokens in scenes]
+    skipped = sum(len(t) for _, t in scenes) - sum(len(t) for _, t in kept)
+    if skipped:
+        logger.info("%s: %d of %d samples have no labels; the scans layout skips them", adapter.name, skipped,
+                    sum(len(t) for _, t in scenes))
+    return [(name, tokens) for name, tokens in kept if tokens], skipped
+
+
 def plan_units(config: PipelineConfig, dataset: DatasetInputs, layout: str | None = None) -> tuple[WorkUnit, ...]:
-    """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
+    """The dataset's work units (time-ordered chunks of scenes), in scene-name order; for the scans layout,
+    of the labelled samples only (`scans_selection`)."""
     adapter = dataset.adapter()
     layout = layout or resolve_layout(config, dataset)
-    size = config.units.max_scans if layout == "scans" else config.units.max_samples
-    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=size)
+    if layout == "scans":
+        return make_units(scans_selection(adapter)[0], max_samples=config.units.max_scans)
+    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=config.units.max_samples)
 
 
 def preflight(config: PipelineConfig, layout: str) -> None:
@@ -187,7 +207,8 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset:
     frames_written = FRAMES_OUTPUT in summary.dataset_outputs
     if frames_written and options.limit is None:
         remove_stale_groups(out, {p for _, p in shards.paths})
-    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+    skipped = scans_selection(dataset.adapter())[1] if layout == "scans" else 0
+    return PreprocessResult(summary=summary, out=out, frames_written=frames_written, unlabelled_skipped=skipped)
 
 
 def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], dataset: DatasetInputs, *,

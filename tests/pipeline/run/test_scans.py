@@ -114,8 +114,8 @@ def test_nuscenes_scans_equal_the_reader(tiny_world, tmp_path: Path) -> None:
 
 
 def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="known datasets: nuscenes, semantickitti"):
-        write_scans("waymo", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown dataset 'lyft'; known datasets: nuscenes, semantickitti"):
+        write_scans("lyft", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="no versions"):
         write_scans("semantickitti", kitti.root, tmp_path / "a", version="v1.0-mini")
     with pytest.raises(ConfigError, match="unknown SemanticKITTI split"):
