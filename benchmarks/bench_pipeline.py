@@ -65,7 +65,8 @@ from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E
 from superflow.pipeline.run.graph import STAGES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
 from superflow.pipeline.run.outputs import GroupSink  # noqa: E402
-from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units, run_externals, run_preprocess  # noqa: E402
+from superflow.pipeline.run.preprocess import (  # noqa: E402
+    WORK_DIR, open_dataset, open_run_dataset, plan_units, run_externals, run_preprocess)
 from superflow.pipeline.run.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
 from superflow.pipeline.superpixels.quality import achievable_segmentation_accuracy, boundary_recall  # noqa: E402
 from superflow.synth.config import SynthConfig, parse_image_size  # noqa: E402
@@ -144,7 +145,7 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
     the wall clock and with this process's CPU time: on a shared machine the CPU time is the steadier
     figure. Only the first `limit` samples are run, as `RunOptions.limit` would."""
     shutil.rmtree(out, ignore_errors=True)
-    dataset = open_dataset(config)
+    config, dataset = open_run_dataset(config)
     all_units = plan_units(config, dataset)
     units = limit_units(all_units, limit)
     store = ArtifactStore(out / WORK_DIR)
@@ -483,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"camera images: the photographs {', '.join(PHOTOS)}", flush=True)
     else:
         world = ensure_world(args.world or Path("/tmp/superflow_bench_world"), args.samples, width, height)
-    config = pipeline_config(world, args.samples)
+    config = open_run_dataset(pipeline_config(world, args.samples))[0]
     channels = tuple(config.dataset.cameras)
     reader = NuScenesReader(world, VERSION, n_sweeps=config.sweeps.num_sweeps)
     tables = load_tables(world, VERSION)

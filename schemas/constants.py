@@ -1,7 +1,8 @@
 """Label and camera conventions shared by the pipeline and the trainer.
 
 The nuScenes lidarseg 16-class benchmark: stored label ids are 1..16 in the order of `CLASS_NAMES`
-(id = position + 1) and 0 means "ignore" (noise, unlabelled, or classes outside the benchmark).
+(id = position + 1) and 0 means "ignore" (noise, unlabelled, or classes outside the benchmark). A shard
+names its own classes and cameras (attributes `class_names`, `camera_channels`); these are nuScenes'.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ CLASS_NAMES: tuple[str, ...] = (
 )
 NUM_CLASSES = len(CLASS_NAMES)
 
-# Camera index c in every shard array (`pairs/camera`, the camera axis of `calib/*`) is a position here:
-# clockwise around the vehicle starting at the front.
+# nuScenes' six cameras, clockwise around the vehicle starting at the front: the order the nuScenes adapter
+# gives them in, so a nuScenes shard's camera index c is a position here. A shard's own cameras are its
+# attribute `camera_channels` (shard v3: a Waymo shard has five); these constants name nuScenes' only.
 CAMERA_CHANNELS: tuple[str, ...] = (
     "CAM_FRONT",
     "CAM_FRONT_RIGHT",

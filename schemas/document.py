@@ -23,6 +23,7 @@ from superflow.schemas.spec import (
     GroupSpec,
     TableSpec,
     format_shape,
+    parse_dim,
 )
 
 REGENERATE = "python -m superflow.schemas.document > docs/SHARDS.md"
@@ -55,7 +56,7 @@ superpoint = shard["points/superpoint"][p0:p1]  # sample-local superpixel id, -1
 m0, m1 = shard["superpixels/offsets"][i : i + 2]
 pooled = shard["features/pooled"][m0:m1]  # (m_i, E) float16, row k = superpixel k
 teacher_feature_per_point = pooled[superpoint[superpoint >= 0]]
-cam_from_lidar = shard["calib/cam_from_lidar"][i]  # (6, 4, 4) float64
+cam_from_lidar = shard["calib/cam_from_lidar"][i]  # (C, 4, 4) float64, C = len(camera_channels)
 camera_names = shard.attrs["camera_channels"]
 
 # Out of core with dask: the frame index as a dataframe, any array as a lazy dask array.
@@ -149,15 +150,19 @@ def _conventions() -> str:
   place, so a reader never sees a partial artifact; leftovers of an interrupted run are safe to
   delete.
 
-Labels (`points/label`, attr `class_names`): {IGNORE_LABEL} = ignore, then
+Labels (`points/label`) are the dataset's learning classes, named by the attribute `class_names`:
+{IGNORE_LABEL} = ignore, then 1..K. A nuScenes shard holds the 16 nuScenes-lidarseg classes below; a
+Waymo shard its 22 (TYPE_CAR .. TYPE_SIDEWALK, TYPE_UNDEFINED as ignore); a scans group any number.
 
-| id | class |
+| id | nuScenes class |
 |---:|---|
 {classes}
 
-Cameras (`pairs/camera`, `superpixels/camera`, the camera axis of `calib/*`):
+Cameras (`pairs/camera`, `superpixels/camera`, the camera axis C of `calib/*`) are the dataset's, named by
+the attribute `camera_channels` (since shard v3). A nuScenes shard holds the six below; a Waymo shard
+FRONT, FRONT_LEFT, FRONT_RIGHT, SIDE_LEFT, SIDE_RIGHT (camera indices 0..4).
 
-| index | channel |
+| index | nuScenes channel |
 |---:|---|
 {cameras}
 """
@@ -217,10 +222,14 @@ def _group_body(spec: GroupSpec) -> str:
 
 
 def _value_range(arr: ArraySpec) -> str:
-    """"[0, 16]", or ">= -1" where the upper end is only the dtype's own limit."""
+    """"[0, 16]", "[0, C-1]" for a bound by a dim, or ">= -1" where the upper end is only the dtype's own limit."""
     if arr.value_range is None:
         return ""
     low, high = arr.value_range
+    if arr.below:
+        name, plus = parse_dim(arr.below)
+        top = name if plus == 1 else f"{name}{plus - 1:+d}"
+        return f"[{low}, {top}]"
     dtype = np.dtype(arr.dtype)
     top = np.iinfo(dtype).max if dtype.kind in "iu" else np.inf
     return f">= {low}" if high >= top else f"[{low}, {high}]"

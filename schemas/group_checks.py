@@ -91,8 +91,10 @@ def check_offsets(
             raise SchemaError(f"{where}: offsets array {path} must equal {arr.equal_to}")
 
 
-def check_attrs(attrs: Mapping[str, Any], spec: GroupSpec, dims: Mapping[str, int], where: str) -> None:
-    """Every declared attribute is present, of its kind, and consistent with the dims it names."""
+def check_attrs(attrs: Mapping[str, Any], spec: GroupSpec, dims: Mapping[str, int], where: str) -> dict[str, int]:
+    """Every declared attribute is present, of its kind, and consistent with the dims it names; returns the
+    dims with those that only an attribute gives (a "str_list" length, an "int") bound to it."""
+    dims = dict(dims)
     for attr in spec.attrs:
         if attr.name not in attrs:
             raise SchemaError(f"{where}: missing attribute {attr.name!r} declared by {spec.id}")
@@ -113,15 +115,19 @@ def check_attrs(attrs: Mapping[str, Any], spec: GroupSpec, dims: Mapping[str, in
             )
         if attr.dim:
             got = len(value) if attr.kind == "str_list" else value
+            dims.setdefault(attr.dim, got)
             if got != dims[attr.dim]:
                 raise SchemaError(
                     f"{where}: attribute {attr.name!r} gives {got} for {attr.dim}, "
                     f"the arrays give {dims[attr.dim]}"
                 )
+    return dims
 
 
-def check_values(spec: GroupSpec, arrays: Mapping[str, np.ndarray], where: str) -> None:
-    """Write-time value checks: inclusive value ranges and sample-local indices within their sample."""
+def check_values(spec: GroupSpec, arrays: Mapping[str, np.ndarray], where: str,
+                 dims: Mapping[str, int] | None = None) -> None:
+    """Write-time value checks: inclusive value ranges, upper bounds by a dim (`below`, `dims` from
+    `check_attrs`) and sample-local indices within their sample."""
     for path, arr in spec.arrays():
         values = arrays[path]
         if arr.value_range is not None and values.size:
@@ -131,6 +137,12 @@ def check_values(spec: GroupSpec, arrays: Mapping[str, np.ndarray], where: str) 
                 raise SchemaError(
                     f"{where}: array {path} holds values in [{vmin}, {vmax}], allowed [{low}, {high}]"
                 )
+        if arr.below and values.size:
+            name, plus = parse_dim(arr.below)
+            limit = (dims or {})[name] + plus
+            if values.max() >= limit:
+                raise SchemaError(f"{where}: array {path} holds {values.max()}, but {arr.below} = {limit} bounds it "
+                                  f"({name} from the group's arrays and attributes)")
         if arr.indexes:
             _check_local_index(path, arr, arrays, where)
 

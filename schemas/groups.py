@@ -71,8 +71,8 @@ def write_group(
     dims = resolve_dims(spec, shapes, where)
     check_offsets(spec, {p: arrays[p] for p in spec.offsets_paths()}, shapes, where)
     clean_attrs = _jsonable(attrs)
-    check_attrs(clean_attrs, spec, dims, where)
-    check_values(spec, arrays, where)
+    dims = check_attrs(clean_attrs, spec, dims, where)
+    check_values(spec, arrays, where, dims)
     group_attrs = {ZARR_ID_ATTR: spec.id, ZARR_VERSION_ATTR: spec.version, **clean_attrs}
     with atomic_path(path) as tmp:
         _write_tree(tmp, spec, arrays, group_attrs)

@@ -8,11 +8,13 @@ Conventions that hold for every array here:
   sample can be sliced out and used without rebasing anything.
 - Points are in the keyframe's LiDAR frame at the keyframe's LiDAR timestamp, in metres.
 - Transforms are `target_from_source`, 4x4 float64, row-major, applied as target = T @ [x, y, z, 1].
+- The cameras and the classes are the data's own (since v3): C cameras, named by the attribute
+  `camera_channels` (nuScenes' six, Waymo's five), and K learning classes named by `class_names`
+  (nuScenes-lidarseg's 16, Waymo's 22); camera indices and labels are checked against them on write.
 """
 
 from __future__ import annotations
 
-from superflow.schemas.constants import NUM_CAMERAS, NUM_CLASSES
 from superflow.schemas.spec import ArraySpec, AttrSpec, DimSpec, GroupSpec, SubgroupSpec
 
 SHARD_DIR = "shards"
@@ -20,7 +22,7 @@ SHARD_PATTERN = SHARD_DIR + "/shard-{index:05d}.zarr"
 
 _INT32_MAX = 2**31 - 1
 _LIDAR = "LiDAR (keyframe, at its timestamp)"
-_C = NUM_CAMERAS
+_C = "C"
 
 
 def shard_relpath(index: int) -> str:
@@ -49,8 +51,8 @@ POINTS = SubgroupSpec(
             "ring", "uint8", ("N",), "laser ring (beam) index (nuScenes: 0..31)", offsets="points/offsets"
         ),
         ArraySpec(
-            "label", "uint8", ("N",), f"semantic class id 1..{NUM_CLASSES} (attr class_names), 0 = ignore",
-            offsets="points/offsets", value_range=(0, NUM_CLASSES),
+            "label", "uint8", ("N",), "semantic class id 1..K (attr class_names), 0 = ignore",
+            offsets="points/offsets", value_range=(0, 255), below="K+1",
         ),
         ArraySpec(
             "superpoint", "int32", ("N",),
@@ -98,8 +100,8 @@ PAIRS = SubgroupSpec(
             offsets="pairs/offsets", indexes="points/offsets", value_range=(0, _INT32_MAX),
         ),
         ArraySpec(
-            "camera", "uint8", ("P",), "camera index 0..5 (attr camera_channels)",
-            offsets="pairs/offsets", value_range=(0, _C - 1),
+            "camera", "uint8", ("P",), "camera index 0..C-1 (attr camera_channels)",
+            offsets="pairs/offsets", value_range=(0, 255), below=_C,
         ),
         ArraySpec(
             "uv", "float32", ("P", 2),
@@ -117,8 +119,8 @@ SUPERPIXELS = SubgroupSpec(
     (
         ArraySpec(
             "camera", "int16", ("M",),
-            "camera index 0..5, or -1 for a superpixel shared across views (semantic backends)",
-            offsets="superpixels/offsets", value_range=(-1, _C - 1),
+            "camera index 0..C-1, or -1 for a superpixel shared across views (semantic backends)",
+            offsets="superpixels/offsets", value_range=(-1, 2**15 - 1), below=_C,
         ),
         ArraySpec(
             "class_id", "int16", ("M",), "semantic class of the backend's prompt vocabulary, -1 for SLIC",
@@ -162,7 +164,9 @@ CALIB = SubgroupSpec(
             frame="camera <- LiDAR",
         ),
         ArraySpec(
-            "intrinsics", "float64", ("S", _C, 3, 3), "pinhole K: pixel = K @ p_cam / p_cam[2]", unit="px",
+            "intrinsics", "float64", ("S", _C, 3, 3),
+            "pinhole K: pixel = K @ p_cam / p_cam[2] (for a camera with lens distortion, Waymo's, K after the "
+            "distortion of the normalised coordinates; pairs/uv hold the projection as made)", unit="px",
         ),
         ArraySpec("image_size", "int32", ("S", _C, 2), "image (width, height)", unit="px"),
         ArraySpec(
@@ -175,7 +179,7 @@ CALIB = SubgroupSpec(
 
 SHARD = GroupSpec(
     id="superflow.shard",
-    version=2,
+    version=3,
     produced_by="write",
     path=SHARD_PATTERN,
     description=(
@@ -189,17 +193,15 @@ SHARD = GroupSpec(
         DimSpec("P", "point-to-pixel pairs, summed over samples"),
         DimSpec("M", "superpixels, summed over samples"),
         DimSpec("E", "teacher feature dimension (attr feature_dim)"),
+        DimSpec("C", "cameras (attr camera_channels): the dataset's, e.g. 6 for nuScenes, 5 for Waymo"),
+        DimSpec("K", "learning classes (attr class_names): the dataset's, e.g. 16 for nuScenes, 22 for Waymo"),
     ),
     subgroups=(POINTS, DENSE, PAIRS, SUPERPIXELS, FEATURES, CALIB),
     attrs=(
         AttrSpec("dataset", "str", "dataset name and version, e.g. nuscenes/v1.0-mini"),
         AttrSpec("sample_tokens", "str_list", "sample token of each sample, in storage order", dim="S"),
-        AttrSpec(
-            "camera_channels", "str_list", "camera channel of each camera index (CAMERA_CHANNELS)", length=_C
-        ),
-        AttrSpec(
-            "class_names", "str_list", "name of label id i+1 (CLASS_NAMES); 0 is ignore", length=NUM_CLASSES
-        ),
+        AttrSpec("camera_channels", "str_list", "camera channel of each camera index", dim=_C),
+        AttrSpec("class_names", "str_list", "name of label id i+1; 0 is ignore", dim="K"),
         AttrSpec("num_sweeps", "int", "K, previous sweeps aggregated into `dense` (fewer at a scene start)"),
         AttrSpec("superpixel_backend", "str", "superpixel backend name, e.g. slic"),
         AttrSpec("teacher", "str", "frozen image teacher, e.g. dinov2_vitb14 or demo-random-init"),

@@ -81,7 +81,8 @@ class ArraySpec:
     samples: sample i owns rows offsets[i]:offsets[i+1]. `indexes` names an offsets array whose per-sample
     rows this array's values point into (a sample-local row id; -1 allowed only if `value_range` starts
     at -1). `equal_to` makes an offsets array a required copy of another. `value_range` is inclusive and
-    checked on write.
+    checked on write; `below` (a dim, or NAME+k) bounds the values from above by the data's own size,
+    exclusive, also on write: `below="C"` for a camera index 0..C-1, `below="K+1"` for a label 0..K.
     """
 
     name: str
@@ -94,13 +95,14 @@ class ArraySpec:
     indexes: str = ""
     equal_to: str = ""
     value_range: tuple[float, float] | None = None
+    below: str = ""
 
     def __post_init__(self) -> None:
         try:
             np.dtype(self.dtype)  # a typo in a dtype fails at import, not at the first write
         except TypeError as exc:
             raise SchemaError(f"array {self.name!r}: unknown dtype {self.dtype!r}") from exc
-        for dim in self.shape:
+        for dim in (*self.shape, *((self.below,) if self.below else ())):
             parse_dim(dim)
 
 
@@ -118,8 +120,8 @@ class AttrSpec:
     """A required group attribute.
 
     kind "str" | "int" | "str_list". With `dim`, a "str_list" must have that length and an "int" must
-    equal that dim (for example feature_dim == E). With `length` > 0, a "str_list" must have exactly
-    that many entries.
+    equal that dim (for example feature_dim == E); a dim no array has is given by the attribute itself
+    (the classes K of `class_names`). With `length` > 0, a "str_list" must have exactly that many entries.
     """
 
     name: str
@@ -220,6 +222,9 @@ def _check_group_declaration(spec: GroupSpec) -> None:
             name, _ = parse_dim(dim)
             if name is not None and name not in declared:
                 raise SchemaError(f"group spec {spec.id}: {path} uses undeclared dim {name!r}")
+        below, _ = parse_dim(arr.below) if arr.below else (None, 0)
+        if below is not None and below not in declared:
+            raise SchemaError(f"group spec {spec.id}: {path} is bounded by undeclared dim {below!r}")
         for ref in (arr.offsets, arr.indexes, arr.equal_to):
             if ref and ref not in paths:
                 raise SchemaError(f"group spec {spec.id}: {path} refers to unknown array {ref!r}")

@@ -34,10 +34,12 @@ def random_group_data(
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """(arrays, attrs) for `write_group`: `samples` samples, 1..max_rows rows per sample per offsets.
 
-    Dims that no offsets array splits (such as E) get `fixed_dims[name]` or 8. `attrs` overrides the
-    generated attribute values (which are placeholders such as "dataset-0").
+    Dims that no offsets array splits (such as E) get `fixed_dims[name]`, the length of an `attrs` list
+    that gives them (the cameras C of `camera_channels`), or 8. `attrs` overrides the generated attribute
+    values (which are placeholders such as "dataset-0"). Values stay below the dim of an array's `below`.
     """
-    fixed = {"S": samples, **(fixed_dims or {})}
+    given = {a.dim: len(attrs[a.name]) for a in spec.attrs if a.dim and a.kind == "str_list" and a.name in (attrs or {})}
+    fixed = {"S": samples, **given, **(fixed_dims or {})}
     counts: dict[str, np.ndarray] = {}
     for _, arr in spec.arrays():
         if arr.offsets:
@@ -62,7 +64,7 @@ def random_group_data(
             limit = np.repeat(np.diff(arrays[arr.indexes]), own)
             arrays[path] = np.floor(rng.random(shape) * limit).astype(arr.dtype)
         else:
-            arrays[path] = _random_values(by_path[path], shape, rng)
+            arrays[path] = _random_values(by_path[path], shape, rng, dims)
     out_attrs = {a.name: _attr_value(a, dims) for a in spec.attrs}
     out_attrs.update(attrs or {})
     return arrays, out_attrs
@@ -82,9 +84,12 @@ def _size(dim: int | str, dims: Mapping[str, int]) -> int:
     return plus if name is None else dims[name] + plus
 
 
-def _random_values(arr: ArraySpec, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+def _random_values(arr: ArraySpec, shape: tuple[int, ...], rng: np.random.Generator,
+                   dims: Mapping[str, int]) -> np.ndarray:
     dtype = np.dtype(arr.dtype)
     low, high = arr.value_range if arr.value_range is not None else (None, None)
+    if arr.below:
+        high = min(high if high is not None else np.inf, _size(arr.below, dims) - 1)
     if dtype.kind == "f":
         lo = 0.0 if low is None or not np.isfinite(low) else float(low)
         hi = lo + 100.0 if high is None or not np.isfinite(high) else float(high)

@@ -65,7 +65,7 @@ STAGES: tuple[Stage, ...] = (
     sample_stage("unify", 5, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
     sample_stage("sweeps", 4, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
     sample_stage("features", 4, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
-    unit_stage("write", 5, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
+    unit_stage("write", 6, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
                config_keys=("dataset.cameras", "superpixels.backend")),
 )
 

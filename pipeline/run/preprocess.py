@@ -14,6 +14,7 @@ unfinished (stage, unit) pairs are recomputed.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import shutil
 from collections.abc import Sequence
@@ -45,7 +46,7 @@ from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, G
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.superpixels.settings import reads_truth
 from superflow.pipeline.teachers.inputs import check_teacher_inputs
-from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS, SCANS_DIR
+from superflow.schemas import SCANS_DIR
 from superflow.schemas.atomic import stale_temporaries
 from superflow.schemas.config import save_resolved_config
 from superflow.schemas.errors import ConfigError
@@ -117,18 +118,41 @@ def plan_units(config: PipelineConfig, dataset: DatasetInputs, layout: str | Non
     return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=config.units.max_samples)
 
 
-def preflight(config: PipelineConfig, layout: str) -> None:
+def resolve_cameras(config: PipelineConfig, dataset: DatasetInputs) -> tuple[PipelineConfig, DatasetInputs]:
+    """The config and input side with `dataset.cameras` filled in: left empty, it is the dataset's own
+    cameras in its order (`CameraAdapter.camera_channels`: nuScenes' six, Waymo's five), which the run's
+    config.yaml then records. The returned input side keeps the adapter `dataset` already opened."""
+    channels = tuple(getattr(dataset.adapter(), "camera_channels", ()))
+    if config.dataset.cameras or not channels:
+        return config, dataset
+    resolved = dataclasses.replace(config.dataset, cameras=channels)
+    return dataclasses.replace(config, dataset=resolved), dataclasses.replace(dataset, dataset=resolved,
+                                                                                _opened=dataset._opened)
+
+
+def open_run_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS) -> tuple[PipelineConfig, DatasetInputs]:
+    """`open_dataset`, then `resolve_cameras`: the config a run plans with and its input side."""
+    return resolve_cameras(config, open_dataset(config, adapters))
+
+
+def preflight(config: PipelineConfig, layout: str, dataset: DatasetInputs) -> None:
     """Refuse, before any work, what would otherwise quarantine every sample one by one.
 
     Raises:
-        ConfigError: the cameras are not the six of the shard schema, or the teacher or superpixel
-            model file does not exist.
+        ConfigError: `dataset.cameras` is empty, repeats a camera or names one the dataset does not have,
+            or the teacher or superpixel model file does not exist.
     """
     if layout == "scans":
         return
-    if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
-        raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
-                          f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
+    cameras = config.dataset.cameras
+    known = tuple(getattr(dataset.adapter(), "camera_channels", cameras))
+    if not cameras:
+        raise ConfigError(f"dataset {config.dataset.name!r} names no cameras (its adapter has no camera_channels): "
+                          "list the channels its records carry in dataset.cameras=[...]")
+    unknown = [c for c in cameras if c not in known]
+    if len(set(cameras)) != len(cameras) or unknown:
+        raise ConfigError(f"dataset.cameras must name distinct cameras of the dataset {list(known)} (or be left "
+                          f"empty for all of them), got {list(cameras)}")
     check_teacher_inputs(config.features.teacher)
     onnx = config.superpixels.onnx
     if config.superpixels.backend == "onnx" and (onnx is None or not Path(onnx.model_path).is_file()):
@@ -145,9 +169,9 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     Raises:
         DiskError: the output folder cannot be written (read-only, full, no permission): one line.
     """
-    dataset = open_dataset(config, adapters)
+    config, dataset = open_run_dataset(config, adapters)
     layout = resolve_layout(config, dataset)
-    preflight(config, layout)
+    preflight(config, layout, dataset)
     out = Path(out).absolute()
     try:
         with output_lock(out):

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from superflow.pipeline.datasets.waymo.options import WaymoOptions
 from superflow.pipeline.superpixels.settings import BACKEND_NAMES, SuperpixelConfig
 from superflow.pipeline.teachers.settings import TeacherConfig
-from superflow.schemas.constants import CAMERA_CHANNELS
 from superflow.schemas.errors import ConfigError
 
 SUPERPIXEL_BACKENDS = BACKEND_NAMES  # every name `superpixels.backend` accepts
@@ -35,7 +34,9 @@ class DatasetConfig:
         label_config: the learning map, for datasets that offer more than one: the name of one of the
             dataset's packaged label configs or a YAML file of the same form
             (`superflow.pipeline.datasets.label_config`; empty: the dataset's default).
-        cameras: camera channels, in shard order.
+        cameras: camera channels, in shard order; empty: every camera of the dataset, in its order
+            (nuScenes: CAM_FRONT, CAM_FRONT_RIGHT, ... CAM_FRONT_LEFT; Waymo: FRONT, FRONT_LEFT, FRONT_RIGHT,
+            SIDE_LEFT, SIDE_RIGHT), which the run's config.yaml then lists.
         waymo: Waymo only: which range-image returns and LiDARs become points.
     """
 
@@ -45,7 +46,7 @@ class DatasetConfig:
     scenes: tuple[str, ...] = ()
     split: str = ""
     label_config: str = ""
-    cameras: tuple[str, ...] = CAMERA_CHANNELS
+    cameras: tuple[str, ...] = ()
     waymo: WaymoOptions = WaymoOptions()
 
 

@@ -22,7 +22,7 @@ from superflow.pipeline.stages.neighbours import Neighbours
 from superflow.pipeline.base.projection import PixelPairs
 from superflow.pipeline.stages.sweeps import DenseCloud
 from superflow.pipeline.stages.unify import Superpoints
-from superflow.schemas import CLASS_NAMES, SHARD, STATUS_OK, FrameRow, pack_group
+from superflow.schemas import SHARD, STATUS_OK, FrameRow, pack_group
 from superflow.schemas.packing import GroupContent
 
 
@@ -80,7 +80,7 @@ def write_shard(samples: tuple[str, ...], shard_path: str, dataset_info: Dataset
                 settings: WriteSettings) -> tuple[GroupContent | None, list[FrameRow]]:
     """Stage `write`: the unit's shard (None when every sample was quarantined upstream) and frame rows.
     The shard and its rows name their dataset as its adapter does (`DatasetInfo.name`, e.g.
-    "nuscenes/v1.0-trainval")."""
+    "nuscenes/v1.0-trainval"); its cameras are `dataset.cameras` and its classes the dataset's."""
     if not samples:
         return None, []
     dataset = dataset_info.name
@@ -91,7 +91,7 @@ def write_shard(samples: tuple[str, ...], shard_path: str, dataset_info: Dataset
         "dataset": dataset,
         "sample_tokens": list(samples),
         "camera_channels": list(settings.cameras),
-        "class_names": list(CLASS_NAMES),
+        "class_names": list(dataset_info.class_names),
         "num_sweeps": max(dense[t].num_sweeps for t in samples),
         "superpixel_backend": settings.backend,
         "teacher": first.teacher,

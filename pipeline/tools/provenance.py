@@ -20,7 +20,7 @@ from superflow.pipeline.dag import ArtifactStore, make_plan
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.run.graph import pipeline_graph
 from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
-from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units, resolve_layout, run_externals
+from superflow.pipeline.run.preprocess import WORK_DIR, open_run_dataset, plan_units, resolve_layout, run_externals
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import SuperFlowError
@@ -55,7 +55,7 @@ def config_mismatches(out: Path, manifest: Sequence[Mapping[str, Any]],
     except SuperFlowError as err:
         return ProvenanceCheck(problems=(f"{path} is not a pipeline config: {err}",))
     try:
-        dataset = open_dataset(config, adapters)
+        config, dataset = open_run_dataset(config, adapters)
         layout = resolve_layout(config, dataset)
         all_units = plan_units(config, dataset, layout)
         externals, _ = run_externals(config, out.absolute(), all_units, dataset, layout=layout)

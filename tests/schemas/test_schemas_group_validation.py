@@ -10,6 +10,7 @@ import pytest
 import zarr
 
 from superflow.schemas import SHARD, SchemaError, SchemaVersionError, open_group, write_group
+from superflow.synth.random_shards import random_group_data
 
 
 def _refused(tmp_path: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any], pattern: str) -> None:
@@ -39,10 +40,31 @@ def test_inconsistent_symbolic_dim(tmp_path: Path, shard_data) -> None:
     _refused(tmp_path, arrays, attrs, rf"points/label axis 0 gives N={n - 1}, but points/xyz gives N={n}")
 
 
-def test_wrong_literal_dim(tmp_path: Path, shard_data) -> None:
+def test_wrong_literal_dim_and_disagreeing_cameras(tmp_path: Path, shard_data) -> None:
     arrays, attrs = shard_data
+    _refused(tmp_path, {**arrays, "calib/cam_from_lidar": arrays["calib/cam_from_lidar"][:, :, :3]}, attrs,
+             r"calib/cam_from_lidar axis 2 has size 3, declared 4")
     arrays["calib/intrinsics"] = arrays["calib/intrinsics"][:, :5]
-    _refused(tmp_path, arrays, attrs, r"calib/intrinsics axis 1 has size 5, declared 6")
+    _refused(tmp_path, arrays, attrs, r"calib/intrinsics axis 1 gives C=5, but calib/cam_from_lidar gives C=6")
+
+
+def test_cameras_and_classes_are_the_data_s_own(tmp_path: Path) -> None:
+    """A Waymo-shaped shard (5 cameras, 22 classes) is valid; indices past its own C or K are not."""
+    names = [f"class-{i}" for i in range(22)]
+    cameras = ["FRONT", "FRONT_LEFT", "FRONT_RIGHT", "SIDE_LEFT", "SIDE_RIGHT"]
+    arrays, attrs = random_group_data(SHARD, np.random.default_rng(3), samples=3,
+                                      attrs={"camera_channels": cameras, "class_names": names})
+    assert arrays["calib/intrinsics"].shape[1] == 5 and int(arrays["pairs/camera"].max()) <= 4
+    arrays["points/label"][:2] = (22, 0)
+    write_group(tmp_path / "ok.zarr", SHARD, arrays, attrs)
+    group = open_group(tmp_path / "ok.zarr", SHARD)
+    assert list(group.attrs["camera_channels"]) == cameras and len(group.attrs["class_names"]) == 22
+    camera = arrays["pairs/camera"].copy()
+    camera[0] = 5
+    _refused(tmp_path, {**arrays, "pairs/camera": camera}, attrs, r"pairs/camera holds 5, but C = 5 bounds it")
+    label = arrays["points/label"].copy()
+    label[0] = 23
+    _refused(tmp_path, {**arrays, "points/label": label}, attrs, r"points/label holds 23, but K\+1 = 23 bounds it")
 
 
 def test_offsets_not_ending_at_the_array_length(tmp_path: Path, shard_data) -> None:
@@ -88,7 +110,7 @@ def test_values_out_of_range_and_bad_local_indices(tmp_path: Path, shard_data) -
     label[0] = 17
     _refused(
         tmp_path, {**arrays, "points/label": label}, attrs,
-        r"points/label holds values in \[\d+, 17\], allowed \[0, 16\]",
+        r"points/label holds 17, but K\+1 = 17 bounds it \(K from the group's arrays and attributes\)",
     )
     # A point index equal to the sample's own point count is one past its last point.
     point_index = arrays["pairs/point_index"].copy()
@@ -124,7 +146,7 @@ def test_attribute_checks(tmp_path: Path, shard_data) -> None:
     _refused(tmp_path, arrays, {**attrs, "num_sweeps": "ten"}, r"'num_sweeps' must be int")
     _refused(
         tmp_path, arrays, {**attrs, "camera_channels": ["CAM_FRONT"]},
-        r"'camera_channels' has 1 entries",
+        r"'camera_channels' gives 1 for C, the arrays give 6",
     )
     _refused(tmp_path, arrays, {**attrs, "schema_version": 9}, r"set by write_group")
 

@@ -33,7 +33,7 @@ class SimilarityMaps:
 
     Attributes:
         query: the query point (sample-local row of ``points``).
-        camera: camera index 0..5 of the panels.
+        camera: camera index 0..C-1 of the panels.
         image_size: (width, height) of that camera's image, pixels.
         point_index: (K,) int64 rows of the points projected into ``camera``.
         uv: (K, 2) float32 their pixels (u along the width, v along the height).
@@ -92,7 +92,7 @@ def similarity_maps(
         superpoint: (N,) sample-local superpixel of each point, -1 = none.
         pooled: (M, E) pooled teacher features, row k = superpixel k.
         pair_point, pair_camera, pair_uv: the sample's point-to-pixel pairs, (P,), (P,), (P, 2).
-        image_size: (6, 2) (width, height) per camera.
+        image_size: (C, 2) (width, height) per camera.
         query: the query point's row.
     """
     n = point_features.shape[0]

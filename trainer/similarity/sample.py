@@ -35,7 +35,7 @@ class ShardSample:
         superpoint: (N,) int32 superpixel row, -1 = none.
         pooled: (M, E) float32 pooled teacher features.
         pair_point, pair_camera, pair_uv: (P,) int32, (P,) uint8, (P, 2) float32.
-        image_size: (6, 2) int32 (width, height).
+        image_size: (C, 2) int32 (width, height) of each of the shard's C cameras.
         teacher: the teacher named by the folder.
     """
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg, read_points
-from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader
+from superflow.pipeline.datasets.nuscenes.reader import CAMERA_ORDER, NuScenesReader
 from superflow.pipeline.base.errors import DataFileError
 from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
 from superflow.schemas.errors import ConfigError
@@ -42,6 +42,11 @@ class NuScenesAdapter:
     @property
     def class_names(self) -> tuple[str, ...]:
         return tuple(self.reader.class_names[1:])  # entry 0 of the reader's names is "ignore"
+
+    @property
+    def camera_channels(self) -> tuple[str, ...]:
+        """nuScenes' six cameras, clockwise from the front (the shards' camera order)."""
+        return CAMERA_ORDER
 
     def scenes(self) -> tuple[SceneRecord, ...]:
         return tuple(SceneRecord(s.name, s.sample_tokens) for s in self.reader.scenes()

@@ -36,6 +36,10 @@ def check_adapter(adapter: Any, *, max_samples: int = 3) -> None:
     assert all(isinstance(c, str) and c for c in classes), f"{name}: class_names must be non-empty strs: {classes!r}"
     assert isinstance(adapter.has_cameras, bool), f"{name}: has_cameras must be a bool, got {adapter.has_cameras!r}"
     assert isinstance(adapter.has_poses, bool), f"{name}: has_poses must be a bool, got {adapter.has_poses!r}"
+    if adapter.has_cameras:
+        channels = adapter.camera_channels
+        assert isinstance(channels, tuple) and channels and len(set(channels)) == len(channels), \
+            f"{name}: camera_channels must be a non-empty tuple of distinct names, got {channels!r}"
 
     scenes = check_scenes(adapter)
     for scene in scenes:
@@ -92,6 +96,8 @@ def check_record(adapter: Any, scene: SceneRecord, token: str) -> KeyframeRecord
         f"{where}.lidar_path must be an absolute Path, got {record.lidar_path!r}"
     if adapter.has_cameras:
         assert record.cameras, f"{where}: has_cameras is True but the record has no cameras"
+        assert {c.channel for c in record.cameras} >= set(adapter.camera_channels), \
+            f"{where}: cameras {[c.channel for c in record.cameras]} lack some of camera_channels {adapter.camera_channels}"
         for camera in record.cameras:
             check_camera_frame(camera, f"{where} camera {camera.channel}")
     else:
