@@ -40,6 +40,7 @@ from superflow.schemas import (
 from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry
 from superflow.pipeline.tools.provenance import config_mismatches
 from superflow.schemas.errors import ArtifactNotFoundError
+from superflow.schemas.spec import parse_dim
 from superflow.schemas.layout import require_output_folder
 
 logger = logging.getLogger(__name__)
@@ -224,7 +225,7 @@ def _check_shard(out: Path, rel: str, rows: Sequence[dict[str, Any]], problems: 
             continue
         good.append((i, row))
     _check_row_fields(path, arrays, attrs, good, problems)
-    _check_ranges(path, arrays, tokens, problems, spec)
+    _check_ranges(path, arrays, tokens, problems, spec, attrs)
     if spec is SHARD:
         _check_sample_local(path, arrays, tokens, problems)
         _check_dense_prefix(path, arrays, tokens, problems)
@@ -270,13 +271,18 @@ def _report_samples(kind: str, bad_rows: np.ndarray, owner: np.ndarray, tokens: 
 
 
 def _check_ranges(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence[str], problems: _Problems,
-                  group_spec: GroupSpec = SHARD) -> None:
-    """The declared value ranges; for a shard also features finite, features/offsets == superpixels/offsets."""
+                  group_spec: GroupSpec = SHARD, attrs: Mapping[str, Any] | None = None) -> None:
+    """The declared value ranges and bounds by a dim (a camera index below C = len(camera_channels), a
+    label at most K = len(class_names)); for a shard also features finite, features/offsets ==
+    superpixels/offsets."""
     for key, spec in group_spec.arrays():
         values = arrays[key]
         if spec.value_range is None or values.size == 0:
             continue
         low, high = spec.value_range
+        bound = _attr_bound(spec.below, group_spec, attrs or {})
+        if bound is not None and bound - 1 < high:
+            high = bound - 1
         if values.min() < low or values.max() > high:
             problems.add(f"range {key}", f"{path}: {key} holds values in [{values.min()}, {values.max()}], "
                          f"declared [{low}, {high}]; {group_spec.rerun_hint()}")
@@ -289,6 +295,17 @@ def _check_ranges(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence
                         f"{path}: features/pooled has non-finite values; re-run --stage features --force", problems)
     if not np.array_equal(arrays["features/offsets"], arrays["superpixels/offsets"]):
         problems.add("features offsets", f"{path}: features/offsets differ from superpixels/offsets; {_RERUN_WRITE}")
+
+
+def _attr_bound(below: str, group_spec: GroupSpec, attrs: Mapping[str, Any]) -> int | None:
+    """The exclusive upper bound `below` names ("C", "K+1") from the attribute list that gives its dim."""
+    if not below:
+        return None
+    name, plus = parse_dim(below)
+    for attr in group_spec.attrs:
+        if attr.dim == name and attr.kind == "str_list" and attr.name in attrs:
+            return len(attrs[attr.name]) + plus
+    return None
 
 
 def _check_sample_local(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence[str],

@@ -132,3 +132,15 @@ def test_unreferenced_shard_is_only_a_note(baseline: Path, tmp_path: Path) -> No
     report = validate_output(out)
     assert report.ok, report.format()
     assert len(report.notes) == 1 and "shard-00007.zarr is not referenced" in report.notes[0]
+
+
+def test_a_label_or_camera_past_the_shard_s_own_classes_and_cameras(baseline: Path, tmp_path: Path) -> None:
+    """Shard v3 bounds labels by len(class_names) and camera indices by len(camera_channels), on read too."""
+    out = copy_output(baseline, tmp_path / "out")
+    shard = zarr.open_group(out / "shards" / "shard-00000.zarr", mode="r+")
+    classes, cameras = len(shard.attrs["class_names"]), len(shard.attrs["camera_channels"])
+    shard["points/label"][0] = classes + 1
+    shard["pairs/camera"][0] = cameras
+    report = validate_output(out)
+    assert problems_with(report, "points/label holds values in", f"declared [0, {classes}]")
+    assert problems_with(report, "pairs/camera holds values in", f"declared [0, {cameras - 1}]")
