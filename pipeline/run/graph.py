@@ -57,7 +57,7 @@ WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow
                   "superflow.pipeline.teachers.pooling")
 
 STAGES: tuple[Stage, ...] = (
-    sample_stage("calibrate", 2, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
+    sample_stage("calibrate", 3, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
     unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
     sample_stage("superpixels", 3, segment_sample, outputs=("superpixels", "teacher_maps"),
                  config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),
@@ -65,7 +65,7 @@ STAGES: tuple[Stage, ...] = (
     sample_stage("unify", 5, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
     sample_stage("sweeps", 4, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
     sample_stage("features", 4, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
-    unit_stage("write", 5, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
+    unit_stage("write", 6, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
                config_keys=("dataset.cameras", "superpixels.backend")),
 )
 

@@ -14,6 +14,7 @@ unfinished (stage, unit) pairs are recomputed.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import shutil
 from collections.abc import Sequence
@@ -35,6 +36,7 @@ from superflow.pipeline.dag import (
 from superflow.pipeline.dag.lock import output_lock
 from superflow.pipeline.dag.manifest import MANIFEST_FILE
 from superflow.pipeline.dag.units import WorkUnit
+from superflow.pipeline.datasets.adapter import DatasetAdapter
 from superflow.pipeline.datasets.catalog import ADAPTERS, AdapterEntry, adapter_entry
 from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
@@ -44,7 +46,7 @@ from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, G
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.superpixels.settings import reads_truth
 from superflow.pipeline.teachers.inputs import check_teacher_inputs
-from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS, SCANS_DIR
+from superflow.schemas import SCANS_DIR
 from superflow.schemas.atomic import stale_temporaries
 from superflow.schemas.config import save_resolved_config
 from superflow.schemas.errors import ConfigError
@@ -57,11 +59,13 @@ SHARDS_DIR = "shards"
 
 @dataclass(frozen=True)
 class PreprocessResult:
-    """What a run did: the engine's summary and where the training contract was written."""
+    """What a run did: the engine's summary, where the training contract was written, and how many samples
+    the scans layout left out for having no labels (`scans_selection`)."""
 
     summary: RunSummary
     out: Path
     frames_written: bool
+    unlabelled_skipped: int = 0
 
 
 def open_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS, *,
@@ -89,26 +93,66 @@ def resolve_layout(config: PipelineConfig, dataset: DatasetInputs) -> str:
     return layout
 
 
+def scans_selection(adapter: DatasetAdapter) -> tuple[list[tuple[str, tuple[str, ...]]], int]:
+    """The (scene, tokens) a scans run writes, and how many samples it skips: all of them, unless the
+    adapter says which have labels (`LabelledSubsetAdapter`), then only those (downstream needs labels)."""
+    scenes = [(s.name, s.sample_tokens) for s in adapter.scenes()]
+    has_labels = getattr(adapter, "has_labels", None)
+    if has_labels is None:
+        return scenes, 0
+    kept = [(name, tuple(t for t in tokens if has_labels(t))) for name, tokens in scenes]
+    skipped = sum(len(t) for _, t in scenes) - sum(len(t) for _, t in kept)
+    if skipped:
+        logger.info("%s: %d of %d samples have no labels; the scans layout skips them", adapter.name, skipped,
+                    sum(len(t) for _, t in scenes))
+    return [(name, tokens) for name, tokens in kept if tokens], skipped
+
+
 def plan_units(config: PipelineConfig, dataset: DatasetInputs, layout: str | None = None) -> tuple[WorkUnit, ...]:
-    """The dataset's work units (time-ordered chunks of scenes), in scene-name order."""
+    """The dataset's work units (time-ordered chunks of scenes), in scene-name order; for the scans layout,
+    of the labelled samples only (`scans_selection`)."""
     adapter = dataset.adapter()
     layout = layout or resolve_layout(config, dataset)
-    size = config.units.max_scans if layout == "scans" else config.units.max_samples
-    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=size)
+    if layout == "scans":
+        return make_units(scans_selection(adapter)[0], max_samples=config.units.max_scans)
+    return make_units(((s.name, s.sample_tokens) for s in adapter.scenes()), max_samples=config.units.max_samples)
 
 
-def preflight(config: PipelineConfig, layout: str) -> None:
+def resolve_cameras(config: PipelineConfig, dataset: DatasetInputs) -> tuple[PipelineConfig, DatasetInputs]:
+    """The config and input side with `dataset.cameras` filled in: left empty, it is the dataset's own
+    cameras in its order (`CameraAdapter.camera_channels`: nuScenes' six, Waymo's five), which the run's
+    config.yaml then records. The returned input side keeps the adapter `dataset` already opened."""
+    channels = tuple(getattr(dataset.adapter(), "camera_channels", ()))
+    if config.dataset.cameras or not channels:
+        return config, dataset
+    resolved = dataclasses.replace(config.dataset, cameras=channels)
+    return dataclasses.replace(config, dataset=resolved), dataclasses.replace(dataset, dataset=resolved,
+                                                                                _opened=dataset._opened)
+
+
+def open_run_dataset(config: PipelineConfig, adapters: Sequence[AdapterEntry] = ADAPTERS) -> tuple[PipelineConfig, DatasetInputs]:
+    """`open_dataset`, then `resolve_cameras`: the config a run plans with and its input side."""
+    return resolve_cameras(config, open_dataset(config, adapters))
+
+
+def preflight(config: PipelineConfig, layout: str, dataset: DatasetInputs) -> None:
     """Refuse, before any work, what would otherwise quarantine every sample one by one.
 
     Raises:
-        ConfigError: the cameras are not the six of the shard schema, or the teacher or superpixel
-            model file does not exist.
+        ConfigError: `dataset.cameras` is empty, repeats a camera or names one the dataset does not have,
+            or the teacher or superpixel model file does not exist.
     """
     if layout == "scans":
         return
-    if len(config.dataset.cameras) != NUM_CAMERAS or set(config.dataset.cameras) != set(CAMERA_CHANNELS):
-        raise ConfigError(f"dataset.cameras must list the {NUM_CAMERAS} cameras of the shard schema "
-                          f"{list(CAMERA_CHANNELS)} (any order), got {list(config.dataset.cameras)}")
+    cameras = config.dataset.cameras
+    known = tuple(getattr(dataset.adapter(), "camera_channels", cameras))
+    if not cameras:
+        raise ConfigError(f"dataset {config.dataset.name!r} names no cameras (its adapter has no camera_channels): "
+                          "list the channels its records carry in dataset.cameras=[...]")
+    unknown = [c for c in cameras if c not in known]
+    if len(set(cameras)) != len(cameras) or unknown:
+        raise ConfigError(f"dataset.cameras must name distinct cameras of the dataset {list(known)} (or be left "
+                          f"empty for all of them), got {list(cameras)}")
     check_teacher_inputs(config.features.teacher)
     onnx = config.superpixels.onnx
     if config.superpixels.backend == "onnx" and (onnx is None or not Path(onnx.model_path).is_file()):
@@ -125,9 +169,9 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     Raises:
         DiskError: the output folder cannot be written (read-only, full, no permission): one line.
     """
-    dataset = open_dataset(config, adapters)
+    config, dataset = open_run_dataset(config, adapters)
     layout = resolve_layout(config, dataset)
-    preflight(config, layout)
+    preflight(config, layout, dataset)
     out = Path(out).absolute()
     try:
         with output_lock(out):
@@ -187,7 +231,8 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset:
     frames_written = FRAMES_OUTPUT in summary.dataset_outputs
     if frames_written and options.limit is None:
         remove_stale_groups(out, {p for _, p in shards.paths})
-    return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
+    skipped = scans_selection(dataset.adapter())[1] if layout == "scans" else 0
+    return PreprocessResult(summary=summary, out=out, frames_written=frames_written, unlabelled_skipped=skipped)
 
 
 def run_externals(config: PipelineConfig, out: Path, units: tuple[WorkUnit, ...], dataset: DatasetInputs, *,

@@ -130,8 +130,8 @@ def test_a_dataset_without_poses_is_written_as_such(kitti: SyntheticKitti, tmp_p
 
 
 def test_bad_requests(kitti: SyntheticKitti, tiny_world, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="known datasets: nuscenes, semantickitti"):
-        write_scans("waymo", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown dataset 'lyft'; known datasets: nuscenes, semantickitti"):
+        write_scans("lyft", kitti.root, tmp_path / "a")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="no versions"):
         write_scans("semantickitti", kitti.root, tmp_path / "a", version="v1.0-mini")
     with pytest.raises(ConfigError, match="unknown SemanticKITTI split"):
