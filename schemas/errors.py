@@ -30,3 +30,7 @@ class CorruptChunkError(SchemaError):
 
 class ArtifactNotFoundError(SuperFlowError, FileNotFoundError):
     """An artifact a reader needs does not exist (its stage has not run, or its write was interrupted)."""
+
+
+class OutputLockedError(SuperFlowError):
+    """Another run holds the lock on the output folder (one writer at a time; `superflow.schemas.lock`)."""

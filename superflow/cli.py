@@ -18,8 +18,12 @@ from superflow.synth.cli import SYNTH_COMMANDS
 from superflow.synth.datasets import ALL_ADAPTERS
 
 
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
+
 @click.group()
-@click.option("--log-level", default="INFO", show_default=True, help="Python logging level.")
+@click.option("--log-level", default="INFO", show_default=True, type=click.Choice(LOG_LEVELS, case_sensitive=False),
+              help="Python logging level.")
 def pipeline_main(log_level: str) -> None:
     """Turn raw driving datasets into SuperFlow training shards."""
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")

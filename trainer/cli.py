@@ -1,18 +1,44 @@
-"""`superflow-train`: thin click commands over the trainer library."""
+"""`superflow-train`: thin click commands over the trainer library.
+
+Every command that writes a run folder (pretrain, linear-probe, finetune, semi, evaluate, report, demo)
+holds `FOLDER/.lock` while it does: the pipeline's lock (`superflow.schemas.lock`: one writer at a time,
+a killed run's lock taken over by the next), so two runs on one --out refuse the second naming the first.
+"""
 
 from __future__ import annotations
 
 import logging
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
 
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
 
 @click.group()
-@click.option("--log-level", default="INFO", show_default=True, help="Python logging level.")
+@click.option("--log-level", default="INFO", show_default=True, type=click.Choice(LOG_LEVELS, case_sensitive=False),
+              help="Python logging level.")
 def main(log_level: str) -> None:
     """Pretrain and evaluate 3D backbones from SuperFlow shards."""
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+@contextmanager
+def run_folder_lock(folder: Path) -> Iterator[None]:
+    """Hold `folder/.lock` for the block (OutputLockedError naming the owner if another run holds it).
+
+    Under torchrun every rank runs the command on the same folder: rank 0 takes the lock for the job.
+    """
+    from superflow.schemas.lock import output_lock
+
+    if int(os.environ.get("RANK", "0")) != 0:
+        yield
+        return
+    with output_lock(folder):
+        yield
 
 
 @main.command("pretrain")
@@ -38,7 +64,8 @@ def pretrain_command(data_dir: Path, run_dir: Path, config_path: Path | None, re
 
     try:
         config = resolve_config(PretrainConfig, config_path, overrides)
-        result = pretrain(config, data_dir, run_dir, resume=resume)
+        with run_folder_lock(run_dir):
+            result = pretrain(config, data_dir, run_dir, resume=resume)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     if result.backbone is not None:
@@ -81,7 +108,8 @@ def _run_training(mode: str, data_dir: Path, run_dir: Path, init: str, fraction:
     extra = (f"data.fraction={fraction}",) if fraction is not None else ()
     try:
         config = resolve_config(DownstreamConfig, config_path, (*overrides, *extra))
-        result = train_downstream(config, data_dir, run_dir, mode=mode, init=init, split_file=split_file)
+        with run_folder_lock(run_dir):
+            result = train_downstream(config, data_dir, run_dir, mode=mode, init=init, split_file=split_file)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
@@ -143,18 +171,20 @@ def evaluate_command(data_dir: Path, model_path: Path, sigma: float | None, no_v
     scenes = [s.strip() for s in val_scenes.split(",") if s.strip()] if val_scenes else None
     if (reference is not None or seed is not None) and corruptions is None:
         raise click.UsageError("--reference and --seed apply to --corruptions; pass --corruptions all (or a list)")
+    run_dir = model_path if model_path.is_dir() else model_path.parent  # where eval.json goes
     try:
-        result = evaluate_model(model_path, data_dir, sigma=DEFAULT_SIGMA if sigma is None else sigma,
-                                voting=not no_voting, sweep=_floats(sweep), val_scenes=scenes, device=device)
-        click.echo(format_result(result))
-        if corruptions is not None:
-            from superflow.trainer.robustness.evaluate import evaluate_robustness, format_robustness
-            from superflow.trainer.robustness.table import DEFAULT_SEED, parse_spec
+        with run_folder_lock(run_dir):
+            result = evaluate_model(model_path, data_dir, sigma=DEFAULT_SIGMA if sigma is None else sigma,
+                                    voting=not no_voting, sweep=_floats(sweep), val_scenes=scenes, device=device)
+            click.echo(format_result(result))
+            if corruptions is not None:
+                from superflow.trainer.robustness.evaluate import evaluate_robustness, format_robustness
+                from superflow.trainer.robustness.table import DEFAULT_SEED, parse_spec
 
-            robust = evaluate_robustness(model_path, data_dir, parse_spec(corruptions), reference=reference,
-                                         seed=DEFAULT_SEED if seed is None else seed, sigma=result.sigma,
-                                         voting=not no_voting, val_scenes=scenes, device=device, clean=result)
-            click.echo(format_robustness(robust))
+                robust = evaluate_robustness(model_path, data_dir, parse_spec(corruptions), reference=reference,
+                                             seed=DEFAULT_SEED if seed is None else seed, sigma=result.sigma,
+                                             voting=not no_voting, val_scenes=scenes, device=device, clean=result)
+                click.echo(format_robustness(robust))
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
 
@@ -172,7 +202,8 @@ def report_command(first_run: Path, more_runs: tuple[Path, ...], out_dir: Path) 
     from superflow.trainer.report import build_report
 
     try:
-        report = build_report([first_run, *more_runs], out_dir)
+        with run_folder_lock(out_dir):
+            report = build_report([first_run, *more_runs], out_dir)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     click.echo(report.text)
@@ -197,7 +228,8 @@ def demo_command(data_dir: Path, workdir: Path, fresh: bool, pretrain_epochs: in
 
     settings = DemoSettings(pretrain_epochs=pretrain_epochs, probe_epochs=probe_epochs, progress=not no_progress)
     try:
-        result = run_trainer_demo(data_dir, workdir, settings, fresh=fresh)
+        with run_folder_lock(workdir):
+            result = run_trainer_demo(data_dir, workdir, settings, fresh=fresh)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     click.echo(format_demo(result))
@@ -217,7 +249,8 @@ def semi_command(data_dir: Path, run_dir: Path, init: str, fraction: float | Non
     extra = (f"data.fraction={fraction}",) if fraction is not None else ()
     try:
         config = resolve_config(SemiConfig, config_path, (*overrides, *extra))
-        result = train_semi(config, data_dir, run_dir, init=init, split_file=split_file, resume=resume)
+        with run_folder_lock(run_dir):
+            result = train_semi(config, data_dir, run_dir, init=init, split_file=split_file, resume=resume)
     except SuperFlowError as error:
         raise click.ClickException(str(error)) from error
     losses = ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())

@@ -6,6 +6,9 @@ import errno
 
 from superflow.schemas.errors import SuperFlowError
 
+# Defined with the project's one lock in `superflow.schemas` (the trainer takes it too); re-exported here.
+from superflow.schemas.errors import OutputLockedError  # noqa: E402,F401
+
 
 class DatasetError(SuperFlowError):
     """A dataset on disk is malformed: a missing table, file or record."""
@@ -50,10 +53,6 @@ class FeatureError(SuperFlowError):
 
 class CheckpointError(FeatureError):
     """A teacher checkpoint is missing or unreadable, or its keys or shapes do not match the architecture."""
-
-
-class OutputLockedError(StageError):
-    """Another run holds the lock on the output folder (one writer at a time)."""
 
 
 class DiskError(SuperFlowError):
