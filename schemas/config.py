@@ -38,6 +38,7 @@ import yaml
 
 from superflow.schemas.atomic import atomic_path
 from superflow.schemas.errors import ConfigError
+from superflow.schemas.yaml_file import load_yaml
 
 T = TypeVar("T")
 
@@ -158,11 +159,10 @@ def config_keys(cls: type) -> tuple[str, ...]:
 
 def _load_yaml(path: Path) -> dict[str, Any]:
     try:
-        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read config file {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from exc
+    loaded = load_yaml(text, where=f"config file {path}")  # a repeated key is refused, not "last one wins"
     if loaded is None:
         return {}
     if not isinstance(loaded, dict):

@@ -30,10 +30,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from superflow.pipeline.base.errors import DataFileError
 from superflow.schemas.errors import ConfigError
+from superflow.schemas.yaml_file import load_yaml
 
 UNDEFINED = 255  # marks raw ids the learning map does not define, so a stray id is caught, not mislabelled
 LABEL_CONFIG_SUFFIX = ".yaml"
@@ -73,28 +73,6 @@ class LabelConfig:
         return learning_lut(self.learning_map, max_raw=max_raw)
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """A safe YAML loader that refuses a mapping repeating a key (plain yaml keeps the last one)."""
-
-
-class _DuplicateKey(Exception):
-    """A mapping repeats a key (turned into a ConfigError naming the file by `load_label_config`)."""
-
-
-def _mapping_without_duplicates(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
-    seen: dict[Any, int] = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise _DuplicateKey(f"key {key!r} appears twice (lines {seen[key] + 1} and "
-                                f"{key_node.start_mark.line + 1}); keep one")
-        seen[key] = key_node.start_mark.line
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
-
-
 def load_label_config(path: str | Path, *, dataset: str | None = None) -> LabelConfig:
     """Read and check a label-config YAML (see the module docstring).
 
@@ -111,12 +89,7 @@ def load_label_config(path: str | Path, *, dataset: str | None = None) -> LabelC
     except OSError as e:
         raise ConfigError(f"label config {path} cannot be read ({e.strerror or e}); give an existing YAML file "
                           "or the name of one of the dataset's packaged label configs") from e
-    try:
-        raw = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as e:
-        raise ConfigError(f"label config {path} is not valid YAML: {e}") from e
-    except _DuplicateKey as e:
-        raise ConfigError(f"label config {path}: {e}") from e
+    raw = load_yaml(text, where=f"label config {path}")  # repeated keys refused
     if not isinstance(raw, dict):
         raise ConfigError(f"label config {path}: expected a mapping with labels, learning_map, learning_map_inv")
     return _checked(raw, path, dataset)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional
@@ -202,6 +203,22 @@ def test_missing_or_invalid_yaml_file(tmp_path: Path) -> None:
         resolve_config(Outer, write(tmp_path, "a: [1,\n"))
     with pytest.raises(ConfigError, match="mapping"):
         resolve_config(Outer, write(tmp_path, "- 1\n- 2\n"))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("name: a\nlimit: 3\nname: b\n", r"key 'name' appears twice \(lines 1 and 3\); keep one"),
+    ("inner:\n  n_segments: 5\n  compactness: 2.0\n  n_segments: 7\n", r"key 'n_segments' appears twice \(lines 2 and 4\)"),
+    ("inner:\n  n_segments: 5\ninner:\n  compactness: 2.0\n", r"key 'inner' appears twice \(lines 1 and 3\)"),
+])
+def test_a_repeated_key_is_refused_naming_the_file_and_both_lines(tmp_path: Path, text: str, message: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError, match=rf"config file {re.escape(str(path))}: {message}"):
+        resolve_config(Outer, path)
+
+
+def test_deeply_nested_yaml_is_one_config_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="nests too deeply|not valid YAML"):
+        resolve_config(Outer, write(tmp_path, "a: " + "[" * 100_000 + "]" * 100_000 + "\n"))
 
 
 def test_config_to_dict_is_plain() -> None:
