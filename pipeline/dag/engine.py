@@ -89,7 +89,7 @@ def run_pipeline(
     started = time.time()
     externals, sinks, dataset_outputs = dict(externals or {}), dict(sinks or {}), dict(dataset_outputs or {})
     _check_run(graph, sinks, dataset_outputs, options)
-    store = ArtifactStore(Path(out_dir), compress=options.compress)
+    store = ArtifactStore(Path(out_dir), compress=options.compress, types=graph.stored_types)
     units = limit_units(units, options.limit)
     selection = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage)
     # The worker processes start now and import the stage modules while the driver plans.

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 
+from superflow.pipeline.dag.codec import type_table
 from superflow.pipeline.dag.stage import Stage
 from superflow.pipeline.base.errors import StageError
 
@@ -35,6 +36,7 @@ class StageGraph:
     external_inputs: frozenset[str]
     producers: Mapping[str, str]  # artifact name -> name of the stage that outputs it (do not mutate)
     external_outputs: frozenset[str] = frozenset()  # outputs written by a sink, not stored (see plan.ExternalOutput)
+    stored_types: tuple[type, ...] = ()  # every dataclass type the stages' stored outputs hold (codec.py)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -98,12 +100,13 @@ class StageGraph:
 
 
 def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (),
-                external_outputs: Collection[str] = ()) -> StageGraph:
+                external_outputs: Collection[str] = (), stored_types: Collection[type] = ()) -> StageGraph:
     """Check `stages` and order them so every stage comes after the producers of its inputs.
 
     `external_inputs` are the inputs no stage produces (for example "dataset"); the engine loads them.
     `external_outputs` are outputs that leave the store through a sink (for example the shard); no
-    stage may read them.
+    stage may read them. `stored_types` lists every dataclass type the stored outputs hold, nested ones
+    included: the store writes and rebuilds those and no other (`codec.py`).
     Ties keep the order in which `stages` are listed. Raises StageError on duplicate stage names,
     an artifact output by two stages (or also declared external), an input nobody provides, or a cycle.
     """
@@ -136,7 +139,9 @@ def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (
     if unknown:
         raise StageError(f"external outputs {unknown} are produced by no stage")
     ordered = _topological_order(stages, producers)
-    return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers), external_outputs=sinks)
+    type_table(stored_types)  # StageError for anything but a dataclass type
+    return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers), external_outputs=sinks,
+                      stored_types=tuple(stored_types))
 
 
 def _topological_order(stages: Sequence[Stage], producers: Mapping[str, str]) -> tuple[Stage, ...]:

@@ -22,7 +22,7 @@ from typing import Any
 
 from superflow.pipeline.dag.codec import read_tree, write_tree
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED
-from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.base.errors import DataFileError, StageError
 from superflow.schemas.atomic import atomic_write, stale_temporaries
 
 logger = logging.getLogger(__name__)
@@ -110,10 +110,15 @@ class Sidecar:
 
 @dataclass(frozen=True)
 class ArtifactStore:
-    """Reads and writes stage outputs and sidecars under `root` (picklable, so workers get a copy)."""
+    """Reads and writes stage outputs and sidecars under `root` (picklable, so workers get a copy).
+
+    `types` are the dataclass types the outputs may hold (a graph's `stored_types`): only these are
+    written and rebuilt (`codec.py`).
+    """
 
     root: Path
     compress: bool = False  # deflate the npz members: smaller, slower
+    types: tuple[type, ...] = ()
 
     def stage_dir(self, stage: str) -> Path:
         return self.root / "stages" / stage
@@ -126,15 +131,24 @@ class ArtifactStore:
 
     def write_outputs(self, stage: str, unit: str, outputs: Mapping[str, Any]) -> Path:
         path = self.data_path(stage, unit)
-        atomic_write(path, lambda handle: write_tree(handle, dict(outputs), compress=self.compress))
+        atomic_write(path, lambda handle: write_tree(handle, dict(outputs), compress=self.compress, types=self.types))
         return path
 
     def read_outputs(self, stage: str, unit: str, names: Collection[str] | None = None) -> dict[str, Any]:
-        """The output values `stage` stored for `unit`, only `names` when given (DataFileError if
-        missing or corrupt)."""
-        tree = read_tree(self.data_path(stage, unit), names)
+        """The output values `stage` stored for `unit`, only `names` when given.
+
+        Raises:
+            DataFileError: the file is missing, damaged or not one this code writes, in one line naming
+                the command that recomputes it (its sidecar says it is current, so a plain re-run would not).
+        """
+        path = self.data_path(stage, unit)
+        fix = f"recompute it: run the same command with --stage {stage} --force (or delete {path})"
+        try:
+            tree = read_tree(path, names, types=self.types)
+        except DataFileError as exc:
+            raise DataFileError(f"{exc}; {fix}") from None
         if not isinstance(tree, dict):
-            raise StageError(f"{self.data_path(stage, unit)} does not hold a dict of outputs; delete it and re-run")
+            raise DataFileError(f"stage output {path} does not hold a dict of outputs; {fix}")
         return tree
 
     def write_sidecar(self, sidecar: Sidecar) -> Path:

@@ -85,8 +85,14 @@ def clusters_fingerprint(config: Any, dataset_salt: str, sample: Sequence[tuple[
                    "sample": [list(item) for item in sample]})
 
 
+def _fits_store(store: ArtifactStore) -> ArtifactStore:
+    """`store` as the step reads and writes it: its one stored type is `ClusterModel`."""
+    return dataclasses.replace(store, types=(ClusterModel,))
+
+
 def read_cluster_model(store: ArtifactStore, recipe: str | None = None) -> ClusterModel:
     """The stored fit (fitted for `recipe`, when given). Raises StageError naming the file and the fix."""
+    store = _fits_store(store)
     sidecar = store.read_sidecar(STEP_NAME, DATASET_UNIT)
     where = store.data_path(STEP_NAME, DATASET_UNIT)
     if sidecar is None or not sidecar.has_data:
@@ -104,6 +110,7 @@ def read_cluster_model(store: ArtifactStore, recipe: str | None = None) -> Clust
 
 def write_cluster_model(store: ArtifactStore, model: ClusterModel, *, config: Any = None, started_at: float = 0.0) -> None:
     """Store a fit as the step's output (atomically; the sidecar's fingerprint is `model.fingerprint`)."""
+    store = _fits_store(store)
     store.write_outputs(STEP_NAME, DATASET_UNIT, {"model": model})
     store.write_sidecar(Sidecar(stage=STEP_NAME, unit=DATASET_UNIT, version=STEP_VERSION, fingerprint=model.fingerprint,
                                 samples={}, has_data=True, config=config, started_at=started_at, finished_at=time.time(),

@@ -39,17 +39,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.base.projection import PixelPairs
+from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.dag import Stage, StageGraph, build_graph, sample_stage, unit_stage
 from superflow.pipeline.run import clusters
-from superflow.pipeline.stages.calibrate import calibrate_sample
-from superflow.pipeline.stages.features import pool_features
-from superflow.pipeline.stages.neighbours import find_neighbours
+from superflow.pipeline.stages.calibrate import Calibration, calibrate_sample
+from superflow.pipeline.stages.features import SampleFeatures, pool_features
+from superflow.pipeline.stages.neighbours import Neighbours, find_neighbours
 from superflow.pipeline.stages.project import project_sample
 from superflow.pipeline.stages.scans import check_scan, write_scans
-from superflow.pipeline.stages.superpixels import segment_sample
-from superflow.pipeline.stages.sweeps import aggregate_sweeps
-from superflow.pipeline.stages.unify import unify_sample
+from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps, segment_sample
+from superflow.pipeline.stages.sweeps import DenseCloud, aggregate_sweeps
+from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, unify_sample
 from superflow.pipeline.stages.write import write_shard
+from superflow.pipeline.superpixels.result import SuperpixelResult
+from superflow.schemas.frames import FrameRow
 
 # What the stage cores import lazily (the driver builds the graph without them): the workers' server
 # imports them once, before the first task, so no worker pays for torch on its first sample.
@@ -68,6 +72,11 @@ STAGES: tuple[Stage, ...] = (
     unit_stage("write", 5, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
                config_keys=("dataset.cameras", "superpixels.backend")),
 )
+
+# Every dataclass type the stages above store, nested ones included: the work store writes and rebuilds
+# these and no other (`superflow.pipeline.dag.codec`). A stage that stores a new type adds it here.
+STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, TeacherMaps, PixelPairs,
+                                  Superpoints, SuperpixelTable, DenseCloud, SampleFeatures, FrameRow)
 
 SCAN_STAGES: tuple[Stage, ...] = (
     sample_stage("points", 2, check_scan, outputs=("points",), unit_inputs=("dataset_info",)),
@@ -118,11 +127,13 @@ class Layout:
     inputs: tuple[RunInput, ...]
     sinks: tuple[str, ...]
     dataset_outputs: tuple[str, ...]
+    stored_types: tuple[type, ...]  # every dataclass type its stages store (the graph's `stored_types`)
     dataset_steps: tuple[DatasetStep, ...] = ()
 
     def graph(self) -> StageGraph:
         """The checked, ordered stage graph."""
-        return build_graph(self.stages, external_inputs=[i.name for i in self.inputs], external_outputs=self.sinks)
+        return build_graph(self.stages, external_inputs=[i.name for i in self.inputs], external_outputs=self.sinks,
+                           stored_types=self.stored_types)
 
     def inputs_from(self, source: str) -> tuple[RunInput, ...]:
         return tuple(i for i in self.inputs if i.source == source)
@@ -138,13 +149,13 @@ SHARDS = Layout(
             RunInput("sweeps", DATASET, per_sample=True), RunInput("images", DATASET, per_sample=True),
             RunInput("dataset_info", DATASET), RunInput("segmenter", MODELS), RunInput("teacher", MODELS),
             RunInput("shard_path", OUTPUT)),
-    sinks=("shard",), dataset_outputs=("frames",), dataset_steps=(CLUSTERS,),
+    sinks=("shard",), dataset_outputs=("frames",), stored_types=STORED_TYPES, dataset_steps=(CLUSTERS,),
 )
 SCANS = Layout(
     "scans", SCAN_STAGES,
     inputs=(RunInput("record", DATASET, per_sample=True), RunInput("scan", DATASET, per_sample=True),
             RunInput("dataset_info", DATASET), RunInput("shard_path", OUTPUT)),
-    sinks=("shard",), dataset_outputs=("frames",),
+    sinks=("shard",), dataset_outputs=("frames",), stored_types=(LidarScan, FrameRow),
 )
 LAYOUTS: tuple[Layout, ...] = (SHARDS, SCANS)
 

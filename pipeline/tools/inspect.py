@@ -206,7 +206,9 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path,
 
 def _superpixel_maps(out: Path, token: str) -> list[np.ndarray] | None:
     """The sample's per-camera superpixel maps from the `superpixels` stage store, or None (logged)."""
-    store = ArtifactStore(out / WORK_DIR)
+    from superflow.pipeline.run.graph import STORED_TYPES  # the stage modules, only when maps are drawn
+
+    store = ArtifactStore(out / WORK_DIR, types=STORED_TYPES)
     folder = store.stage_dir("superpixels")
     for sidecar_path in sorted(folder.glob("*.json")) if folder.is_dir() else ():
         sidecar = store.read_sidecar("superpixels", sidecar_path.stem)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from superflow.pipeline.dag import ArtifactStore, SampleState, Sidecar, WorkUnit
-from superflow.pipeline.dag.codec import decode_tree, encode_tree, read_tree, write_tree
+from superflow.pipeline.dag.codec import TreeError, decode_tree, encode_tree, read_tree, write_tree
 from superflow.pipeline.dag.fingerprint import canonical, config_slice, digest, stage_fingerprint
 from superflow.pipeline.base.errors import DataFileError, StageError
 from superflow.pipeline.base.records import SceneRecord
@@ -84,17 +84,17 @@ def test_unstorable_values_are_refused(tree: object, message: str) -> None:
         write_bytes(tree)
 
 
-def test_a_stored_type_whose_module_moved_asks_for_a_rerun() -> None:
-    skeleton, arrays = encode_tree({"scene": SceneRecord("scene-0001", ("t1", "t2"))})
+def test_a_stored_type_whose_module_moved_is_refused() -> None:
+    skeleton, arrays = encode_tree({"scene": SceneRecord("scene-0001", ("t1", "t2"))}, (SceneRecord,))
     moved = skeleton.replace(b"superflow.pipeline.base.records:", b"superflow.pipeline.gone.records:")
-    with pytest.raises(StageError, match=r"superflow.pipeline.gone.records:SceneRecord.*re-run the stage"):
-        decode_tree(moved, arrays)
+    with pytest.raises(TreeError, match=r"superflow.pipeline.gone.records:SceneRecord.*not one of the 1 stage-output types"):
+        decode_tree(moved, arrays, (SceneRecord,))
 
 
 def test_corrupt_or_truncated_file_is_a_data_file_error(tmp_path: Path) -> None:
     path = tmp_path / "u.npz"
     path.write_bytes(write_bytes(TREE)[:100])
-    with pytest.raises(DataFileError, match="delete it and re-run"):
+    with pytest.raises(DataFileError, match="is unreadable"):
         read_tree(path)
     with pytest.raises(DataFileError):
         read_tree(tmp_path / "absent.npz")

@@ -3,6 +3,7 @@ outputs are dataclasses stored field by field, a data error quarantines one samp
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from superflow.pipeline.dag import (
     sample_stage,
     unit_stage,
 )
-from superflow.pipeline.dag.codec import decode_tree, encode_tree
+from superflow.pipeline.dag.codec import TreeError, decode_tree, encode_tree
 from superflow.pipeline.base.errors import StageError
 from tests.pipeline.dag import typed_toy_stages as toy
 
@@ -44,11 +45,11 @@ EXTERNALS = {"value": ExternalInput(load=toy.load_value, per_sample=True, salt="
 
 
 def _run(tmp_path: Path, tokens: list[str], config: ToyConfig = ToyConfig()):  # type: ignore[no-untyped-def]
-    graph = build_graph([TOTAL, SCALE], external_inputs=("value", "offset"))
+    graph = build_graph([TOTAL, SCALE], external_inputs=("value", "offset"), stored_types=(toy.Scaled,))
     units = make_units([("sc", tokens)], max_samples=10)
     summary = run_pipeline(graph, units, config=config, out_dir=tmp_path, externals=EXTERNALS,
                            options=RunOptions(scheduler="sync", progress=False))
-    return summary, ArtifactStore(tmp_path), units[0].unit_id
+    return summary, ArtifactStore(tmp_path, types=(toy.Scaled,)), units[0].unit_id
 
 
 def test_typed_stages_compute_store_and_quarantine(tmp_path: Path) -> None:
@@ -85,7 +86,8 @@ def test_declaration_mistakes_are_refused() -> None:
 
 def test_outputs_leaving_the_store_go_to_their_sink(tmp_path: Path) -> None:
     written: list[object] = []
-    graph = build_graph([SCALE, TOTAL], external_inputs=("value", "offset"), external_outputs=("total",))
+    graph = build_graph([SCALE, TOTAL], external_inputs=("value", "offset"), external_outputs=("total",),
+                        stored_types=(toy.Scaled,))
     with pytest.raises(StageError, match="no sink"):
         run_pipeline(graph, make_units([("sc", ["s1"])]), config=ToyConfig(), out_dir=tmp_path, externals=EXTERNALS,
                      options=RunOptions(scheduler="sync", progress=False))
@@ -99,12 +101,15 @@ def test_outputs_leaving_the_store_go_to_their_sink(tmp_path: Path) -> None:
 
 def test_dataclasses_round_trip_field_by_field_and_foreign_types_are_refused() -> None:
     value = {"a": [toy.Scaled(np.arange(3.0), "l"), None]}
-    skeleton, arrays = encode_tree(value)
-    back = decode_tree(skeleton, arrays)
+    skeleton, arrays = encode_tree(value, (toy.Scaled,))
+    back = decode_tree(skeleton, arrays, (toy.Scaled,))
     assert isinstance(back["a"][0], toy.Scaled) and back["a"][0].label == "l" and back["a"][1] is None
-    never_imported = skeleton.replace(b"tests.pipeline.dag.typed_toy_stages:Scaled", b"antigravity:Scaled")
-    with pytest.raises(StageError, match="outside the superflow packages"):
-        decode_tree(never_imported, arrays)
-    not_a_dataclass = skeleton.replace(b"tests.pipeline.dag.typed_toy_stages:Scaled", b"os.path:join")
-    with pytest.raises(StageError, match="not a dataclass"):
-        decode_tree(not_a_dataclass, arrays)
+    with pytest.raises(TreeError, match="not one of the 0 stage-output types"):
+        decode_tree(skeleton, arrays)  # a type outside the reader's list, though it is imported
+    with pytest.raises(StageError, match="not among the graph's stored types"):
+        encode_tree(value)  # nor is one written that the graph does not list
+    for foreign in (b"antigravity:Scaled", b"os.path:join", b"torch:_dynamo.X", b"superflow.nope:X"):
+        before = set(sys.modules)
+        with pytest.raises(TreeError, match="not one of the 1 stage-output types"):
+            decode_tree(skeleton.replace(b"tests.pipeline.dag.typed_toy_stages:Scaled", foreign), arrays, (toy.Scaled,))
+        assert set(sys.modules) == before, foreign  # looked up in the list: nothing imported
