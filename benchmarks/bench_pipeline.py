@@ -62,7 +62,7 @@ from superflow.pipeline.datasets.nuscenes.io import read_image  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.tables import NuScenesTables, load_tables  # noqa: E402
 from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E402
-from superflow.pipeline.run.graph import STAGES  # noqa: E402
+from superflow.pipeline.run.graph import STAGES, STORED_TYPES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
 from superflow.pipeline.run.outputs import GroupSink  # noqa: E402
 from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units, run_externals, run_preprocess  # noqa: E402
@@ -147,7 +147,7 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
     dataset = open_dataset(config)
     all_units = plan_units(config, dataset)
     units = limit_units(all_units, limit)
-    store = ArtifactStore(out / WORK_DIR)
+    store = ArtifactStore(out / WORK_DIR, types=STORED_TYPES)
     externals, _ = run_externals(config, out, all_units, dataset)
     sink = GroupSink(str(out))
     producer = {name: stage.name for stage in STAGES for name in stage.outputs}
@@ -238,7 +238,7 @@ def fixed_and_marginal(together: StageTimes, apart: StageTimes, clock: int) -> d
 
 def stored_superpixels(out: Path, config: PipelineConfig, limit: int) -> dict[str, list[np.ndarray]]:
     """The pipeline's own per-camera superpixel maps, read back from its work store."""
-    store = ArtifactStore(out / WORK_DIR)
+    store = ArtifactStore(out / WORK_DIR, types=STORED_TYPES)
     maps: dict[str, list[np.ndarray]] = {}
     for unit in limit_units(plan_units(config, open_dataset(config)), limit):
         for token, entry in store.read_outputs("superpixels", unit.unit_id)["superpixels"].items():

@@ -43,6 +43,7 @@ from superflow.pipeline.dag import RunOptions  # noqa: E402
 from superflow.pipeline.dag.store import ArtifactStore  # noqa: E402
 from superflow.pipeline.base.projection import PixelPairs, pixel_of  # noqa: E402
 from superflow.pipeline.datasets.catalog import open_adapter  # noqa: E402
+from superflow.pipeline.run.graph import STORED_TYPES  # noqa: E402
 from superflow.pipeline.run.preprocess import run_preprocess  # noqa: E402
 from superflow.pipeline.run.settings import PipelineConfig  # noqa: E402
 from superflow.pipeline.superpixels.view_consistency import (  # noqa: E402
@@ -222,7 +223,7 @@ def _prepare(args: argparse.Namespace) -> tuple[ArtifactStore, Path, str]:
                             adapters=ALL_ADAPTERS)
     if not result.summary.ok:
         raise SystemExit(f"the pipeline run under {out} failed: see {out}/manifest.parquet")
-    return ArtifactStore(out / "work"), world, synth.version
+    return ArtifactStore(out / "work", types=STORED_TYPES), world, synth.version
 
 
 def _rule(text: str) -> tuple[int, float]:

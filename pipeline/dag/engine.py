@@ -97,7 +97,8 @@ def run_pipeline(
     pool = WorkerPool(modules) if options.scheduler == "processes" else None
     if pool is not None:
         pool.start()
-    plan = make_plan(graph, units, config=config, store=store, externals=externals, selection=selection, force=options.force)
+    plan = make_plan(graph, units, config=config, store=store, externals=externals, selection=selection,
+                     force=options.force, sinks=sinks)
     planned = time.time()
     if options.strict:
         _refuse_recorded_quarantines(plan)

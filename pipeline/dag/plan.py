@@ -34,13 +34,16 @@ class ExternalInput:
     then read when it is needed and dropped after, and a SuperFlowError quarantines only that sample. `fingerprint(unit)` must change whenever what `load`
     returns would; the default hashes the unit's sample tokens and `salt` (say, the dataset version).
     Both callables travel to worker processes, so they must be picklable (module-level functions or
-    bound methods of picklable objects).
+    bound methods of picklable objects). With `stops_run` (a per-unit input only), a SuperFlowError from
+    `load` stops the run as one StageError instead of quarantining the unit: for an input that is not a
+    sample's data but the same for every unit, such as a model file, which no sample can be blamed for.
     """
 
     load: Callable[..., Any]
     fingerprint: Callable[[WorkUnit], str] | None = None
     salt: str = ""
     per_sample: bool = False  # load(unit, token) -> the sample's value, called once per sample on demand
+    stops_run: bool = False  # a load error stops the run (a model file), rather than quarantine the unit
 
     def fingerprint_of(self, unit: WorkUnit) -> str:
         return self.fingerprint(unit) if self.fingerprint is not None else unit_fingerprint(unit, self.salt)
@@ -50,9 +53,17 @@ class ExternalInput:
 class ExternalOutput:
     """An output that leaves the engine's store (for example the training shard): `write(unit, value)`
     puts it in its final place. The stage declares it in its outputs like any other; the engine hands
-    the value to `write` instead of storing it. `write` must be atomic and picklable, as `load` is."""
+    the value to `write` instead of storing it (a None value is not handed on: nothing to write).
+    `write` must be atomic and picklable, as `load` is.
 
-    write: Callable[[WorkUnit, Any], None]
+    `write` returns a record of what it wrote (JSON: say, the path and a digest of the written
+    metadata), which the engine keeps in the task's sidecar beside its fingerprint. With `present`,
+    the task is up to date only while `present(unit, record)` says that very output is still in
+    place: a deleted or replaced one is written again by a plain re-run.
+    """
+
+    write: Callable[[WorkUnit, Any], Any]
+    present: Callable[[WorkUnit, Any], bool] | None = None
 
 
 @dataclass(frozen=True)
@@ -107,11 +118,14 @@ def make_plan(
     externals: Mapping[str, ExternalInput],
     selection: Selection,
     force: bool = False,
+    sinks: Mapping[str, ExternalOutput] | None = None,
 ) -> Plan:
     """Fingerprint every (stage, unit) and decide which of the selected ones must run.
 
-    A target runs when forced, or when its sidecar is missing or has another fingerprint. A stage
-    upstream of the targets runs only when it is missing or stale and a task that runs reads it.
+    A target runs when forced, or when it is not up to date: its sidecar is missing or has another
+    fingerprint, its stored data file is gone or not the one the sidecar describes, or an output a
+    sink wrote for it is no longer in place (`sinks`: `ExternalOutput.present`). A stage upstream of
+    the targets runs only when it is not up to date and a task that runs reads it.
     """
     missing = sorted(graph.external_inputs - set(externals))
     if missing:
@@ -129,6 +143,8 @@ def make_plan(
                 actions[key] = (ACTION_RUN, None)
                 continue
             sidecar = store.done(name, unit.unit_id, fingerprints[key])
+            if sidecar is not None and not _sinks_in_place(graph, name, unit, sidecar, sinks or {}):
+                sidecar = None
             wanted = name in selection.targets or any(actions[(c, unit.unit_id)][0] == ACTION_RUN for c in consumers)
             actions[key] = (ACTION_DONE, sidecar) if sidecar is not None or not wanted else (ACTION_RUN, None)
     tasks = []
@@ -142,6 +158,24 @@ def make_plan(
     plan = Plan(graph, selection, tuple(units), tuple(tasks), fingerprints, slices)
     logger.info("plan: %d of %d selected (stage, unit) tasks to run", len(plan.to_run()), len(tasks))
     return plan
+
+
+def _sinks_in_place(graph: StageGraph, stage: str, unit: WorkUnit, sidecar: Sidecar,
+                    sinks: Mapping[str, ExternalOutput]) -> bool:
+    """Whether every output the stage's sinks wrote for `unit` (recorded in its sidecar) is still there."""
+    names = [n for n in graph.stage(stage).outputs if n in graph.external_outputs and sinks.get(n) is not None]
+    if not names:
+        return True
+    if sidecar.sinks is None:  # written before sinks were recorded: nothing to check the output against
+        logger.info("%s/%s: no record of its written outputs; writing them again", stage, unit.unit_id)
+        return False
+    for name in names:
+        record, check = sidecar.sinks.get(name), sinks[name].present
+        if record is not None and check is not None and not check(unit, record):
+            logger.warning("%s/%s: its output %r is missing or was replaced since it was written; writing it again",
+                           stage, unit.unit_id, name)
+            return False
+    return True
 
 
 def _fingerprints(

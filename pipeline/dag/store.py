@@ -51,6 +51,9 @@ class Sidecar:
     samples: Mapping[str, SampleState]  # every sample of the unit, in time order
     has_data: bool
     inputs: Mapping[str, str] = field(default_factory=dict)  # input name -> its fingerprint
+    # What the stage's sinks wrote (output name -> the sink's record; None: never recorded, an older sidecar)
+    sinks: Mapping[str, Any] | None = field(default_factory=dict)
+    data_bytes: int | None = None  # the size of the data file it describes (None: not recorded)
     config: Any = None  # the canonical config slice, for people reading the file
     started_at: float = 0.0  # unix seconds
     finished_at: float = 0.0
@@ -71,6 +74,8 @@ class Sidecar:
                 "fingerprint": self.fingerprint,
                 "has_data": self.has_data,
                 "inputs": dict(self.inputs),
+                "sinks": None if self.sinks is None else dict(self.sinks),
+                "data_bytes": self.data_bytes,
                 "config": self.config,
                 "started_at": self.started_at,
                 "finished_at": self.finished_at,
@@ -99,6 +104,8 @@ class Sidecar:
                 samples=samples,
                 has_data=bool(raw["has_data"]),
                 inputs=dict(raw["inputs"]),
+                sinks=dict(raw["sinks"]) if raw.get("sinks") is not None else None,
+                data_bytes=int(raw["data_bytes"]) if raw.get("data_bytes") is not None else None,
                 config=raw["config"],
                 started_at=float(raw["started_at"]),
                 finished_at=float(raw["finished_at"]),
@@ -175,13 +182,21 @@ class ArtifactStore:
         return sidecar
 
     def done(self, stage: str, unit: str, fingerprint: str) -> Sidecar | None:
-        """The sidecar when (stage, unit) is up to date for `fingerprint` (its data file present too)."""
+        """The sidecar when (stage, unit) is up to date for `fingerprint`: its data file present too,
+        of the size the sidecar recorded (a stat, no read)."""
         sidecar = self.read_sidecar(stage, unit)
         if sidecar is None or sidecar.fingerprint != fingerprint:
             return None
-        if sidecar.has_data and not self.data_path(stage, unit).is_file():
-            logger.warning("%s/%s has a sidecar but its data file is gone; recomputing", stage, unit)
-            return None
+        if sidecar.has_data:
+            try:
+                size = self.data_path(stage, unit).stat().st_size
+            except OSError:
+                logger.warning("%s/%s has a sidecar but its data file is gone; recomputing", stage, unit)
+                return None
+            if sidecar.data_bytes is not None and size != sidecar.data_bytes:
+                logger.warning("%s/%s: its data file is not the one its sidecar describes (%d bytes, not %d); "
+                               "recomputing", stage, unit, size, sidecar.data_bytes)
+                return None
         return sidecar
 
     def remove_temporaries(self, stage: str) -> int:

@@ -91,8 +91,11 @@ def _execute_task(spec: TaskSpec) -> TaskReport:
         # Upstream outputs are loaded outside the try: a corrupt file there is not this unit's data
         # problem, and must stop the run rather than quarantine the unit.
         inputs = _load_upstream(spec)
+        inputs.update(_load_run_stoppers(spec))
         try:
             for name, external in spec.externals.items():
+                if name in inputs:
+                    continue
                 inputs[name] = SampleLoader(external.load, spec.unit) if external.per_sample else external.load(spec.unit)
             inputs = {name: inputs[name] for name in spec.stage.inputs}
             ctx = StageContext(unit=spec.unit, samples=active, inputs=inputs, config=spec.config)
@@ -113,13 +116,16 @@ def _execute_task(spec: TaskSpec) -> TaskReport:
     if spec.strict and quarantined:
         token, reason = next(iter(quarantined.items()))
         raise StageError(f"strict run stopped: stage {spec.stage.name!r} quarantined sample {token!r} of unit {spec.unit.unit_id!r}: {reason}")
+    written: dict[str, Any] = {}
     if outputs is not None and spec.sinks:
         for name, sink in spec.sinks.items():
-            sink.write(spec.unit, outputs[name])
+            if outputs[name] is not None:
+                written[name] = sink.write(spec.unit, outputs[name])
         outputs = {name: value for name, value in outputs.items() if name not in spec.sinks}
     has_data = outputs is not None and bool(outputs)
+    data_bytes = None
     if has_data:
-        spec.store.write_outputs(spec.stage.name, spec.unit.unit_id, outputs)  # type: ignore[arg-type]
+        data_bytes = spec.store.write_outputs(spec.stage.name, spec.unit.unit_id, outputs).stat().st_size  # type: ignore[arg-type]
     else:
         spec.store.data_path(spec.stage.name, spec.unit.unit_id).unlink(missing_ok=True)  # an earlier run's, now stale
     finished = time.time()
@@ -132,6 +138,8 @@ def _execute_task(spec: TaskSpec) -> TaskReport:
             samples=_states(spec.unit, blocked, quarantined),
             has_data=has_data,
             inputs=dict(spec.input_fingerprints),
+            sinks=written,
+            data_bytes=data_bytes,
             config=spec.config_canonical,
             started_at=started,
             finished_at=finished,
@@ -157,6 +165,25 @@ def _blocked_samples(spec: TaskSpec) -> dict[str, str]:
             # A skipped sample's reason already names the stage that quarantined it: pass it on as is.
             blocked[token] = f"quarantined by {stage}: {state.reason}" if state.status == STATUS_QUARANTINED else str(state.reason)
     return blocked
+
+
+def _load_run_stoppers(spec: TaskSpec) -> dict[str, Any]:
+    """The external inputs whose load errors stop the run (`ExternalInput.stops_run`: model files)."""
+    values: dict[str, Any] = {}
+    for name, external in spec.externals.items():
+        if external.stops_run and not external.per_sample:
+            try:
+                values[name] = external.load(spec.unit)
+            except SuperFlowError as exc:
+                raise StageError(f"stage {spec.stage.name!r} cannot run: its input {name!r} is unusable: "
+                                 f"{type(exc).__name__}: {exc}") from None
+            except OSError:
+                raise  # the disk: execute_task says so in one line
+            except Exception as exc:
+                raise StageError(f"building the input {name!r} of stage {spec.stage.name!r} crashed with "
+                                 f"{type(exc).__name__}: {exc}. This is a bug; finished units are kept, so fix it "
+                                 f"and re-run.\n{traceback.format_exc()}") from None
+    return values
 
 
 def _load_upstream(spec: TaskSpec) -> dict[str, Any]:

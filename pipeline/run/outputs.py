@@ -7,10 +7,17 @@ and `Layout.dataset_outputs`):
     frames        the dataset output: every unit's frame rows, and a row per quarantined sample,
                   merged into OUT/frames.parquet, with the engine's per-stage records in
                   OUT/manifest.parquet (the training contract's two tables)                     `FramesTables`
+
+What the sink wrote is recorded in the write task's sidecar (`GroupSink.write`'s record: the group's
+path and the SHA-256 of its `zarr.json`), so the write task is up to date only while that very group is
+in place (a deleted or replaced group is written again by a plain re-run), and the project removes only
+groups its own records say it wrote (`out_folder.py`). Groups are written as real folders, never
+through a symbolic link.
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +27,8 @@ from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.dag import ExternalInput, WorkUnit
 from superflow.schemas import FRAMES, MANIFEST, FrameRow, frames_columns, scans_relpath, shard_relpath, spec_by_id, write_group, write_table
 from superflow.schemas.packing import GroupContent
+
+GROUP_METADATA = "zarr.json"
 
 SHARD_PATH = "shard_path"
 SHARD = "shard"
@@ -54,15 +63,46 @@ class ShardPaths:
         return ExternalInput(load=self.load, fingerprint=self.fingerprint)
 
 
+def metadata_digest(group: Path) -> str | None:
+    """The SHA-256 of a group's `zarr.json` (None when there is none to read): what tells the group a
+    run wrote from another one at the same path."""
+    try:
+        return hashlib.sha256((group / GROUP_METADATA).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def refuse_link(path: Path, root: Path) -> None:
+    """StageError when `path` (a group's place under `root`) or a folder between them is a symbolic link."""
+    for place in (path, *(p for p in path.parents if root in p.parents)):
+        if place.is_symlink():
+            raise StageError(f"{place} is a symbolic link (to {place.readlink()}): the pipeline writes its groups as "
+                             f"real folders under {root} and never through a link; remove the link (rm {place}, "
+                             "which leaves what it points to alone) and run the same command again")
+
+
 @dataclass(frozen=True)
 class GroupSink:
-    """Writes the "shard" output, a `GroupContent`, under the output root (atomically, by its spec)."""
+    """Writes the "shard" output, a `GroupContent`, under the output root (atomically, by its spec), and
+    tells whether a group it wrote is still in place (`present`, the engine's up-to-date check)."""
 
     root: str
 
-    def write(self, unit: WorkUnit, content: GroupContent | None) -> None:
-        if content is not None:
-            write_group(Path(self.root) / content.path, spec_by_id(content.spec_id), content.arrays, content.attrs)
+    def write(self, unit: WorkUnit, content: GroupContent | None) -> dict[str, str] | None:
+        """Write the unit's group; its record (path relative to the root, the metadata's digest)."""
+        if content is None:  # every sample quarantined upstream: no group
+            return None
+        path = Path(self.root) / content.path
+        refuse_link(path, Path(self.root))
+        write_group(path, spec_by_id(content.spec_id), content.arrays, content.attrs)
+        return {"path": content.path, "zarr_json_sha256": metadata_digest(path) or ""}
+
+    def present(self, unit: WorkUnit, record: Any) -> bool:
+        """Whether the group `record` describes is still the one at its path (a real folder)."""
+        if not isinstance(record, dict) or not isinstance(record.get("path"), str):
+            return False
+        path = Path(self.root) / record["path"]
+        return path.is_dir() and not path.is_symlink() and metadata_digest(path) == record.get("zarr_json_sha256")
 
 
 @dataclass(frozen=True)

@@ -7,15 +7,16 @@ Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
     OUT/config.yaml                                                          the resolved config
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
     OUT/work/stages/clusters/dataset.{npz,json}                              feature_clusters k-means (dataset-level step)
+    OUT/work/layout.json                                                     which layout OUT holds
 
 The work folder is what makes a run resumable: kill it at any moment, run it again, and only
-unfinished (stage, unit) pairs are recomputed.
+unfinished (stage, unit) pairs are recomputed; a deleted output (a group, a stored stage output) is
+rebuilt by the same command. What may be written into OUT and removed from it: `out_folder.py`.
 """
 
 from __future__ import annotations
 
 import logging
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,19 +41,24 @@ from superflow.pipeline.run.clusters import ClustersRecipe, prepare_clusters
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
 from superflow.pipeline.run.graph import CLUSTERS, DATASET, MODELS, OUTPUT, WORKER_IMPORTS, Layout, layout_named
 from superflow.pipeline.run.model_inputs import ModelInputs
-from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, GroupSink, ShardPaths
+from superflow.pipeline.run.out_folder import (  # WORK_DIR is imported from here by the tools too
+    WORK_DIR,
+    check_layout,
+    check_out_folder,
+    record_written_groups,
+    remove_interrupted_writes,
+    remove_stale_groups,
+)
+from superflow.pipeline.run.outputs import FRAMES_OUTPUT, SHARD, FramesTables, GroupSink, ShardPaths, refuse_link
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.superpixels.settings import reads_truth
 from superflow.pipeline.teachers.inputs import check_teacher_inputs
-from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS, SCANS_DIR
-from superflow.schemas.atomic import stale_temporaries
+from superflow.schemas import CAMERA_CHANNELS, NUM_CAMERAS
 from superflow.schemas.config import save_resolved_config
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
-WORK_DIR = "work"
-SHARDS_DIR = "shards"
 
 
 @dataclass(frozen=True)
@@ -129,42 +135,15 @@ def run_preprocess(config: PipelineConfig, out: str | Path, options: RunOptions 
     layout = resolve_layout(config, dataset)
     preflight(config, layout)
     out = Path(out).absolute()
+    check_out_folder(out, config.dataset.dataroot)
     try:
         with output_lock(out):
+            check_layout(out, layout)
             remove_interrupted_writes(out)
             return _run_locked(config, out, options, dataset, layout)
     except OSError as exc:
         logger.debug("OSError under %s", out, exc_info=True)
         raise disk_error(exc, f"writing the output folder {out}") from None
-
-
-def remove_stale_groups(out: Path, current: set[str]) -> int:
-    """Delete the groups under OUT/shards and OUT/scans that no unit of this run writes: an earlier run
-    over more scenes (or another split) left them, and frames.parquet no longer lists them."""
-    removed = 0
-    for folder in (SHARDS_DIR, SCANS_DIR):
-        for path in sorted((out / folder).glob("*.zarr")) if (out / folder).is_dir() else ():
-            if f"{folder}/{path.name}" not in current and path.is_dir():
-                logger.info("removing %s, left by an earlier run", path)
-                shutil.rmtree(path)
-                removed += 1
-    return removed
-
-
-def remove_interrupted_writes(out: Path) -> int:
-    """Delete the hidden temporaries a killed run left in OUT and OUT/shards. Only with the lock held."""
-    removed = 0
-    for folder in (out, out / SHARDS_DIR, out / SCANS_DIR):
-        if folder.is_dir():
-            for path in stale_temporaries(folder):
-                if path.is_dir() and not path.is_symlink():
-                    shutil.rmtree(path)
-                else:
-                    path.unlink(missing_ok=True)
-                removed += 1
-    if removed:
-        logger.info("removed %d temporaries left by an interrupted run in %s", removed, out)
-    return removed
 
 
 def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset: DatasetInputs,
@@ -180,13 +159,16 @@ def _run_locked(config: PipelineConfig, out: Path, options: RunOptions, dataset:
     needed = graph.select(stage=options.stage, from_stage=options.from_stage, to_stage=options.to_stage).needed
     externals, shards = run_externals(config, out, units, dataset, layout=layout,
                                       fit_clusters=spec.step_needed(CLUSTERS.name, needed))
+    for _, relative in shards.paths:  # a link where a group goes: its real reason, before any work
+        refuse_link(out / relative, out)
+    record_written_groups(out, spec)  # before this run overwrites a sidecar that records a group
     sinks, dataset_outputs = run_outputs(config, out, spec, shards, dataset)
     summary = run_pipeline(graph, units, config=config, out_dir=out / WORK_DIR, externals=externals, sinks=sinks,
                            dataset_outputs=dataset_outputs, preload=WORKER_IMPORTS if spec.inputs_from(MODELS) else (),
                            options=options, report_manifest=out / MANIFEST_FILE)
     frames_written = FRAMES_OUTPUT in summary.dataset_outputs
     if frames_written and options.limit is None:
-        remove_stale_groups(out, {p for _, p in shards.paths})
+        remove_stale_groups(out, spec, {p for _, p in shards.paths})
     return PreprocessResult(summary=summary, out=out, frames_written=frames_written)
 
 
@@ -212,7 +194,8 @@ def run_outputs(config: PipelineConfig, out: Path, layout: Layout, shards: Shard
     """The writers of what the layout's graph sends out of the store: its sinks and dataset outputs."""
     backend = config.superpixels.backend if layout.name == "shards" else ""
     tables = FramesTables(str(out), dataset.adapter().name, backend, shards)
-    writers = {SHARD: ExternalOutput(write=GroupSink(str(out)).write)}
+    sink = GroupSink(str(out))
+    writers = {SHARD: ExternalOutput(write=sink.write, present=sink.present)}
     merged = {FRAMES_OUTPUT: DatasetOutput(output=FRAMES_OUTPUT, write=tables.write)}
     unknown = sorted((set(layout.sinks) - set(writers)) | (set(layout.dataset_outputs) - set(merged)))
     if unknown:

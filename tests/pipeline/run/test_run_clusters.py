@@ -14,6 +14,7 @@ import zarr
 
 from superflow.pipeline.dag import ArtifactStore
 from superflow.pipeline.run.clusters import DATASET_UNIT, STEP_NAME, read_cluster_model
+from superflow.pipeline.run.graph import STORED_TYPES
 from superflow.pipeline.base.projection import pixel_of
 from superflow.pipeline.stages.unify import assign_superpoints, superpixel_table
 from superflow.pipeline.superpixels.view_consistency import with_instance_classes
@@ -34,7 +35,7 @@ def test_feature_clusters_fit_once_write_semantic_shards_and_refit_on_k(tiny_wor
     out = tmp_path / "out"
     first = run_sync(tiny_world, out, *CLUSTERS)
     assert first.summary.ok and first.frames_written
-    store = ArtifactStore(out / "work")
+    store = ArtifactStore(out / "work", types=STORED_TYPES)
     model = read_cluster_model(store)
     assert model.centroids.shape == (6, 64) and model.meta["teacher"] == "demo-random-init"
     assert model.meta["images"] == 10 and model.meta["patches"] == 640
@@ -83,7 +84,7 @@ def _disagreeing_points(results, pairs) -> int:
 def test_view_consistency_rewrites_cluster_maps_where_views_overlap(tiny_world, tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert run_sync(tiny_world, out, *CLUSTERS).summary.ok
-    store = ArtifactStore(out / "work")
+    store = ArtifactStore(out / "work", types=STORED_TYPES)
     unit = next(p.stem for p in (out / "work" / "stages" / "unify").glob("*.json"))
     superpixels = store.read_outputs("superpixels", unit)["superpixels"]
     superpoints = store.read_outputs("unify", unit)["superpoints"]

@@ -17,6 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.run.graph import STORED_TYPES
 from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import resolve_config
@@ -72,7 +73,7 @@ def test_a_re_exported_model_re_runs_superpixels_and_not_projection(
     out = tmp_path / "shards"
     args = cli_args(tiny_world, out, "superpixels.backend=onnx", f"superpixels.onnx.model_path={model}")
     assert invoke(args).exit_code == 0
-    store = ArtifactStore(out / WORK_DIR)
+    store = ArtifactStore(out / WORK_DIR, types=STORED_TYPES)
     config = resolve_config(PipelineConfig, out / "config.yaml", [])
     unit = plan_units(config, open_dataset(config))[0].unit_id
 
