@@ -50,8 +50,9 @@ class LockOwner:
         return f"pid {self.pid} on host {self.host}, started {when}" + (f" ({self.command})" if self.command else "")
 
 
-def _proc_start(pid: int) -> str:
-    """Field 22 of /proc/PID/stat (start time in clock ticks since boot): tells a reused pid apart."""
+def process_start(pid: int) -> str:
+    """Field 22 of /proc/PID/stat (start time in clock ticks since boot): tells a reused pid apart
+    ("" where there is no /proc, or no such process)."""
     try:
         text = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
@@ -61,7 +62,7 @@ def _proc_start(pid: int) -> str:
 
 def _this_process() -> LockOwner:
     return LockOwner(pid=os.getpid(), host=socket.gethostname(), started_at=time.time(),
-                     proc_start=_proc_start(os.getpid()), command=" ".join(sys.argv)[:300])
+                     proc_start=process_start(os.getpid()), command=" ".join(sys.argv)[:300])
 
 
 def _read_owner(path: Path) -> LockOwner | None:
@@ -78,20 +79,30 @@ def _read_owner(path: Path) -> LockOwner | None:
         return LockOwner(pid=-1, host=socket.gethostname(), started_at=0.0)  # garbage: nobody can own it
 
 
-def _alive(owner: LockOwner) -> bool:
-    """Whether `owner` may still be running. Owners on other hosts are assumed alive."""
-    if owner.host != socket.gethostname():
-        return True
-    if owner.pid <= 0:
+def process_alive(pid: int, start: str = "") -> bool:
+    """Whether process `pid` of this host is running and, when `start` (its `process_start`) is given,
+    is still that process and not a later one that reuses the pid. A zombie counts as gone."""
+    if pid <= 0:
         return False
     try:
-        os.kill(owner.pid, 0)
+        os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         pass  # it exists, under another user
-    now = _proc_start(owner.pid)
-    return not (owner.proc_start and now and now != owner.proc_start)
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+    except (OSError, IndexError):
+        state = ""
+    now = process_start(pid)
+    return state != "Z" and not (start and now and now != start)
+
+
+def _alive(owner: LockOwner) -> bool:
+    """Whether `owner` may still be running. Owners on other hosts are assumed alive."""
+    if owner.host != socket.gethostname():
+        return True
+    return process_alive(owner.pid, owner.proc_start)
 
 
 def _publish(path: Path, owner: LockOwner) -> bool:

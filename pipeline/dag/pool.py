@@ -14,6 +14,17 @@ BLAS/OpenMP thread each: the variables are set when the server starts, and every
 
 The server outlives the run and is reused by later runs of the same driver process (its preloaded
 modules are fixed by the first one). Where "forkserver" does not exist (Windows) the pool spawns.
+
+**No orphans, whatever kills the driver.** A worker blocks reading its task queue, whose write end it
+holds itself, so it would never notice the driver's death; and while a worker lives, the forkserver
+(which waits for EOF on a pipe every worker holds a copy of) and multiprocessing's resource tracker
+(likewise) live on too: a SIGKILL of the driver alone used to leave all three behind. Each worker
+therefore runs a watchdog thread (`watch_driver`) that checks every `WATCH_INTERVAL_S` that the driver
+is still the process it was (its pid and kernel start time, `superflow.schemas.lock.process_alive`) and
+ends the worker at once when it is not. With the workers gone the forkserver and the tracker see their
+EOF and exit by themselves. A thread rather than Linux's PR_SET_PDEATHSIG: a forked worker's parent is
+the forkserver, not the driver, so the signal would fire on the wrong death, and a thread works on
+every platform.
 A command line can start the server even earlier, before its own heavy imports, with
 `prestart_workers(["superflow.pipeline.run.graph"])`: the server's imports then overlap the driver's.
 """
@@ -26,6 +37,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from concurrent.futures import ProcessPoolExecutor
@@ -37,12 +49,15 @@ from typing import Any
 from dask.multiprocessing import initialize_worker_process
 
 from superflow.pipeline.base.errors import StageError
+from superflow.schemas.lock import process_alive, process_start
 
 logger = logging.getLogger(__name__)
 
 # Inherited by the worker processes. Distributed workers started by a nanny get the same limits from
 # dask's own `distributed.nanny.pre-spawn-environ` defaults.
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+WATCH_INTERVAL_S = 0.5  # how often a worker checks that its driver lives (a stat of /proc: microseconds)
+ORPHAN_EXIT_CODE = 75  # what a worker exits with when its driver is gone
 
 
 def callable_module(fn: Any) -> str | None:
@@ -105,7 +120,9 @@ class WorkerPool:
         with single_thread_environment():  # for "spawn", where each worker inherits the driver's environment
             # A forked worker inherits the *server's* environment, from whenever it started: hand it the
             # driver's as it is now, as spawn would.
-            initializer = partial(initialize_worker_process, user_initializer=partial(_init_worker, dict(os.environ)))
+            driver = (os.getpid(), process_start(os.getpid()))
+            initializer = partial(initialize_worker_process,
+                                  user_initializer=partial(_init_worker, dict(os.environ), driver))
             self.executor = ProcessPoolExecutor(max(1, processes), mp_context=self._context, initializer=initializer)
             try:
                 pid = self.executor.submit(os.getpid).result()
@@ -167,13 +184,28 @@ def _stop_server(pid: int) -> None:
             pass
 
 
-def _init_worker(environ: Mapping[str, str]) -> None:
-    """Worker initializer: the driver's environment (thread variables at 1), and one torch thread."""
+def _init_worker(environ: Mapping[str, str], driver: tuple[int, str]) -> None:
+    """Worker initializer: the driver's environment (thread variables at 1), one torch thread, and the
+    watchdog that ends the worker when the driver is gone."""
     os.environ.clear()
     os.environ.update(environ)
     torch = sys.modules.get("torch")
     if torch is not None and torch.get_num_threads() != 1:
         torch.set_num_threads(1)
+    watch_driver(*driver)
+
+
+def watch_driver(pid: int, start: str, interval_s: float = WATCH_INTERVAL_S) -> threading.Thread:
+    """Start a daemon thread that ends this process (`os._exit`, no clean-up: the driver that would
+    use its results is gone) once process `pid`, started at `start`, no longer runs."""
+    def watch() -> None:
+        while process_alive(pid, start):
+            time.sleep(interval_s)
+        os._exit(ORPHAN_EXIT_CODE)
+
+    thread = threading.Thread(target=watch, name="superflow-driver-watch", daemon=True)
+    thread.start()
+    return thread
 
 
 def pool_modules(stages: Iterable[Any], externals: Mapping[str, Any]) -> tuple[str, ...]:

@@ -1,4 +1,5 @@
-"""Runs the toy pipeline into argv[1] with a local process pool; the resume test SIGKILLs it partway.
+"""Runs the toy pipeline into argv[1] with a local process pool (argv[2]: the scheduler, argv[3]: the
+seconds each stage call sleeps); the resume test SIGKILLs it partway, the orphan test its driver alone.
 
 A script rather than a function because a process pool (spawn) re-imports the main module: the run
 must sit under `if __name__ == "__main__":`.
@@ -22,7 +23,7 @@ if __name__ == "__main__":
     run_pipeline(
         toy_graph(),
         RESUME_UNITS,
-        config=RESUME_CONFIG,
+        config=ToyConfig(sleep_s=float(sys.argv[3])) if len(sys.argv) > 3 else RESUME_CONFIG,
         out_dir=Path(sys.argv[1]),
         externals={"dataset": DATASET},
         options=RunOptions(scheduler=sys.argv[2] if len(sys.argv) > 2 else "processes", workers=2, progress=False),
