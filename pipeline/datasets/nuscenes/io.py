@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, PathOutsideDatarootError
-from superflow.pipeline.datasets.files import read_float_records
+from superflow.pipeline.datasets.files import image_file_cap, read_float_records, read_regular
 
 logger = logging.getLogger(__name__)
 
@@ -70,10 +70,8 @@ def read_lidarseg(path: Path | str, n_points: int) -> np.ndarray:
         DataFileError: the file is missing or its length differs from n_points.
     """
     path = Path(path)
-    try:
-        labels = np.fromfile(path, dtype=np.uint8)
-    except OSError as e:
-        raise DataFileError(f"lidarseg file {path} cannot be read ({e}); is nuScenes-lidarseg extracted?") from e
+    labels = read_regular(path, max_bytes=n_points, what="lidarseg file",
+                          cap_reason=f"one uint8 label per point of its {n_points}-point scan")
     if labels.shape[0] != n_points:
         raise DataFileError(
             f"lidarseg file {path} holds {labels.shape[0]} labels but its point cloud has {n_points} points; "
@@ -82,17 +80,21 @@ def read_lidarseg(path: Path | str, n_points: int) -> np.ndarray:
     return labels
 
 
-def _read_image_bytes(path: Path) -> np.ndarray:
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise DataFileError(f"image {path} cannot be read ({e}); is the dataset fully extracted?") from e
+def _ends_with_eoi(data: np.ndarray) -> bool:
+    """Whether the bytes end with a JPEG end-of-image marker, trailing zero padding aside."""
+    nonzero = np.flatnonzero(data)
+    end = int(nonzero[-1]) + 1 if nonzero.size else 0
+    return end >= 2 and data[end - 2:end].tobytes() == b"\xff\xd9"
+
+
+def _read_image_bytes(path: Path, width: int | None, height: int | None) -> np.ndarray:
+    data = read_regular(path, max_bytes=image_file_cap(width, height), what="image")
     if len(data) == 0:
         raise DataFileError(f"image {path} is empty; re-extract it")
-    if data[:2] == b"\xff\xd8" and not data.rstrip(b"\x00").endswith(b"\xff\xd9"):
+    if data[:2].tobytes() == b"\xff\xd8" and not _ends_with_eoi(data):
         # cv2 decodes a truncated JPEG without error (it fills the rest grey), so check the end marker.
         raise DataFileError(f"JPEG {path} has no end-of-image marker; it is truncated, re-extract it")
-    return np.frombuffer(data, dtype=np.uint8)
+    return data
 
 
 def read_image(path: Path | str, *, width: int | None = None, height: int | None = None) -> np.ndarray:
@@ -109,7 +111,7 @@ def read_image(path: Path | str, *, width: int | None = None, height: int | None
         DataFileError: the file is missing, empty, truncated, undecodable or of the wrong size.
     """
     path = Path(path)
-    image = cv2.imdecode(_read_image_bytes(path), cv2.IMREAD_COLOR)
+    image = cv2.imdecode(_read_image_bytes(path, width, height), cv2.IMREAD_COLOR)
     if image is None:
         raise DataFileError(f"image {path} cannot be decoded; it is corrupt, re-extract it")
     h, w = image.shape[:2]

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from superflow.pipeline.base.errors import CalibrationError, DataFileError
-from superflow.pipeline.datasets.files import read_float_records
+from superflow.pipeline.datasets.files import read_float_records, read_regular, read_text_file
 
 logger = logging.getLogger(__name__)
 
@@ -54,13 +54,11 @@ def read_raw_labels(path: Path | str, n_points: int) -> np.ndarray:
         DataFileError: the file is missing, not a multiple of 4 bytes, or holds another count than n_points.
     """
     path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError as e:
-        raise DataFileError(f"label file {path} cannot be read ({e}); is the label archive extracted?") from e
-    if size % LABEL_BYTES != 0:
-        raise DataFileError(f"label file {path} has {size} bytes, not a multiple of {LABEL_BYTES}; it is truncated")
-    labels = np.fromfile(path, dtype="<u4")
+    data = read_regular(path, max_bytes=LABEL_BYTES * n_points, what="label file",
+                        cap_reason=f"one uint32 label per point of its {n_points}-point scan")
+    if data.shape[0] % LABEL_BYTES != 0:
+        raise DataFileError(f"label file {path} has {data.shape[0]} bytes, not a multiple of {LABEL_BYTES}; it is truncated")
+    labels = data.view("<u4")
     if labels.shape[0] != n_points:
         raise DataFileError(
             f"label file {path} holds {labels.shape[0]} labels but its scan has {n_points} points; "
@@ -71,9 +69,9 @@ def read_raw_labels(path: Path | str, n_points: int) -> np.ndarray:
 
 def _matrix_rows(path: Path, kind: str) -> list[tuple[int, str]]:
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise CalibrationError(f"{kind} file {path} cannot be read ({e}); is the dataset fully extracted?") from e
+        text = read_text_file(path, what=f"{kind} file")
+    except DataFileError as e:
+        raise CalibrationError(str(e)) from None
     return [(number, line.strip()) for number, line in enumerate(text.splitlines(), start=1)]
 
 
@@ -155,10 +153,7 @@ def read_times(path: Path | str) -> np.ndarray:
         DataFileError: the file is missing or a line is not one finite number.
     """
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(f"times file {path} cannot be read ({e}); is the dataset fully extracted?") from e
+    lines = read_text_file(path, what="times file").splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
     times = np.empty(len(lines), dtype=np.float64)
