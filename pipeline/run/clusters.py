@@ -36,6 +36,7 @@ import numpy as np
 
 from superflow.pipeline.base.errors import StageError
 from superflow.pipeline.dag import ArtifactStore, Sidecar, WorkUnit
+from superflow.pipeline.dag.codec import read_tree
 from superflow.pipeline.dag.fingerprint import canonical, config_slice, digest
 from superflow.pipeline.run.dataset_inputs import DatasetInputs
 from superflow.pipeline.superpixels.settings import FEATURE_CLUSTERS, FeatureClustersConfig
@@ -100,12 +101,33 @@ def read_cluster_model(store: ArtifactStore, recipe: str | None = None) -> Clust
     if recipe is not None and sidecar.fingerprint != recipe:
         raise StageError(f"{where} was fitted for another recipe than this run's; {_REFIT}")
     try:
-        model = store.read_outputs(STEP_NAME, DATASET_UNIT, ["model"])["model"]
+        model = read_tree(where, ["model"], types=(ClusterModel,))["model"]
     except SuperFlowError as err:
         raise StageError(f"{where}: not a readable feature_clusters fit ({err}); {_REFIT}") from None
     if not isinstance(model, ClusterModel) or model.centroids.ndim != 2 or model.centroids.dtype != np.float32:
         raise StageError(f"{where} does not hold (k, E) float32 centres; {_REFIT}")
+    check_centres(model, where)
     return model
+
+
+def check_centres(model: ClusterModel, where: Path | str) -> None:
+    """StageError unless the fit can label an image: k >= 1 finite centres of E >= 1 values, each of norm
+    at most 1 (a centre is a mean of unit-length patch features), not all the same, and its meta a
+    mapping that names its fingerprint. NaN or huge centres (3e38) would give every pixel class 0."""
+    centres, meta = model.centroids, model.meta
+    if not isinstance(meta, dict) or not isinstance(meta.get("fingerprint"), str):
+        raise StageError(f"{where}: the fit's meta is not a mapping naming its fingerprint (got {type(meta).__name__}); "
+                         f"{_REFIT}")
+    if min(centres.shape) < 1:
+        raise StageError(f"{where}: the fit has {centres.shape[0]} centres of {centres.shape[1]} values; {_REFIT}")
+    if not np.all(np.isfinite(centres)):
+        raise StageError(f"{where}: {int((~np.isfinite(centres)).sum())} centre values are NaN or infinite; {_REFIT}")
+    norms = np.linalg.norm(centres.astype(np.float64), axis=1)
+    if norms.max() > 1.0 + 1e-3:
+        raise StageError(f"{where}: a centre has norm {norms.max():.3g}, more than the 1 a mean of unit-length "
+                         f"patch features can have; {_REFIT}")
+    if centres.shape[0] > 1 and np.all(centres == centres[0]):
+        raise StageError(f"{where}: all {centres.shape[0]} centres are the same, so every pixel gets one class; {_REFIT}")
 
 
 def write_cluster_model(store: ArtifactStore, model: ClusterModel, *, config: Any = None, started_at: float = 0.0) -> None:

@@ -90,4 +90,5 @@ class ModelInputs:
             raise StageError(f"the model input side builds no per-{'sample' if per_sample else 'unit'} {name!r}; "
                              f"it builds {', '.join(models)} once per unit")
         load, fingerprint = models[name]
-        return ExternalInput(load=load, fingerprint=fingerprint)
+        # A bad model file is no sample's fault: it stops the run with its reason instead of quarantining all.
+        return ExternalInput(load=load, fingerprint=fingerprint, stops_run=True)

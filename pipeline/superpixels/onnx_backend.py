@@ -43,8 +43,15 @@ import onnxruntime as ort
 from onnxruntime.capi.onnxruntime_pybind11_state import Fail, InvalidArgument, InvalidGraph, InvalidProtobuf
 
 from superflow.pipeline.base.errors import ModelContractError, SuperpixelError
+from superflow.pipeline.base.probe import probe_image
 from superflow.pipeline.superpixels.onnx_contract import ModelContract, inspect_model, load_text_embeddings
-from superflow.pipeline.superpixels.onnx_sidecar import SIDECAR_NUM_CLASSES, Sidecar, read_sidecar, sidecar_path
+from superflow.pipeline.superpixels.onnx_sidecar import (
+    SIDECAR_NUM_CLASSES,
+    Sidecar,
+    check_normalisation,
+    read_sidecar,
+    sidecar_path,
+)
 from superflow.pipeline.superpixels.result import SuperpixelResult, check_image
 from superflow.pipeline.superpixels.semantic import cosine_scores, semantic_result
 from superflow.pipeline.superpixels.settings import OnnxConfig
@@ -125,6 +132,7 @@ class OnnxBackend:
                 f"{path} takes a fixed input of {self.contract.input_size} but input_size={config.input_size}; "
                 "drop input_size or export the model with a dynamic size"
             )
+        self._probe()
         logger.info("superpixel model %s on %s: %s", path, self._session.get_providers(), self.contract)
         if self.sidecar is not None and self.sidecar.random_init:
             logger.warning("superpixel model %s has RANDOM-INIT weights (%s): its classes mean nothing", path,
@@ -195,6 +203,19 @@ class OnnxBackend:
             results.append(semantic_result(scores, image.shape[0], image.shape[1], instances, class_lut=self._lut))
         return results
 
+    def _probe(self) -> None:
+        """Run the model once on a probe image: damaged weights (NaN, or values so large that they
+        overflow) give scores that are not finite, and would otherwise yield one class per image."""
+        size = self.contract.input_size or self.config.input_size or (self.sidecar.input_size if self.sidecar else (64, 64))
+        image = probe_image(int(size[0]), int(size[1]))
+        feed = {self.contract.input_name: prepare_batch([image] * (self.contract.batch or 1), tuple(size), self._feed_config)}
+        scores = self._session.run([self.contract.kind], feed)[0]
+        if not np.all(np.isfinite(scores)):
+            raise ModelContractError(
+                f"superpixel model {self.config.model_path} gives NaN or infinite {self.contract.kind} on a probe "
+                "image: its weights are damaged (NaN, or too large for float32); re-export it with "
+                "superflow-pipeline export-vfm")
+
     def _check_outputs(self, scores: np.ndarray, instances: np.ndarray | None, batch: int) -> None:
         """Dynamic dimensions can only be checked once the model has run."""
         path = self.config.model_path
@@ -234,7 +255,9 @@ def _load_sidecar(path: Path, contract: ModelContract) -> Sidecar | None:
 
 
 def _with_sidecar(config: OnnxConfig, sidecar: Sidecar | None) -> OnnxConfig:
-    """The config with mean and std filled in: explicit values first, then the sidecar's, then ImageNet."""
+    """The config with mean and std filled in: explicit values first, then the sidecar's, then ImageNet
+    (ModelContractError for values that cannot normalise an image)."""
     mean = config.mean or (sidecar.mean if sidecar else IMAGENET_MEAN)
     std = config.std or (sidecar.std if sidecar else IMAGENET_STD)
+    check_normalisation(mean, std, f"superpixel model {config.model_path}")
     return replace(config, mean=tuple(mean), std=tuple(std))

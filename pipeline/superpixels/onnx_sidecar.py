@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ RANDOM_INIT = "random-init"
 PRETRAINED = "pretrained"
 # The sidecar's class id space: 0 = ignore plus the 16 classes, as `synthetic_gt`.
 SIDECAR_NUM_CLASSES = NUM_CLASSES + 1
+MIN_STD = 1.0 / 255.0  # one grey level of pixel / 255
 
 
 @dataclass(frozen=True)
@@ -103,10 +105,26 @@ def file_sha256(path: Path) -> str:
 
 
 def _pair(value: Any, kind: type, n: int, key: str, path: Path) -> tuple:
-    if not isinstance(value, list) or len(value) != n or not all(isinstance(v, (int, float)) for v in value):
-        raise ModelContractError(f"sidecar {path}: {key!r} must be a list of {n} numbers, got {value!r}; "
+    if (not isinstance(value, list) or len(value) != n
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise ModelContractError(f"sidecar {path}: {key!r} must be a list of {n} finite numbers, got {value!r:.80}; "
                                  "re-export the model with superflow-pipeline export-vfm")
     return tuple(kind(v) for v in value)
+
+
+def check_normalisation(mean: Any, std: Any, where: str) -> None:
+    """ModelContractError unless `mean` and `std` can normalise pixel / 255 (values in [0, 1]): each mean
+    in [0, 1], each std in [1/255, 1] (a std under one grey level would blow the input up, a zero one
+    divide by zero), all finite."""
+    fix = "re-export the model with superflow-pipeline export-vfm (or set superpixels.onnx.mean / std)"
+    values = [*mean, *std]
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        raise ModelContractError(f"{where}: mean {list(mean)} and std {list(std)} must be finite numbers; {fix}")
+    if not all(0.0 <= m <= 1.0 for m in mean):
+        raise ModelContractError(f"{where}: mean {list(mean)} must lie in [0, 1], the range of pixel / 255; {fix}")
+    if not all(MIN_STD <= s <= 1.0 for s in std):
+        raise ModelContractError(f"{where}: std {list(std)} must lie in [1/255, 1] (one grey level to the whole "
+                                 f"range of pixel / 255); {fix}")
 
 
 def parse_sidecar(data: Any, path: Path) -> Sidecar:
@@ -124,16 +142,26 @@ def parse_sidecar(data: Any, path: Path) -> Sidecar:
                                  f"of equal length; {fix}")
     for name in classes:
         class_id_or_ignore(name)
-    try:
-        return Sidecar(
-            arch=str(data["arch"]), vocabulary=tuple(vocabulary), classes=tuple(classes),
-            input_size=_pair(data.get("input_size"), int, 2, "input_size", path),
-            mean=_pair(data.get("mean"), float, 3, "mean", path), std=_pair(data.get("std"), float, 3, "std", path),
-            source=dict(data.get("source") or {}), onnx_sha256=str(data.get("onnx_sha256", "")),
-            max_abs_diff=data.get("max_abs_diff"), output=str(data.get("output", "logits")),
-        )
-    except KeyError as error:
-        raise ModelContractError(f"sidecar {path} lacks the key {error}; {fix}") from None
+    source, max_abs_diff = data.get("source") or {}, data.get("max_abs_diff")
+    if not isinstance(source, dict):
+        raise ModelContractError(f"sidecar {path}: 'source' must be a mapping (model_id, weights, ...), got "
+                                 f"{source!r:.80}; {fix}")
+    if max_abs_diff is not None and not (isinstance(max_abs_diff, (int, float)) and not isinstance(max_abs_diff, bool)):
+        raise ModelContractError(f"sidecar {path}: 'max_abs_diff' must be a number, got {max_abs_diff!r:.80}; {fix}")
+    for key in ("arch", "output", "onnx_sha256"):
+        if key in data and not isinstance(data[key], str):
+            raise ModelContractError(f"sidecar {path}: {key!r} must be a string, got {data[key]!r:.80}; {fix}")
+    if "arch" not in data:
+        raise ModelContractError(f"sidecar {path} lacks the key 'arch'; {fix}")
+    input_size = _pair(data.get("input_size"), int, 2, "input_size", path)
+    if min(input_size) < 1 or any(float(v) != int(v) for v in data["input_size"]):
+        raise ModelContractError(f"sidecar {path}: 'input_size' must be two positive whole numbers, got "
+                                 f"{data['input_size']}; {fix}")
+    mean, std = _pair(data.get("mean"), float, 3, "mean", path), _pair(data.get("std"), float, 3, "std", path)
+    check_normalisation(mean, std, f"sidecar {path}")
+    return Sidecar(arch=data["arch"], vocabulary=tuple(vocabulary), classes=tuple(classes), input_size=input_size,
+                   mean=mean, std=std, source=dict(source), onnx_sha256=data.get("onnx_sha256", ""),
+                   max_abs_diff=max_abs_diff, output=data.get("output", "logits"))
 
 
 def read_sidecar(path: str | Path, model_path: str | Path | None = None) -> Sidecar:
@@ -145,7 +173,7 @@ def read_sidecar(path: str | Path, model_path: str | Path | None = None) -> Side
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
+    except (OSError, ValueError, RecursionError) as error:
         raise ModelContractError(f"cannot read sidecar {path}: {error}; re-export the model or delete it") from error
     sidecar = parse_sidecar(data, path)
     if model_path is not None and sidecar.onnx_sha256 and file_sha256(Path(model_path)) != sidecar.onnx_sha256:

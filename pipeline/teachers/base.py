@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from superflow.pipeline.base.errors import FeatureError
+from superflow.pipeline.base.errors import CheckpointError, FeatureError
+from superflow.pipeline.base.probe import probe_image
 
 logger = logging.getLogger(__name__)
 
@@ -134,3 +135,26 @@ class TorchTeacher:
         if tuple(features.shape) != expected:
             raise FeatureError(f"{self.name}: module returned {tuple(features.shape)}, expected {expected}")
         return features.float()
+
+
+def check_teacher(teacher: Teacher, source: str) -> None:
+    """Refuse a teacher whose features are not numbers: run it once on the probe image
+    (`superflow.pipeline.base.probe`) and require finite features that are not all equal.
+
+    A checkpoint of NaN weights, or of weights so large that float32 overflows (1e30), loads and runs:
+    it gives NaN or constant (all-zero) features for every image, which only `validate` would notice.
+
+    Raises:
+        CheckpointError: naming `source` (the checkpoint) and the fix.
+    """
+    height, width = teacher.input_size
+    with torch.no_grad():
+        features = teacher(teacher.preprocess(probe_image(height, width))[None]).float().cpu()
+    fix = "the weights are damaged or not a trained network's: copy the released checkpoint again"
+    if not bool(torch.isfinite(features).all()):
+        bad = int((~torch.isfinite(features)).sum())
+        raise CheckpointError(f"teacher {teacher.name} ({source}) gives {bad} NaN or infinite feature values of "
+                              f"{features.numel()} on a probe image (NaN weights, or weights too large for float32); {fix}")
+    if float(features.std()) == 0.0:
+        raise CheckpointError(f"teacher {teacher.name} ({source}) gives one value ({float(features.flatten()[0]):g}) "
+                              f"for every feature of a probe image; {fix}")

@@ -11,7 +11,7 @@ import logging
 from collections.abc import Callable
 
 from superflow.pipeline.base.errors import CheckpointError
-from superflow.pipeline.teachers.base import Teacher, TorchTeacher
+from superflow.pipeline.teachers.base import Teacher, TorchTeacher, check_teacher
 from superflow.pipeline.teachers.settings import TeacherConfig
 from superflow.pipeline.teachers.checkpoints import load_teacher_weights
 from superflow.pipeline.teachers.demo import DEMO_FEATURE_DIM, DEMO_STRIDE, DEMO_TEACHER_NAME, DemoCNN
@@ -95,11 +95,13 @@ TEACHERS: dict[str, TeacherFactory] = {
 
 
 def build_teacher(config: TeacherConfig) -> Teacher:
-    """Build the teacher `config.name` (see TeacherConfig); an unknown name raises ConfigError."""
+    """Build the teacher `config.name` (see TeacherConfig); an unknown name raises ConfigError, weights
+    that hold NaN or give no usable features on the probe image CheckpointError (`check_teacher`)."""
     factory = TEACHERS.get(config.name)
     if factory is None:
         raise ConfigError(f"unknown teacher {config.name!r}; known teachers: {sorted(TEACHERS)}")
     teacher = factory(config)
+    check_teacher(teacher, config.checkpoint or f"the {config.name} teacher's built-in weights")
     logger.info(
         "teacher %s: E=%d stride=%d input=%s", teacher.name, teacher.feature_dim, teacher.stride, teacher.input_size
     )

@@ -13,6 +13,7 @@ features, which nothing downstream could detect.
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -49,7 +50,8 @@ def read_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for corrupt or pickled-object files
-        raise CheckpointError(f"cannot read teacher checkpoint {path}: {error}") from error
+        raise CheckpointError(f"cannot read teacher checkpoint {path}: {load_failure(error)}; pass the "
+                              "released weights file (a state dict)") from None
     return unwrap_state_dict(obj, source=str(path))
 
 
@@ -103,6 +105,7 @@ def check_state_dict(state: Mapping[str, torch.Tensor], module: nn.Module, *, so
         if key in expected and tuple(state[key].shape) != tuple(expected[key].shape)
     ]
     if not (missing or unexpected or mismatched):
+        check_finite(state, source=source)
         return
     parts = []
     if missing:
@@ -115,6 +118,29 @@ def check_state_dict(state: Mapping[str, torch.Tensor], module: nn.Module, *, so
         f"{source} does not match the {type(module).__name__} definition: {'; '.join(parts)}. "
         "Check that the file is the released checkpoint of the architecture you asked for."
     )
+
+
+def check_finite(state: Mapping[str, torch.Tensor], *, source: str) -> None:
+    """CheckpointError naming the first tensor of `state` that holds NaN or infinite values."""
+    for key, tensor in state.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise CheckpointError(
+                f"{source}: tensor {key!r} holds {bad} NaN or infinite values (of {tensor.numel()}): the file is "
+                "damaged; copy the released checkpoint again (or convert it again)")
+
+
+def load_failure(error: BaseException) -> str:
+    """Why `torch.load(..., weights_only=True)` failed, in one line and without torch's advice to retry
+    with weights_only=False (which would run code from the file): a released checkpoint never needs it."""
+    text = str(error)
+    if "Weights only load failed" in text:
+        match = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        found = f"a {match.group(1)} object" if match else "objects other than tensors and plain containers"
+        return (f"it holds {found}, which a released checkpoint of weights does not; refused without running it "
+                "(read with weights_only=True only)")
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return f"{type(error).__name__}: {lines[0] if lines else 'no message'}"
 
 
 def load_teacher_weights(module: nn.Module, path: str | Path, *, drop_prefixes: tuple[str, ...] = ()) -> None:

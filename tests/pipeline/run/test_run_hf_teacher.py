@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.pipeline.run_helpers import actions, frames_rows, read_shard, run_sync
+from tests.pipeline.run_helpers import actions, cli_args, frames_rows, invoke, read_shard, run_sync
 from tests.pipeline.teachers.hf_helpers import save_folder, tiny_dinov2
 
 from superflow.pipeline.tools.validate import validate_output
@@ -54,3 +54,23 @@ def test_preflight_refuses_an_uncached_hub_id_before_any_work(tiny_world, tmp_pa
         run_sync(tiny_world, tmp_path / "out", "features.teacher.name=hf",
                  "features.teacher.checkpoint=facebook/dinov2-small")
     assert not (tmp_path / "out" / "frames.parquet").exists()
+
+
+def test_a_teacher_with_nan_weights_stops_the_run_naming_its_file(tiny_world, tmp_path: Path) -> None:
+    from safetensors.torch import load_file, save_file
+
+    folder = save_folder(tiny_dinov2(), tmp_path / "dinov2-tiny")
+    weights = folder / "model.safetensors"
+    good = weights.read_bytes()
+    state = load_file(str(weights))
+    state[sorted(state)[0]].view(-1)[0] = float("nan")
+    save_file(state, str(weights), metadata={"format": "pt"})
+    teacher = ("features.teacher.name=hf", f"features.teacher.checkpoint={folder}")
+    out = tmp_path / "out"
+    result = invoke(cli_args(tiny_world, out, *teacher))
+    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+    assert "its input 'teacher' is unusable: CheckpointError" in result.output and "holds 1 NaN" in result.output
+    assert str(weights) in result.output
+    assert not (out / "frames.parquet").exists()  # the run stopped: no sample was blamed for the model
+    weights.write_bytes(good)  # the repaired file: picked up by the same command
+    assert run_sync(tiny_world, out, *teacher).summary.ok

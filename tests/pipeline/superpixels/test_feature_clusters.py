@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from superflow.pipeline.base.errors import StageError, SuperpixelError
-from superflow.pipeline.dag import ArtifactStore
+from superflow.pipeline.dag import ArtifactStore, Sidecar
 from superflow.pipeline.run.clusters import DATASET_UNIT, STEP_NAME, ClusterModel, read_cluster_model, write_cluster_model
 from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
 from superflow.pipeline.superpixels.settings import FeatureClustersConfig, SuperpixelConfig
@@ -126,7 +127,7 @@ def test_stored_fit_reads_back_and_bad_or_other_fits_are_refused(tmp_path: Path)
     store = ArtifactStore(tmp_path / "work")
     with pytest.raises(StageError, match="fit is missing.*refit"):
         read_cluster_model(store)
-    model = ClusterModel(np.arange(6, dtype=np.float32).reshape(2, 3), {"fingerprint": "abc", "k": 2})
+    model = ClusterModel(np.arange(6, dtype=np.float32).reshape(2, 3) / 10, {"fingerprint": "abc", "k": 2})
     write_cluster_model(store, model)
     back = read_cluster_model(store, "abc")
     np.testing.assert_array_equal(back.centroids, model.centroids)
@@ -140,6 +141,35 @@ def test_stored_fit_reads_back_and_bad_or_other_fits_are_refused(tmp_path: Path)
     write_cluster_model(store, ClusterModel(np.arange(6, dtype=np.int64).reshape(2, 3), {"fingerprint": "abc"}))
     with pytest.raises(StageError, match="float32 centres"):
         read_cluster_model(store, "abc")
+
+
+def _store_fit(store: ArtifactStore, centres: np.ndarray, meta: object) -> None:
+    """A stored fit as the step writes one, whatever its content (a damaged file, a tampered one)."""
+    fits = dataclasses.replace(store, types=(ClusterModel,))
+    fits.write_outputs(STEP_NAME, DATASET_UNIT, {"model": ClusterModel(centres, meta)})  # type: ignore[arg-type]
+    store.write_sidecar(Sidecar(stage=STEP_NAME, unit=DATASET_UNIT, version=2, fingerprint="abc", samples={},
+                                has_data=True))
+
+
+UNIT = np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]], dtype=np.float32)
+
+
+@pytest.mark.parametrize("centres, meta, message", [
+    (np.where(UNIT == 0, np.nan, UNIT).astype(np.float32), {"fingerprint": "abc"}, r"3 centre values are NaN or infinite"),
+    (np.full((2, 3), 3e38, dtype=np.float32), {"fingerprint": "abc"}, r"a centre has norm 5.2e\+38, more than the 1"),
+    (np.repeat(UNIT[:1], 2, axis=0), {"fingerprint": "abc"}, r"all 2 centres are the same"),
+    (UNIT, ["fingerprint", "abc"], r"its ClusterModel.meta is a list, which does not fit the declared dict"),
+    (UNIT, {"k": 2}, r"the fit's meta is not a mapping naming its fingerprint"),
+    (np.zeros((0, 3), dtype=np.float32), {"fingerprint": "abc"}, r"the fit has 0 centres of 3 values"),
+])
+def test_a_damaged_fit_is_refused_naming_the_file_and_the_refit(tmp_path: Path, centres: np.ndarray, meta: object,
+                                                                 message: str) -> None:
+    store = ArtifactStore(tmp_path / "work")
+    _store_fit(store, centres, meta)
+    with pytest.raises(StageError, match=rf"dataset.npz: (.*)?({message}).*superpixels.backend=feature_clusters` to refit"):
+        read_cluster_model(store, "abc")
+    _store_fit(store, UNIT, {"fingerprint": "abc"})
+    np.testing.assert_array_equal(read_cluster_model(store, "abc").centroids, UNIT)
 
 
 def test_cluster_map_equals_the_semantic_upsampled_argmax() -> None:

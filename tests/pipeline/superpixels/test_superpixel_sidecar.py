@@ -93,3 +93,39 @@ def test_contract_breaking_model_beside_a_sidecar_names_the_file(tmp_path: Path)
     sidecar_path(model).write_text("{}")
     with pytest.raises(ModelContractError, match=r"broken.onnx.*exactly one of"):
         OnnxBackend(OnnxConfig(str(model)))
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"std": [float("nan")] * 3}, r"'std' must be a list of 3 finite numbers, got \[nan"),
+    ({"mean": [1e308, 0.4, 0.4]}, r"mean \[1e\+308, 0.4, 0.4\] must lie in \[0, 1\]"),
+    ({"std": [0.0, 0.3, 0.3]}, r"std \[0.0, 0.3, 0.3\] must lie in \[1/255, 1\]"),
+    ({"std": [1e-300, 0.3, 0.3]}, r"must lie in \[1/255, 1\]"),
+    ({"source": 5}, r"'source' must be a mapping .* got 5"),
+    ({"max_abs_diff": "tiny"}, r"'max_abs_diff' must be a number"),
+    ({"input_size": [0, 64]}, r"'input_size' must be two positive whole numbers"),
+    ({"arch": 7}, r"'arch' must be a string"),
+])
+def test_bad_values_in_a_sidecar_are_refused_naming_it_and_the_fix(tmp_path: Path, changes: dict, message: str) -> None:
+    model = _model_with_sidecar(tmp_path, **changes)
+    with pytest.raises(ModelContractError, match=rf"sidecar .*colour.onnx.json.*{message}.*re-export") as caught:
+        OnnxBackend(OnnxConfig(str(model)))
+    assert "\n" not in str(caught.value)
+
+
+def test_a_config_std_of_zero_is_refused_too(tmp_path: Path) -> None:
+    model = export(ColourLogits(), tmp_path / "plain.onnx")
+    with pytest.raises(ModelContractError, match=r"superpixel model .*plain.onnx: std \[1e-06, 0.2, 0.2\] must lie"):
+        OnnxBackend(OnnxConfig(str(model), mean=(0.5, 0.5, 0.5), std=(1e-6, 0.2, 0.2)))
+
+
+@pytest.mark.parametrize("value", [float("nan"), 3e38])
+def test_a_model_with_nan_or_huge_weights_is_refused_on_its_probe_image(tmp_path: Path, value: float) -> None:
+    import torch
+
+    net = ColourLogits()
+    with torch.no_grad():
+        for parameter in net.parameters():
+            parameter.fill_(value)
+    model = export(net, tmp_path / "damaged.onnx")
+    with pytest.raises(ModelContractError, match=r"damaged.onnx gives NaN or infinite logits on a probe image.*re-export"):
+        OnnxBackend(OnnxConfig(str(model)))
