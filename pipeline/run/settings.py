@@ -71,6 +71,10 @@ class SweepsConfig:
 
     num_sweeps: int = 2
 
+    def __post_init__(self) -> None:
+        if self.num_sweeps < 0:
+            raise ConfigError(f"sweeps.num_sweeps must be >= 0 (previous sweeps per keyframe), got {self.num_sweeps}")
+
 
 @dataclass(frozen=True)
 class FeaturesConfig:

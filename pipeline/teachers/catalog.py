@@ -94,12 +94,31 @@ TEACHERS: dict[str, TeacherFactory] = {
 }
 
 
+def check_device(device: str) -> None:
+    """ConfigError unless torch can place a teacher on `device` here (a CUDA index this machine has)."""
+    import torch
+
+    fix = "set features.teacher.device=cpu (or a device this machine has)"
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, ValueError) as error:
+        raise ConfigError(f"features.teacher.device={device!r} is not a torch device ({error}); {fix}") from None
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if (parsed.index or 0) >= count:
+            raise ConfigError(f"features.teacher.device={device!r}: this machine has {count} CUDA device(s) "
+                              f"torch can use; {fix}")
+    elif parsed.type != "cpu":
+        raise ConfigError(f"features.teacher.device={device!r}: only cpu and cuda[:N] teachers are supported; {fix}")
+
+
 def build_teacher(config: TeacherConfig) -> Teacher:
     """Build the teacher `config.name` (see TeacherConfig); an unknown name raises ConfigError, weights
     that hold NaN or give no usable features on the probe image CheckpointError (`check_teacher`)."""
     factory = TEACHERS.get(config.name)
     if factory is None:
         raise ConfigError(f"unknown teacher {config.name!r}; known teachers: {sorted(TEACHERS)}")
+    check_device(config.device)
     teacher = factory(config)
     check_teacher(teacher, config.checkpoint or f"the {config.name} teacher's built-in weights")
     logger.info(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from superflow.schemas.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class TeacherConfig:
@@ -25,3 +27,10 @@ class TeacherConfig:
     input_size: tuple[int, int] = (224, 448)
     resnet_out_layer: str = "layer4"
     device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        size = self.input_size
+        if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in size):
+            raise ConfigError(f"features.teacher.input_size must be (H, W) with sides >= 1, got {list(size)}")
+        if not isinstance(self.device, str) or not self.device:
+            raise ConfigError(f"features.teacher.device must name a torch device (cpu, cuda, cuda:1), got {self.device!r}")
