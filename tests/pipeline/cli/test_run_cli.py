@@ -83,3 +83,14 @@ def test_stage_option_runs_only_that_stage(tiny_world, tmp_path: Path) -> None:
     assert sorted(p.name for p in (out / "work" / "stages").iterdir()) == ["superpixels"]
     assert sorted(p.suffix for p in (out / "work" / "stages" / "superpixels").iterdir()) == [".json", ".npz"]
     assert not (out / "frames.parquet").exists() and not (out / "shards").exists()
+
+
+def test_a_bogus_log_level_is_one_line() -> None:
+    from click.testing import CliRunner
+
+    from superflow.cli import pipeline_main
+
+    result = CliRunner().invoke(pipeline_main, ["--log-level", "BOGUS", "run", "--help"])
+    assert result.exit_code == 2 and "Invalid value for '--log-level'" in result.output, result.output
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
