@@ -32,5 +32,3 @@ class TeacherConfig:
         size = self.input_size
         if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in size):
             raise ConfigError(f"features.teacher.input_size must be (H, W) with sides >= 1, got {list(size)}")
-        if not isinstance(self.device, str) or not self.device:
-            raise ConfigError(f"features.teacher.device must name a torch device (cpu, cuda, cuda:1), got {self.device!r}")

@@ -20,7 +20,6 @@ from tests.pipeline.run_helpers import invoke
     ("superpixels.backend=slick", "unknown superpixels.backend 'slick'; known backends: feature_clusters, onnx, slic, slic_fast, synthetic_gt"),
     ("sweeps.num_sweeps=-3", "sweeps.num_sweeps must be >= 0 (previous sweeps per keyframe), got -3"),
     ("features.teacher.input_size=[0,0]", "features.teacher.input_size must be (H, W) with sides >= 1, got [0, 0]"),
-    ("features.teacher.device=", "features.teacher.device must name a torch device"),
 ])
 def test_bad_values_are_refused_on_read(override: str, message: str) -> None:
     with pytest.raises(ConfigError, match=__import__("re").escape(message)):
