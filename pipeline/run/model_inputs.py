@@ -34,22 +34,26 @@ def file_stats(paths: tuple[str, ...]) -> str:
     return digest([file_stat(path) for path in paths])
 
 
+# Cached per process by settings and by the stat of the files read (`files`), so a model file replaced
+# between two runs in one process (the sync scheduler, a notebook) is loaded and checked again.
 @functools.lru_cache(maxsize=2)
-def _teacher(config: TeacherConfig) -> Any:
+def _teacher(config: TeacherConfig, files: str) -> Any:
     from superflow.pipeline.teachers.catalog import build_teacher
 
     return build_teacher(config)
 
 
 @functools.lru_cache(maxsize=2)
-def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_store: str | None, recipe: str) -> Any:
+def _segmenter(config: SuperpixelConfig, teacher: TeacherConfig, clusters_store: str | None, recipe: str,
+               files: str) -> Any:
     from superflow.pipeline.superpixels.backends import make_segmenter
 
     if clusters_store is None:
         return make_segmenter(config)
     from superflow.pipeline.run.clusters import load_centroids
 
-    return make_segmenter(config, teacher=_teacher(teacher), centroids=load_centroids(clusters_store, recipe))
+    teacher_model = _teacher(teacher, file_stats(teacher_files(teacher)))
+    return make_segmenter(config, teacher=teacher_model, centroids=load_centroids(clusters_store, recipe))
 
 
 @dataclass(frozen=True)
@@ -62,10 +66,11 @@ class ModelInputs:
     clusters_recipe: str = ""
 
     def segmenter(self, unit: WorkUnit) -> Any:
-        return _segmenter(self.superpixels, self.teacher_config, self.clusters_store, self.clusters_recipe)
+        files = file_stats(self.segmenter_files() + teacher_files(self.teacher_config))
+        return _segmenter(self.superpixels, self.teacher_config, self.clusters_store, self.clusters_recipe, files)
 
     def teacher(self, unit: WorkUnit) -> Any:
-        return _teacher(self.teacher_config)
+        return _teacher(self.teacher_config, self.teacher_fingerprint(unit))
 
     def segmenter_files(self) -> tuple[str, ...]:
         onnx = self.superpixels.onnx

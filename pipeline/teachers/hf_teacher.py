@@ -23,7 +23,7 @@ from torch import nn
 
 from superflow.pipeline.base.errors import CheckpointError
 from superflow.pipeline.teachers.base import IMAGENET_MEAN, IMAGENET_STD, Teacher, TorchTeacher
-from superflow.pipeline.teachers.checkpoints import check_state_dict
+from superflow.pipeline.teachers.checkpoints import check_finite, check_state_dict
 from superflow.pipeline.teachers.hf_convert import (
     backbone_keys,
     resnet_config_from_hf,
@@ -70,6 +70,7 @@ def read_safetensors(paths: tuple[Path, ...]) -> dict[str, torch.Tensor]:
             tensors = load_file(str(path), device="cpu")
         except Exception as error:  # safetensors raises its own untyped SafetensorError for bad files
             raise CheckpointError(f"cannot read {path} as safetensors: {error}") from error
+        check_finite(tensors, source=str(path))  # named as in the file, before the conversion renames them
         repeated = sorted(set(tensors) & set(state))
         if repeated:
             raise CheckpointError(f"{path}: keys {repeated[:5]} are also in another shard of the model")
