@@ -48,6 +48,12 @@ MAX_SHOWN = 5  # problems of one kind listed before "... and N more", so a broke
 _RERUN_WRITE = "re-run the write stage: superflow-pipeline run ... --stage write --force"
 
 
+def _rerun_from(stage: str) -> str:
+    """The advice for a shard value that `stage` computed: `--stage S --force` would recompute S's
+    stored output but leave the shard written from the old one, so the stages after it run too."""
+    return f"re-run it and the stages after it: superflow-pipeline run ... --from-stage {stage} --force"
+
+
 @dataclass(frozen=True)
 class ValidationReport:
     """What `validate_output` found. `ok` is True exactly when `problems` is empty.
@@ -286,7 +292,9 @@ def _check_ranges(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence
     if pooled.size and not np.all(np.isfinite(pooled)):
         owner = _sample_of_rows(arrays["features/offsets"])
         _report_samples("features finite", ~np.isfinite(pooled).all(axis=1), owner, tokens,
-                        f"{path}: features/pooled has non-finite values; re-run --stage features --force", problems)
+                        f"{path}: features/pooled has non-finite values (from damaged teacher weights, which a run "
+                        f"refuses naming the file; the teacher runs in the superpixels stage); "
+                        f"{_rerun_from('superpixels')}", problems)
     if not np.array_equal(arrays["features/offsets"], arrays["superpixels/offsets"]):
         problems.add("features offsets", f"{path}: features/offsets differ from superpixels/offsets; {_RERUN_WRITE}")
 
@@ -301,12 +309,12 @@ def _check_sample_local(path: Path, arrays: Mapping[str, np.ndarray], tokens: Se
         sp = arrays[f"{group}/superpoint"].astype(np.int64)
         bad = (sp < -1) | (sp >= m_per[owner])
         _report_samples(f"{group} superpoint", bad, owner, tokens,
-                        f"{path}: {group}/superpoint outside [-1, M_i) of its sample; re-run --stage unify --force", problems)
+                        f"{path}: {group}/superpoint outside [-1, M_i) of its sample; {_rerun_from('unify')}", problems)
     owner = _sample_of_rows(arrays["pairs/offsets"])
     point_index = arrays["pairs/point_index"].astype(np.int64)
     bad = (point_index < 0) | (point_index >= np.diff(p_off)[owner])
     _report_samples("pairs point_index", bad, owner, tokens,
-                    f"{path}: pairs/point_index outside [0, n_i) of its sample; re-run --stage project --force", problems)
+                    f"{path}: pairs/point_index outside [0, n_i) of its sample; {_rerun_from('project')}", problems)
     camera = arrays["pairs/camera"].astype(np.int64)
     sizes = arrays["calib/image_size"]
     in_cam = camera < sizes.shape[1]
@@ -315,7 +323,7 @@ def _check_sample_local(path: Path, arrays: Mapping[str, np.ndarray], tokens: Se
     uv = arrays["pairs/uv"].astype(np.float64)
     bad = ~in_cam | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] >= wh[:, 0]) | (uv[:, 1] >= wh[:, 1])
     _report_samples("pairs uv", bad, owner, tokens,
-                    f"{path}: pairs/uv outside the image size of calib/image_size; re-run --stage project --force", problems)
+                    f"{path}: pairs/uv outside the image size of calib/image_size; {_rerun_from('project')}", problems)
     superpoint = arrays["points/superpoint"].astype(np.int64)
     point_count = arrays["superpixels/point_count"]
     for s, token in enumerate(tokens):
@@ -323,7 +331,7 @@ def _check_sample_local(path: Path, arrays: Mapping[str, np.ndarray], tokens: Se
         expected = np.bincount(sp[(sp >= 0) & (sp < m_per[s])], minlength=int(m_per[s]))
         if not np.array_equal(point_count[m_off[s]:m_off[s + 1]], expected):
             problems.add("point_count", f"{path}: superpixels/point_count of sample {token} is not the count of its "
-                         f"points per superpoint; re-run --stage unify --force")
+                         f"points per superpoint; {_rerun_from('unify')}")
 
 
 def _check_dense_prefix(path: Path, arrays: Mapping[str, np.ndarray], tokens: Sequence[str],
@@ -334,14 +342,14 @@ def _check_dense_prefix(path: Path, arrays: Mapping[str, np.ndarray], tokens: Se
         p0, n, d0 = int(p_off[s]), int(p_off[s + 1] - p_off[s]), int(d_off[s])
         if d_off[s + 1] - d0 < n:
             problems.add("dense prefix", f"{path}: sample {token} has fewer dense points than keyframe points; "
-                         f"re-run --stage sweeps --force")
+                         f"{_rerun_from('sweeps')}")
             continue
         same = (np.array_equal(arrays["dense/xyz"][d0:d0 + n], arrays["points/xyz"][p0:p0 + n])
                 and np.array_equal(arrays["dense/intensity"][d0:d0 + n], arrays["points/intensity"][p0:p0 + n])
                 and not np.any(arrays["dense/time_lag_s"][d0:d0 + n]))
         if not same:
             problems.add("dense prefix", f"{path}: the first {n} dense points of sample {token} are not its keyframe "
-                         f"points (xyz, intensity, time lag 0); re-run --stage sweeps --force")
+                         f"points (xyz, intensity, time lag 0); {_rerun_from('sweeps')}")
 
 
 def _check_manifest(rows: Sequence[dict[str, Any]], manifest: Sequence[dict[str, Any]], problems: _Problems) -> None:

@@ -73,6 +73,12 @@ def test_a_sidecar_with_bad_values_stops_the_run_and_the_repaired_one_resumes(ti
     rows = frames_rows(out)
     assert len(rows) == 5 and {row["status"] for row in rows} == {"ok"}
     assert validate_output(out).ok
+    # Damaged again after a good run in this process: loaded and checked again, not taken from a cache.
+    data = json.loads(good.read_text())
+    data.update(changes)
+    sidecar_path(model).write_text(json.dumps(data))
+    assert invoke(args).exit_code == 1
+    assert frames_rows(out) == rows  # the good run's output is left as it was
 
 
 def _hf_teacher(root: Path, *, nan: bool = False, scale: float | None = None) -> tuple[Path, bytes]:
@@ -141,4 +147,39 @@ def test_a_damaged_clusters_fit_is_refitted_giving_the_clean_shards(clusters_out
     assert any("refitting the clusters" in r.getMessage() and reason in r.getMessage() for r in caplog.records)
     np.testing.assert_array_equal(read_cluster_model(store).centroids, clean.centroids)
     assert_same_output(out, clusters_output)
+    assert validate_output(out).ok
+
+
+def test_nan_features_in_a_shard_get_advice_that_rewrites_it(tiny_world, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """Shards of NaN features, as a run wrote them before teachers were checked: `validate` names the
+    command that rewrites them: `--from-stage superpixels --force`, since the teacher runs in the
+    superpixels stage (`--stage features --force` pools the same NaN maps again and leaves the shard)."""
+    import os
+
+    from superflow.pipeline.run import model_inputs
+    from superflow.pipeline.teachers import catalog, checkpoints, hf_teacher
+
+    folder, good = _hf_teacher(tmp_path, nan=True)
+    weights = folder / "model.safetensors"
+    stat = weights.stat()
+    teacher = ("features.teacher.name=hf", f"features.teacher.checkpoint={folder}", "features.teacher.input_size=[70,140]")
+    out = tmp_path / "out"
+    with monkeypatch.context() as unchecked:  # the teacher as it loaded before the checks
+        for module, name in ((catalog, "check_teacher"), (checkpoints, "check_finite"), (hf_teacher, "check_finite")):
+            unchecked.setattr(module, name, lambda *args, **kwargs: None)
+        assert run_sync(tiny_world, out, *teacher).summary.ok
+    model_inputs._teacher.cache_clear()  # a real run is a new process: nothing cached
+    report = validate_output(out)
+    advice = [p for p in report.problems if "features/pooled has non-finite values" in p]
+    assert advice and "superflow-pipeline run ... --from-stage superpixels --force" in advice[0], report.problems
+
+    refused = invoke(cli_args(tiny_world, out, *teacher, "--from-stage", "superpixels", "--force"))
+    assert refused.exit_code == 1 and str(weights) in _error_line(refused.output), refused.output  # names the file
+    weights.write_bytes(good)
+    os.utime(weights, ns=(stat.st_atime_ns, stat.st_mtime_ns))  # the same size and time: no run sees a change
+    assert invoke(cli_args(tiny_world, out, *teacher)).exit_code == 0 and not validate_output(out).ok
+    assert invoke(cli_args(tiny_world, out, *teacher, "--stage", "features", "--force")).exit_code == 0
+    assert not validate_output(out).ok  # the old advice: the same NaN teacher maps pooled again
+    assert invoke(cli_args(tiny_world, out, *teacher, "--from-stage", "superpixels", "--force")).exit_code == 0
     assert validate_output(out).ok
