@@ -1,7 +1,8 @@
 """What a run finds in its output folder (issue 20.0, 20.2, 20.5): a task is up to date only while its
 outputs exist (a deleted or replaced group, a deleted or swapped stage output, is rebuilt by a plain
 re-run); two layouts never share one OUT; only groups the project's records say it wrote are removed,
-never through a link; a tampered stored output names the command that recomputes it."""
+never through a link; a tampered stored output names the command that recomputes it; an --out in the
+dataroot is refused (issue 20.8)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ import pytest
 from superflow.pipeline.base.errors import DataFileError, StageError
 from superflow.pipeline.dag.codec import TREE_MEMBER
 from superflow.schemas.errors import ConfigError
-from tests.pipeline.run_helpers import actions, assert_same_output, baseline_output, copy_output, frames_rows, run_sync
+from tests.pipeline.run_helpers import (actions, assert_same_output, baseline_output, cli_args, copy_output, frames_rows,
+                                        invoke, run_sync)
 
 SHARD0 = "shards/shard-00000.zarr"
 
@@ -156,3 +158,21 @@ def test_a_tampered_stored_output_names_the_command_that_recomputes_it(baseline:
     assert actions(run_sync(tiny_world, out, stage="project", force=True).summary)["project"] == "run"
     run_sync(tiny_world, out)
     assert_same_output(out, baseline)
+
+
+def _listing(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def test_an_out_in_the_dataroot_is_refused_before_anything_is_written(tiny_world, tmp_path: Path) -> None:
+    root = Path(tiny_world.dataroot)
+    before = _listing(root)
+    link = tmp_path / "link"
+    link.symlink_to(root)
+    for out, where in ((root, "the dataroot"), (root / "superflow-out", "inside the dataroot"),
+                       (link / "out", "inside the dataroot")):
+        result = invoke(cli_args(tiny_world, out))
+        assert result.exit_code != 0 and "Traceback" not in result.output, result.output
+        assert f"Error: --out {out} is {where} {root.resolve()}" in result.output, result.output
+        assert f"use an --out outside it, e.g. {root.resolve().parent / (root.name + '-superflow')}" in result.output
+    assert _listing(root) == before  # nothing written there, nothing removed
