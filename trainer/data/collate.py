@@ -15,6 +15,7 @@ import torch
 
 from superflow.trainer.data.arrays import CloudArrays, FrameArrays, SampleItem
 from superflow.trainer.data.batch import CloudBatch, FrameBatch, TripletBatch
+from superflow.trainer.data.reader import FEATURES_HINT
 from superflow.trainer.errors import TrainerError
 
 
@@ -45,8 +46,7 @@ def collate_frames(frames: Sequence[FrameArrays]) -> FrameBatch:
     if len(dims) != 1:
         raise TrainerError(
             f"samples {[f.token for f in frames]} have teacher features of different dimensions "
-            f"{sorted(dims)}, so their shards were built by different teachers; "
-            "re-run `superflow-pipeline run --stage features --force` and then the write stage"
+            f"{sorted(dims)}, so their shards were built by different teachers; " + FEATURES_HINT
         )
     counts = np.array([f.num_superpixels for f in frames], dtype=np.int64)
     superpixel_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)

@@ -19,9 +19,11 @@ from superflow.trainer.errors import TrainerError
 
 logger = logging.getLogger(__name__)
 
+# The teacher runs in the pipeline's superpixels stage (its maps are pooled by `features`, written by
+# `write`): only a run from there rebuilds the shards' features.
 FEATURES_HINT = (
-    "re-run `superflow-pipeline run --stage features --force` and then the write stage "
-    "(or `superflow-pipeline run --from-stage features --force`)"
+    "rebuild the shards' teacher features: `superflow-pipeline run --from-stage superpixels --force` "
+    "(the teacher runs in the superpixels stage)"
 )
 _SPARSE = ("points/xyz", "points/intensity", "points/label", "points/superpoint")
 _DENSE = ("dense/xyz", "dense/intensity", "dense/time_lag_s", "dense/superpoint")

@@ -88,17 +88,17 @@ def test_empty_shard(tmp_path: Path) -> None:
 def test_features_missing(tmp_path: Path) -> None:
     root = _fixture(tmp_path)
     shutil.rmtree(root / SHARD0 / "features")
-    with pytest.raises(TrainerError, match=r"no features/ group.*superflow-pipeline run --stage features"):
+    with pytest.raises(TrainerError, match=r"no features/ group.*superflow-pipeline run --from-stage superpixels --force"):
         _drain(root)
-    with pytest.raises(TrainerError, match="--stage features"):
+    with pytest.raises(TrainerError, match="--from-stage superpixels --force"):
         describe_data(root)
 
 
 def test_features_of_dimension_zero(tmp_path: Path) -> None:
     root = _fixture(tmp_path, feature_dim=0)
-    with pytest.raises(TrainerError, match=r"E=0.*superflow-pipeline run --stage features"):
+    with pytest.raises(TrainerError, match=r"E=0.*superflow-pipeline run --from-stage superpixels --force"):
         _drain(root)
-    with pytest.raises(TrainerError, match=r"E=0.*--stage features"):
+    with pytest.raises(TrainerError, match=r"E=0.*--from-stage superpixels --force"):
         describe_data(root)
 
 

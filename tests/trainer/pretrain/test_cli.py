@@ -56,7 +56,7 @@ def _empty_shard(root: Path) -> None:
     ("damage", "message"),
     [
         (_break_schema_version, "superflow-pipeline run --stage write --force"),
-        (_drop_features, "superflow-pipeline run --stage features --force"),
+        (_drop_features, "superflow-pipeline run --from-stage superpixels --force"),
         (_empty_shard, "holds no sample"),
     ],
 )
