@@ -70,10 +70,10 @@ def test_each_break_is_reported_with_its_sample(broken: tuple[ValidationReport, 
     assert not report.ok
     assert problems_with(report, "num_points", tokens[0], "--stage write --force")
     assert problems_with(report, "prev_sample_token", tokens[4], "not-a-frame")
-    assert problems_with(report, "points/superpoint outside [-1, M_i)", tokens[2], "--stage unify")
+    assert problems_with(report, "points/superpoint outside [-1, M_i)", tokens[2], "--from-stage unify --force")
     assert problems_with(report, "point_count", tokens[2], "not the count of its points")
-    assert problems_with(report, "dense points", tokens[1], "--stage sweeps")
-    assert problems_with(report, "pairs/uv outside", tokens[3], "--stage project")
+    assert problems_with(report, "dense points", tokens[1], "--from-stage sweeps --force")
+    assert problems_with(report, "pairs/uv outside", tokens[3], "--from-stage project --force")
     assert len(report.problems) == 6, report.format()
     assert report.format().startswith("FAILED (6 problem(s))")
 
