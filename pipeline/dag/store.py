@@ -22,7 +22,7 @@ from typing import Any
 
 from superflow.pipeline.dag.codec import read_tree, write_tree
 from superflow.pipeline.dag.stage import STATUS_OK, STATUS_QUARANTINED, STATUS_SKIPPED
-from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.base.errors import DataFileError, StageError
 from superflow.schemas.atomic import atomic_write, stale_temporaries
 
 logger = logging.getLogger(__name__)
@@ -51,6 +51,9 @@ class Sidecar:
     samples: Mapping[str, SampleState]  # every sample of the unit, in time order
     has_data: bool
     inputs: Mapping[str, str] = field(default_factory=dict)  # input name -> its fingerprint
+    # What the stage's sinks wrote (output name -> the sink's record; None: never recorded, an older sidecar)
+    sinks: Mapping[str, Any] | None = field(default_factory=dict)
+    data_bytes: int | None = None  # the size of the data file it describes (None: not recorded)
     config: Any = None  # the canonical config slice, for people reading the file
     started_at: float = 0.0  # unix seconds
     finished_at: float = 0.0
@@ -71,6 +74,8 @@ class Sidecar:
                 "fingerprint": self.fingerprint,
                 "has_data": self.has_data,
                 "inputs": dict(self.inputs),
+                "sinks": None if self.sinks is None else dict(self.sinks),
+                "data_bytes": self.data_bytes,
                 "config": self.config,
                 "started_at": self.started_at,
                 "finished_at": self.finished_at,
@@ -99,6 +104,8 @@ class Sidecar:
                 samples=samples,
                 has_data=bool(raw["has_data"]),
                 inputs=dict(raw["inputs"]),
+                sinks=dict(raw["sinks"]) if raw.get("sinks") is not None else None,
+                data_bytes=int(raw["data_bytes"]) if raw.get("data_bytes") is not None else None,
                 config=raw["config"],
                 started_at=float(raw["started_at"]),
                 finished_at=float(raw["finished_at"]),
@@ -110,10 +117,15 @@ class Sidecar:
 
 @dataclass(frozen=True)
 class ArtifactStore:
-    """Reads and writes stage outputs and sidecars under `root` (picklable, so workers get a copy)."""
+    """Reads and writes stage outputs and sidecars under `root` (picklable, so workers get a copy).
+
+    `types` are the dataclass types the outputs may hold (a graph's `stored_types`): only these are
+    written and rebuilt (`codec.py`).
+    """
 
     root: Path
     compress: bool = False  # deflate the npz members: smaller, slower
+    types: tuple[type, ...] = ()
 
     def stage_dir(self, stage: str) -> Path:
         return self.root / "stages" / stage
@@ -126,15 +138,24 @@ class ArtifactStore:
 
     def write_outputs(self, stage: str, unit: str, outputs: Mapping[str, Any]) -> Path:
         path = self.data_path(stage, unit)
-        atomic_write(path, lambda handle: write_tree(handle, dict(outputs), compress=self.compress))
+        atomic_write(path, lambda handle: write_tree(handle, dict(outputs), compress=self.compress, types=self.types))
         return path
 
     def read_outputs(self, stage: str, unit: str, names: Collection[str] | None = None) -> dict[str, Any]:
-        """The output values `stage` stored for `unit`, only `names` when given (DataFileError if
-        missing or corrupt)."""
-        tree = read_tree(self.data_path(stage, unit), names)
+        """The output values `stage` stored for `unit`, only `names` when given.
+
+        Raises:
+            DataFileError: the file is missing, damaged or not one this code writes, in one line naming
+                the command that recomputes it (its sidecar says it is current, so a plain re-run would not).
+        """
+        path = self.data_path(stage, unit)
+        fix = f"recompute it: run the same command with --stage {stage} --force (or delete {path})"
+        try:
+            tree = read_tree(path, names, types=self.types)
+        except DataFileError as exc:
+            raise DataFileError(f"{exc}; {fix}") from None
         if not isinstance(tree, dict):
-            raise StageError(f"{self.data_path(stage, unit)} does not hold a dict of outputs; delete it and re-run")
+            raise DataFileError(f"stage output {path} does not hold a dict of outputs; {fix}")
         return tree
 
     def write_sidecar(self, sidecar: Sidecar) -> Path:
@@ -161,13 +182,21 @@ class ArtifactStore:
         return sidecar
 
     def done(self, stage: str, unit: str, fingerprint: str) -> Sidecar | None:
-        """The sidecar when (stage, unit) is up to date for `fingerprint` (its data file present too)."""
+        """The sidecar when (stage, unit) is up to date for `fingerprint`: its data file present too,
+        of the size the sidecar recorded (a stat, no read)."""
         sidecar = self.read_sidecar(stage, unit)
         if sidecar is None or sidecar.fingerprint != fingerprint:
             return None
-        if sidecar.has_data and not self.data_path(stage, unit).is_file():
-            logger.warning("%s/%s has a sidecar but its data file is gone; recomputing", stage, unit)
-            return None
+        if sidecar.has_data:
+            try:
+                size = self.data_path(stage, unit).stat().st_size
+            except OSError:
+                logger.warning("%s/%s has a sidecar but its data file is gone; recomputing", stage, unit)
+                return None
+            if sidecar.data_bytes is not None and size != sidecar.data_bytes:
+                logger.warning("%s/%s: its data file is not the one its sidecar describes (%d bytes, not %d); "
+                               "recomputing", stage, unit, size, sidecar.data_bytes)
+                return None
         return sidecar
 
     def remove_temporaries(self, stage: str) -> int:
