@@ -10,6 +10,10 @@ from pathlib import Path
 import click
 
 from superflow.schemas.errors import SuperFlowError
+from superflow.synth.config import SynthConfig
+
+# The generator's own defaults, shown in the demo's --help (the demo leaves a size it is not given to them).
+_SYNTH = SynthConfig(out=Path("."))
 
 
 @click.command("synth")
@@ -73,9 +77,12 @@ def synth_kitti_command(out: Path, seed: int, sequences: str, scans_per_sequence
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Local worker processes.")
 @click.option("--superpixels", default=None,
               help="Superpixel backend, e.g. synthetic_gt or feature_clusters (label-free) [default: the pipeline's].")
-@click.option("--keyframes", default=None, type=click.IntRange(min=1), help="Keyframes per scene [default: the synth default].")
-@click.option("--azimuth-steps", default=None, type=click.IntRange(min=32), help="LiDAR firings per revolution.")
-@click.option("--image-size", default=None, help="Camera image size WIDTHxHEIGHT.")
+@click.option("--keyframes", default=None, type=click.IntRange(min=1),
+              help=f"Keyframes per scene [default: {_SYNTH.keyframes}, as synth].")
+@click.option("--azimuth-steps", default=None, type=click.IntRange(min=32),
+              help=f"LiDAR firings per revolution [default: {_SYNTH.azimuth_steps}, as synth; make demo passes 576].")
+@click.option("--image-size", default=None,
+              help=f"Camera image size WIDTHxHEIGHT [default: {_SYNTH.image_width}x{_SYNTH.image_height}, as synth].")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="A pipeline setting, e.g. --set superpixels.feature_clusters.k=24 (repeatable).")
 def demo_command(workdir: Path, workers: int, superpixels: str | None, keyframes: int | None,

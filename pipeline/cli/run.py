@@ -88,8 +88,9 @@ def scans_command(adapters: Sequence[AdapterEntry]) -> click.Command:
               out: Path) -> None:
         """Write labelled, camera-free scans for downstream training and evaluation.
 
-        An alias of `superflow-pipeline run --dataset D --dataroot R --out O output.layout=scans`, which
-        also takes --limit, --force, --strict, --scheduler and every other run option.
+        An alias of `superflow-pipeline run --dataset D --dataroot R --out O output.layout=scans`; this alias
+        takes only the options below, so use that `run` form for --limit, --force, --strict, --scheduler
+        and the other run options.
         """
         from superflow.pipeline.run.scans import write_scans
 

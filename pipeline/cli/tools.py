@@ -19,7 +19,7 @@ def inspect_command(adapters: Sequence[AdapterEntry]) -> click.Command:
 
     @click.command("inspect")
     @click.argument("out", type=click.Path(exists=True, file_okay=False, path_type=Path))
-    @click.option("--sample", help="Sample token to show (default: the first good one).")
+    @click.option("--sample", help="Sample token to show [default: the first ok one].")
     @click.option("--png", "png_dir", type=click.Path(file_okay=False, path_type=Path),
                   help="Also write a PNG of the sample (superpixels over the six images, points by superpoint).")
     def inspect(out: Path, sample: str | None, png_dir: Path | None) -> None:

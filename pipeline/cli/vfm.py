@@ -21,7 +21,8 @@ def _parse_size(text: str | None) -> tuple[int, int] | None:
 @click.command("export-vfm")
 @click.option("--arch", required=True, type=click.Choice(["segformer", "clipseg"]), help="Model family.")
 @click.option("--weights", default=None,
-              help="A folder save_pretrained wrote (config.json + weights), or a Hugging Face hub id.")
+              help="A folder save_pretrained wrote (config.json + weights), or a Hugging Face hub id "
+                   "[default: none; give it or --random-init].")
 @click.option("--random-init", is_flag=True, help="Random weights (labelled random-init in the sidecar).")
 @click.option("--tiny", is_flag=True, help="With --random-init: a tiny configuration (hidden sizes 16-32), for tests.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0), help="Seed of --random-init.")

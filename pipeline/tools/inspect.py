@@ -22,7 +22,10 @@ from superflow.pipeline.base.errors import MissingRecordError
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.pipeline.teachers.demo import DEMO_TEACHER_NAME
 from superflow.pipeline.tools.visualize import CameraView, sample_mosaic, write_png
-from superflow.schemas import FRAMES, QUARANTINED_PREFIX, SHARD, STATUS_OK, open_group, read_rows, read_table, sample_slice
+from superflow.pipeline.superpixels.onnx_sidecar import read_sidecar, sidecar_path
+from superflow.pipeline.tools.inspect_scans import scan_details, scans_summary
+from superflow.schemas import (FRAMES, QUARANTINED_PREFIX, SCANS_DIR, SHARD, SHARD_DIR, STATUS_OK, open_group, read_rows,
+                               read_table, sample_slice)
 from superflow.schemas.config import resolve_config
 from superflow.schemas.errors import ArtifactNotFoundError, SuperFlowError
 from superflow.schemas.layout import require_output_folder
@@ -32,6 +35,7 @@ logger = logging.getLogger(__name__)
 WORK_DIR = "work"  # as in superflow.pipeline.run.preprocess (not imported: inspecting must not pull in the runner)
 CONFIG_FILE = "config.yaml"
 MAX_REASONS = 5
+ONNX_BACKEND = "onnx"
 
 
 def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str | Path | None = None,
@@ -54,8 +58,13 @@ def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str 
     require_output_folder(out)
     rows = read_table(out / FRAMES.path, FRAMES).to_pylist()
     ok_rows = [r for r in rows if r["status"] == STATUS_OK]
-    groups = {rel: open_group(out / rel, SHARD) for rel in sorted({r["shard"] for r in ok_rows})}
-    lines = _summary(out, rows, ok_rows, groups)
+    scans = _is_scans_folder(out, rows)
+    if scans:
+        layout_lines, groups = scans_summary(out, ok_rows)
+        lines = _status_lines(out, rows, ok_rows) + layout_lines + [f"on disk: {_disk_usage(out, SCANS_DIR)}"]
+    else:
+        groups = {rel: open_group(out / rel, SHARD) for rel in sorted({r["shard"] for r in ok_rows})}
+        lines = _status_lines(out, rows, ok_rows) + _summary(out, rows, ok_rows, groups)
     row = _pick(rows, ok_rows, sample, out)
     lines.append("")
     if row["status"] != STATUS_OK:
@@ -65,18 +74,27 @@ def describe_output(out: str | Path, *, sample: str | None = None, png_dir: str 
             lines.append("png: not written (the sample is quarantined)")
         return "\n".join(lines)
     group = groups[row["shard"]]
+    if scans:
+        lines += scan_details(row, group)
+        if png_dir is not None:
+            lines.append("png: not written (a scans folder holds no camera images or superpixels to draw)")
+        return "\n".join(lines)
     lines += _sample_details(row, group)
     if png_dir is not None:
         lines.append(f"png: {write_sample_png(out, row, group, Path(png_dir), adapters)}")
     return "\n".join(lines)
 
 
-def _summary(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[str, Any]],
-             groups: dict[str, Any]) -> list[str]:
+def _is_scans_folder(out: Path, rows: Sequence[dict[str, Any]]) -> bool:
+    """Whether `out` is the scans layout: its frames point into scans/ (or, with no rows, only scans/ exists)."""
+    shards = {str(r["shard"]).split("/")[0] for r in rows if r["shard"]}
+    if shards:
+        return shards == {SCANS_DIR}
+    return (out / SCANS_DIR).is_dir() and not (out / SHARD_DIR).is_dir()
+
+
+def _status_lines(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[str, Any]]) -> list[str]:
     quarantined = [r for r in rows if r["status"].startswith(QUARANTINED_PREFIX)]
-    teachers = sorted({r["teacher"] for r in ok_rows})
-    backends = sorted({r["superpixel_backend"] for r in ok_rows})
-    dims = sorted({int(g.attrs["feature_dim"]) for g in groups.values()})
     lines = [
         f"output: {out}",
         f"samples: {len(ok_rows)} ok, {len(quarantined)} quarantined (of {len(rows)})",
@@ -85,12 +103,22 @@ def _summary(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[s
         lines.append(f"  quarantined {r['sample_token']}: {r['status'][len(QUARANTINED_PREFIX):]}")
     if len(quarantined) > MAX_REASONS:
         lines.append(f"  ... and {len(quarantined) - MAX_REASONS} more (see manifest.parquet)")
-    lines += [
+    return lines
+
+
+def _summary(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[str, Any]],
+             groups: dict[str, Any]) -> list[str]:
+    teachers = sorted({r["teacher"] for r in ok_rows})
+    backends = sorted({r["superpixel_backend"] for r in ok_rows})
+    dims = sorted({int(g.attrs["feature_dim"]) for g in groups.values()})
+    lines = [
         f"shards: {len(groups)}",
         f"scenes: {len({r['scene_name'] for r in rows})}",
         f"superpixel backend: {', '.join(backends) or '-'}",
         f"teacher: {', '.join(teachers) or '-'}",
     ]
+    if ONNX_BACKEND in backends:
+        lines += onnx_model_lines(out / CONFIG_FILE)
     if DEMO_TEACHER_NAME in teachers:
         lines.append(f"  !!! WARNING: the teacher is {DEMO_TEACHER_NAME}, a RANDOM-INIT network: its features carry no "
                      "learned knowledge and are for plumbing tests only; set features.teacher.name and "
@@ -105,20 +133,44 @@ def _summary(out: Path, rows: Sequence[dict[str, Any]], ok_rows: Sequence[dict[s
         with_superpoint = sum(int(np.asarray(_rows(g, "superpixels/point_count"), dtype=np.int64).sum()) for g in groups.values())
         total = sum(r["num_points"] for r in ok_rows)
         lines.append(f"points with a superpoint: {100.0 * with_superpoint / max(total, 1):.1f}%")
-    lines.append(f"on disk: {_disk_usage(out)}")
+    lines.append(f"on disk: {_disk_usage(out, SHARD_DIR)}")
     return lines
 
 
-def _disk_usage(out: Path) -> str:
+def onnx_model_lines(config_path: Path) -> list[str]:
+    """The superpixel model a run's config names, and a warning when its sidecar says random weights."""
+    if not config_path.is_file():
+        return [f"  superpixel model: unknown ({config_path} is missing)"]
+    onnx = resolve_config(PipelineConfig, config_path).superpixels.onnx
+    if onnx is None:
+        return []
+    side_path = sidecar_path(onnx.model_path)
+    if not side_path.is_file():
+        return [f"  superpixel model: {onnx.model_path} (no sidecar {side_path}: its weights' origin is unknown)"]
+    try:
+        sidecar = read_sidecar(side_path)
+    except SuperFlowError as error:
+        return [f"  superpixel model: {onnx.model_path} (its sidecar is unreadable: {error})"]
+    source = sidecar.source
+    lines = [f"  superpixel model: {onnx.model_path} ({sidecar.arch} {source.get('model_id', '?')}, "
+             f"weights {source.get('weights', '?')})"]
+    if sidecar.random_init:
+        lines.append(f"  !!! WARNING: the superpixel model is RANDOM-INIT (seed {source.get('seed', '?')}): its "
+                     "classes carry no learned knowledge and are for plumbing tests only; export a trained model "
+                     "with superflow-pipeline export-vfm --weights FOLDER_OR_HUB_ID for real pretraining !!!")
+    return lines
+
+
+def _disk_usage(out: Path, data_dir: str) -> str:
     def size(path: Path) -> int:
         if path.is_file():
             return path.stat().st_size
         return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir() else 0
 
-    shards = size(out / "shards")
+    data = size(out / data_dir)
     tables = size(out / FRAMES.path) + size(out / "manifest.parquet")
     work = size(out / WORK_DIR)
-    return (f"shards {_mib(shards)}, frames+manifest {_mib(tables)} (the training contract); "
+    return (f"{data_dir} {_mib(data)}, frames+manifest {_mib(tables)} (the training contract); "
             f"work folder {_mib(work)} (intermediate stage outputs, safe to delete once done)")
 
 

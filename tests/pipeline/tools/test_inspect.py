@@ -91,3 +91,30 @@ def test_png_without_the_work_folder_still_shows_points(baseline: Path, tmp_path
     image = cv2.imread(re.search(r"png: (\S+)", text).group(1))
     assert image is not None
     assert np.count_nonzero((image == BOUNDARY_BGR).all(axis=-1)) < 100  # no superpixel maps, no boundaries
+
+
+def _onnx_run_config(tmp_path: Path, weights: str | None) -> Path:
+    """A config.yaml naming an ONNX superpixel model, with a sidecar of `weights` (None: no sidecar)."""
+    from superflow.pipeline.superpixels.onnx_sidecar import Sidecar, sidecar_path
+
+    model = tmp_path / "vfm.onnx"
+    model.write_bytes(b"not read by inspect")
+    if weights is not None:
+        source = {"model_id": "tiny", "weights": weights, "seed": 7}
+        sidecar = Sidecar(arch="segformer", vocabulary=("road",), classes=("driveable_surface",), input_size=(8, 8),
+                          mean=(0.5, 0.5, 0.5), std=(0.2, 0.2, 0.2), source=source)
+        sidecar_path(model).write_text(sidecar.to_json())
+    config = tmp_path / "config.yaml"
+    config.write_text(f"superpixels:\n  backend: onnx\n  onnx:\n    model_path: {model}\n")
+    return config
+
+
+@pytest.mark.parametrize("weights", ["random-init", "pretrained", None])
+def test_a_random_init_superpixel_model_is_flagged(tmp_path: Path, weights: str | None) -> None:
+    from superflow.pipeline.tools.inspect import onnx_model_lines
+
+    text = "\n".join(onnx_model_lines(_onnx_run_config(tmp_path, weights)))
+    assert f"superpixel model: {tmp_path / 'vfm.onnx'}" in text
+    assert ("WARNING: the superpixel model is RANDOM-INIT (seed 7)" in text) == (weights == "random-init")
+    assert ("weights pretrained" in text) == (weights == "pretrained")
+    assert ("no sidecar" in text) == (weights is None)

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from superflow.pipeline.dag import ArtifactStore
 from superflow.pipeline.run.preprocess import WORK_DIR, open_dataset, plan_units
 from superflow.pipeline.run.settings import PipelineConfig
+from superflow.pipeline.tools.inspect import describe_output
 from superflow.schemas.config import resolve_config
 from superflow.trainer.cli import main as train_main
 from tests.pipeline.run_helpers import cli_args, invoke, read_shard
@@ -43,6 +44,7 @@ def test_run_with_only_the_model_path_writes_semantic_shards_that_pretrain(
     class_ids = next(v for k, v in arrays.items() if k.endswith("class_id"))
     assert (camera == -1).all()  # semantic: every id shared by the six views
     assert class_ids.min() >= 0 and class_ids.max() <= 16 and np.unique(class_ids).size == 17
+    assert "WARNING: the superpixel model is RANDOM-INIT (seed 0)" in describe_output(out)
 
     run = tmp_path / "run"
     trained = CliRunner().invoke(train_main, ["pretrain", "--data", str(out), "--out", str(run),
