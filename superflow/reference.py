@@ -1,12 +1,20 @@
 """Generates `docs/CONFIG.md`, the reference of every config key: `python -m superflow.reference`.
 
 It lives in the umbrella package because it reads the configs of both halves; neither half imports it.
-`tests/test_reference.py` fails when the committed document and this output differ.
+`tests/test_reference.py` fails when the committed document and this output differ, and when a key has
+no meaning: each key's meaning is its field's entry in the ``Attributes:`` section of the docstring of
+the settings dataclass that declares it (``name: text``, or ``a, b: text`` for several fields), so the
+document says what the code's own documentation says.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import re
 import sys
+import typing
+from typing import Any
 
 from superflow.pipeline.run.settings import PipelineConfig
 from superflow.schemas.config import config_reference
@@ -22,8 +30,61 @@ SECTIONS = (
 )
 
 
+_ENTRY = re.compile(r"^    ([A-Za-z_][\w]*(?:, [A-Za-z_][\w]*)*): (.*)$")
+
+
+def attribute_docs(cls: type) -> dict[str, str]:
+    """Field name -> its text in the ``Attributes:`` section of `cls`'s own docstring (one line)."""
+    lines = (cls.__doc__ and inspect.cleandoc(cls.__doc__) or "").splitlines()
+    starts = [i for i, line in enumerate(lines) if line.strip() == "Attributes:"]
+    docs: dict[str, str] = {}
+    current: list[str] = []
+    for line in lines[starts[0] + 1:] if starts else ():
+        match = _ENTRY.match(line)
+        if match:
+            current = match.group(1).split(", ")
+            docs.update({name: match.group(2).strip() for name in current})
+        elif line.startswith("     ") and current:
+            docs.update({name: f"{docs[name]} {line.strip()}" for name in current})
+        elif line.strip() or not line.startswith(" "):
+            break
+    return docs
+
+
+def field_owners(cls: type, prefix: str = "") -> list[tuple[str, type, str]]:
+    """(dotted key, declaring dataclass, field name) of every leaf of the settings class `cls`."""
+    hints = typing.get_type_hints(cls)
+    rows: list[tuple[str, type, str]] = []
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        kind = hints[f.name]
+        options = [a for a in typing.get_args(kind) if a is not type(None)]
+        sub = kind if dataclasses.is_dataclass(kind) else options[0] if len(options) == 1 else None
+        if isinstance(sub, type) and dataclasses.is_dataclass(sub):
+            rows += field_owners(sub, key)
+        else:
+            declaring = next(c for c in reversed(cls.__mro__) if f.name in getattr(c, "__annotations__", {}))
+            rows.append((key, declaring, f.name))
+    return rows
+
+
+def key_meanings(cfg: Any) -> dict[str, str]:
+    """Dotted key -> meaning ("" when the declaring class's docstring does not describe the field)."""
+    out = {}
+    for key, declaring, name in field_owners(type(cfg)):
+        docs = {}
+        for klass in type.mro(declaring):  # a subclass may re-describe an inherited field
+            docs = {**attribute_docs(klass), **docs}
+        out[key] = docs.get(name, "")
+    return out
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "&#124;")
+
+
 def render() -> str:
-    """The markdown reference of every config key with its type and default."""
+    """The markdown reference of every config key with its type, default and meaning."""
     lines = [
         "# Configuration reference",
         "",
@@ -36,8 +97,11 @@ def render() -> str:
         "",
     ]
     for command, where, cfg in SECTIONS:
-        lines += [f"## `{command}`", "", f"Defaults from `{where}`.", "", "| key | type | default |", "|---|---|---|"]
-        lines += [f"| `{key}` | {kind.replace('|', '&#124;')} | `{default}` |" for key, kind, default in config_reference(cfg)]
+        meanings = key_meanings(cfg)
+        lines += [f"## `{command}`", "", f"Defaults from `{where}`.", "", "| key | type | default | meaning |",
+                  "|---|---|---|---|"]
+        lines += [f"| `{key}` | {_cell(kind)} | `{default}` | {_cell(meanings.get(key, ''))} |"
+                  for key, kind, default in config_reference(cfg)]
         lines.append("")
     return "\n".join(lines)
 

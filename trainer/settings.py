@@ -108,7 +108,7 @@ class LossConfig:
             shared over views and time, which Eq. 6 and 7 pool by) and data.temporal is on, off
             otherwise, with one log line saying why (`with_temporal`). An explicit ``true`` on
             class-agnostic shards is an error.
-        *_weight: the term's factor in the total loss.
+        spatial_weight, d2s_weight, itl_weight, ctl_weight: the term's factor in the total loss.
         negatives: ``"batch"`` every valid row of the local batch (the peers' choice); ``"sample"``
             only rows of the anchor's own sample; ``"gathered"`` the keys of every DDP rank.
         normalize: where the point embeddings are L2-normalised around the per-superpoint mean

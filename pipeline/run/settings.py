@@ -50,7 +50,11 @@ class DatasetConfig:
 
 @dataclass(frozen=True)
 class CalibrateConfig:
-    """dt_s: the temporal span of the triplet (t - dt, t, t + dt), seconds; keyframes come every 0.5 s."""
+    """The temporal triplet each keyframe is paired with.
+
+    Attributes:
+        dt_s: the temporal span of the triplet (t - dt, t, t + dt), seconds; keyframes come every 0.5 s.
+    """
 
     dt_s: float = 0.5
 
@@ -61,15 +65,23 @@ class CalibrateConfig:
 
 @dataclass(frozen=True)
 class UnifyConfig:
-    """view_consistency: semantic superpixels share one id space across the six views (Sec. 4.1);
-    false keeps them per camera instance (the ablation's baseline)."""
+    """How superpixel ids are unified across the cameras.
+
+    Attributes:
+        view_consistency: semantic superpixels share one id space across the six views (Sec. 4.1);
+            false keeps them per camera instance (the ablation's baseline).
+    """
 
     view_consistency: bool = True
 
 
 @dataclass(frozen=True)
 class SweepsConfig:
-    """num_sweeps: previous sweeps aggregated into the dense cloud (the paper's ablation: 2 is best)."""
+    """The dense cloud of each keyframe.
+
+    Attributes:
+        num_sweeps: previous sweeps aggregated into the dense cloud (the paper's ablation: 2 is best).
+    """
 
     num_sweeps: int = 2
 
@@ -90,8 +102,12 @@ class FeaturesConfig:
 
 @dataclass(frozen=True)
 class UnitsConfig:
-    """max_samples: keyframes per work unit (a time-ordered chunk of one scene) and per shard;
-    max_scans: the same for the scans layout (scans are light: fewer, larger groups)."""
+    """How the samples are cut into work units (one unit = one task, one shard).
+
+    Attributes:
+        max_samples: keyframes per work unit (a time-ordered chunk of one scene) and per shard.
+        max_scans: the same for the scans layout (scans are light: fewer, larger groups).
+    """
 
     max_samples: int = 40
     max_scans: int = 200
@@ -99,8 +115,12 @@ class UnitsConfig:
 
 @dataclass(frozen=True)
 class OutputConfig:
-    """layout: "shards" (training shards: needs cameras), "scans" (labelled camera-free scans for
-    downstream training and evaluation), or "auto": shards when the dataset has cameras, else scans."""
+    """What the run writes.
+
+    Attributes:
+        layout: "shards" (training shards: needs cameras), "scans" (labelled camera-free scans for
+            downstream training and evaluation), or "auto": shards when the dataset has cameras, else scans.
+    """
 
     layout: str = "auto"
 

@@ -19,6 +19,13 @@ class AugmentConfig:
     The transform is linear (no translation, no point dropped or reordered), so every point keeps its
     superpoint id: flip x and/or y (each with probability `flip_p`), then rotate about z by an angle
     uniform in [-pi, pi], then scale uniformly by a factor drawn from `scale_range`.
+
+    Attributes:
+        rotate_z: rotate about the vertical axis by an angle uniform in [-pi, pi].
+        flip_x, flip_y: mirror the x (y) coordinate, each with probability `flip_p`.
+        flip_p: the probability of each flip.
+        scale: scale the frame by one factor drawn uniformly from `scale_range`.
+        scale_range: [low, high] of the scale factor.
     """
 
     rotate_z: bool = True

@@ -107,7 +107,17 @@ class SegModelConfig(BackboneConfig):
 
 @dataclass(frozen=True)
 class SegOptimConfig:
-    """AdamW with two learning rates (head, backbone) and one OneCycle schedule over all steps."""
+    """AdamW with two learning rates (head, backbone) and one OneCycle schedule over all steps.
+
+    Attributes:
+        head_lr: peak learning rate of the linear segmentation head.
+        backbone_lr: peak learning rate of the backbone (fine-tuning and semi; a linear probe freezes it).
+        weight_decay: AdamW's decoupled weight decay.
+        pct_start, div_factor, final_div_factor: OneCycle shape (start lr = peak / div_factor, final
+            lr = start lr / final_div_factor).
+        epochs: passes over the training scans.
+        grad_clip_norm: clip the global gradient norm to this value; None disables clipping.
+    """
 
     head_lr: float = 0.01
     backbone_lr: float = 0.001
@@ -148,7 +158,17 @@ class SegLossConfig:
 
 @dataclass(frozen=True)
 class SegRunConfig:
-    """Seeding, device, logging, where to stop, and the linear-probing feature cache."""
+    """Seeding, device, logging, where to stop, and the linear-probing feature cache.
+
+    Attributes:
+        seed: seeds python, numpy and torch, and the order scans are drawn in.
+        device: ``"auto"`` (CUDA if present), ``"cpu"``, ``"cuda"`` or ``"cuda:N"``.
+        max_steps: stop after this many optimizer steps (smoke runs); None trains every epoch.
+        log_every: append a row to metrics.csv every this many steps.
+        progress: show progress (a bar on a terminal, a log line otherwise).
+        cache_features: linear-probe only: run the frozen backbone once per scan and train the head
+            on the cached features (needs augmentation off).
+    """
 
     seed: int = 0
     device: str = "auto"
