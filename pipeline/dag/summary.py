@@ -22,6 +22,13 @@ from superflow.pipeline.dag.timing import RunTiming
 logger = logging.getLogger(__name__)
 
 
+SUMMARY_LEGEND = (
+    "units run: computed in this run; current: already up to date (not re-run); samples run: given to the stage\n"
+    "now (samples/s = samples run / wall s); ok / quar. / skip: every selected sample's state after this run,\n"
+    "computed now or earlier (skip: an earlier stage quarantined it, so this one never saw it)"
+)
+
+
 @dataclass(frozen=True)
 class QuarantinedSample:
     """A sample a stage could not process (not those merely skipped downstream of it)."""
@@ -82,12 +89,14 @@ class RunSummary:
 
     def format(self, max_reasons: int = 20) -> str:
         """A plain-text table for logs."""
-        lines = [f"{'stage':<24} {'run':>5} {'current':>7} {'samples':>8} {'ok':>7} {'quar.':>6} {'skip':>6} {'wall s':>8} {'samples/s':>9}"]
+        lines = [f"{'':<24} {'units':^13} {'samples':>8} {'all samples, after':^21}",
+                 f"{'stage':<24} {'run':>5} {'current':>7} {'run':>8} {'ok':>7} {'quar.':>6} {'skip':>6} {'wall s':>8} {'samples/s':>9}"]
         for s in self.stages:
             lines.append(
                 f"{s.stage:<24} {s.units_run:>5} {s.units_current:>7} {s.samples_run:>8} {s.samples_ok:>7} "
                 f"{s.samples_quarantined:>6} {s.samples_skipped:>6} {s.wall_s:>8.2f} {s.samples_per_s:>9.2f}"
             )
+        lines.append(SUMMARY_LEGEND)
         by_sample = self.quarantined_samples
         lines.append(f"total wall time {self.wall_s:.2f} s; {len(by_sample)} quarantined sample(s)")
         if self.timing is not None:
