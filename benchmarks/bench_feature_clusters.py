@@ -30,11 +30,10 @@ import torch  # noqa: E402
 
 from superflow.pipeline.datasets.nuscenes.io import read_image  # noqa: E402
 from superflow.pipeline.datasets.nuscenes.reader import NuScenesReader  # noqa: E402
-from superflow.pipeline.superpixels.settings import FastSlicConfig  # noqa: E402
+from superflow.pipeline.superpixels.settings import FastSlicConfig, FeatureClustersConfig  # noqa: E402
 from superflow.pipeline.superpixels.slic import slic_fast  # noqa: E402
 from superflow.pipeline.superpixels.clusters import (  # noqa: E402
     FeatureClustersBackend,
-    FeatureClustersConfig,
     fit_clusters,
     patch_features,
     sample_images,

@@ -17,11 +17,14 @@
 # logic on the CPU instead of skipping them.
 #
 # Usage: bash benchmarks/device_check.sh [--cpu-dry-run] [--wheels DIR] [--budget SECONDS] OUT_DIR
-#        PYTHON=/path/to/python (default python3): the interpreter whose torch is used.
+#        PYTHON=/path/to/python: the interpreter whose torch is used (default: the clone's .venv/bin/python
+#        when there is one, as `make install` makes it, else python3: a bare GPU machine's own).
 set -uo pipefail
 
 REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-PYTHON=${PYTHON:-python3}
+if [[ -z "${PYTHON:-}" ]]; then
+    if [[ -x "$REPO/.venv/bin/python" ]]; then PYTHON="$REPO/.venv/bin/python"; else PYTHON=python3; fi
+fi
 DRY=0
 WHEELS="$REPO/.whl"
 BUDGET=""

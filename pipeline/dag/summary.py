@@ -24,7 +24,7 @@ logger = logging.getLogger(__name__)
 
 SUMMARY_LEGEND = (
     "units run: computed in this run; current: already up to date (not re-run); samples run: given to the stage\n"
-    "now (samples/s = samples run / wall s); ok / quar. / skip: every selected sample's state after this run,\n"
+    "now (samples/s = samples run / wall s); ok / quar. / skip (whole selection): every selected sample's state after this run,\n"
     "computed now or earlier (skip: an earlier stage quarantined it, so this one never saw it)"
 )
 
@@ -89,7 +89,7 @@ class RunSummary:
 
     def format(self, max_reasons: int = 20) -> str:
         """A plain-text table for logs."""
-        lines = [f"{'':<24} {'units':^13} {'samples':>8} {'all samples, after':^21}",
+        lines = [f"{'':<24} {'units':^13} {'samples':>8} {'whole selection':^21}",
                  f"{'stage':<24} {'run':>5} {'current':>7} {'run':>8} {'ok':>7} {'quar.':>6} {'skip':>6} {'wall s':>8} {'samples/s':>9}"]
         for s in self.stages:
             lines.append(

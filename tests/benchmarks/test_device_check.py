@@ -19,7 +19,11 @@ PHASES = ["venv", "wheels", "project", "env", "pytest-cuda", "data", "step-fp32"
 def test_cpu_dry_run_runs_every_phase_and_summarises_them(tmp_path: Path) -> None:
     out = tmp_path / "check"
     env = {k: v for k, v in os.environ.items() if k != "SUPERFLOW_CUDA_TESTS_ON"}
-    env.update(PYTHON=sys.executable, OMP_NUM_THREADS="1")
+    env.update(OMP_NUM_THREADS="1")
+    env.pop("PYTHON", None)
+    default_python = REPO / ".venv" / "bin" / "python"
+    if not default_python.is_file():  # no clone venv (the script would take python3): name this interpreter
+        env["PYTHON"] = sys.executable
     done = subprocess.run(["bash", str(SCRIPT), "--cpu-dry-run", str(out)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=900)
     log = (out / "device_check.log").read_text() if (out / "device_check.log").is_file() else ""
@@ -28,6 +32,7 @@ def test_cpu_dry_run_runs_every_phase_and_summarises_them(tmp_path: Path) -> Non
 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["meta"]["dry_run"] is True and summary["meta"]["device"] == "cpu"
+    assert summary["meta"]["python"] == env.get("PYTHON", str(default_python))  # the docs' command, as written
     phases = {p["name"]: p["status"] for p in summary["phases"]}
     assert list(phases) == PHASES
     # Without a wheel folder (a clean clone) the wheels phase is skipped; everything else must run.

@@ -83,7 +83,7 @@ def test_second_run_skips_everything(tmp_path: Path) -> None:
     assert finished_at(tmp_path) == before
     # The table says which counts are this run's and which the selection's, so "0 run, 10 ok" reads right.
     header, columns, first = summary.format().splitlines()[:3]
-    assert header.split() == ["units", "samples", "all", "samples,", "after"]
+    assert header.split() == ["units", "samples", "whole", "selection"]
     assert columns.split()[:7] == ["stage", "run", "current", "run", "ok", "quar.", "skip"]
     assert first.split()[1:7] == ["0", "6", "0", "10", "0", "0"]
     assert "samples run: given to the stage" in summary.format()
