@@ -24,8 +24,8 @@ logger = logging.getLogger(__name__)
 
 SUMMARY_LEGEND = (
     "units run: computed in this run; current: already up to date (not re-run); samples run: given to the stage\n"
-    "now (samples/s = samples run / wall s); ok / quar. / skip (whole selection): every selected sample's state after this run,\n"
-    "computed now or earlier (skip: an earlier stage quarantined it, so this one never saw it)"
+    "now (samples/s = samples run / wall s); ok / quar. / skip (whole selection): every selected sample's\n"
+    "state after this run, computed now or earlier (skip: an earlier stage quarantined it, so this one never saw it)"
 )
 
 
