@@ -14,6 +14,8 @@ import contextlib
 import io
 import logging
 import time
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,13 +85,51 @@ def _defaults(arch: str) -> tuple[tuple[int, int], tuple[float, ...], tuple[floa
     return module.DEFAULT_INPUT_SIZE, module.MEAN, module.STD
 
 
+# Third-party messages the export prints that say nothing about the user's model, each matched narrowly
+# (category and message, or logger and message), so that any other warning still shows:
+# torch's pytree, pickled by the dynamo exporter, warns about its own deprecated LeafSpec check;
+# the exporter's op registry notes that torchvision's ops (nms, roi_align, ...) cannot be registered
+# without torchvision, which neither SegFormer nor CLIPSeg uses.
+HARMLESS_WARNINGS: tuple[tuple[type[Warning], str], ...] = (
+    (FutureWarning, r"`isinstance\(treespec, LeafSpec\)` is deprecated"),
+)
+HARMLESS_LOGS: tuple[tuple[str, str], ...] = (
+    ("torch.onnx._internal.exporter._registration", "torchvision is not installed. Skipping torchvision::"),
+)
+
+
+class _DropPrefix(logging.Filter):
+    def __init__(self, prefix: str) -> None:
+        super().__init__()
+        self.prefix = prefix
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(self.prefix)
+
+
+@contextlib.contextmanager
+def quiet_exporter() -> Iterator[None]:
+    """Silence HARMLESS_WARNINGS and HARMLESS_LOGS (and nothing else) while exporting."""
+    filters = [(logging.getLogger(name), _DropPrefix(prefix)) for name, prefix in HARMLESS_LOGS]
+    for log, flt in filters:
+        log.addFilter(flt)
+    try:
+        with warnings.catch_warnings():
+            for category, message in HARMLESS_WARNINGS:
+                warnings.filterwarnings("ignore", message=message, category=category)
+            yield
+    finally:
+        for log, flt in filters:
+            log.removeFilter(flt)
+
+
 def export_onnx(module: torch.nn.Module, size: tuple[int, int], path: Path) -> None:
     """torch.onnx.export (dynamo) of image -> logits at (H, W) = `size`, batch dynamic, weights inline."""
     example = torch.zeros((_CHECK_BATCH, 3, *size), dtype=torch.float32)
     batch = torch.export.Dim("batch", min=1, max=1024)
     chatter = io.StringIO()  # the exporter prints its progress; keep it for the debug log instead
     try:
-        with contextlib.redirect_stdout(chatter):
+        with contextlib.redirect_stdout(chatter), quiet_exporter():
             program = torch.onnx.export(module, (example,), None, input_names=[INPUT_NAME],
                                         output_names=[OUTPUT_NAME], dynamic_shapes={"image": {0: batch}},
                                         dynamo=True, verbose=False)
