@@ -114,8 +114,19 @@ def _layout() -> str:
             for sub in spec.subgroups:
                 names = " ".join(a.name for a in sub.arrays)
                 lines.append("    " * (depth + 2) + f"{sub.name + '/':<16} {names}")
-    lines += ["```", ""]
+    lines += ["    " + f"{'config.yaml':<28} the resolved pipeline config (no schema; what a re-run and inspect read)",
+              "    " + f"{'work/':<28} the pipeline's stage store (no schema: see below)", "```", "", WORK_FOLDER, ""]
     return "\n".join(lines)
+
+
+WORK_FOLDER = (
+    "`<output>/work/` is the pipeline's own store, not part of this contract: every stage's intermediate\n"
+    "outputs per work unit (`work/stages/<stage>/<unit>.npz`, with a `.json` sidecar holding its\n"
+    "fingerprint), which make a re-run skip what is up to date and a killed run resume. It is often several\n"
+    "times the shards' size (camera superpixel maps, teacher feature maps). The trainer never reads it, so\n"
+    "once a run has finished it is safe to delete; the price is that the next `superflow-pipeline run` on\n"
+    "that folder recomputes every stage, and `inspect --png` draws no superpixel boundaries."
+)
 
 
 def _conventions() -> str:
