@@ -2,8 +2,10 @@
 benchmark asserts nothing). A script that cannot run here is in SKIPPED with the reason, and a file in
 benchmarks/ that is in neither table fails the inventory test, so nothing is left out unnoticed.
 
-Slow (minutes in all, most of it process start-up and imports on a loaded machine): `-m "not slow"`
-leaves these out; the inventory test is quick."""
+The runs take ~15 minutes in all on the loaded 2-core machine (a minute or more each for the scripts
+that generate a world or pretrain), too long for every CI run: they run when SUPERFLOW_BENCH_TESTS=1
+(`SUPERFLOW_BENCH_TESTS=1 .venv/bin/python -m pytest tests/benchmarks -q`) and are reported as skipped,
+with that reason, otherwise. The inventory and library tests always run (they are quick)."""
 
 from __future__ import annotations
 
@@ -94,7 +96,11 @@ def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+BENCH_TESTS = os.environ.get("SUPERFLOW_BENCH_TESTS") == "1"
+
+
 @pytest.mark.slow
+@pytest.mark.skipif(not BENCH_TESTS, reason="runs every benchmark script (~15 min): set SUPERFLOW_BENCH_TESTS=1")
 @pytest.mark.parametrize("name", sorted(SMALLEST))
 def test_script_runs_at_its_smallest_size(name: str, tmp_path: Path, request: pytest.FixtureRequest) -> None:
     fill = {"tmp": str(tmp_path)}
