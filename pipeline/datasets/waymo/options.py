@@ -11,7 +11,9 @@ LIDAR_NAMES = ("TOP", "FRONT", "SIDE_LEFT", "SIDE_RIGHT", "REAR")
 
 @dataclass(frozen=True)
 class WaymoOptions:
-    """Attributes:
+    """The Waymo adapter's settings (`dataset.waymo.*`).
+
+    Attributes:
         returns: the range-image returns turned into points, 1 (strongest), 2 (second) or both; a
             frame's points are TOP's returns in this order, then each further LiDAR's.
         lidars: the LiDARs read, TOP first: TOP alone (the only one with labels and per-pixel poses), or
