@@ -36,10 +36,14 @@ def run_command(adapters: Sequence[AdapterEntry]) -> click.Command:
                   help="processes | threads | sync | tcp://HOST:PORT (an existing dask distributed cluster).")
     @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1), help="Local worker processes.")
     @click.option("--no-progress", is_flag=True, help="No progress bars.")
+    @click.option("--keep-intermediates", is_flag=True,
+                  help="Keep every stage output in OUT/work (by default a unit's are deleted once its shard is "
+                       "written and verified; give this on every run that should keep them).")
     @click.argument("overrides", nargs=-1)
     def run(dataset: str, dataroot: str, version: str, out: Path, config_file: str | None, stage: str | None,
             from_stage: str | None, to_stage: str | None, limit: int | None, force: bool, strict: bool,
-            scheduler: str, workers: int, no_progress: bool, overrides: tuple[str, ...]) -> None:
+            scheduler: str, workers: int, no_progress: bool, keep_intermediates: bool,
+            overrides: tuple[str, ...]) -> None:
         """Preprocess a dataset into training shards. OVERRIDES are key=value config settings (e.g.
         calibrate.dt_s=1.0), every key in docs/CONFIG.md."""
         from superflow.pipeline.base.errors import disk_error
@@ -52,7 +56,8 @@ def run_command(adapters: Sequence[AdapterEntry]) -> click.Command:
             base = (f"dataset.name={dataset}", f"dataset.dataroot={dataroot}", f"dataset.version={version}")
             config = resolve_config(PipelineConfig, config_file, base + tuple(overrides))
             options = RunOptions(scheduler=scheduler, workers=workers, stage=stage, from_stage=from_stage,
-                                 to_stage=to_stage, limit=limit, force=force, strict=strict, progress=not no_progress)
+                                 to_stage=to_stage, limit=limit, force=force, strict=strict, progress=not no_progress,
+                                 keep_intermediates=keep_intermediates)
             result = run_preprocess(config, out, options, adapters=adapters)
         except SuperFlowError as error:
             raise click.ClickException(str(error)) from error

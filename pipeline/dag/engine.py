@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Optional
@@ -32,9 +32,11 @@ from superflow.pipeline.dag.graph import StageGraph
 from superflow.pipeline.dag.manifest import MANIFEST_FILE, current_sidecars, manifest_table, write_manifest
 from superflow.pipeline.dag.plan import ACTION_RUN, DatasetOutput, ExternalInput, ExternalOutput, Plan, make_plan
 from superflow.pipeline.dag.pool import WorkerPool, pool_modules
+from superflow.pipeline.dag.release import release_inputs, release_units
 from superflow.pipeline.dag.stage import STATUS_QUARANTINED
 from superflow.pipeline.dag.store import ArtifactStore, Sidecar
 from superflow.pipeline.dag.summary import RunSummary, summarize
+from superflow.pipeline.dag.task import TaskReport
 from superflow.pipeline.dag.timing import run_timing
 from superflow.pipeline.dag.units import WorkUnit, limit_units
 from superflow.pipeline.base.errors import StageError
@@ -59,6 +61,7 @@ class RunOptions:
     strict: bool = False  # stop at the first quarantined sample instead of recording it
     progress: bool = True  # a tqdm bar per stage
     compress: bool = False  # deflate stored outputs
+    keep_intermediates: bool = False  # keep the graph's intermediates instead of releasing them once consumed
 
 
 def run_pipeline(
@@ -104,8 +107,11 @@ def run_pipeline(
         _refuse_recorded_quarantines(plan)
     for name in selection.needed:
         store.remove_temporaries(name)
+    on_done, keep = _releaser(plan, store, sinks, options)
     reports = execute_plan(plan, store=store, externals=externals, scheduler=options.scheduler, workers=options.workers,
-                           strict=options.strict, progress=options.progress, sinks=sinks, pool=pool)
+                           strict=options.strict, progress=options.progress, sinks=sinks, pool=pool, on_done=on_done)
+    if on_done is not None:  # what earlier runs kept, and what a stopped-short run left, once consumed
+        release_units(graph, store, sinks, units, keep=keep)
     sidecars = _selection_sidecars(plan, store)
     table = manifest_table(current_sidecars(store, graph.names, units, plan.fingerprints, known=sidecars))
     write_manifest(table, store.root / MANIFEST_FILE)
@@ -121,6 +127,21 @@ def run_pipeline(
     return summary
 
 
+def _releaser(plan: Plan, store: ArtifactStore, sinks: Mapping[str, ExternalOutput], options: RunOptions
+              ) -> tuple[Callable[[TaskReport], None] | None, frozenset[str]]:
+    """What releases consumed intermediates after each task (None with `keep_intermediates`), and the
+    stages it leaves alone: those a `--stage` run asked for, whose output is what the user wants."""
+    if options.keep_intermediates or not plan.graph.intermediates:
+        return None, frozenset()
+    keep = plan.selection.targets if options.stage is not None else frozenset()
+    units = {u.unit_id: u for u in plan.units}
+
+    def on_done(report: TaskReport) -> None:
+        release_inputs(plan.graph, store, sinks, report.stage, units[report.unit], keep=keep)
+
+    return on_done, keep
+
+
 def _check_run(graph: StageGraph, sinks: Mapping[str, ExternalOutput], dataset_outputs: Mapping[str, DatasetOutput],
                options: RunOptions) -> None:
     """Refuse, before any work, a run whose options or outputs do not fit the graph."""
@@ -131,6 +152,9 @@ def _check_run(graph: StageGraph, sinks: Mapping[str, ExternalOutput], dataset_o
     for name, output in dataset_outputs.items():
         if output.output not in graph.producers or output.output in graph.external_outputs:
             raise StageError(f"dataset output {name!r} reads {output.output!r}, which no stage of the graph stores")
+        if graph.releasable(graph.producers[output.output]):
+            raise StageError(f"dataset output {name!r} reads {output.output!r}, which the graph declares an "
+                             "intermediate (deleted once consumed); take it out of the intermediates")
 
 
 def _write_dataset_outputs(plan: Plan, store: ArtifactStore, dataset_outputs: Mapping[str, DatasetOutput],

@@ -11,7 +11,7 @@ which gets the same graph. Tasks return `TaskReport`s; outputs go to disk, never
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import dask
@@ -49,12 +49,14 @@ def execute_plan(
     progress: bool = True,
     sinks: Mapping[str, ExternalOutput] | None = None,
     pool: WorkerPool | None = None,
+    on_done: Callable[[TaskReport], None] | None = None,
 ) -> list[TaskReport]:
     """Run every task of `plan` whose action is "run"; returns their reports in completion order.
 
     `pool` is the process pool for the "processes" scheduler, started by the caller so that its
     workers import while the driver plans (one is made here otherwise); it gets at most
-    min(workers, tasks) processes, and is closed when this returns.
+    min(workers, tasks) processes, and is closed when this returns. `on_done` is called on the driver
+    with each finished task's report, as it finishes (the engine releases consumed intermediates there).
 
     Raises StageError from the first failing task (a crash, or any quarantine when `strict`); tasks
     already finished keep their outputs and sidecars.
@@ -68,7 +70,7 @@ def execute_plan(
     in_process = scheduler in ("threads", "sync")
     delayeds = _dask_graph(plan, to_run, store=store, externals=externals, strict=strict, single_thread=not in_process,
                            sinks=dict(sinks or {}))
-    bars = _Progress(to_run, enabled=progress)
+    bars = _Progress(to_run, enabled=progress, on_done=on_done)
     try:
         if scheduler == "processes":
             pool = pool or WorkerPool(())
@@ -160,9 +162,12 @@ def _run_distributed(delayeds: list[Any], address: str, bars: _Progress) -> list
 
 class _Progress:
     """One bar per stage, counting samples, so the rate it shows is samples per second (log lines
-    instead of bars when stderr is not a terminal: `superflow.schemas.progress`)."""
+    instead of bars when stderr is not a terminal: `superflow.schemas.progress`); every finished
+    task's report also goes to `on_done`."""
 
-    def __init__(self, tasks: Sequence[PlannedTask], *, enabled: bool) -> None:
+    def __init__(self, tasks: Sequence[PlannedTask], *, enabled: bool,
+                 on_done: Callable[[TaskReport], None] | None = None) -> None:
+        self._on_done = on_done
         totals: dict[str, int] = {}
         for task in tasks:
             totals[task.stage] = totals.get(task.stage, 0) + len(task.unit.samples)
@@ -179,6 +184,8 @@ class _Progress:
             if report.quarantined:
                 self._quarantined[report.stage] += report.quarantined
                 bar.set_postfix(quarantined=self._quarantined[report.stage], refresh=False)
+        if self._on_done is not None:
+            self._on_done(report)
 
     def close(self) -> None:
         for bar in self._bars.values():

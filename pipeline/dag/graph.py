@@ -37,6 +37,7 @@ class StageGraph:
     producers: Mapping[str, str]  # artifact name -> name of the stage that outputs it (do not mutate)
     external_outputs: frozenset[str] = frozenset()  # outputs written by a sink, not stored (see plan.ExternalOutput)
     stored_types: tuple[type, ...] = ()  # every dataclass type the stages' stored outputs hold (codec.py)
+    intermediates: frozenset[str] = frozenset()  # stored outputs deleted once their readers are done (release.py)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -57,6 +58,12 @@ class StageGraph:
     def downstream(self, name: str) -> tuple[str, ...]:
         """Names of the stages that read an output of `name` directly, in run order."""
         return tuple(s.name for s in self.stages if name in self.upstream(s.name))
+
+    def releasable(self, name: str) -> bool:
+        """Whether stage `name`'s stored outputs are all intermediates, so its data file may be deleted
+        once every stage reading them is done (`release.py`)."""
+        stored = [o for o in self.stage(name).outputs if o not in self.external_outputs]
+        return bool(stored) and all(o in self.intermediates for o in stored)
 
     def ancestors(self, name: str) -> frozenset[str]:
         return self._closure(name, self.upstream)
@@ -100,13 +107,16 @@ class StageGraph:
 
 
 def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (),
-                external_outputs: Collection[str] = (), stored_types: Collection[type] = ()) -> StageGraph:
+                external_outputs: Collection[str] = (), stored_types: Collection[type] = (),
+                intermediates: Collection[str] = ()) -> StageGraph:
     """Check `stages` and order them so every stage comes after the producers of its inputs.
 
     `external_inputs` are the inputs no stage produces (for example "dataset"); the engine loads them.
     `external_outputs` are outputs that leave the store through a sink (for example the shard); no
     stage may read them. `stored_types` lists every dataclass type the stored outputs hold, nested ones
-    included: the store writes and rebuilds those and no other (`codec.py`).
+    included: the store writes and rebuilds those and no other (`codec.py`). `intermediates` are stored
+    outputs that only feed later stages: a stage whose stored outputs all are has its data file deleted
+    per unit once every stage reading them is done (`release.py`), unless the run keeps them.
     Ties keep the order in which `stages` are listed. Raises StageError on duplicate stage names,
     an artifact output by two stages (or also declared external), an input nobody provides, or a cycle.
     """
@@ -138,10 +148,23 @@ def build_graph(stages: Sequence[Stage], *, external_inputs: Collection[str] = (
     unknown = sorted(sinks - set(producers))
     if unknown:
         raise StageError(f"external outputs {unknown} are produced by no stage")
+    _check_intermediates(stages, frozenset(intermediates), producers, sinks)
     ordered = _topological_order(stages, producers)
     type_table(stored_types)  # StageError for anything but a dataclass type
     return StageGraph(stages=ordered, external_inputs=externals, producers=dict(producers), external_outputs=sinks,
-                      stored_types=tuple(stored_types))
+                      stored_types=tuple(stored_types), intermediates=frozenset(intermediates))
+
+
+def _check_intermediates(stages: Sequence[Stage], intermediates: frozenset[str], producers: Mapping[str, str],
+                         sinks: frozenset[str]) -> None:
+    """StageError for an intermediate no stage stores or no stage reads (deleting it would lose it)."""
+    read = {name for stage in stages for name in stage.inputs}
+    for name in sorted(intermediates):
+        if name not in producers or name in sinks:
+            raise StageError(f"intermediate {name!r} is not a stored output of any stage; list only stored outputs")
+        if name not in read:
+            raise StageError(f"intermediate {name!r} is read by no stage, so deleting it would lose it; "
+                             "leave it out of the intermediates")
 
 
 def _topological_order(stages: Sequence[Stage], producers: Mapping[str, str]) -> tuple[Stage, ...]:

@@ -125,7 +125,9 @@ def make_plan(
     A target runs when forced, or when it is not up to date: its sidecar is missing or has another
     fingerprint, its stored data file is gone or not the one the sidecar describes, or an output a
     sink wrote for it is no longer in place (`sinks`: `ExternalOutput.present`). A stage upstream of
-    the targets runs only when it is not up to date and a task that runs reads it.
+    the targets runs only when it is not up to date and a task that runs reads it. A released stage
+    output (an intermediate deleted once consumed, `release.py`) counts as up to date until a task
+    that runs reads it: then it is recomputed.
     """
     missing = sorted(graph.external_inputs - set(externals))
     if missing:
@@ -143,9 +145,12 @@ def make_plan(
                 actions[key] = (ACTION_RUN, None)
                 continue
             sidecar = store.done(name, unit.unit_id, fingerprints[key])
-            if sidecar is not None and not _sinks_in_place(graph, name, unit, sidecar, sinks or {}):
+            if sidecar is not None and not sinks_in_place(graph, name, unit, sidecar, sinks or {}):
                 sidecar = None
-            wanted = name in selection.targets or any(actions[(c, unit.unit_id)][0] == ACTION_RUN for c in consumers)
+            read_by_a_run = any(actions[(c, unit.unit_id)][0] == ACTION_RUN for c in consumers)
+            if sidecar is not None and sidecar.released and read_by_a_run:
+                sidecar = None  # up to date, but its data file was released and a task that runs reads it
+            wanted = name in selection.targets or read_by_a_run
             actions[key] = (ACTION_DONE, sidecar) if sidecar is not None or not wanted else (ACTION_RUN, None)
     tasks = []
     for name in selection.needed:
@@ -160,20 +165,23 @@ def make_plan(
     return plan
 
 
-def _sinks_in_place(graph: StageGraph, stage: str, unit: WorkUnit, sidecar: Sidecar,
-                    sinks: Mapping[str, ExternalOutput]) -> bool:
-    """Whether every output the stage's sinks wrote for `unit` (recorded in its sidecar) is still there."""
+def sinks_in_place(graph: StageGraph, stage: str, unit: WorkUnit, sidecar: Sidecar,
+                   sinks: Mapping[str, ExternalOutput], *, log: bool = True) -> bool:
+    """Whether every output the stage's sinks wrote for `unit` (recorded in its sidecar) is still there
+    (`log`: say so when one is not, as the plan does before writing it again)."""
     names = [n for n in graph.stage(stage).outputs if n in graph.external_outputs and sinks.get(n) is not None]
     if not names:
         return True
     if sidecar.sinks is None:  # written before sinks were recorded: nothing to check the output against
-        logger.info("%s/%s: no record of its written outputs; writing them again", stage, unit.unit_id)
+        if log:
+            logger.info("%s/%s: no record of its written outputs; writing them again", stage, unit.unit_id)
         return False
     for name in names:
         record, check = sidecar.sinks.get(name), sinks[name].present
         if record is not None and check is not None and not check(unit, record):
-            logger.warning("%s/%s: its output %r is missing or was replaced since it was written; writing it again",
-                           stage, unit.unit_id, name)
+            if log:
+                logger.warning("%s/%s: its output %r is missing or was replaced since it was written; "
+                               "writing it again", stage, unit.unit_id, name)
             return False
     return True
 

@@ -25,6 +25,10 @@ Every stage's fingerprint covers its name, version, config slice and its inputs'
 stale while calibrate and project stay up to date; change `calibrate.dt_s` and only neighbours and
 write re-run.
 
+Every stored output but `frames` is an intermediate (`INTERMEDIATES`): a unit's are deleted from
+OUT/work once every stage reading them is done, the shard written and verified; the engine still knows
+the unit is up to date from its sidecars (`superflow.pipeline.dag.release`).
+
 Dataset-level steps (`Layout.dataset_steps`) run once per dataset, before the unit graph: `clusters`,
 the k-means of `superpixels.backend=feature_clusters` (`clusters.py`), which reaches the superpixels
 stage inside its `segmenter` input.
@@ -78,6 +82,13 @@ STAGES: tuple[Stage, ...] = (
 STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, TeacherMaps, PixelPairs,
                                   Superpoints, SuperpixelTable, DenseCloud, SampleFeatures, FrameRow)
 
+# The stored outputs that only feed later stages: each unit's are deleted once every stage reading them is
+# done (teacher_maps and superpixels once features and sweeps pooled them; the rest once the unit's shard
+# is written and verified), unless the run keeps them (`--keep-intermediates`). `frames`, which the
+# dataset output reads on every run, stays. A stage whose stored outputs all are listed here is released.
+INTERMEDIATES: tuple[str, ...] = ("calibration", "neighbours", "superpixels", "teacher_maps", "pairs", "superpoints",
+                                  "dense", "features")
+
 SCAN_STAGES: tuple[Stage, ...] = (
     sample_stage("points", 2, check_scan, outputs=("points",), unit_inputs=("dataset_info",)),
     unit_stage("write", 1, write_scans, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info")),
@@ -129,11 +140,12 @@ class Layout:
     dataset_outputs: tuple[str, ...]
     stored_types: tuple[type, ...]  # every dataclass type its stages store (the graph's `stored_types`)
     dataset_steps: tuple[DatasetStep, ...] = ()
+    intermediates: tuple[str, ...] = ()  # stored outputs deleted once consumed (the graph's `intermediates`)
 
     def graph(self) -> StageGraph:
         """The checked, ordered stage graph."""
         return build_graph(self.stages, external_inputs=[i.name for i in self.inputs], external_outputs=self.sinks,
-                           stored_types=self.stored_types)
+                           stored_types=self.stored_types, intermediates=self.intermediates)
 
     def inputs_from(self, source: str) -> tuple[RunInput, ...]:
         return tuple(i for i in self.inputs if i.source == source)
@@ -150,12 +162,13 @@ SHARDS = Layout(
             RunInput("dataset_info", DATASET), RunInput("segmenter", MODELS), RunInput("teacher", MODELS),
             RunInput("shard_path", OUTPUT)),
     sinks=("shard",), dataset_outputs=("frames",), stored_types=STORED_TYPES, dataset_steps=(CLUSTERS,),
+    intermediates=INTERMEDIATES,
 )
 SCANS = Layout(
     "scans", SCAN_STAGES,
     inputs=(RunInput("record", DATASET, per_sample=True), RunInput("scan", DATASET, per_sample=True),
             RunInput("dataset_info", DATASET), RunInput("shard_path", OUTPUT)),
-    sinks=("shard",), dataset_outputs=("frames",), stored_types=(LidarScan, FrameRow),
+    sinks=("shard",), dataset_outputs=("frames",), stored_types=(LidarScan, FrameRow), intermediates=("points",),
 )
 LAYOUTS: tuple[Layout, ...] = (SHARDS, SCANS)
 
