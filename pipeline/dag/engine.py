@@ -135,9 +135,11 @@ def _releaser(plan: Plan, store: ArtifactStore, sinks: Mapping[str, ExternalOutp
         return None, frozenset()
     keep = plan.selection.targets if options.stage is not None else frozenset()
     units = {u.unit_id: u for u in plan.units}
+    pending = {(t.stage, t.unit.unit_id) for t in plan.to_run()}  # their sidecars are an earlier run's
 
     def on_done(report: TaskReport) -> None:
-        release_inputs(plan.graph, store, sinks, report.stage, units[report.unit], keep=keep)
+        pending.discard((report.stage, report.unit))
+        release_inputs(plan.graph, store, sinks, report.stage, units[report.unit], keep=keep, pending=pending)
 
     return on_done, keep
 
@@ -152,7 +154,7 @@ def _check_run(graph: StageGraph, sinks: Mapping[str, ExternalOutput], dataset_o
     for name, output in dataset_outputs.items():
         if output.output not in graph.producers or output.output in graph.external_outputs:
             raise StageError(f"dataset output {name!r} reads {output.output!r}, which no stage of the graph stores")
-        if graph.releasable(graph.producers[output.output]):
+        if output.output in graph.intermediates:
             raise StageError(f"dataset output {name!r} reads {output.output!r}, which the graph declares an "
                              "intermediate (deleted once consumed); take it out of the intermediates")
 

@@ -59,11 +59,13 @@ class StageGraph:
         """Names of the stages that read an output of `name` directly, in run order."""
         return tuple(s.name for s in self.stages if name in self.upstream(s.name))
 
-    def releasable(self, name: str) -> bool:
-        """Whether stage `name`'s stored outputs are all intermediates, so its data file may be deleted
-        once every stage reading them is done (`release.py`)."""
-        stored = [o for o in self.stage(name).outputs if o not in self.external_outputs]
-        return bool(stored) and all(o in self.intermediates for o in stored)
+    def stored_outputs(self, name: str) -> tuple[str, ...]:
+        """The outputs of stage `name` that go to the store (not through a sink)."""
+        return tuple(o for o in self.stage(name).outputs if o not in self.external_outputs)
+
+    def readers(self, artifact: str) -> tuple[str, ...]:
+        """Names of the stages that read `artifact`, in run order."""
+        return tuple(s.name for s in self.stages if artifact in s.inputs)
 
     def ancestors(self, name: str) -> frozenset[str]:
         return self._closure(name, self.upstream)

@@ -147,10 +147,10 @@ def make_plan(
             sidecar = store.done(name, unit.unit_id, fingerprints[key])
             if sidecar is not None and not sinks_in_place(graph, name, unit, sidecar, sinks or {}):
                 sidecar = None
-            read_by_a_run = any(actions[(c, unit.unit_id)][0] == ACTION_RUN for c in consumers)
-            if sidecar is not None and sidecar.released and read_by_a_run:
-                sidecar = None  # up to date, but its data file was released and a task that runs reads it
-            wanted = name in selection.targets or read_by_a_run
+            running = [c for c in consumers if actions[(c, unit.unit_id)][0] == ACTION_RUN]
+            if sidecar is not None and any(set(sidecar.released) & set(graph.stage(c).inputs) for c in running):
+                sidecar = None  # up to date, but a task that runs reads an output of it that was released
+            wanted = name in selection.targets or bool(running)
             actions[key] = (ACTION_DONE, sidecar) if sidecar is not None or not wanted else (ACTION_RUN, None)
     tasks = []
     for name in selection.needed:

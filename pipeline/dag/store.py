@@ -5,8 +5,9 @@ Layout under the output root:
     stages/<stage>/<unit>.npz    the unit's output values (see `codec.py`), absent if nothing to store
     stages/<stage>/<unit>.json   the sidecar: fingerprint, per-sample status and reason, timings
 
-An intermediate's data file is deleted once every stage reading it is done (`release.py`); its sidecar
-stays, marked `released`, so the unit is still known to be up to date.
+An intermediate output is deleted once every stage reading it is done (`release.py`): the data file is
+rewritten without it, or deleted with the last; the sidecar stays, naming it `released`, so the unit is
+still known to be up to date.
 
 Both are written atomically (`superflow.schemas.atomic`: hidden temporary sibling, then rename), the data file first. A sidecar
 therefore only ever describes a complete data file, and "sidecar present with the expected fingerprint"
@@ -57,9 +58,10 @@ class Sidecar:
     # What the stage's sinks wrote (output name -> the sink's record; None: never recorded, an older sidecar)
     sinks: Mapping[str, Any] | None = field(default_factory=dict)
     data_bytes: int | None = None  # the size of the data file it describes (None: not recorded)
-    # The data file was deleted on purpose once every stage reading it had consumed it (its outputs are
-    # the graph's intermediates, `release.py`): still up to date, but read again only after a recompute.
-    released: bool = False
+    # Outputs deleted on purpose once every stage reading them had consumed them (the graph's
+    # intermediates, `release.py`): still up to date, but read again only after a recompute. The data
+    # file then holds the other outputs (`data_bytes` its new size), or is gone (`has_data` false).
+    released: tuple[str, ...] = ()
     config: Any = None  # the canonical config slice, for people reading the file
     started_at: float = 0.0  # unix seconds
     finished_at: float = 0.0
@@ -82,7 +84,7 @@ class Sidecar:
                 "inputs": dict(self.inputs),
                 "sinks": None if self.sinks is None else dict(self.sinks),
                 "data_bytes": self.data_bytes,
-                "released": self.released,
+                "released": list(self.released),
                 "config": self.config,
                 "started_at": self.started_at,
                 "finished_at": self.finished_at,
@@ -113,7 +115,7 @@ class Sidecar:
                 inputs=dict(raw["inputs"]),
                 sinks=dict(raw["sinks"]) if raw.get("sinks") is not None else None,
                 data_bytes=int(raw["data_bytes"]) if raw.get("data_bytes") is not None else None,
-                released=bool(raw.get("released", False)),
+                released=tuple(str(n) for n in raw.get("released", ())),
                 config=raw["config"],
                 started_at=float(raw["started_at"]),
                 finished_at=float(raw["finished_at"]),
@@ -191,12 +193,12 @@ class ArtifactStore:
 
     def done(self, stage: str, unit: str, fingerprint: str) -> Sidecar | None:
         """The sidecar when (stage, unit) is up to date for `fingerprint`: its data file present too,
-        of the size the sidecar recorded (a stat, no read), or released on purpose (`Sidecar.released`:
-        the plan recomputes it only where a task that runs reads it)."""
+        of the size the sidecar recorded (a stat, no read). Outputs released on purpose (`Sidecar.released`)
+        do not make it stale: the plan recomputes them only where a task that runs reads them."""
         sidecar = self.read_sidecar(stage, unit)
         if sidecar is None or sidecar.fingerprint != fingerprint:
             return None
-        if sidecar.has_data and not sidecar.released:
+        if sidecar.has_data:
             try:
                 size = self.data_path(stage, unit).stat().st_size
             except OSError:
