@@ -8,12 +8,12 @@ from collections.abc import Sequence
 import click
 
 from superflow.pipeline.cli.run import run_command, scans_command
-from superflow.pipeline.cli.tools import inspect_command, validate_command
+from superflow.pipeline.cli.tools import clean_work_command, inspect_command, validate_command
 from superflow.pipeline.cli.vfm import export_vfm_command
 from superflow.pipeline.datasets.catalog import AdapterEntry
 
 
 def pipeline_commands(adapters: Sequence[AdapterEntry]) -> tuple[click.Command, ...]:
-    """run, inspect, validate, scans, export-vfm."""
+    """run, inspect, validate, scans, export-vfm, clean-work."""
     return (run_command(adapters), inspect_command(adapters), validate_command(adapters), scans_command(adapters),
-            export_vfm_command)
+            export_vfm_command, clean_work_command)

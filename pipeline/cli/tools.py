@@ -52,3 +52,20 @@ def validate_command(adapters: Sequence[AdapterEntry]) -> click.Command:
             sys.exit(1)
 
     return validate
+
+
+@click.command("clean-work")
+@click.option("--out", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The output folder a run wrote (its work folder is OUT/work).")
+def clean_work_command(out: Path) -> None:
+    """Delete the stage outputs in OUT/work that no later stage needs any more (each unit's
+    intermediates once its shard is written and verified; what runs do by default). A plain re-run
+    still finds everything up to date."""
+    from superflow.pipeline.run.clean_work import clean_work
+
+    try:
+        result = clean_work(out)
+    except SuperFlowError as error:
+        raise click.ClickException(str(error)) from error
+    click.echo(f"released {result.released} intermediate output(s) in {out / 'work'}: "
+               f"{result.bytes_before / 2**20:.1f} MiB -> {result.bytes_after / 2**20:.1f} MiB")
