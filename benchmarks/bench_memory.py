@@ -95,8 +95,9 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
         models.teacher(None)  # type: ignore[arg-type]
     else:
         stage = None if mode == "all" else mode
+        # Intermediates kept: the stage runs read them, and the per-stage sizes are reported.
         options = RunOptions(scheduler="sync", progress=False, stage=stage, limit=spec.get("limit"),
-                             compress=bool(spec.get("compress", False)))
+                             compress=bool(spec.get("compress", False)), keep_intermediates=True)
         result = run_preprocess(config, spec["out"], options)
         if not result.summary.ok:
             raise SystemExit(result.summary.format())

@@ -219,7 +219,8 @@ def _prepare(args: argparse.Namespace) -> tuple[ArtifactStore, Path, str]:
     config = resolve_config(PipelineConfig, None, (f"dataset.name={SYNTHETIC.name}", f"dataset.dataroot={world}",
                                                    f"dataset.version={synth.version}",
                                                    f"superpixels.backend={args.superpixels}"))
-    result = run_preprocess(config, out, RunOptions(workers=args.workers, to_stage="unify", progress=False),
+    result = run_preprocess(config, out, RunOptions(workers=args.workers, to_stage="unify", progress=False,
+                                                     keep_intermediates=True),
                             adapters=ALL_ADAPTERS)
     if not result.summary.ok:
         raise SystemExit(f"the pipeline run under {out} failed: see {out}/manifest.parquet")

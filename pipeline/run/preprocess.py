@@ -8,6 +8,12 @@ Output layout (see `docs/SHARDS.md` for the artifacts the trainer reads):
     OUT/work/stages/<stage>/<unit>.{npz,json}                                per-stage outputs + sidecars
     OUT/work/stages/clusters/dataset.{npz,json}                              feature_clusters k-means (dataset-level step)
     OUT/work/layout.json                                                     which layout OUT holds
+    OUT/work/groups.json                                                     the groups the project wrote
+
+Every stored stage output but `write`'s frame rows is an intermediate (`graph.INTERMEDIATES`): a unit's
+are deleted once every stage reading them is done, its shard written and verified (the sidecars stay and
+name them released: `superflow.pipeline.dag.release`), unless `RunOptions.keep_intermediates`
+(`run --keep-intermediates`); `clean-work` (`clean_work.py`) does the same to an existing work folder.
 
 The work folder is what makes a run resumable: kill it at any moment, run it again, and only
 unfinished (stage, unit) pairs are recomputed; a deleted output (a group, a stored stage output) is

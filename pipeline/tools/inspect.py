@@ -200,7 +200,7 @@ def write_sample_png(out: Path, row: dict[str, Any], group: Any, png_dir: Path,
                                 uv=uv[mine], superpoint=superpoint[mine]))
     title = f"{token}  {row['scene_name']}  t={row['timestamp_us']} us  superpixels {row['num_superpixels']}"
     if segments is None:
-        title += "  (no superpixel maps in the work folder: boundaries not drawn)"
+        title += "  (no superpixel maps in the work folder: boundaries not drawn; see the log)"
     return write_png(png_dir / f"{token}.png", sample_mosaic(views, title=title))
 
 
@@ -221,7 +221,9 @@ def _superpixel_maps(out: Path, token: str) -> list[np.ndarray] | None:
             return None
         if token in stored:
             return [r.segments for r in stored[token].results]
-    logger.warning("no superpixel maps of sample %s under %s; the PNG shows points only", token, folder)
+    logger.warning("no superpixel maps of sample %s under %s (runs release them once the shard is written); the PNG "
+                   "shows points only. To draw the boundaries, run the same command with --stage superpixels "
+                   "--force (or with --keep-intermediates), which keeps them", token, folder)
     return None
 
 
