@@ -6,9 +6,10 @@ released once every stage reading it has consumed it: the reader's sidecar recor
 fingerprint among its inputs, the reader's own data file is in place, and what its sinks wrote is still
 in place (`ExternalOutput.present`: for a shard, written and verified). The producer's data file is
 then rewritten without it (say, a sample's teacher maps once they are pooled, its superpixels kept for
-another reader), or deleted with its last output; the sidecar names the output `released` and is
-written after the data file, so a kill in between leaves a file whose size its sidecar does not record:
-the stage is recomputed, never read wrong. A released output does not make its stage stale: a plain
+another reader), or deleted with its last output. A rewritten file comes before its sidecar, so a kill
+in between leaves a file whose size the sidecar does not record: the stage is recomputed, never read
+wrong; the sidecar that releases the last output comes before the deletion, so a kill in between leaves
+a file the next release deletes. A released output does not make its stage stale: a plain
 re-run does nothing, and only a task that runs and reads it (a deleted shard rebuilt, `--force` of a
 reader) recomputes it (`plan.make_plan`).
 
@@ -54,6 +55,10 @@ def release(graph: StageGraph, store: ArtifactStore, sinks: Mapping[str, Externa
             unit: WorkUnit, *, pending: Collection[tuple[str, str]] = ()) -> int:
     """Release `stage`'s intermediates of `unit` that every reader consumed; how many were released."""
     sidecar = store.read_sidecar(stage, unit.unit_id)
+    path = store.data_path(stage, unit.unit_id)
+    if sidecar is not None and sidecar.released and not sidecar.has_data and path.exists():
+        path.unlink()  # a kill between the sidecar that says every output is released and the deletion
+        return 0
     if sidecar is None or not sidecar.has_data or store.done(stage, unit.unit_id, sidecar.fingerprint) is None:
         return 0  # nothing stored, or its file is gone or replaced: the plan recomputes it where it is read
     stored = graph.stored_outputs(stage)
@@ -63,7 +68,6 @@ def release(graph: StageGraph, store: ArtifactStore, sinks: Mapping[str, Externa
     if not consumed:
         return 0
     released = tuple(o for o in stored if o in sidecar.released or o in consumed)
-    path = store.data_path(stage, unit.unit_id)
     kept = [o for o in stored if o not in released]
     if kept:
         values = store.read_outputs(stage, unit.unit_id, kept)
