@@ -31,6 +31,7 @@ from superflow.schemas.config import resolve_config
 FAST = ("features.teacher.input_size=[56,112]",)
 
 _BASELINE: dict[Path, Path] = {}
+_KEPT_BASELINE: dict[Path, Path] = {}
 
 
 def tiny_config(world: Any, *overrides: str) -> PipelineConfig:
@@ -65,6 +66,19 @@ def baseline_output(tmp_path_factory: pytest.TempPathFactory, world: Any) -> Pat
             raise RuntimeError(f"the baseline run failed:\n{result.summary.format()}")
         _BASELINE[key] = out
     return _BASELINE[key]
+
+
+def kept_baseline_output(tmp_path_factory: pytest.TempPathFactory, world: Any) -> Path:
+    """As `baseline_output`, run with `keep_intermediates`: every stage output stays in OUT/work, for the
+    tests of stage-level reuse and of the stored outputs themselves. Do not modify it."""
+    key = Path(world.dataroot)
+    if key not in _KEPT_BASELINE:
+        out = tmp_path_factory.mktemp("kept_baseline") / "out"
+        result = run_sync(world, out, keep_intermediates=True)
+        if not result.summary.ok or not result.frames_written:
+            raise RuntimeError(f"the kept baseline run failed:\n{result.summary.format()}")
+        _KEPT_BASELINE[key] = out
+    return _KEPT_BASELINE[key]
 
 
 def copy_output(src: Path, dst: Path) -> Path:

@@ -3,6 +3,7 @@ validate, and --stage selecting one stage on a fresh output."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import cv2
@@ -57,8 +58,13 @@ def test_inspect_command_prints_summary_and_sample(limited: tuple[Path, str]) ->
         assert expected in result.output, expected
 
 
-def test_inspect_png_writes_a_readable_picture(limited: tuple[Path, str], tmp_path: Path) -> None:
-    out, _ = limited
+def test_inspect_png_writes_a_readable_picture(limited: tuple[Path, str], tiny_world, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(limited[0], out)
+    # The run released the superpixel maps with the unit's other intermediates; as inspect's log says,
+    # --stage superpixels --force brings them back (the stage asked for keeps its output).
+    rerun = invoke(cli_args(tiny_world, out, "--limit", "2", "--stage", "superpixels", "--force"))
+    assert rerun.exit_code == 0, rerun.output
     token = frames_rows(out)[1]["sample_token"]
     result = invoke(["inspect", str(out), "--sample", token, "--png", str(tmp_path / "png")])
     assert result.exit_code == 0, result.output

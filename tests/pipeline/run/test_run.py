@@ -13,6 +13,7 @@ import zarr
 from tests.pipeline.run_helpers import (
     assert_same_output,
     baseline_output,
+    kept_baseline_output,
     copy_output,
     frames_rows,
     keyframe_tokens,
@@ -76,9 +77,11 @@ def test_neighbours_are_adjacent_keyframes_at_half_a_second(baseline: Path) -> N
     assert [r["next_sample_token"] for r in rows] == [*tokens[1:], None]
 
 
-def test_neighbours_are_two_keyframes_away_at_one_second(baseline: Path, tiny_world, tmp_path: Path) -> None:
-    out = copy_output(baseline, tmp_path / "out")
-    result = run_preprocess(tiny_config(tiny_world, "calibrate.dt_s=1.0"), out, RunOptions(scheduler="sync", progress=False))
+def test_neighbours_are_two_keyframes_away_at_one_second(tmp_path_factory: pytest.TempPathFactory, tiny_world,
+                                                         tmp_path: Path) -> None:
+    out = copy_output(kept_baseline_output(tmp_path_factory, tiny_world), tmp_path / "out")  # stage reuse needs them
+    result = run_preprocess(tiny_config(tiny_world, "calibrate.dt_s=1.0"), out,
+                            RunOptions(scheduler="sync", progress=False, keep_intermediates=True))
     # dt_s is only in the neighbours stage's slice: nothing but it and write re-runs.
     ran = {s.stage for s in result.summary.stages if s.units_run}
     assert ran == {"neighbours", "write"}

@@ -33,7 +33,7 @@ def _shard(out: Path) -> zarr.Group:
 
 def test_feature_clusters_fit_once_write_semantic_shards_and_refit_on_k(tiny_world, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    first = run_sync(tiny_world, out, *CLUSTERS)
+    first = run_sync(tiny_world, out, *CLUSTERS, keep_intermediates=True)  # kept: stage reuse on a refit
     assert first.summary.ok and first.frames_written
     store = ArtifactStore(out / "work", types=STORED_TYPES)
     model = read_cluster_model(store)
@@ -50,11 +50,11 @@ def test_feature_clusters_fit_once_write_semantic_shards_and_refit_on_k(tiny_wor
     assert validate_output(out).ok
 
     fitted_at = store.data_path(STEP_NAME, DATASET_UNIT).stat().st_mtime_ns
-    again = run_sync(tiny_world, out, *CLUSTERS)
+    again = run_sync(tiny_world, out, *CLUSTERS, keep_intermediates=True)
     assert all(s.units_run == 0 for s in again.summary.stages)
     assert store.data_path(STEP_NAME, DATASET_UNIT).stat().st_mtime_ns == fitted_at  # reused, not refitted
 
-    refit = run_sync(tiny_world, out, *CLUSTERS, "superpixels.feature_clusters.k=5")
+    refit = run_sync(tiny_world, out, *CLUSTERS, "superpixels.feature_clusters.k=5", keep_intermediates=True)
     assert read_cluster_model(store).centroids.shape == (5, 64)
     assert refit.summary.stage("superpixels").units_run == 1 and refit.summary.stage("write").units_run == 1
     assert refit.summary.stage("calibrate").units_run == 0 and refit.summary.stage("project").units_run == 0
@@ -83,7 +83,7 @@ def _disagreeing_points(results, pairs) -> int:
 
 def test_view_consistency_rewrites_cluster_maps_where_views_overlap(tiny_world, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    assert run_sync(tiny_world, out, *CLUSTERS).summary.ok
+    assert run_sync(tiny_world, out, *CLUSTERS, keep_intermediates=True).summary.ok  # the stage outputs are read
     store = ArtifactStore(out / "work", types=STORED_TYPES)
     unit = next(p.stem for p in (out / "work" / "stages" / "unify").glob("*.json"))
     superpixels = store.read_outputs("superpixels", unit)["superpixels"]

@@ -24,7 +24,7 @@ def test_pipeline_with_an_hf_teacher_folder(tiny_world, tmp_path: Path) -> None:
     folder = save_folder(tiny_dinov2(), tmp_path / "dinov2-tiny")
     teacher = ("features.teacher.name=hf", f"features.teacher.checkpoint={folder}")
     out = tmp_path / "out"
-    result = run_sync(tiny_world, out, *teacher)
+    result = run_sync(tiny_world, out, *teacher, keep_intermediates=True)  # kept: the rerun reuses calibrate, project
     assert result.summary.ok and result.frames_written, result.summary.format()
     report = validate_output(out)
     assert report.ok, report.format()
@@ -35,9 +35,9 @@ def test_pipeline_with_an_hf_teacher_folder(tiny_world, tmp_path: Path) -> None:
     pooled = arrays["features/pooled"]
     assert pooled.shape[1] == 32 and np.isfinite(pooled).all() and np.abs(pooled).max() > 0
 
-    assert set(actions(run_sync(tiny_world, out, *teacher).summary).values()) == {"current"}
+    assert set(actions(run_sync(tiny_world, out, *teacher, keep_intermediates=True).summary).values()) == {"current"}
     _touch(folder / "model.safetensors")  # a re-exported model: the stages that ran the teacher run again
-    rerun = run_sync(tiny_world, out, *teacher)
+    rerun = run_sync(tiny_world, out, *teacher, keep_intermediates=True)
     assert actions(rerun.summary) == {
         "calibrate": "current", "neighbours": "current", "project": "current",
         "superpixels": "run", "unify": "run", "sweeps": "run", "features": "run", "write": "run",

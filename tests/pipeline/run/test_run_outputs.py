@@ -17,7 +17,7 @@ from superflow.pipeline.base.errors import DataFileError, StageError
 from superflow.pipeline.dag.codec import TREE_MEMBER
 from superflow.schemas.errors import ConfigError
 from tests.pipeline.run_helpers import (actions, assert_same_output, baseline_output, cli_args, copy_output, frames_rows,
-                                        invoke, run_sync)
+                                        invoke, kept_baseline_output, run_sync)
 
 SHARD0 = "shards/shard-00000.zarr"
 
@@ -31,9 +31,20 @@ def test_a_deleted_group_is_rebuilt_by_a_plain_rerun(baseline: Path, tiny_world,
     out = copy_output(baseline, tmp_path / "out")
     shutil.rmtree(out / SHARD0)
     result = run_sync(tiny_world, out)
-    assert actions(result.summary)["write"] == "run" and actions(result.summary)["features"] == "current"
+    # The unit's intermediates were released once its shard was written: rebuilding it recomputes them.
+    assert set(actions(result.summary).values()) == {"run"}
     assert_same_output(out, baseline)
+    assert sorted(p.parent.name for p in (out / "work" / "stages").glob("*/*.npz")) == ["write"]
     assert set(actions(run_sync(tiny_world, out).summary).values()) == {"current"}
+
+
+def test_a_deleted_group_of_a_kept_folder_is_rewritten_from_its_stored_inputs(tmp_path_factory: pytest.TempPathFactory,
+                                                                              tiny_world, tmp_path: Path) -> None:
+    out = copy_output(kept_baseline_output(tmp_path_factory, tiny_world), tmp_path / "out")
+    shutil.rmtree(out / SHARD0)
+    result = run_sync(tiny_world, out, keep_intermediates=True)
+    assert actions(result.summary)["write"] == "run" and actions(result.summary)["features"] == "current"
+    assert_same_output(out, kept_baseline_output(tmp_path_factory, tiny_world))
 
 
 def test_a_replaced_group_is_written_again(baseline: Path, tiny_world, tmp_path: Path) -> None:
@@ -45,15 +56,16 @@ def test_a_replaced_group_is_written_again(baseline: Path, tiny_world, tmp_path:
 
 
 @pytest.mark.parametrize("damage", ["delete", "swap"])
-def test_a_deleted_or_swapped_stage_output_is_recomputed(baseline: Path, tiny_world, tmp_path: Path,
-                                                         damage: str) -> None:
+def test_a_deleted_or_swapped_stage_output_is_recomputed(tmp_path_factory: pytest.TempPathFactory, tiny_world,
+                                                         tmp_path: Path, damage: str) -> None:
+    baseline = kept_baseline_output(tmp_path_factory, tiny_world)  # stage outputs to damage
     out = copy_output(baseline, tmp_path / "out")
     stored = next((out / "work" / "stages" / "unify").glob("*.npz"))
     if damage == "delete":
         stored.unlink()
     else:  # another stage's output under this name: the sidecar describes another file
         shutil.copyfile(next((out / "work" / "stages" / "project").glob("*.npz")), stored)
-    result = run_sync(tiny_world, out)
+    result = run_sync(tiny_world, out, keep_intermediates=True)
     assert actions(result.summary)["unify"] == "run" and actions(result.summary)["project"] == "current"
     assert_same_output(out, baseline)
 
@@ -148,8 +160,9 @@ def _tamper(npz: Path) -> None:
     assert npz.stat().st_size == size
 
 
-def test_a_tampered_stored_output_names_the_command_that_recomputes_it(baseline: Path, tiny_world,
-                                                                       tmp_path: Path) -> None:
+def test_a_tampered_stored_output_names_the_command_that_recomputes_it(tmp_path_factory: pytest.TempPathFactory,
+                                                                       tiny_world, tmp_path: Path) -> None:
+    baseline = kept_baseline_output(tmp_path_factory, tiny_world)  # stage outputs to tamper with
     out = copy_output(baseline, tmp_path / "out")
     npz = next((out / "work" / "stages" / "project").glob("*.npz"))
     _tamper(npz)

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from superflow.pipeline.tools.validate import validate_output
-from tests.pipeline.run_helpers import actions, baseline_output, copy_output, frames_rows, read_shard, run_sync
+from tests.pipeline.run_helpers import (actions, baseline_output, copy_output, frames_rows, kept_baseline_output, read_shard,
+                                        run_sync)
 
 
 @pytest.fixture(scope="module")
@@ -26,10 +27,12 @@ def test_second_run_skips_every_stage(baseline: Path, tiny_world, tmp_path: Path
     assert frames_rows(out) == frames_rows(baseline)
 
 
-def test_superpixel_setting_reruns_superpixels_and_downstream_only(baseline: Path, tiny_world, tmp_path: Path) -> None:
+def test_superpixel_setting_reruns_superpixels_and_downstream_only(tmp_path_factory: pytest.TempPathFactory, tiny_world,
+                                                                   tmp_path: Path) -> None:
+    baseline = kept_baseline_output(tmp_path_factory, tiny_world)  # the upstream outputs kept, so reusable
     out = copy_output(baseline, tmp_path / "out")
     # The default backend is slic_fast, whose SLIC parameters sit under superpixels.slic_fast.slic.
-    result = run_sync(tiny_world, out, "superpixels.slic_fast.slic.n_segments=40")
+    result = run_sync(tiny_world, out, "superpixels.slic_fast.slic.n_segments=40", keep_intermediates=True)
     assert actions(result.summary) == {
         "calibrate": "current", "neighbours": "current", "project": "current",
         "superpixels": "run", "unify": "run", "sweeps": "run", "features": "run", "write": "run",
@@ -41,3 +44,15 @@ def test_superpixel_setting_reruns_superpixels_and_downstream_only(baseline: Pat
     arrays, _ = read_shard(out / frames_rows(out)[0]["shard"])
     assert arrays["superpixels/point_count"].sum() > 0
     assert validate_output(out).ok
+
+
+def test_superpixel_setting_on_a_released_folder_recomputes_what_the_changed_stages_read(baseline: Path, tiny_world,
+                                                                                         tmp_path: Path) -> None:
+    out = copy_output(baseline, tmp_path / "out")  # intermediates released: calibrate and project recomputed
+    result = run_sync(tiny_world, out, "superpixels.slic_fast.slic.n_segments=40")
+    assert actions(result.summary) == {
+        "calibrate": "run", "neighbours": "run", "project": "run",
+        "superpixels": "run", "unify": "run", "sweeps": "run", "features": "run", "write": "run",
+    }
+    assert validate_output(out).ok
+    assert sorted(p.parent.name for p in (out / "work" / "stages").glob("*/*.npz")) == ["write"]

@@ -15,7 +15,7 @@ from superflow.pipeline.base.errors import MissingRecordError
 from superflow.pipeline.tools.inspect import describe_output
 from superflow.pipeline.tools.visualize import BOUNDARY_BGR, NO_SUPERPOINT_BGR, id_colours
 from superflow.schemas import CAMERA_CHANNELS
-from tests.pipeline.run_helpers import baseline_output, copy_output, frames_rows, read_shard
+from tests.pipeline.run_helpers import baseline_output, copy_output, frames_rows, kept_baseline_output, read_shard
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +68,9 @@ def test_unknown_sample_raises(baseline: Path) -> None:
         describe_output(baseline, sample="nope")
 
 
-def test_png_shows_boundaries_and_points_in_their_colours(baseline: Path, tmp_path: Path) -> None:
+def test_png_shows_boundaries_and_points_in_their_colours(tmp_path_factory: pytest.TempPathFactory, tiny_world,
+                                                          tmp_path: Path) -> None:
+    baseline = kept_baseline_output(tmp_path_factory, tiny_world)  # the superpixel maps kept in OUT/work
     token = frames_rows(baseline)[0]["sample_token"]
     text = describe_output(baseline, png_dir=tmp_path)
     png = tmp_path / f"{token}.png"
