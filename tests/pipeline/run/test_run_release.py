@@ -44,7 +44,7 @@ def sidecar(out: Path, stage: str) -> dict:
 
 def test_a_run_leaves_no_intermediates_and_the_shards_of_a_kept_run(baseline: Path, kept: Path) -> None:
     assert [f.split("/")[0] for f in stored_files(baseline)] == ["write"]  # its frame rows, for frames.parquet
-    assert [f.split("/")[0] for f in stored_files(kept)] == list(STAGES)
+    assert [f.split("/")[0] for f in stored_files(kept)] == sorted(STAGES)
     assert_same_output(baseline, kept)
     released = {stage: sidecar(baseline, stage)["released"] for stage in STAGES}
     assert released["superpixels"] == ["superpixels", "teacher_maps"] and released["write"] == []
@@ -77,9 +77,10 @@ def test_a_stopped_run_resumes_to_the_same_shards_and_a_rerun_does_nothing(kept:
     result = run_sync(tiny_world, out)
     assert {s for s, a in actions(result.summary).items() if a == "run"} == {"neighbours", "sweeps", "features", "write"}
     assert_same_output(out, kept)
-    before = {p: p.stat().st_mtime_ns for p in (out / "work").rglob("*")}
+    before = {p: p.stat().st_mtime_ns for p in (out / "work" / "stages").rglob("*")}
     assert set(actions(run_sync(tiny_world, out).summary).values()) == {"current"}
-    assert {p: p.stat().st_mtime_ns for p in (out / "work").rglob("*")} == before  # nothing rebuilt or rewritten
+    # Nothing rebuilt, rewritten or released again (only the run's records, manifest and groups, are rewritten).
+    assert {p: p.stat().st_mtime_ns for p in (out / "work" / "stages").rglob("*")} == before
 
 
 def test_a_kill_while_releasing_leaves_a_folder_that_resumes_exactly(kept: Path, tiny_world, tmp_path: Path) -> None:
@@ -122,7 +123,9 @@ def test_clean_work_keeps_what_a_missing_shard_needs(kept: Path, tiny_world, tmp
     out = copy_output(kept, tmp_path / "out")
     shutil.rmtree(out / frames_rows(out)[0]["shard"])
     assert invoke(["clean-work", "--out", str(out)]).exit_code == 0
-    assert {f.split("/")[0] for f in stored_files(out)} == set(STAGES)  # its reader write is not verified
+    # What write reads stays (write's shard is not in place, so it is not done with them); the
+    # superpixels go: all of their readers (unify, sweeps, features) are done.
+    assert {f.split("/")[0] for f in stored_files(out)} == set(STAGES) - {"superpixels"}
     result = run_sync(tiny_world, out)
     assert actions(result.summary)["write"] == "run" and actions(result.summary)["features"] == "current"
     assert_same_output(out, kept)
