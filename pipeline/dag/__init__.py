@@ -11,6 +11,9 @@ The whole public API::
     sample_stage, unit_stage                typed stage cores as Stages                (typed.py)
     run_pipeline, RunOptions, RunSummary    one call that runs it all              (engine.py)
     ArtifactStore, read_manifest            reading results back                    (store.py, manifest.py)
+
+A graph's `intermediates` (stored outputs that only feed later stages) are released unit by unit once
+every stage reading them is done, unless `RunOptions.keep_intermediates` (release.py).
 """
 
 from superflow.pipeline.dag.engine import RunOptions, run_pipeline
