@@ -119,7 +119,8 @@ def _disk_usage(out: Path) -> str:
     tables = size(out / FRAMES.path) + size(out / "manifest.parquet")
     work = size(out / WORK_DIR)
     return (f"shards {_mib(shards)}, frames+manifest {_mib(tables)} (the training contract); "
-            f"work folder {_mib(work)} (intermediate stage outputs, safe to delete once done)")
+            f"work folder {_mib(work)} (the run's records, which make re-runs resume, and any stage outputs "
+            "kept with --keep-intermediates: superflow-pipeline clean-work releases those)")
 
 
 def _mib(n: int) -> str:
