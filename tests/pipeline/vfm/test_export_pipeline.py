@@ -71,7 +71,9 @@ def test_a_re_exported_model_re_runs_superpixels_and_not_projection(
     sidecar = segformer_export[0].with_name(segformer_export[0].name + ".json")
     (tmp_path / "vfm.onnx.json").write_bytes(sidecar.read_bytes())
     out = tmp_path / "shards"
-    args = cli_args(tiny_world, out, "superpixels.backend=onnx", f"superpixels.onnx.model_path={model}")
+    # Kept: the re-run reuses the projection's stored output instead of recomputing what a release deleted.
+    args = cli_args(tiny_world, out, "--keep-intermediates", "superpixels.backend=onnx",
+                    f"superpixels.onnx.model_path={model}")
     assert invoke(args).exit_code == 0
     store = ArtifactStore(out / WORK_DIR, types=STORED_TYPES)
     config = resolve_config(PipelineConfig, out / "config.yaml", [])
