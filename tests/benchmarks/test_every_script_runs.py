@@ -34,8 +34,11 @@ SMALLEST: dict[str, tuple[str, ...]] = {
                              "--no-spconv"),
     "bench_startup.py": ("--samples", "1", "--repeats", "1", "--schedulers", "sync", "--world", "{tmp}/world"),
     "bench_superpixels.py": ("--images", "1", "--height", "96", "--width", "160"),
+    "bench_disk.py": ("--world", "{tmp}/world", "--scenes", "1", "--keyframes", "2", "--unit-samples", "1",
+                      "--workers", "1", "--modes", "keep,release"),
     "bench_train_step.py": ("step", "--backbone", "minkunet18", "--width-scale", "0.125", "--batch", "1", "--steps",
                             "1", "--warmup", "0", "--workers", "0", "--points", "2000", "--samples", "2"),
+    "bench_waymo.py": ("--frames", "2", "--top", "8x64", "--image-width", "48", "--projection", "--out", "{tmp}/waymo"),
     "compare_normalize.py": ("--workdir", "{tmp}/work", "--keyframes", "2", "--pretrain-epochs", "1",
                              "--probe-epochs", "1", "--seeds", "0", "--modes", "point_mean"),
     "compare_outputs.py": ("{scans}", "{scans}"),
@@ -55,6 +58,8 @@ SKIPPED: dict[str, str] = {
     "device_summary.py": "run by device_check.sh, so by tests/benchmarks/test_device_check.py",
     "device_wheels.sh": "downloads wheels from PyPI (no network in tests)",
     "fault_kinds.py": "a library of faults.py (no main): imported by test_libraries_import and run through faults.py",
+    "trained_tests_matrix.py": "runs the suite's trained-figure tests under 3 kernels x 2 thread counts (~30 CPU-min); "
+                               "the tests themselves run in the suite",
     "photo_world.py": "a library of bench_pipeline.py --source photos (no main): imported by test_libraries_import",
 }
 LIBRARIES = ("fault_kinds.py", "photo_world.py")
