@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable, Iterator
+import contextlib
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,14 +32,21 @@ def run_folder_lock(folder: Path) -> Iterator[None]:
     """Hold `folder/.lock` for the block (OutputLockedError naming the owner if another run holds it).
 
     Under torchrun every rank runs the command on the same folder: rank 0 takes the lock for the job.
+    A folder the lock had to create is removed again if the command left it empty.
     """
     from superflow.schemas.lock import output_lock
 
     if int(os.environ.get("RANK", "0")) != 0:
         yield
         return
-    with output_lock(folder):
-        yield
+    created = not folder.exists()
+    try:
+        with output_lock(folder):
+            yield
+    finally:
+        if created:  # a command refused before writing anything leaves no folder behind (only an empty one goes)
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 @main.command("pretrain")
