@@ -41,7 +41,7 @@ def test_four_floats_a_point_is_not_semanticstf(stf_copy: Path) -> None:
     points = np.fromfile(path, dtype="<f4").reshape(-1, 5)[:5]
     points[:, :4].copy().tofile(path)  # 5 points of 16 bytes = 80 bytes: 4 records of 20, so the count is wrong
     adapter = SemanticStfAdapter(stf_copy)
-    with pytest.raises(DataFileError, match=r"labels/000000\.label holds \d+ labels but its scan has 4 points"):
+    with pytest.raises(DataFileError, match=r"labels/000000\.label is \d+ bytes, more than it can hold .*its 4-point scan"):
         adapter.scan(adapter.record("train_000000"))
     points[:4, :4].copy().tofile(path)  # 64 bytes: not whole 20-byte records
     with pytest.raises(DataFileError, match=r"000000\.bin has 64 bytes, not a positive multiple of 20"):
