@@ -1,6 +1,6 @@
 """Datasets laid out as scenes of numbered scans, one points file and at most one label file per scan
 (RELLIS-3D, SynLiDAR, DAPS-3D, Synth4D): the records, order, timestamps and stamps their adapters share,
-and the `.npy` loaders two of them need.
+the adapter base they subclass (`ScanFolderAdapter`), and the `.npy` loaders two of them need.
 
 - A scan's **number** is its file stem read as an integer, so `000104.bin` and `104.npy` are both scan
   104 and a scene's scans sort numerically (`2.npy` before `10.npy`), never as strings.
@@ -16,6 +16,7 @@ and the `.npy` loaders two of them need.
 from __future__ import annotations
 
 import logging
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +25,9 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.base.errors import CalibrationError, DataFileError, MissingRecordError, MissingTableError
-from superflow.pipeline.base.records import KeyframeRecord, SceneRecord
+from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
 from superflow.pipeline.datasets.files import file_stat
+from superflow.pipeline.datasets.label_config import LabelConfig, learning_labels
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -176,6 +178,95 @@ class ScanFolders:
         scan = self.files(token)
         files = [scan.points, *([scan.labels] if scan.labels is not None else []), *extra]
         return {"files": [file_stat(p, self.root) for p in files], "number": scan.number}
+
+
+class ScanFolderAdapter(ABC):
+    """The adapter the folder-of-scans datasets share: records and stamps from `index` (a `ScanFolders`,
+    which also names the dataset), class names, learning labels and the dataset stamp from `config`.
+
+    A dataset's adapter calls `__init__` with its learning map, then sets `index` from its own layout and
+    split, and adds what it alone has: `title` (its name in messages), `has_poses`, `num_beams`, its
+    file formats (`points`, `raw_labels`), `scene_files` and `own_stamp` where it reads more than a
+    scan's own files, and `scan` where a scan is more than its points (RELLIS-3D's organised grid).
+    Camera-free: the engine writes its scans layout.
+    """
+
+    has_cameras = False
+    has_poses = False  # none documented: records carry the identity
+    title = ""  # the dataset as messages name it, e.g. "DAPS-3D"
+    index: ScanFolders
+
+    def __init__(self, dataroot: Path | str, config: LabelConfig, *, max_raw: int) -> None:
+        self.root = Path(dataroot).absolute()
+        self.config = config
+        self._lut = config.lut(max_raw)
+
+    @property
+    def name(self) -> str:
+        return self.index.dataset
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return self.config.class_names
+
+    def scenes(self) -> tuple[SceneRecord, ...]:
+        return self.index.scenes()
+
+    def record(self, token: str) -> KeyframeRecord:
+        return self.index.record(token)
+
+    @abstractmethod
+    def points(self, path: Path) -> np.ndarray:
+        """(N, 4) float32 x, y, z, intensity of one points file (DataFileError where it is unreadable)."""
+
+    @abstractmethod
+    def raw_labels(self, path: Path, n_points: int) -> np.ndarray:
+        """(n_points,) integer raw semantic ids of one label file, instance bits stripped (DataFileError
+        where it is unreadable or holds another count)."""
+
+    def labels(self, record: KeyframeRecord, n_points: int) -> np.ndarray:
+        """(n_points,) uint8 learning labels of the record's scan: 0 where it has no label file.
+
+        Raises:
+            DataFileError: from `raw_labels`, or a raw id outside the learning map.
+        """
+        if record.lidarseg_path is None:
+            return np.zeros(n_points, np.uint8)
+        return learning_labels(self.raw_labels(record.lidarseg_path, n_points), self._lut,
+                               where=record.lidarseg_path)
+
+    def scan(self, record: KeyframeRecord) -> LidarScan:
+        """Ring 0 (these files store no beam index); label 0 where the scene has no label folder.
+
+        Raises:
+            DataFileError: from `points` or `labels`.
+        """
+        points = self.points(record.lidar_path)
+        n = points.shape[0]
+        label = self.labels(record, n)
+        return LidarScan(xyz=np.ascontiguousarray(points[:, :3]), intensity=np.ascontiguousarray(points[:, 3]),
+                         ring=np.zeros(n, np.uint8), label=label)
+
+    def sweep(self, sweep: SweepFrame) -> np.ndarray:
+        raise DataFileError(f"{self.title} records carry no sweeps")
+
+    def image(self, camera: CameraFrame) -> np.ndarray:
+        raise DataFileError(f"the {self.title} adapter reads no camera images")
+
+    def scene_files(self, token: str) -> list[Path]:
+        """The files besides the scan's own that its record and loaders read (a scene's poses, a split list)."""
+        return []
+
+    def input_stamp(self, token: str) -> Any:
+        return self.index.stamp(token, *self.scene_files(token))
+
+    def own_stamp(self) -> dict[str, Any]:
+        """The dataset's own entries of `dataset_stamp` (its release, what its loader drops)."""
+        return {}
+
+    def dataset_stamp(self) -> Any:
+        return {**self.own_stamp(), "label_config": self.config.name,
+                "learning_map": sorted(self.config.learning_map.items()), "classes": list(self.config.class_names)}
 
 
 def read_npy(path: Path, *, what: str) -> np.ndarray:

@@ -25,11 +25,12 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, MissingTableError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
+from superflow.pipeline.base.records import CameraFrame
 from superflow.pipeline.datasets.files import read_float_records
-from superflow.pipeline.datasets.label_config import learning_labels, resolve_label_config
+from superflow.pipeline.datasets.label_config import resolve_label_config
 from superflow.pipeline.datasets.scan_folders import (
     ScanFiles,
+    ScanFolderAdapter,
     ScanFolders,
     npy_labels,
     npy_points,
@@ -69,7 +70,7 @@ def set_folder(root: Path, release: str) -> Path:
                             f"(or {candidates[1].name}/, or DATAROOT being the set's folder holding data/)")
 
 
-class Daps3dAdapter:
+class Daps3dAdapter(ScanFolderAdapter):
     """The sequences of one DAPS set (those of `split`, or of `scenes`, if given).
 
     Raises:
@@ -78,19 +79,17 @@ class Daps3dAdapter:
             DAPS-2's sequences read as DAPS-1.
     """
 
-    has_cameras = False
-    has_poses = False  # none documented: records carry the identity
+    title = "DAPS-3D"
     num_beams = OUSTER_BEAMS
 
     def __init__(self, dataroot: Path | str, *, release: str = RELEASES[0], split: str = "",
                  scenes: tuple[str, ...] = (), label_config: str = "") -> None:
         if release not in RELEASES:
             raise ConfigError(f"unknown DAPS-3D set {release!r}; known: {list(RELEASES)}")
-        self.root = Path(dataroot).absolute()
         self.release = release
-        self.config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
-                                           dataset=DATASET_NAME)
-        self._lut = self.config.lut(SEMANTIC_MASK)
+        config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
+                                      dataset=DATASET_NAME)
+        super().__init__(dataroot, config, max_raw=SEMANTIC_MASK)
         self.folder = set_folder(self.root, release)
         data = self.folder / "data"
         present = sorted(p.parent.name for p in data.glob("*/clouds") if p.is_dir())
@@ -101,8 +100,8 @@ class Daps3dAdapter:
             raise ConfigError(f"{data} holds DAPS-2's sequences {present}: pass dataset.version=daps-2")
         selected = select_scenes(present, split, scenes, SPLITS[release], dataset=f"DAPS-3D {release}",
                                  root=data)
-        self.index = ScanFolders(self.name, self.root, {seq: self._scans(data / seq) for seq in selected},
-                                 period_us=SCAN_PERIOD_US)
+        self.index = ScanFolders(f"{DATASET_NAME}/{release}", self.root,
+                                 {seq: self._scans(data / seq) for seq in selected}, period_us=SCAN_PERIOD_US)
 
     def _scans(self, folder: Path) -> list[ScanFiles]:
         labels = numbered_files(folder / "labels", _LABEL_SUFFIXES) if (folder / "labels").is_dir() else None
@@ -112,51 +111,22 @@ class Daps3dAdapter:
             scans.append(ScanFiles(folder.name, number, path, label))
         return scans
 
-    @property
-    def name(self) -> str:
-        return f"{DATASET_NAME}/{self.release}"
-
-    @property
-    def class_names(self) -> tuple[str, ...]:
-        return self.config.class_names
-
-    def scenes(self) -> tuple[SceneRecord, ...]:
-        return self.index.scenes()
-
-    def record(self, token: str) -> KeyframeRecord:
-        return self.index.record(token)
-
-    def scan(self, record: KeyframeRecord) -> LidarScan:
-        """Ring 0 (no beam index is stored); label 0 where the sequence has no labels/ folder.
-
-        Raises:
-            DataFileError: a missing, truncated or malformed file, labels of another count, or an id
-                outside the learning map.
-        """
-        path = record.lidar_path
+    def points(self, path: Path) -> np.ndarray:
+        """A `.bin` of float32 x, y, z, signal, or a `.npy` of 3 or more float columns (DataFileError:
+        missing, truncated or malformed)."""
         if path.suffix == ".npy":
-            points = npy_points(path, what="DAPS-3D cloud", min_columns=3)
-        else:
-            points = read_float_records(path, 4, what="DAPS-3D cloud")
-        n = points.shape[0]
-        label = np.zeros(n, np.uint8)
-        if record.lidarseg_path is not None:
-            labels = record.lidarseg_path
-            raw = (npy_labels(labels, n, what="DAPS-3D label file") if labels.suffix == ".npy"
-                   else read_raw_labels(labels, n).astype(np.int64))
-            label = learning_labels(raw & SEMANTIC_MASK, self._lut, where=labels)
-        return LidarScan(xyz=np.ascontiguousarray(points[:, :3]), intensity=np.ascontiguousarray(points[:, 3]),
-                         ring=np.zeros(n, np.uint8), label=label)
+            return npy_points(path, what="DAPS-3D cloud", min_columns=3)
+        return read_float_records(path, 4, what="DAPS-3D cloud")
 
-    def sweep(self, sweep: SweepFrame) -> np.ndarray:
-        raise DataFileError("DAPS-3D records carry no sweeps")
+    def raw_labels(self, path: Path, n_points: int) -> np.ndarray:
+        """The lower 16 bits of a `.label` int32 a point, or of a `.npy` integer array (DataFileError:
+        missing, malformed, or another count)."""
+        raw = (npy_labels(path, n_points, what="DAPS-3D label file") if path.suffix == ".npy"
+               else read_raw_labels(path, n_points).astype(np.int64))
+        return raw & SEMANTIC_MASK
 
     def image(self, camera: CameraFrame) -> np.ndarray:
         raise DataFileError("DAPS-3D has no cameras")
 
-    def input_stamp(self, token: str) -> Any:
-        return self.index.stamp(token)
-
-    def dataset_stamp(self) -> Any:
-        return {"release": self.release, "label_config": self.config.name,
-                "learning_map": sorted(self.config.learning_map.items()), "classes": list(self.config.class_names)}
+    def own_stamp(self) -> dict[str, Any]:
+        return {"release": self.release}

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, MissingTableError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
+from superflow.pipeline.base.records import KeyframeRecord, LidarScan
 from superflow.pipeline.datasets.files import read_float_records
-from superflow.pipeline.datasets.label_config import learning_labels, resolve_label_config
+from superflow.pipeline.datasets.label_config import resolve_label_config
 from superflow.pipeline.datasets.rellis3d.index import (
     LABELS_DIR,
     POINTS_DIR,
@@ -34,7 +34,13 @@ from superflow.pipeline.datasets.rellis3d.index import (
     read_split_list,
     sequence_poses,
 )
-from superflow.pipeline.datasets.scan_folders import ScanFiles, ScanFolders, check_rigid, numbered_files
+from superflow.pipeline.datasets.scan_folders import (
+    ScanFiles,
+    ScanFolderAdapter,
+    ScanFolders,
+    check_rigid,
+    numbered_files,
+)
 from superflow.pipeline.datasets.semantickitti.io import SEMANTIC_MASK, read_raw_labels
 from superflow.schemas.errors import ConfigError
 
@@ -46,7 +52,7 @@ OUSTER_BEAMS = 64  # OS1-64: the organised grid's rows
 SCAN_PERIOD_US = 100_000  # the OS1 spins at 10 Hz; RELLIS-3D ships no per-scan times
 
 
-class Rellis3dAdapter:
+class Rellis3dAdapter(ScanFolderAdapter):
     """The sequences of one `Rellis-3D/` folder: the scans of the official `split`'s list, or every scan
     of every sequence; only those of `scenes`, if given.
 
@@ -56,17 +62,15 @@ class Rellis3dAdapter:
         ConfigError: an unknown split or label config, or a scene the selection does not have.
     """
 
-    name = DATASET_NAME
-    has_cameras = False
+    title = "RELLIS-3D"
     has_poses = True  # poses.txt: every scan's pose in its sequence's first LiDAR frame
     num_beams = OUSTER_BEAMS
 
     def __init__(self, dataroot: Path | str, *, split: str = "", scenes: tuple[str, ...] = (),
                  label_config: str = "") -> None:
-        self.root = Path(dataroot).absolute()
-        self.config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
-                                           dataset=DATASET_NAME)
-        self._lut = self.config.lut(SEMANTIC_MASK)
+        config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
+                                      dataset=DATASET_NAME)
+        super().__init__(dataroot, config, max_raw=SEMANTIC_MASK)
         self.split_file = self._split_file(split)
         present = sorted(p.parent.name for p in self.root.glob(f"[0-9][0-9][0-9][0-9][0-9]/{POINTS_DIR}") if p.is_dir())
         if not present:
@@ -115,15 +119,13 @@ class Rellis3dAdapter:
         return check_rigid(pose_of(self._poses[scan.scene], scan.number, folder),
                            f"pose of scan {scan.number:06d} ({folder / 'poses.txt'} line {scan.number + 1})")
 
-    @property
-    def class_names(self) -> tuple[str, ...]:
-        return self.config.class_names
+    def points(self, path: Path) -> np.ndarray:
+        """A `.bin` of float32 x, y, z, intensity (DataFileError: missing or truncated)."""
+        return read_float_records(path, 4, what="RELLIS-3D Ouster scan")
 
-    def scenes(self) -> tuple[SceneRecord, ...]:
-        return self.index.scenes()
-
-    def record(self, token: str) -> KeyframeRecord:
-        return self.index.record(token)
+    def raw_labels(self, path: Path, n_points: int) -> np.ndarray:
+        """The lower 16 bits of a `.label` word a point (DataFileError: missing, or another count)."""
+        return read_raw_labels(path, n_points) & SEMANTIC_MASK
 
     def scan(self, record: KeyframeRecord) -> LidarScan:
         """The returns of one organised scan: rings from the grid, all-zero points dropped; label 0 where
@@ -133,32 +135,21 @@ class Rellis3dAdapter:
             DataFileError: a missing or truncated file, a point count that is not whole grid columns of
                 64 rows, labels of another count, or a raw id outside the learning map.
         """
-        points = read_float_records(record.lidar_path, 4, what="RELLIS-3D Ouster scan")
+        points = self.points(record.lidar_path)
         n = points.shape[0]
         if n % OUSTER_BEAMS:
             raise DataFileError(f"RELLIS-3D Ouster scan {record.lidar_path} has {n} points, not whole columns of "
                                 f"{OUSTER_BEAMS} rings (the organised 64 x 2048 grid); it is not an OS1-64 scan")
-        label = np.zeros(n, np.uint8)
-        if record.lidarseg_path is not None:
-            raw = read_raw_labels(record.lidarseg_path, n) & SEMANTIC_MASK
-            label = learning_labels(raw, self._lut, where=record.lidarseg_path)
+        label = self.labels(record, n)
         keep = np.any(points[:, :3] != 0.0, axis=1)
         ring = (np.arange(n) % OUSTER_BEAMS).astype(np.uint8)
         return LidarScan(xyz=np.ascontiguousarray(points[keep, :3]), intensity=np.ascontiguousarray(points[keep, 3]),
                          ring=ring[keep], label=label[keep])
 
-    def sweep(self, sweep: SweepFrame) -> np.ndarray:
-        raise DataFileError("RELLIS-3D records carry no sweeps")
-
-    def image(self, camera: CameraFrame) -> np.ndarray:
-        raise DataFileError("the RELLIS-3D adapter reads no camera images")
-
-    def input_stamp(self, token: str) -> Any:
-        """The scan's .bin and .label, its sequence's poses.txt and calib.txt, and the split list."""
+    def scene_files(self, token: str) -> list[Path]:
+        """The scan's sequence's poses.txt and calib.txt, and the split list where one is read."""
         folder = self.root / self.index.files(token).scene
-        extra = [folder / "poses.txt", folder / "calib.txt", *([self.split_file] if self.split_file else [])]
-        return self.index.stamp(token, *extra)
+        return [folder / "poses.txt", folder / "calib.txt", *([self.split_file] if self.split_file else [])]
 
-    def dataset_stamp(self) -> Any:
-        return {"label_config": self.config.name, "learning_map": sorted(self.config.learning_map.items()),
-                "classes": list(self.config.class_names), "drops": "all-zero points"}
+    def own_stamp(self) -> dict[str, Any]:
+        return {"drops": "all-zero points"}

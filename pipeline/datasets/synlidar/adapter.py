@@ -17,15 +17,20 @@ No poses are documented (`has_poses` False) and no per-scan times: scan n is sta
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, MissingTableError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
+from superflow.pipeline.base.records import CameraFrame
 from superflow.pipeline.datasets.files import read_float_records
-from superflow.pipeline.datasets.label_config import learning_labels, resolve_label_config
-from superflow.pipeline.datasets.scan_folders import ScanFiles, ScanFolders, numbered_files, select_scenes
+from superflow.pipeline.datasets.label_config import resolve_label_config
+from superflow.pipeline.datasets.scan_folders import (
+    ScanFiles,
+    ScanFolderAdapter,
+    ScanFolders,
+    numbered_files,
+    select_scenes,
+)
 from superflow.pipeline.datasets.semantickitti.io import SEMANTIC_MASK, read_raw_labels
 
 DATASET_NAME = "synlidar"
@@ -39,7 +44,7 @@ SPLITS: dict[str, tuple[str, ...]] = {
 }
 
 
-class SynLidarAdapter:
+class SynLidarAdapter(ScanFolderAdapter):
     """Every sequence `NN/` of a SynLiDAR root (those of `split`, or of `scenes`, if given).
 
     Raises:
@@ -47,17 +52,14 @@ class SynLidarAdapter:
         ConfigError: an unknown split or label config, or a scene the selection does not have.
     """
 
-    name = DATASET_NAME
-    has_cameras = False
-    has_poses = False  # none documented: records carry the identity
+    title = "SynLiDAR"
     num_beams = SIMULATED_BEAMS
 
     def __init__(self, dataroot: Path | str, *, split: str = "", scenes: tuple[str, ...] = (),
                  label_config: str = "") -> None:
-        self.root = Path(dataroot).absolute()
-        self.config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
-                                           dataset=DATASET_NAME)
-        self._lut = self.config.lut(SEMANTIC_MASK)
+        config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
+                                      dataset=DATASET_NAME)
+        super().__init__(dataroot, config, max_raw=SEMANTIC_MASK)
         present = sorted(p.parent.name for p in self.root.glob("[0-9][0-9]/velodyne") if p.is_dir())
         if not present:
             raise MissingTableError(f"{self.root} holds no SynLiDAR sequence folder NN/velodyne/; pass the folder "
@@ -73,41 +75,13 @@ class SynLidarAdapter:
         return [ScanFiles(sequence, n, path, labels / f"{n:06d}.label" if labels.is_dir() else None)
                 for n, path in numbered_files(folder / "velodyne", (".bin",)).items()]
 
-    @property
-    def class_names(self) -> tuple[str, ...]:
-        return self.config.class_names
+    def points(self, path: Path) -> np.ndarray:
+        """A `.bin` of float32 x, y, z, intensity (DataFileError: missing or truncated)."""
+        return read_float_records(path, 4, what="SynLiDAR scan")
 
-    def scenes(self) -> tuple[SceneRecord, ...]:
-        return self.index.scenes()
-
-    def record(self, token: str) -> KeyframeRecord:
-        return self.index.record(token)
-
-    def scan(self, record: KeyframeRecord) -> LidarScan:
-        """Ring 0 (a .bin carries no beam index); label 0 where the sequence has no labels/ folder.
-
-        Raises:
-            DataFileError: a missing or truncated file, labels of another count, or an id outside the map.
-        """
-        points = read_float_records(record.lidar_path, 4, what="SynLiDAR scan")
-        n = points.shape[0]
-        label = np.zeros(n, np.uint8)
-        if record.lidarseg_path is not None:
-            raw = read_raw_labels(record.lidarseg_path, n) & SEMANTIC_MASK
-            label = learning_labels(raw, self._lut, where=record.lidarseg_path)
-        return LidarScan(xyz=np.ascontiguousarray(points[:, :3]), intensity=np.ascontiguousarray(points[:, 3]),
-                         ring=np.zeros(n, np.uint8), label=label)
-
-    def sweep(self, sweep: SweepFrame) -> np.ndarray:
-        raise DataFileError("SynLiDAR records carry no sweeps")
+    def raw_labels(self, path: Path, n_points: int) -> np.ndarray:
+        """The lower 16 bits of a `.label` word a point (DataFileError: missing, or another count)."""
+        return read_raw_labels(path, n_points) & SEMANTIC_MASK
 
     def image(self, camera: CameraFrame) -> np.ndarray:
         raise DataFileError("SynLiDAR has no cameras")
-
-    def input_stamp(self, token: str) -> Any:
-        return self.index.stamp(token)
-
-    def dataset_stamp(self) -> Any:
-        return {"label_config": self.config.name, "learning_map": sorted(self.config.learning_map.items()),
-                "classes": list(self.config.class_names)}
-

@@ -24,10 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from superflow.pipeline.base.errors import DataFileError, MissingTableError
-from superflow.pipeline.base.records import CameraFrame, KeyframeRecord, LidarScan, SceneRecord, SweepFrame
-from superflow.pipeline.datasets.label_config import learning_labels, resolve_label_config
-from superflow.pipeline.datasets.scan_folders import ScanFiles, ScanFolders, npy_labels, npy_points, numbered_files
+from superflow.pipeline.base.errors import MissingTableError
+from superflow.pipeline.datasets.label_config import resolve_label_config
+from superflow.pipeline.datasets.scan_folders import (
+    ScanFiles,
+    ScanFolderAdapter,
+    ScanFolders,
+    npy_labels,
+    npy_points,
+    numbered_files,
+)
 from superflow.pipeline.datasets.synth4d.splits import SPLIT_FILES, read_split
 from superflow.schemas.errors import ConfigError
 
@@ -38,7 +44,7 @@ DEFAULT_SENSOR_SET = "kitti_synth"
 SCAN_PERIOD_US = 100_000  # nominal; Synth4D ships no per-frame times
 
 
-class Synth4dAdapter:
+class Synth4dAdapter(ScanFolderAdapter):
     """The towns of one Synth4D sensor set: the frames of `split`'s pickle, or every frame; only the
     towns of `scenes`, if given.
 
@@ -47,19 +53,18 @@ class Synth4dAdapter:
         ConfigError: an unknown sensor set, split or label config, or a town the selection does not have.
     """
 
-    has_cameras = False
+    title = "Synth4D"
     has_poses = False  # calib/*.npy is of unknown content: records carry the identity
 
     def __init__(self, dataroot: Path | str, *, sensor_set: str = DEFAULT_SENSOR_SET, split: str = "",
                  scenes: tuple[str, ...] = (), label_config: str = "") -> None:
         if sensor_set not in SENSOR_SETS:
             raise ConfigError(f"unknown Synth4D sensor set {sensor_set!r}; known: {sorted(SENSOR_SETS)}")
-        self.root = Path(dataroot).absolute()
         self.sensor_set = sensor_set
         self.num_beams = SENSOR_SETS[sensor_set]
-        self.config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
-                                           dataset=DATASET_NAME)
-        self._lut = self.config.lut(max(self.config.learning_map))
+        config = resolve_label_config(label_config, folder=Path(__file__).parent, default=DEFAULT_LABEL_CONFIG,
+                                      dataset=DATASET_NAME)
+        super().__init__(dataroot, config, max_raw=max(config.learning_map))
         folder = self.root / sensor_set
         towns = sorted(p.parent.name for p in folder.glob("*/velodyne") if p.is_dir())
         if not towns:
@@ -79,8 +84,8 @@ class Synth4dAdapter:
                 raise ConfigError(f"dataset.scenes names towns {unknown}, which {folder} does not hold"
                                   f"{' in split ' + split if split else ''} (present: {sorted(wanted)})")
             wanted = {town: wanted[town] for town in scenes}
-        self.index = ScanFolders(self.name, self.root, {t: self._scans(folder / t, ids) for t, ids in wanted.items()},
-                                 period_us=SCAN_PERIOD_US)
+        self.index = ScanFolders(f"{DATASET_NAME}/{sensor_set}", self.root,
+                                 {t: self._scans(folder / t, ids) for t, ids in wanted.items()}, period_us=SCAN_PERIOD_US)
 
     def _scans(self, folder: Path, ids: tuple[int, ...] | None) -> list[ScanFiles]:
         """The frames `ids` (all when None) of one town, padded or unpadded names alike."""
@@ -92,44 +97,17 @@ class Synth4dAdapter:
             scans.append(ScanFiles(folder.name, number, points, labels / points.name if labels.is_dir() else None))
         return scans
 
-    @property
-    def name(self) -> str:
-        return f"{DATASET_NAME}/{self.sensor_set}"
+    def points(self, path: Path) -> np.ndarray:
+        """A `.npy` of 4 or more float columns (DataFileError: missing or malformed)."""
+        return npy_points(path, what="Synth4D scan")
 
-    @property
-    def class_names(self) -> tuple[str, ...]:
-        return self.config.class_names
+    def raw_labels(self, path: Path, n_points: int) -> np.ndarray:
+        """A `.npy` of integer CARLA tags, no instance bits (DataFileError: missing, malformed, another count)."""
+        return npy_labels(path, n_points, what="Synth4D label file")
 
-    def scenes(self) -> tuple[SceneRecord, ...]:
-        return self.index.scenes()
+    def scene_files(self, token: str) -> list[Path]:
+        """The split pickle, where a split is read."""
+        return [self.split_file] if self.split_file else []
 
-    def record(self, token: str) -> KeyframeRecord:
-        return self.index.record(token)
-
-    def scan(self, record: KeyframeRecord) -> LidarScan:
-        """Ring 0 (none is stored); label 0 where the town has no labels/ folder.
-
-        Raises:
-            DataFileError: a missing or malformed `.npy`, labels of another count, or a tag outside the map.
-        """
-        points = npy_points(record.lidar_path, what="Synth4D scan")
-        n = points.shape[0]
-        label = np.zeros(n, np.uint8)
-        if record.lidarseg_path is not None:
-            raw = npy_labels(record.lidarseg_path, n, what="Synth4D label file")
-            label = learning_labels(raw, self._lut, where=record.lidarseg_path)
-        return LidarScan(xyz=np.ascontiguousarray(points[:, :3]), intensity=np.ascontiguousarray(points[:, 3]),
-                         ring=np.zeros(n, np.uint8), label=label)
-
-    def sweep(self, sweep: SweepFrame) -> np.ndarray:
-        raise DataFileError("Synth4D records carry no sweeps")
-
-    def image(self, camera: CameraFrame) -> np.ndarray:
-        raise DataFileError("the Synth4D adapter reads no camera images")
-
-    def input_stamp(self, token: str) -> Any:
-        return self.index.stamp(token, *([self.split_file] if self.split_file else []))
-
-    def dataset_stamp(self) -> Any:
-        return {"sensor_set": self.sensor_set, "label_config": self.config.name,
-                "learning_map": sorted(self.config.learning_map.items()), "classes": list(self.config.class_names)}
+    def own_stamp(self) -> dict[str, Any]:
+        return {"sensor_set": self.sensor_set}
