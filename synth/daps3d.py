@@ -22,23 +22,9 @@ import numpy as np
 
 from superflow.schemas.atomic import atomic_write_bytes
 from superflow.schemas.errors import ConfigError
-from superflow.synth.grid_world import (
-    NONE,
-    PERSON,
-    POLE,
-    ROAD,
-    TRUNK,
-    VEHICLE,
-    VERGE,
-    build_world,
-    ego_path_x,
-    raw_ids,
-    scan_world,
-)
+from superflow.synth.grid_world import PERSON, POLE, ROAD, TRUNK, VEHICLE, VERGE, Lidar, SceneScan, raw_ids, scene_scans
 
-ELEVATIONS_DEG = np.linspace(-45.0, 45.0, 64)
-SENSOR_HEIGHT_M = 0.8  # a cleaning robot's central LiDAR
-MAX_RANGE_M = 50.0
+LIDAR = Lidar(np.linspace(-45.0, 45.0, 64), height_m=0.8, max_range_m=50.0)  # a cleaning robot's central OS0
 RAW_OF_PART = {ROAD: (40,), VERGE: (40, 0), TRUNK: (50,), POLE: (50,), VEHICLE: (10,), PERSON: (30,)}
 DAPS2_SEQUENCES = ("38-18_7_72_90", "42-48_10_78_90", "44-18_11_15_32")
 _PARAMS = "sensor:\n  name: Ouster OS0\n  fov_up: 45\n  fov_down: -45\nimg_prop:\n  width: 1024\n  height: 64\n"
@@ -52,14 +38,12 @@ class SyntheticDaps3d:
     scans: dict[str, dict[str, int]]
 
 
-def _write_scan(folder: Path, number: int, world: object, rng: np.random.Generator, columns: int) -> None:
-    grid = scan_world(world, ego_x=float(ego_path_x(np.array([number]))[0]), sensor_height_m=SENSOR_HEIGHT_M,
-                      elevations_deg=ELEVATIONS_DEG, columns=columns, max_range_m=MAX_RANGE_M, rng=rng)
-    hit = grid.part != NONE
-    part = grid.part[hit]
+def _write_scan(folder: Path, scan: SceneScan) -> None:
+    returns, rng, number = scan.grid.returns(), scan.rng, scan.number
+    part = returns.part
     signal = rng.normal(41.19, 7.98, len(part))
     atomic_write_bytes(folder / "clouds" / f"{number:06d}.bin",
-                       np.column_stack([grid.xyz[hit], signal]).astype("<f4").tobytes())
+                       np.column_stack([returns.xyz, signal]).astype("<f4").tobytes())
     semantic = raw_ids(part, RAW_OF_PART, rng)
     instance = np.where(np.isin(part, (VEHICLE, PERSON)), 1 + rng.integers(0, 20, len(part)), 0)
     atomic_write_bytes(folder / "labels" / f"{number:06d}.label",
@@ -68,10 +52,8 @@ def _write_scan(folder: Path, number: int, world: object, rng: np.random.Generat
 
 def _write_set(folder: Path, sequences: dict[str, int], *, seed: int, set_index: int, columns: int) -> None:
     for i, (seq, count) in enumerate(sequences.items()):
-        world = build_world(np.random.default_rng([seed, set_index, i, 5]))
-        for number in range(count):
-            rng = np.random.default_rng([seed, set_index, i, number, 6])
-            _write_scan(folder / "data" / seq, number, world, rng, columns)
+        for scan in scene_scans(LIDAR, range(count), columns=columns, key=(seed, set_index, i), tags=(5, 6)):
+            _write_scan(folder / "data" / seq, scan)
     atomic_write_bytes(folder / "params.yml", _PARAMS.encode())
 
 

@@ -11,10 +11,14 @@ The LiDAR rides at height `sensor_height_m` above (ego_x, 0), its axes the world
 frame shifted), and fires `beams` elevations at `columns` azimuths; firing (column c, beam b) is grid
 cell c * beams + b, as an organised Ouster scan stores it. A ray that hits nothing within `max_range_m`
 is a no-return cell (`part == NONE`, xyz 0).
+
+`scene_scans` is the loop the writers share: one world per scene, then each scan of it from its own
+generator, which the writer goes on drawing from for its intensities and label ids (same seed, same bytes).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +48,32 @@ class GridScan:
     xyz: np.ndarray
     part: np.ndarray
     range_m: np.ndarray
+
+    def returns(self) -> GridScan:
+        """The cells with a return only, in grid order (no longer organised: cell i is not column i // B)."""
+        hit = self.part != NONE
+        return GridScan(xyz=self.xyz[hit], part=self.part[hit], range_m=self.range_m[hit])
+
+
+@dataclass(frozen=True)
+class Lidar:
+    """A writer's spinning LiDAR: its beams' elevations (B,) degrees in grid order, its height above the
+    ground and its range."""
+
+    elevations_deg: np.ndarray
+    height_m: float
+    max_range_m: float
+
+
+@dataclass(frozen=True)
+class SceneScan:
+    """One scan of a scene: its number, the ego x it was taken at, its organised grid, and its generator
+    (already drawn from for the range noise), for the writer's own draws."""
+
+    number: int
+    ego_x: float
+    grid: GridScan
+    rng: np.random.Generator
 
 
 def build_world(rng: np.random.Generator, *, length_m: float = 60.0) -> World:
@@ -142,3 +172,24 @@ def raw_ids(part: np.ndarray, table: dict[int, tuple[int, ...]], rng: np.random.
         choice = np.where(rng.random(len(rows)) < 0.8, 0, rng.integers(1, max(len(ids), 2), len(rows)))
         out[rows] = np.asarray(ids)[np.minimum(choice, len(ids) - 1)]
     return out
+
+
+def scene_scans(lidar: Lidar, numbers: Iterable[int], *, columns: int, key: Sequence[int],
+                tags: tuple[int, int]) -> Iterator[SceneScan]:
+    """The scans `numbers` of one scene, in that order: the world built from the seed [*key, tags[0]],
+    scan n taken at `ego_path_x(n)` with the generator seeded [*key, n, tags[1]].
+
+    Args:
+        lidar: the sensor.
+        numbers: the scan numbers.
+        columns: firings per revolution.
+        key: what makes the scene's seeds (the writer's seed, the scene's index, ...).
+        tags: the writer's two seed tags, of the world and of a scan.
+    """
+    world = build_world(np.random.default_rng([*key, tags[0]]))
+    for number in numbers:
+        rng = np.random.default_rng([*key, number, tags[1]])
+        ego_x = float(ego_path_x(np.array([number]))[0])
+        grid = scan_world(world, ego_x=ego_x, sensor_height_m=lidar.height_m, elevations_deg=lidar.elevations_deg,
+                          columns=columns, max_range_m=lidar.max_range_m, rng=rng)
+        yield SceneScan(number=number, ego_x=ego_x, grid=grid, rng=rng)

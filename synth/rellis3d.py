@@ -37,16 +37,15 @@ from superflow.synth.grid_world import (
     TRUNK,
     VEHICLE,
     VERGE,
-    build_world,
+    Lidar,
+    SceneScan,
     ego_path_x,
     raw_ids,
-    scan_world,
+    scene_scans,
 )
 
 BEAMS = 64
-ELEVATIONS_DEG = np.linspace(22.5, -22.5, BEAMS)  # OS1-64's +-22.5 deg, ring 0 on top (the grid's first row)
-SENSOR_HEIGHT_M = 1.2
-MAX_RANGE_M = 60.0
+LIDAR = Lidar(np.linspace(22.5, -22.5, BEAMS), height_m=1.2, max_range_m=60.0)  # OS1-64's +-22.5 deg, ring 0 on top
 # grid_world part -> RELLIS-3D raw ids (the first for most points): off-road ground, vegetation, ...
 RAW_OF_PART = {NONE: (0,), ROAD: (23, 31, 33), VERGE: (3, 19, 0), TRUNK: (4, 15), POLE: (5,), VEHICLE: (8, 27),
                PERSON: (17,)}
@@ -70,9 +69,8 @@ def _line(matrix: np.ndarray) -> str:
     return " ".join(f"{v:.12e}" for v in np.asarray(matrix, dtype=np.float64)[:3, :4].reshape(-1))
 
 
-def _write_scan(folder: Path, number: int, world: object, rng: np.random.Generator, columns: int) -> None:
-    grid = scan_world(world, ego_x=float(ego_path_x(np.array([number]))[0]), sensor_height_m=SENSOR_HEIGHT_M,
-                      elevations_deg=ELEVATIONS_DEG, columns=columns, max_range_m=MAX_RANGE_M, rng=rng)
+def _write_scan(folder: Path, scan: SceneScan) -> None:
+    grid, rng, number = scan.grid, scan.rng, scan.number
     intensity = np.where(grid.part == NONE, 0.0, _RAW_INTENSITY[grid.part] + rng.uniform(0, 200, len(grid.part)))
     points = np.column_stack([grid.xyz, intensity / 65535.0]).astype("<f4")
     atomic_write_bytes(folder / POINTS_DIR / f"{number:06d}.bin", points.tobytes())
@@ -82,9 +80,8 @@ def _write_scan(folder: Path, number: int, world: object, rng: np.random.Generat
 
 def _write_sequence(folder: Path, numbers: tuple[int, ...], *, seed: int, index: int, columns: int,
                     tr: np.ndarray, calib: bool) -> dict[int, np.ndarray]:
-    world = build_world(np.random.default_rng([seed, index, 1]))
-    for number in numbers:
-        _write_scan(folder, number, world, np.random.default_rng([seed, index, number, 2]), columns)
+    for scan in scene_scans(LIDAR, numbers, columns=columns, key=(seed, index), tags=(1, 2)):
+        _write_scan(folder, scan)
     lidar = {n: transform_from(np.eye(3), [float(x), 0.0, 0.0])
              for n, x in enumerate(ego_path_x(np.arange(max(numbers) + 1)))}
     velo_from_cam0 = invert_transform(tr)

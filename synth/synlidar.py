@@ -18,23 +18,9 @@ import numpy as np
 
 from superflow.schemas.atomic import atomic_write_bytes
 from superflow.schemas.errors import ConfigError
-from superflow.synth.grid_world import (
-    NONE,
-    PERSON,
-    POLE,
-    ROAD,
-    TRUNK,
-    VEHICLE,
-    VERGE,
-    build_world,
-    ego_path_x,
-    raw_ids,
-    scan_world,
-)
+from superflow.synth.grid_world import PERSON, POLE, ROAD, TRUNK, VEHICLE, VERGE, Lidar, SceneScan, raw_ids, scene_scans
 
-ELEVATIONS_DEG = np.linspace(-24.9, 2.0, 64)  # HDL-64E-like, ring order lowest first
-SENSOR_HEIGHT_M = 1.73
-MAX_RANGE_M = 70.0
+LIDAR = Lidar(np.linspace(-24.9, 2.0, 64), height_m=1.73, max_range_m=70.0)  # HDL-64E-like, lowest beam first
 # grid_world part -> raw SynLiDAR ids: every map variant's special cases appear (pick-up and crowd, which
 # COSMIX ignores; truck and bus, which GIPSO's 7 ignore; unlabeled and other-structure, ignored by all).
 RAW_OF_PART = {ROAD: (8, 10), VERGE: (22, 9, 0, 19), TRUNK: (21, 20), POLE: (24, 23, 25),
@@ -50,13 +36,11 @@ class SyntheticSynLidar:
     scans: dict[str, int]
 
 
-def _write_scan(folder: Path, number: int, world: object, rng: np.random.Generator, columns: int) -> None:
-    grid = scan_world(world, ego_x=float(ego_path_x(np.array([number]))[0]), sensor_height_m=SENSOR_HEIGHT_M,
-                      elevations_deg=ELEVATIONS_DEG, columns=columns, max_range_m=MAX_RANGE_M, rng=rng)
-    hit = grid.part != NONE
-    part = grid.part[hit]
+def _write_scan(folder: Path, scan: SceneScan) -> None:
+    returns, rng, number = scan.grid.returns(), scan.rng, scan.number
+    part = returns.part
     intensity = np.clip(_INTENSITY[part] + rng.normal(0, 0.05, len(part)), 0.0, 1.0)
-    points = np.column_stack([grid.xyz[hit], intensity]).astype("<f4")
+    points = np.column_stack([returns.xyz, intensity]).astype("<f4")
     semantic = raw_ids(part, RAW_OF_PART, rng)
     things = np.isin(part, (VEHICLE, PERSON))
     instance = np.where(things, 1 + rng.integers(0, 50, len(part)), 0)
@@ -87,7 +71,6 @@ def write_synthetic_synlidar(out: Path | str, *, sequences: Sequence[str] = ("00
                           f"{scans_per_sequence}, {columns}")
     root = Path(out) / "SynLiDAR"
     for seq in names:
-        world = build_world(np.random.default_rng([seed, int(seq), 3]))
-        for number in range(scans_per_sequence):
-            _write_scan(root / seq, number, world, np.random.default_rng([seed, int(seq), number, 4]), columns)
+        for scan in scene_scans(LIDAR, range(scans_per_sequence), columns=columns, key=(seed, int(seq)), tags=(3, 4)):
+            _write_scan(root / seq, scan)
     return SyntheticSynLidar(root=root, scans={seq: scans_per_sequence for seq in names})

@@ -28,23 +28,10 @@ from superflow.pipeline.base.geometry import transform_from
 from superflow.schemas.atomic import atomic_write_bytes
 from superflow.schemas.errors import ConfigError
 from superflow.synth.rig import BEAM_ELEVATIONS_DEG
-from superflow.synth.grid_world import (
-    NONE,
-    PERSON,
-    POLE,
-    ROAD,
-    TRUNK,
-    VEHICLE,
-    VERGE,
-    build_world,
-    ego_path_x,
-    raw_ids,
-    scan_world,
-)
+from superflow.synth.grid_world import PERSON, POLE, ROAD, TRUNK, VEHICLE, VERGE, Lidar, SceneScan, raw_ids, scene_scans
 
-ELEVATIONS_DEG = {"kitti_synth": np.linspace(-24.9, 2.0, 64), "nuscenes_synth": BEAM_ELEVATIONS_DEG}
-SENSOR_HEIGHT_M = 1.73
-MAX_RANGE_M = 70.0
+LIDARS = {"kitti_synth": Lidar(np.linspace(-24.9, 2.0, 64), height_m=1.73, max_range_m=70.0),
+          "nuscenes_synth": Lidar(BEAM_ELEVATIONS_DEG, height_m=1.73, max_range_m=70.0)}
 # grid_world part -> CARLA tags (ground 14 and traffic light 18 are ignored by the learning map).
 RAW_OF_PART = {ROAD: (7, 6), VERGE: (22, 8, 14), TRUNK: (9,), POLE: (5, 12, 18), VEHICLE: (10,), PERSON: (4,)}
 _INTENSITY = np.array([0.0, 0.2, 0.35, 0.5, 0.7, 0.9, 0.6])
@@ -65,18 +52,14 @@ def _npy(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def _write_frame(folder: Path, frame: int, world: object, rng: np.random.Generator, *, sensor_set: str,
-                 columns: int) -> None:
-    ego_x = float(ego_path_x(np.array([frame]))[0])
-    grid = scan_world(world, ego_x=ego_x, sensor_height_m=SENSOR_HEIGHT_M, elevations_deg=ELEVATIONS_DEG[sensor_set],
-                      columns=columns, max_range_m=MAX_RANGE_M, rng=rng)
-    hit = grid.part != NONE
-    part = grid.part[hit]
+def _write_frame(folder: Path, scan: SceneScan) -> None:
+    returns, rng, frame = scan.grid.returns(), scan.rng, scan.number
+    part = returns.part
     intensity = np.clip(_INTENSITY[part] + rng.normal(0, 0.05, len(part)), 0.0, 1.0)
     atomic_write_bytes(folder / "velodyne" / f"{frame}.npy",
-                       _npy(np.column_stack([grid.xyz[hit], intensity]).astype(np.float32)))
+                       _npy(np.column_stack([returns.xyz, intensity]).astype(np.float32)))
     atomic_write_bytes(folder / "labels" / f"{frame}.npy", _npy(raw_ids(part, RAW_OF_PART, rng).astype(np.uint32)))
-    atomic_write_bytes(folder / "calib" / f"{frame}.npy", _npy(transform_from(np.eye(3), [ego_x, 0.0, 0.0])))
+    atomic_write_bytes(folder / "calib" / f"{frame}.npy", _npy(transform_from(np.eye(3), [scan.ego_x, 0.0, 0.0])))
 
 
 def write_synthetic_synth4d(out: Path | str, *, sensor_set: str = "kitti_synth",
@@ -96,17 +79,15 @@ def write_synthetic_synth4d(out: Path | str, *, sensor_set: str = "kitti_synth",
         ConfigError: an unknown sensor set, or bad towns or ids.
     """
     ids = tuple(sorted(set(int(i) for i in frame_ids)))
-    if sensor_set not in ELEVATIONS_DEG:
-        raise ConfigError(f"synthetic Synth4D: sensor_set must be one of {sorted(ELEVATIONS_DEG)}, got {sensor_set!r}")
+    if sensor_set not in LIDARS:
+        raise ConfigError(f"synthetic Synth4D: sensor_set must be one of {sorted(LIDARS)}, got {sensor_set!r}")
     if not towns or len(set(towns)) != len(towns) or len(ids) < 2 or ids[0] < 0 or not 8 <= columns <= 4096:
         raise ConfigError(f"synthetic Synth4D: distinct towns, two or more frame ids >= 0 and 8..4096 columns, got "
                           f"{list(towns)}, {list(frame_ids)}, {columns}")
     root = Path(out) / "Synth4D"
     for t, town in enumerate(towns):
-        world = build_world(np.random.default_rng([seed, t, 7]))
-        for frame in ids:
-            _write_frame(root / sensor_set / town, frame, world, np.random.default_rng([seed, t, frame, 8]),
-                         sensor_set=sensor_set, columns=columns)
+        for scan in scene_scans(LIDARS[sensor_set], ids, columns=columns, key=(seed, t), tags=(7, 8)):
+            _write_frame(root / sensor_set / town, scan)
     splits = {"train": {town: ids[::2] for town in towns}, "validation": {town: ids[1::2] for town in towns}}
     for split, name in (("train", "training_split.pkl"), ("validation", "validation_split.pkl")):
         table = {town: np.array(frames, dtype=np.int64) for town, frames in splits[split].items()}
