@@ -188,9 +188,9 @@ def remove_stale_groups(out: Path, spec: Layout, current: Collection[str]) -> in
         if relative in current:
             continue
         if path.is_symlink() or not path.is_dir():
-            logger.info("leaving %s alone: not a folder this pipeline writes (a link or a file)", path)
+            logger.warning("leaving %s alone: not a folder this pipeline writes (a link or a file)", path)
         elif metadata_digest(path) not in records.get(relative, set()):
-            logger.info("leaving %s alone: no record of this pipeline writing it", path)
+            logger.warning("leaving %s alone: no record of this pipeline writing it", path)
         else:
             logger.warning("removing %s: written by an earlier run, and no unit of this run writes it", path)
             shutil.rmtree(path)

@@ -112,7 +112,10 @@ def test_only_recorded_groups_are_removed_never_through_a_link(tiny_world, tmp_p
     assert (outside / "precious.zarr").is_dir() and (out / "shards" / "mine.zarr" / "notes.txt").is_file()
     removals = [r for r in caplog.records if r.getMessage().startswith("removing ")]
     assert len(removals) == 2 and all(r.levelno == logging.WARNING for r in removals)
-    assert any("leaving" in r.getMessage() and "mine.zarr" in r.getMessage() for r in caplog.records)
+    # What is left alone is said at WARNING too: a user's folder, or a link, inside the output folder.
+    left_alone = {Path(r.getMessage().split()[1]).name: r.levelno for r in caplog.records
+                  if r.getMessage().startswith("leaving ")}
+    assert left_alone == {"link.zarr": logging.WARNING, "mine.zarr": logging.WARNING}, left_alone
 
 
 def test_a_link_where_a_group_goes_is_refused_with_its_reason(baseline: Path, tiny_world, tmp_path: Path) -> None:
