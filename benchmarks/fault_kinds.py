@@ -1,4 +1,6 @@
-"""The input faults `faults.py` injects into a synthetic world, and which samples each must quarantine.
+"""The input faults `faults.py` injects into a synthetic world, and which samples each must quarantine:
+bad table rows, damaged or missing files, and special files in a data file's place (a FIFO for a camera
+JPEG, a link to /dev/zero for a point file), which must be refused unread (no hang, no endless read).
 
 Which keyframes use a row or a file is worked out here from the tables directly (not through the
 pipeline's reader), so the soak's expectation does not come from the code it checks: a keyframe uses
@@ -9,6 +11,7 @@ calibrated sensors of all of these, and the files they name plus its lidarseg fi
 from __future__ import annotations
 
 import json
+import os
 import random
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,6 +107,8 @@ def _file_fault(world: World, rng: random.Random, kind: str, used: dict[str, set
         path = world.root / rng.choice([r for r in sd if r["fileformat"] == "pcd" and r["is_key_frame"]])["filename"]
     if world.root.resolve() not in path.resolve().parents:
         raise RuntimeError(f"refusing to damage {path}, which is outside the world {world.root}")
+    if kind in SPECIAL_KINDS:
+        return _special_file(kind, path, used)
     data = path.read_bytes()
     if kind == "sweep_missing":
         path.unlink()
@@ -118,22 +123,37 @@ def _file_fault(world: World, rng: random.Random, kind: str, used: dict[str, set
     return Fault(kind, str(path), frozenset(used[str(path)]), path.name)
 
 
+def _special_file(kind: str, path: Path, used: dict[str, set[str]]) -> Fault:
+    """A FIFO in the JPEG's place (a read would block forever), or a link to /dev/zero in the point
+    file's (a read would never end): each must be one refused file, naming what it is."""
+    path.unlink()
+    if kind == "image_fifo":
+        os.mkfifo(path)
+        what = "a FIFO (named pipe)"
+    else:
+        path.symlink_to("/dev/zero")
+        what = "a character device"
+    return Fault(kind, str(path), frozenset(used[str(path)]), f"{path.name} is {what}, not a regular file")
+
+
+def repair(backups: dict[Path, bytes]) -> None:
+    """Every changed file gets its original bytes back (new mtimes, as a user's re-extraction gives);
+    a FIFO or link in a file's place is removed first (writing would block, or go through the link)."""
+    for path, data in backups.items():
+        if path.is_symlink() or (path.exists() and not path.is_file()):
+            path.unlink()
+        if not path.is_file() or path.read_bytes() != data:
+            path.write_bytes(data)
+
+
 ROW_KINDS = ("calibrated_sensor_nan_rotation", "calibrated_sensor_non_unit", "calibrated_sensor_missing",
              "ego_pose_nan_rotation",
              "ego_pose_non_unit", "ego_pose_nan_translation", "ego_pose_missing", "filename_outside_dataroot")
 FILE_KINDS = ("points_truncated", "points_nan", "label_truncated", "image_truncated", "image_corrupt",
-              "sweep_missing", "sweep_truncated")
+              "sweep_missing", "sweep_truncated", "image_fifo", "points_dev_zero")
+SPECIAL_KINDS = ("image_fifo", "points_dev_zero")
 # A calibrated_sensor row is used by every keyframe of its scene: drawn less often, or few samples survive.
 WEIGHTS = {"calibrated_sensor_nan_rotation": 0.25, "calibrated_sensor_non_unit": 0.25, "calibrated_sensor_missing": 0.25}
-
-
-def draw_kinds(rng: random.Random, n: int) -> list[str]:
-    """`n` fault kinds: every kind once (while n allows), the rest drawn by WEIGHTS; shuffled."""
-    kinds = list(ROW_KINDS + FILE_KINDS)
-    rng.shuffle(kinds)
-    drawn = kinds[:n] + rng.choices(kinds, weights=[WEIGHTS.get(k, 1.0) for k in kinds], k=max(0, n - len(kinds)))
-    rng.shuffle(drawn)
-    return drawn
 
 
 def inject(world: World, rng: random.Random, kinds: list[str]) -> list[Fault]:

@@ -46,8 +46,9 @@ SMALLEST: dict[str, tuple[str, ...]] = {
                                   "--azimuth-steps", "64", "--pretrain-epochs", "1", "--probe-epochs", "1",
                                   "--workers", "1", "--backends", "synthetic_gt"),
     "device_env.py": ("{tmp}/env.json",),
-    "faults.py": ("--faults", "2", "--per-round", "2", "--kills", "0", "--shard-trials", "1", "--scenes", "1",
-                  "--keyframes", "2", "--workdir", "{tmp}/work"),
+    "faults.py": ("--faults", "4", "--per-round", "2", "--kills", "0", "--shard-trials", "1", "--scenes", "1",
+                  "--keyframes", "2", "--kinds", "points_nan,image_fifo,deleted_work_entry,foreign_folder",
+                  "--workdir", "{tmp}/work"),
     "view_consistency_stats.py": ("--workdir", "{tmp}/work", "--scenes", "1", "--keyframes", "2",
                                   "--azimuth-steps", "64"),
 }
@@ -58,11 +59,14 @@ SKIPPED: dict[str, str] = {
     "device_summary.py": "run by device_check.sh, so by tests/benchmarks/test_device_check.py",
     "device_wheels.sh": "downloads wheels from PyPI (no network in tests)",
     "fault_kinds.py": "a library of faults.py (no main): imported by test_libraries_import and run through faults.py",
+    "fault_models.py": "a library of faults.py (no main): imported by test_libraries_import and run through faults.py",
+    "fault_runs.py": "a library of faults.py (no main): imported by test_libraries_import and run through faults.py",
+    "fault_scenarios.py": "a library of faults.py (no main): imported by test_libraries_import and run through faults.py",
     "trained_tests_matrix.py": "runs the suite's trained-figure tests under 3 kernels x 2 thread counts (~30 CPU-min); "
                                "the tests themselves run in the suite",
     "photo_world.py": "a library of bench_pipeline.py --source photos (no main): imported by test_libraries_import",
 }
-LIBRARIES = ("fault_kinds.py", "photo_world.py")
+LIBRARIES = ("fault_kinds.py", "fault_models.py", "fault_runs.py", "fault_scenarios.py", "photo_world.py")
 
 
 def test_every_script_is_run_or_skipped_with_a_reason() -> None:
