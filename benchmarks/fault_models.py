@@ -49,7 +49,9 @@ def model_files(soak: Soak) -> tuple[Path, Path]:
     if not (teacher / "model.safetensors").is_file():
         import torch
         from transformers import Dinov2Config, Dinov2Model
+        from transformers.utils import logging as hf_logging
 
+        hf_logging.disable_progress_bar()  # its "Writing model shards" bar would land in the soak's table output
         torch.manual_seed(0)
         Dinov2Model(Dinov2Config(**TINY_DINOV2)).save_pretrained(str(teacher))
     return onnx, teacher
