@@ -13,6 +13,9 @@ and a regular file larger than its format can hold is refused before it fills me
     cv2 decodes)          metadata: a 16-bit RGBA PNG stores 8 per pixel, a JPEG at
                           its worst under 4 per channel
     small text files      TEXT_FILE_CAP (64 MiB: a calibration, a poses or times list)
+    scan `.npy` files     MAX_POINTS rows of 8 8-byte values (labels: 8 bytes per      `scan_folders.read_npy`
+                          point), after a header of at most 64 KiB
+    SemanticPOSS `.tag`   MAX_POINTS cells of one byte                                 `semanticposs.read_tag`
 """
 
 from __future__ import annotations

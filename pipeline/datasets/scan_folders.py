@@ -15,6 +15,7 @@ and the `.npy` loaders two of them need.
 
 from __future__ import annotations
 
+import io
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ import numpy as np
 
 from superflow.pipeline.base.errors import CalibrationError, DataFileError, MissingRecordError, MissingTableError
 from superflow.pipeline.base.records import KeyframeRecord, SceneRecord
-from superflow.pipeline.datasets.files import file_stat
+from superflow.pipeline.datasets.files import MAX_POINTS, file_stat, read_regular
 from superflow.schemas.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -178,15 +179,26 @@ class ScanFolders:
         return {"files": [file_stat(p, self.root) for p in files], "number": scan.number}
 
 
-def read_npy(path: Path, *, what: str) -> np.ndarray:
-    """Load a `.npy` file without running code from it (no pickles).
+# A scan's `.npy` holds at most MAX_POINTS rows of NPY_MAX_COLUMNS 8-byte values, after its header
+# (at most 64 KiB in format 1.0; 4 GiB in 2.0, which no point or label file needs).
+NPY_HEADER_BYTES = 1 << 16
+NPY_MAX_COLUMNS = 8
+NPY_CAP = MAX_POINTS * NPY_MAX_COLUMNS * 8 + NPY_HEADER_BYTES
+
+
+def read_npy(path: Path, *, what: str, max_bytes: int = NPY_CAP,
+             cap_reason: str = f"at most {MAX_POINTS} rows of {NPY_MAX_COLUMNS} 8-byte values") -> np.ndarray:
+    """Load a `.npy` file without running code from it (no pickles), read through `read_regular` (a FIFO,
+    a device or a folder in its place is refused at once, and a file over `max_bytes` unread).
 
     Raises:
-        DataFileError: missing, truncated, not a `.npy` file, or an object (pickled) array.
+        DataFileError: missing, not a regular file, too large, truncated, not a `.npy` file, or an object
+            (pickled) array.
     """
+    data = read_regular(path, max_bytes=max_bytes, what=what, cap_reason=cap_reason)
     try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:  # missing, truncated, not .npy, or holds pickled objects
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:  # truncated, not .npy, or holds pickled objects
         raise DataFileError(f"{what} {path} cannot be read as a .npy array ({e}); re-extract it") from e
 
 
@@ -215,7 +227,8 @@ def npy_labels(path: Path, n_points: int, *, what: str) -> np.ndarray:
     Raises:
         DataFileError: unreadable, not integers, or another count than n_points.
     """
-    array = read_npy(path, what=what)
+    array = read_npy(path, what=what, max_bytes=n_points * 8 + NPY_HEADER_BYTES,
+                     cap_reason=f"one 8-byte label per point of its {n_points}-point scan, after the header")
     if not np.issubdtype(array.dtype, np.integer):
         raise DataFileError(f"{what} {path} holds {array.dtype} values; integer label ids are expected")
     if array.size != n_points:

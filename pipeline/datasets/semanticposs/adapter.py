@@ -31,6 +31,7 @@ import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, DatasetError
 from superflow.pipeline.base.records import KeyframeRecord
+from superflow.pipeline.datasets.files import MAX_POINTS, read_regular
 from superflow.pipeline.datasets.kitti_layout.adapter import SequenceAdapter, select_sequences
 from superflow.pipeline.datasets.kitti_layout.sequences import KittiScan, SequenceLayout, SequenceReader
 from superflow.pipeline.datasets.label_config import resolve_label_config
@@ -58,13 +59,12 @@ def read_tag(path: Path, n_points: int) -> np.ndarray:
     """(n_points,) int64 range-image row (0..BEAMS-1, as stored) of each point, from its `.tag` file.
 
     Raises:
-        DataFileError: the file is missing, not BEAMS rows of bytes, holds a value other than 0/1, or
-            marks another number of cells than the scan has points.
+        DataFileError: the file is missing, not a regular file (a FIFO, a device: refused unread), larger
+            than MAX_POINTS bytes, not BEAMS rows of bytes, holds a value other than 0/1, or marks another
+            number of cells than the scan has points.
     """
-    try:
-        cells = np.fromfile(path, dtype=np.uint8)
-    except OSError as e:
-        raise DataFileError(f"tag file {path} cannot be read ({e}); re-extract the sequence's tag/ folder") from e
+    cells = read_regular(path, max_bytes=MAX_POINTS, what="tag file",
+                         cap_reason=f"one byte per cell of a range image of at most {MAX_POINTS} cells")
     if cells.size == 0 or cells.size % BEAMS != 0:
         raise DataFileError(f"tag file {path} has {cells.size} bytes, not {BEAMS} rows of cells (40 x 1800 = 72000 "
                             "in SemanticPOSS); it is truncated")

@@ -14,7 +14,9 @@ import pytest
 from superflow.pipeline.base.errors import DataFileError
 from superflow.pipeline.datasets.files import image_file_cap, read_float_records, read_regular
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg
+from superflow.pipeline.datasets.scan_folders import npy_labels, npy_points
 from superflow.pipeline.datasets.semantickitti.io import read_calibration, read_raw_labels
+from superflow.pipeline.datasets.semanticposs.adapter import read_tag
 
 
 @pytest.fixture(autouse=True)
@@ -48,14 +50,18 @@ def folder(path: Path) -> Path:
 
 
 @pytest.mark.parametrize("make, kind", [(fifo, r"a FIFO \(named pipe\)"), (dev_zero, "a character device"), (folder, "a folder")])
-@pytest.mark.parametrize("reader", ["points", "lidarseg", "image", "kitti labels", "kitti calibration"])
+@pytest.mark.parametrize("reader", ["points", "lidarseg", "image", "kitti labels", "kitti calibration", "npy points",
+                                    "npy labels", "semanticposs tag"])
 def test_a_special_file_is_refused_at_once(tmp_path: Path, make, kind: str, reader: str) -> None:
     path = make(tmp_path / "file")
     read = {"points": lambda: read_float_records(path, 5, what="LiDAR file"),
             "lidarseg": lambda: read_lidarseg(path, 10),
             "image": lambda: read_image(path, width=64, height=48),
             "kitti labels": lambda: read_raw_labels(path, 10),
-            "kitti calibration": lambda: read_calibration(path)}[reader]
+            "kitti calibration": lambda: read_calibration(path),
+            "npy points": lambda: npy_points(path, what="Synth4D scan"),  # and DAPS-3D's clouds
+            "npy labels": lambda: npy_labels(path, 10, what="Synth4D labels"),
+            "semanticposs tag": lambda: read_tag(path, 10)}[reader]
     with pytest.raises(Exception, match=rf"{path} is {kind}, not a regular file") as caught:
         read()
     assert "\n" not in str(caught.value)
@@ -72,6 +78,11 @@ def test_a_file_larger_than_its_format_holds_is_refused_unread(tmp_path: Path) -
     with pytest.raises(DataFileError, match=r"more than it can hold"):
         read_image(image, width=64, height=48)
     assert image_file_cap(1600, 900) == 4 * 3 * 1600 * 900 + (1 << 20)
+    npy = tmp_path / "labels.npy"
+    np.save(npy, np.zeros(10_000, dtype=np.int64))  # a label file of another, larger scan
+    with pytest.raises(DataFileError, match=r"more than it can hold \(\d+ bytes: one 8-byte label per point of its "
+                                            r"10-point scan"):
+        npy_labels(npy, 10, what="Synth4D labels")
 
 
 def test_regular_files_read_as_before(tmp_path: Path) -> None:
@@ -86,3 +97,13 @@ def test_regular_files_read_as_before(tmp_path: Path) -> None:
     assert read_regular(link, max_bytes=80, what="x").tobytes() == path.read_bytes()
     with pytest.raises(DataFileError, match="cannot be read"):
         read_regular(tmp_path / "absent", max_bytes=1, what="x")
+    npy = tmp_path / "p.npy"
+    np.save(npy, points)
+    np.testing.assert_array_equal(npy_points(npy, what="scan")[:, :4], points[:, :4])
+    np.save(npy, np.arange(4, dtype=np.uint32))
+    np.testing.assert_array_equal(npy_labels(npy, 4, what="labels"), [0, 1, 2, 3])
+    tag = tmp_path / "000000.tag"
+    cells = np.zeros(40 * 3, dtype=np.uint8)
+    cells[[0, 5, 7]] = 1
+    cells.tofile(tag)
+    np.testing.assert_array_equal(read_tag(tag, 3), [0, 1, 2])  # row of each point: cells are row-major, 3 a row
