@@ -59,7 +59,8 @@ def draw_kinds(rng: random.Random, n: int, allowed: list[str]) -> list[str]:
 
 def run_with_kills(soak: Soak, world: Path, out: Path, kills: int, span: float) -> tuple[Ran, int]:
     """`kills` runs killed at random times in (0.5 s, span), then one to the end: (its end, processes left)."""
-    left = sum(run_pipeline(world, out, soak.version, kill_after=soak.rng.uniform(0.5, span)).left for _ in range(kills))
+    left = sum(run_pipeline(world, out, soak.version, kill_after=soak.rng.uniform(0.5, span)).left
+               for _ in range(kills))
     ran = run_pipeline(world, out, soak.version)
     return ran, left + ran.left
 
@@ -190,7 +191,8 @@ def print_table(outcomes: list[Outcome], stats: Counter) -> list[str]:
               f"{sum(o.equal for o in mine)} | {left}{'*' if kind in INPUT_KINDS else ''} |")
     lost = sum(o.lost for o in outcomes) + stats["samples lost, no fault touched"]
     caught, equal = sum(o.caught for o in outcomes), sum(o.equal for o in outcomes)
-    print(f"| **total** | **{len(outcomes)}** | **{caught}** | **{lost}** | **{equal}** | **{stats['processes left']}** |")
+    print(f"| **total** | **{len(outcomes)}** | **{caught}** | **{lost}** | **{equal}** | "
+          f"**{stats['processes left']}** |")
     print("\n\\* input kinds share their round's runs: their 'equal after repair' and 'processes left' are the round's "
           "(the total counts each round once).")
     failed = [f"{len(outcomes) - caught} not caught"] if caught < len(outcomes) else []

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from superflow.pipeline.base.errors import CalibrationError, MissingTableError
+from superflow.pipeline.base.errors import CalibrationError, DataFileError, MissingTableError
+from superflow.pipeline.datasets.files import read_text_file
 from superflow.pipeline.datasets.semantickitti.io import read_calibration, read_poses
 from superflow.pipeline.datasets.semantickitti.reader import lidar_poses
 
@@ -41,10 +42,11 @@ def read_split_list(path: Path) -> list[tuple[str, int]]:
         MissingTableError: the file is missing, or a line is not `<scan path> [<label path>]` of one scan.
     """
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise MissingTableError(f"split list {path} cannot be read ({e}); download RELLIS-3D's 'Ouster LiDAR "
-                                "Split File' into the dataroot, or leave dataset.split empty") from e
+        text = read_text_file(path, what="split list")  # a FIFO or a device there is refused, never read
+    except DataFileError as e:
+        what = str(e).split("; ")[0]  # what is wrong, without read_regular's generic advice
+        raise MissingTableError(f"{what}; download RELLIS-3D's 'Ouster LiDAR Split File' into the dataroot, or "
+                                "leave dataset.split empty") from None
     scans: list[tuple[str, int]] = []
     seen: dict[tuple[str, int], int] = {}
     for number, line in enumerate(text.splitlines(), start=1):

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from superflow.pipeline.base.errors import MissingTableError
+from superflow.pipeline.base.errors import DataFileError, MissingTableError
+from superflow.pipeline.datasets.files import TEXT_FILE_CAP, read_regular
 
 SPLIT_FILES = {"train": "training_split.pkl", "validation": "validation_split.pkl"}  # GIPSO's phases
 _NUMPY_GLOBALS = frozenset({
@@ -41,11 +42,12 @@ def read_split(path: Path) -> dict[str, tuple[int, ...]]:
         MissingTableError: the file is missing, not such a pickle, or holds anything but a dict of town
             names to non-negative integer ids.
     """
-    try:
-        data = _ArraysOnly(io.BytesIO(path.read_bytes())).load()
-    except OSError as e:
-        raise MissingTableError(f"split file {path} cannot be read ({e}); put GIPSO's split pickles in "
-                                f"{path.parent} or leave dataset.split empty") from e
+    try:  # a FIFO or a device there is refused, never read
+        data = _ArraysOnly(io.BytesIO(read_regular(path, max_bytes=TEXT_FILE_CAP, what="split file"))).load()
+    except DataFileError as e:
+        what = str(e).split("; ")[0]  # what is wrong, without read_regular's generic advice
+        raise MissingTableError(f"{what}; put GIPSO's split pickles in {path.parent} or leave dataset.split "
+                                "empty") from None
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError) as e:
         raise MissingTableError(f"split file {path} is not a pickled dict of frame ids ({e})") from e
     if not isinstance(data, dict) or not data:

@@ -14,9 +14,11 @@ import pytest
 from superflow.pipeline.base.errors import DataFileError
 from superflow.pipeline.datasets.files import image_file_cap, read_float_records, read_regular
 from superflow.pipeline.datasets.nuscenes.io import read_image, read_lidarseg
+from superflow.pipeline.datasets.rellis3d.index import read_split_list
 from superflow.pipeline.datasets.scan_folders import npy_labels, npy_points
 from superflow.pipeline.datasets.semantickitti.io import read_calibration, read_raw_labels
 from superflow.pipeline.datasets.semanticposs.adapter import read_tag
+from superflow.pipeline.datasets.synth4d.splits import read_split
 
 
 @pytest.fixture(autouse=True)
@@ -51,7 +53,7 @@ def folder(path: Path) -> Path:
 
 @pytest.mark.parametrize("make, kind", [(fifo, r"a FIFO \(named pipe\)"), (dev_zero, "a character device"), (folder, "a folder")])
 @pytest.mark.parametrize("reader", ["points", "lidarseg", "image", "kitti labels", "kitti calibration", "npy points",
-                                    "npy labels", "semanticposs tag"])
+                                    "npy labels", "semanticposs tag", "rellis3d split list", "synth4d split"])
 def test_a_special_file_is_refused_at_once(tmp_path: Path, make, kind: str, reader: str) -> None:
     path = make(tmp_path / "file")
     read = {"points": lambda: read_float_records(path, 5, what="LiDAR file"),
@@ -61,7 +63,9 @@ def test_a_special_file_is_refused_at_once(tmp_path: Path, make, kind: str, read
             "kitti calibration": lambda: read_calibration(path),
             "npy points": lambda: npy_points(path, what="Synth4D scan"),  # and DAPS-3D's clouds
             "npy labels": lambda: npy_labels(path, 10, what="Synth4D labels"),
-            "semanticposs tag": lambda: read_tag(path, 10)}[reader]
+            "semanticposs tag": lambda: read_tag(path, 10),
+            "rellis3d split list": lambda: read_split_list(path),  # dataset-level files: the whole run would hang
+            "synth4d split": lambda: read_split(path)}[reader]
     with pytest.raises(Exception, match=rf"{path} is {kind}, not a regular file") as caught:
         read()
     assert "\n" not in str(caught.value)
