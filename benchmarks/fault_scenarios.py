@@ -14,6 +14,7 @@ import os
 import random
 import shutil
 import signal
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -163,7 +164,8 @@ TRAIN_TINY = ("model.backbone=minkunet18", "model.width_scale=0.125", "model.emb
 LOSS_COLUMNS = ("step", "epoch", "lr", "loss_total")
 
 
-def pretrain(soak: Soak, run: Path, log: Path):  # noqa: ANN201 - a Popen
+def pretrain(soak: Soak, run: Path, log: Path) -> subprocess.Popen:
+    """One tiny `superflow-train pretrain` on the clean shards into `run`, started (not waited for)."""
     return start("train", ["--log-level", "WARNING", "pretrain", "--data", str(soak.out), "--out", str(run),
                            *TRAIN_TINY], log)
 
