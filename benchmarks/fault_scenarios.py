@@ -137,16 +137,26 @@ def layout_switch(soak: Soak, kind: str) -> Outcome:
                    ran.left + again.left, f"refused {refused}, nothing changed {unchanged}")
 
 
+# The stages after whose first finished task a driver is killed (the last ones may end with the run).
+KILL_AFTER_STAGES = ("calibrate", "superpixels", "project", "unify", "features")
+
+
+def wait_for(paths: Callable[[], list[Path]], proc: subprocess.Popen) -> None:
+    """Until `paths()` finds something, or `proc` ended, or HANG_S passed."""
+    deadline = time.monotonic() + HANG_S
+    while not paths() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def driver_sigkill(soak: Soak, kind: str) -> Outcome:
-    """SIGKILL of the driver alone (not its process group) of a run with worker processes, once they are
-    busy: every process it started ends by itself within seconds; a plain re-run equals the clean run."""
+    """SIGKILL of the driver alone (not its process group) of a run with worker processes, once a task of
+    a random stage finished: every process it started ends by itself within seconds; a plain re-run
+    equals the clean run."""
     out = soak.fresh(kind) / "out"
     log = out.parent / "killed.stderr.log"
     proc = start("pipeline", pipeline_args(soak.world, out, soak.version, scheduler="processes"), log)
-    deadline = time.monotonic() + HANG_S
-    while not list((out / "work" / "stages").glob("*/*.json")) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(soak.rng.uniform(0.0, 1.0))
+    stage = soak.rng.choice(KILL_AFTER_STAGES)
+    wait_for(lambda: list((out / "work" / "stages" / stage).glob("*.json")), proc)
     started = session_pids(proc.pid) - {proc.pid}  # the forkserver, its workers, the resource tracker
     running = proc.poll() is None
     os.kill(proc.pid, signal.SIGKILL)
@@ -155,7 +165,8 @@ def driver_sigkill(soak: Soak, kind: str) -> Outcome:
     ran = run_pipeline(soak.world, out, soak.version)
     caught = running and len(started) >= 2 and left == 0 and ran.code == 0
     return Outcome(kind, caught, lost(out, soak.out), all_equal(out, soak.out), left + ran.left,
-                   f"{len(started)} processes under the driver when killed{'' if running else ' (it had ended)'}")
+                   f"killed after a {stage} task, {len(started)} processes under it"
+                   f"{'' if running else ' (it had ended)'}")
 
 
 # The pretraining tests' tiny trainer (tests/trainer/pretrain/pretrain_helpers.TINY), a few steps.
@@ -194,7 +205,11 @@ def concurrent_pretrain(soak: Soak, kind: str) -> Outcome:
     solo = solo_metrics(soak)
     folder = soak.fresh(kind)
     run = folder / "run"
-    procs = [pretrain(soak, run, folder / f"{name}.stderr.log") for name in "ab"]
+    together = soak.rng.random() < 0.5  # else the second starts once the first has logged a step
+    procs = [pretrain(soak, run, folder / "a.stderr.log")]
+    if not together:
+        wait_for(lambda: [p for p in [run / "metrics.csv"] if p.is_file() and p.stat().st_size > 100], procs[0])
+    procs.append(pretrain(soak, run, folder / "b.stderr.log"))
     ends = [finish(proc, folder / f"{name}.stderr.log") for proc, name in zip(procs, "ab")]
     won = [r for r in ends if r.code == 0]
     refused = [r for r in ends if r.code not in (0, None) and "Traceback" not in r.stderr]
@@ -203,7 +218,8 @@ def concurrent_pretrain(soak: Soak, kind: str) -> Outcome:
     rows = metrics(run)
     steps = [int(row[0]) for row in rows]
     return Outcome(kind, caught, 0, rows == solo and (run / "backbone.pt").is_file(), sum(r.left for r in ends),
-                   f"exit codes {[r.code for r in ends]}, steps {steps}")
+                   f"{'started together' if together else 'b started mid-run'}: exit codes "
+                   f"{[r.code for r in ends]}, steps {steps}")
 
 
 SCENARIOS: dict[str, Callable[[Soak, str], Outcome]] = {
