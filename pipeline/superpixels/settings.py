@@ -48,9 +48,11 @@ class FastSlicConfig:
 
     Attributes:
         slic: the SLIC parameters, given at full resolution as for the reference.
-        downscale: integer shrink factor of step 1 (1 runs the reference at full resolution); with
-            reach 2 the refinement recovers what a factor of 8 loses, and 8 halves the coarse cost
-            of 6.
+        downscale: integer shrink factor of step 1 (1 runs the reference at full resolution; with
+            the half-size pass an odd factor is taken one lower). With reach 2 the refinement
+            recovers what a factor of 10 loses: at 10 against 8 the coarse SLIC costs 0.64 as much
+            and the benchmarks' boundary recall, ASA and explained variation stay the same or rise
+            at fewer segments.
         min_coarse_step: smallest grid step (pixels between seeds) allowed on the coarse image; on
             small images the factor drops so that SLIC still sees each superpixel as a patch of at
             least this width (1600x900 with 150 segments has a 98 px step: factors up to 12 pass).
@@ -66,7 +68,7 @@ class FastSlicConfig:
     """
 
     slic: SlicConfig = SlicConfig()
-    downscale: int = 8
+    downscale: int = 10
     min_coarse_step: float = 8.0
     refine: bool = True
     refine_reach: int = 2

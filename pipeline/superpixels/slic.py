@@ -4,22 +4,25 @@ Reference (`slic_reference`): `skimage.segmentation.slic` on the full image with
 (n_segments=150, compactness=6, sigma=3.0, start_label=0), relabelled to contiguous ids. On a
 1600x900 nuScenes image it takes about 1.5 s on one core, which is why SLidR's script "takes hours".
 
-Fast path (`slic_fast`), three steps:
-  1. shrink the image by `downscale` (area averaging) and run the same skimage SLIC there, with sigma
-     divided by the factor so the smoothing covers the same part of the scene, but with the
-     connectivity step of `slic_connect` instead of skimage's: on a coarse image a superpixel is a
-     dozen pixels wide, texture or noise leaves its label in small pieces, and skimage's chained
-     merges then collapse the whole image into one segment (1600x900 JPEG noise: 1 segment against
-     the reference's ~79; now ~89);
+Fast path (`slic_fast`), three steps, on the image padded (last row and column repeated) to a whole
+number of coarse cells, so every grid nests exactly in the next:
+  1. shrink the image by `downscale` (area averaging: to half size, then from there) and run the same
+     skimage SLIC there, with sigma divided by the factor so the smoothing covers the same part of
+     the scene, but with the connectivity step of `slic_connect` instead of skimage's: on a coarse
+     image a superpixel is a dozen pixels wide, texture or noise leaves its label in small pieces,
+     and skimage's chained merges then collapse the whole image into one segment (1600x900 JPEG
+     noise: 1 segment against the reference's ~79; now ~80);
   2. upsample the labels (nearest neighbour): each boundary now sits on the coarse grid, often a cell
      or two from where full-resolution SLIC would put it;
   3. refine (`slic_refine`): every pixel of a cell with another label within `refine_reach` cells
      is reassigned, among the nearby labels, to the cluster of least SLIC distance
      D = |lab - lab_k|^2 / m^2 + |xy - xy_k|^2 / S^2, with cluster colours and centroids measured
-     on the coarse image. The long moves are decided on a half-size image, then a one-cell pass at
-     full resolution settles the last pixels. Only band pixels are touched.
-On 1600x900 street scenes this is ~25x faster than the reference on one core at higher boundary
-recall and ASA and no denser boundaries (`benchmarks/bench_superpixels.py`).
+     on the coarse image. The long moves are decided on the half-size image, then a pass over the
+     cells at the half-size labels' boundaries settles the last pixels at full resolution. Only
+     band pixels are touched, cell by cell.
+On 1600x900 photographs and street scenes this is ~40x faster than the reference on one core (about
+40 ms an image) at higher explained variation, boundary recall and ASA, with segment counts near
+the reference's (`benchmarks/bench_superpixels.py`).
 """
 
 from __future__ import annotations
@@ -63,12 +66,6 @@ def _run_skimage(image_rgb: np.ndarray, config: SlicConfig, sigma: float, *, con
     )
 
 
-def _run_connected(image_rgb: np.ndarray, config: SlicConfig, sigma: float) -> np.ndarray:
-    """skimage SLIC followed by the connectivity step that cannot collapse (`slic_connect`)."""
-    labels = _run_skimage(image_rgb, config, sigma, connect=False)
-    return enforce_connectivity(labels, config.n_segments)
-
-
 def slic_reference(image_rgb: np.ndarray, config: SlicConfig = SlicConfig()) -> SuperpixelResult:
     """SLidR's superpixels: skimage SLIC on the full image.
 
@@ -81,6 +78,21 @@ def slic_reference(image_rgb: np.ndarray, config: SlicConfig = SlicConfig()) -> 
     """
     check_image(image_rgb)
     return result_from_labels(_run_skimage(image_rgb, config, config.sigma))
+
+
+def _padded(image_rgb: np.ndarray, multiple: int) -> np.ndarray:
+    """The image with its last row and column repeated up to a multiple of `multiple` pixels, so the
+    coarse, half-size and full grids nest exactly (k x k blocks at each step)."""
+    height, width = image_rgb.shape[:2]
+    bottom, right = -height % multiple, -width % multiple
+    if bottom == 0 and right == 0:
+        return image_rgb
+    return cv2.copyMakeBorder(image_rgb, 0, bottom, 0, right, cv2.BORDER_REPLICATE)
+
+
+def _coarse_labels(small_rgb: np.ndarray, config: SlicConfig, sigma: float) -> np.ndarray:
+    """skimage SLIC followed by the connectivity step that cannot collapse (`slic_connect`)."""
+    return enforce_connectivity(_run_skimage(small_rgb, config, sigma, connect=False), config.n_segments)
 
 
 def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) -> SuperpixelResult:
@@ -98,29 +110,36 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
     height, width = image_rgb.shape[:2]
     factor = effective_downscale(height, width, config)
     if factor == 1:
-        return result_from_labels(_run_connected(image_rgb, config.slic, config.slic.sigma))
-    small = cv2.resize(image_rgb, (round(width / factor), round(height / factor)), interpolation=cv2.INTER_AREA)
+        return result_from_labels(_coarse_labels(image_rgb, config.slic, config.slic.sigma))
+    half_pass = config.refine and config.half_resolution_pass and factor >= 4
+    factor -= factor % 2 if half_pass else 0  # the half-size image must be a whole number of cells
+    image = _padded(image_rgb, factor)
+    full = image.shape[:2]
+    # Area averaging over whole blocks: the half-size image, then the coarse one from it.
+    half = cv2.resize(image, (full[1] // 2, full[0] // 2), interpolation=cv2.INTER_AREA) if half_pass else image
+    scale = factor // 2 if half_pass else factor
+    small = cv2.resize(half, (half.shape[1] // scale, half.shape[0] // scale), interpolation=cv2.INTER_AREA)
     # The same blur in scene terms: sigma shrinks with the image.
-    coarse = _run_connected(small, config.slic, config.slic.sigma * small.shape[1] / width)
+    coarse = _coarse_labels(small, config.slic, config.slic.sigma / factor)
     if not config.refine:
-        return result_from_labels(cv2.resize(coarse, (width, height), interpolation=cv2.INTER_NEAREST_EXACT))
-    full = (height, width)
-    centres = cluster_centres(small, coarse, full)
+        labels = cv2.resize(coarse, (full[1], full[0]), interpolation=cv2.INTER_NEAREST_EXACT)
+        return result_from_labels(labels[:height, :width])
     refine = partial(
         refine_labels,
-        centres=centres,
+        centres=cluster_centres(small, coarse, full),
         full_size=full,
         step=math.sqrt(height * width / config.slic.n_segments),
         compactness=config.slic.compactness,
     )
     labels = coarse
-    if config.half_resolution_pass and factor >= 4:
-        # The long moves (reach cells of `factor` pixels) are decided on a half-size image, where
+    if half_pass:
+        # The long moves (reach cells of `factor` pixels) are decided on the half-size image, where
         # the band holds a quarter of the pixels; full resolution then only settles the last pixels.
-        half = cv2.resize(image_rgb, (width // 2, height // 2), interpolation=cv2.INTER_AREA)
         labels = refine(half, labels, reach=config.refine_reach)
-        return result_from_labels(refine(smooth(image_rgb, config.refine_sigma), labels, reach=1))
-    return result_from_labels(refine(smooth(image_rgb, config.refine_sigma), labels, reach=config.refine_reach))
+        labels = refine(smooth(image, config.refine_sigma), labels, reach=1)
+    else:
+        labels = refine(smooth(image, config.refine_sigma), labels, reach=config.refine_reach)
+    return result_from_labels(labels[:height, :width])
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,15 @@
 """Boundary refinement of coarse SLIC labels at a finer resolution (step 3 of `slic.slic_fast`).
 
-A coarse label map assigns whole cells (blocks of fine pixels). Every fine pixel of a cell whose
-(2 reach + 1)^2 cell neighbourhood holds another label may change its label: it takes, among its own
-cell's label and up to two other labels of that neighbourhood, the cluster of least SLIC distance
-D = |lab - lab_k|^2 / m^2 + |xy - xy_k|^2 / S^2 (m = compactness, S = the grid step in full-resolution
-pixels). Pixels of cells with a single label around them keep it. Cluster colours and centroids come
-from the coarse SLIC result and stay fixed, so one pass costs a few vector operations per band pixel.
+A coarse label map assigns whole cells (k x k blocks of fine pixels; the fine image is exactly k times
+the grid, `slic_fast` pads it so). Every fine pixel of a cell whose neighbourhood (`window`: the
+(2 reach + 1)^2 cells around it, or its four neighbours for reach 1) holds another label may change
+its label: it takes, among its own cell's label and up to two other labels of that neighbourhood, the
+cluster of least SLIC distance D = |lab - lab_k|^2 / m^2 + |xy - xy_k|^2 / S^2 (m = compactness,
+S = the grid step in full-resolution pixels). Pixels of cells with a single label around them keep
+it. Cluster colours and centroids come from the coarse SLIC result and stay fixed, so D_own - D_k is
+a plane in the pixel's features, one per label pair (`pair_planes`, n^2 of them). The work is done
+cell by cell: the pixels of a cell share its planes, so only their colours are gathered (a cell's row
+of k pixels at once), and everything else is a pass over long contiguous rows.
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ import math
 
 import cv2
 import numpy as np
+
+from superflow.pipeline.base.errors import SuperpixelError
 
 # OpenCV's 8-bit Lab stores L * 255 / 100, a + 128, b + 128; these undo that scaling.
 _LAB8_SCALE = np.array([100.0 / 255.0, 1.0, 1.0], dtype=np.float32)
@@ -60,106 +66,105 @@ def cluster_centres(small_rgb: np.ndarray, labels: np.ndarray, full_size: tuple[
     return centres.astype(np.float32)
 
 
-def _cell_index(fine: int, cells: int) -> np.ndarray:
-    """(fine,) int64 cell of each fine row (or column): floor((i + 0.5) * cells / fine), the cell
-    that OpenCV's INTER_NEAREST_EXACT samples."""
-    centres = (np.arange(fine, dtype=np.float64) + 0.5) * (cells / fine)
-    return np.minimum(centres.astype(np.int64), cells - 1)
+def window(reach: int) -> np.ndarray:
+    """The neighbourhood of a cell, as a 0/1 kernel: its 4 neighbours for reach 1 (a cell touching
+    another label only at a corner has nothing to gain there), the (2 reach + 1)^2 square beyond."""
+    if reach == 1:
+        return cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    return np.ones((2 * reach + 1, 2 * reach + 1), dtype=np.uint8)
+
+
+def window_extremes(cells: np.ndarray, reach: int) -> tuple[np.ndarray, np.ndarray]:
+    """(h, w) float32 smallest and largest label of each cell's `window` (labels below 2^24 are
+    exact in float32, so OpenCV's min and max filters find them)."""
+    values = cells.astype(np.float32)
+    kernel = window(reach)
+    low = cv2.erode(values, kernel, borderType=cv2.BORDER_REPLICATE)
+    return low, cv2.dilate(values, kernel, borderType=cv2.BORDER_REPLICATE)
 
 
 def band_cells(cells: np.ndarray, reach: int) -> np.ndarray:
-    """(h, w) bool: cells whose (2 reach + 1)^2 neighbourhood holds another label. Labels below 2^24
-    are exact in float32, so OpenCV's min and max filters find them in two passes."""
-    values = cells.astype(np.float32)
-    kernel = np.ones((2 * reach + 1, 2 * reach + 1), dtype=np.uint8)
-    return cv2.dilate(values, kernel, borderType=cv2.BORDER_REPLICATE) != cv2.erode(
-        values, kernel, borderType=cv2.BORDER_REPLICATE
-    )
+    """(h, w) bool: cells whose `window` holds another label."""
+    low, high = window_extremes(cells, reach)
+    return low != high
 
 
 def cell_candidates(cells: np.ndarray, index: np.ndarray, reach: int) -> np.ndarray:
     """(3, len(index)) int32 labels the pixels of the cells at flat `index` may take: their own, then
-    up to two other labels of the (2 reach + 1)^2 neighbourhood (repeated when fewer exist; all equal
-    where none differ). Three covers a junction of three superpixels."""
-    h, w = cells.shape
-    side = 2 * reach + 1
+    the first two other labels of their `window` in scan order (repeated when only one exists; all
+    equal where none differ). Three covers a junction of three superpixels. One pass per window
+    offset over the listed cells."""
+    w = cells.shape[1]
+    wide = w + 2 * reach
     padded = np.pad(cells, reach, mode="edge").ravel()
     rows, cols = np.divmod(index, w)
-    corner = rows * (w + 2 * reach) + cols  # top-left of the window in the padded grid
-    offsets = (np.arange(side)[:, None] * (w + 2 * reach) + np.arange(side)[None, :]).ravel()
-    around = padded[corner[None, :] + offsets[:, None]]
+    corner = rows * wide + cols  # top-left of the window in the padded grid
     own = cells.ravel()[index]
-    columns = np.arange(index.size)
-    differs = around != own
-    first = around[differs.argmax(axis=0), columns]  # equals `own` where nothing differs
-    differs &= around != first
-    second = np.where(differs.any(axis=0), around[differs.argmax(axis=0), columns], first)
-    return np.stack([own, first, second])
+    first, second = own.copy(), own.copy()
+    for dr, dc in zip(*np.nonzero(window(reach))):
+        value = padded[corner + (dr * wide + dc)]
+        fresh = value != own
+        np.copyto(second, value, where=fresh & (first != own) & (second == own) & (value != first))
+        np.copyto(first, value, where=fresh & (first == own))
+    return np.stack([own, first, np.where(second == own, first, second)])
 
 
-def _pair_planes(centres: np.ndarray, candidates: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """(12, c) float32 planes, two per cell (one per other candidate k), such that for a pixel's
-    raw feature r = [L8, a8, b8, row, col, -1] (OpenCV 8-bit Lab, full-resolution coordinates) the
-    dot product equals D_own - D_k (positive: k is nearer).
+def pair_planes(centres: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(6, n * n) float32 planes, column o * n + k, such that for a pixel's raw feature
+    r = [L8, a8, b8, row, col, 1] (OpenCV 8-bit Lab, full-resolution coordinates) the dot product is
+    D_o - D_k (positive: cluster k is nearer than o).
 
     With scaled features F = s * f and centres C = s * c the SLIC distance is |F - C|^2, so
     |F - C_o|^2 - |F - C_k|^2 = 2 (C_k - C_o) . F - (|C_k|^2 - |C_o|^2); the 8-bit Lab scale and
-    offset (f = g * r + o) fold into weights and bias, leaving one dot product per pixel and k.
+    offset (f = g * r + o) fold into the weights and the constant.
 
     Args:
         centres: (n, 5) float32 cluster [L, a, b, row, col] in real units.
-        candidates: (3, c) labels of c cells from `cell_candidates`.
         scale: (5,) s = [1/m, 1/m, 1/m, 1/S, 1/S].
     """
-    gain = np.concatenate([_LAB8_SCALE, [1.0, 1.0]]).astype(np.float32)
-    offset = np.concatenate([_LAB8_OFFSET, [0.0, 0.0]]).astype(np.float32)
-    scaled = centres * scale
+    gain = np.concatenate([_LAB8_SCALE, [1.0, 1.0]])
+    offset = np.concatenate([_LAB8_OFFSET, [0.0, 0.0]])
+    scaled = centres.astype(np.float64) * scale
     norm = (scaled * scaled).sum(axis=1)
-    own = scaled[candidates[0]]
-    planes = np.empty((2, 6, candidates.shape[1]), dtype=np.float32)
-    for slot in (1, 2):
-        weight = 2.0 * (scaled[candidates[slot]] - own)
-        planes[slot - 1, :5] = (weight * (scale * gain)).T
-        planes[slot - 1, 5] = norm[candidates[slot]] - norm[candidates[0]] - weight @ (scale * offset)
-    return planes.reshape(12, -1)
+    weight = 2.0 * (scaled[None, :, :] - scaled[:, None, :])  # [o, k]
+    planes = np.empty((centres.shape[0], centres.shape[0], 6), dtype=np.float64)
+    planes[:, :, :5] = weight * (scale * gain)
+    planes[:, :, 5] = weight @ (scale * offset) - (norm[None, :] - norm[:, None])
+    return np.ascontiguousarray(planes.reshape(-1, 6).T, dtype=np.float32)
 
 
-def _band_pixels(
-    band_index: np.ndarray, cell_shape: tuple[int, int], fine_shape: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fine pixels of the band cells: (rows, cols, position of the pixel's cell in `band_index`).
+def _cell_pixels_lab(fine_rgb: np.ndarray, k: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(3, k k, c) float32 OpenCV 8-bit Lab of the k x k pixels of the cells at (rows, cols).
 
-    When the fine size is an exact multiple of the grid, each cell is a k x k block and the pixels
-    follow by arithmetic; otherwise the band is upsampled like the labels and searched."""
-    (h, w), (fine_h, fine_w) = cell_shape, fine_shape
-    if fine_h % h == 0 and fine_w % w == 0 and fine_h // h == fine_w // w:
-        k = fine_h // h
-        rows, cols = np.divmod(band_index, w)
-        dy, dx = np.divmod(np.arange(k * k), k)
-        ys = (rows[:, None] * k + dy[None, :]).ravel()
-        xs = (cols[:, None] * k + dx[None, :]).ravel()
-        return ys, xs, np.repeat(np.arange(band_index.size), k * k)
-    return _band_pixels_by_search(band_index, cell_shape, fine_shape)
+    A cell's row of k pixels is 3 k contiguous bytes, so one void element each: the gather moves
+    k elements per cell instead of k^2 pixels or 3 k^2 bytes."""
+    fine_h, fine_w = fine_rgb.shape[:2]
+    strips = np.ascontiguousarray(fine_rgb).reshape(fine_h, fine_w // k, 3 * k).view(f"V{3 * k}")[:, :, 0]
+    picked = strips[rows[None, :] * k + np.arange(k)[:, None], cols[None, :]]  # (k, c): dy, cell
+    lab8 = cv2.cvtColor(picked.view(np.uint8).reshape(1, -1, 3), cv2.COLOR_RGB2Lab)
+    # (dy, cell, dx, channel) -> (channel, dy, dx, cell)
+    return lab8.reshape(k, rows.size, k, 3).transpose(3, 0, 2, 1).astype(np.float32).reshape(3, k * k, rows.size)
 
 
-def _band_pixels_by_search(
-    band_index: np.ndarray, cell_shape: tuple[int, int], fine_shape: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`_band_pixels` for any grid: upsample the band mask like the labels and list its pixels."""
-    (h, w), (fine_h, fine_w) = cell_shape, fine_shape
-    band = np.zeros(h * w, dtype=np.uint8)
-    band[band_index] = 1
-    fine = cv2.resize(band.reshape(h, w), (fine_w, fine_h), interpolation=cv2.INTER_NEAREST_EXACT)
-    ys, xs = np.divmod(np.flatnonzero(fine), fine_w)
-    slot = np.zeros(h * w, dtype=np.int64)
-    slot[band_index] = np.arange(band_index.size)
-    return ys, xs, slot[_cell_index(fine_h, h)[ys] * w + _cell_index(fine_w, w)[xs]]
+def _block_gains(lab: np.ndarray, planes: np.ndarray, origin: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(s, k k, c) float32 plane . [L8, a8, b8, row, col, 1] for the k x k pixels of c cells, s planes
+    per cell; feature-major with the cells innermost, so every step is a pass over long rows.
 
-
-def _gather_pixels(image_rgb: np.ndarray, flat: np.ndarray) -> np.ndarray:
-    """(1, N, 3) uint8 pixels at flat indices; a 3-byte void view gathers whole pixels at once."""
-    pixels = np.ascontiguousarray(image_rgb).reshape(-1).view("V3")[flat]
-    return pixels.view(np.uint8).reshape(1, -1, 3)
+    Args:
+        lab: (3, k k, c) float32 OpenCV 8-bit Lab values of the cells' pixels.
+        planes: (6, s, c) each cell's planes.
+        origin: (2, c) full-resolution [row, col] each cell's pixel coordinates start from.
+        offsets: (2, k k) full-resolution [row, col] of each pixel inside its cell, from the origin.
+    """
+    constant = planes[3] * origin[0] + planes[4] * origin[1] + planes[5]  # (s, c)
+    gain = np.multiply(planes[3][:, None, :], offsets[0][None, :, None])
+    gain += planes[4][:, None, :] * offsets[1][None, :, None]
+    gain += constant[:, None, :]
+    term = np.empty_like(gain)
+    for channel in range(3):
+        np.multiply(planes[channel][:, None, :], lab[channel][None], out=term)
+        gain += term
+    return gain
 
 
 def refine_labels(
@@ -175,8 +180,9 @@ def refine_labels(
     """Labels at the fine image's resolution from labels on a coarser grid of cells.
 
     Args:
-        fine_rgb: (Hf, Wf, 3) uint8 image at the resolution to refine to.
-        cells: (h, w) int32 labels of the coarser grid (h <= Hf, w <= Wf).
+        fine_rgb: (k h, k w, 3) uint8 image at the resolution to refine to, an exact multiple k of
+            the grid.
+        cells: (h, w) int32 labels of the coarser grid.
         centres: (n, 5) float32 [L, a, b, row, col] from `cluster_centres` (full-resolution units).
         full_size: (H, W) of the full image, the unit of `centres` and `step`.
         step: S, the SLIC grid step in full-resolution pixels.
@@ -184,34 +190,67 @@ def refine_labels(
         reach: how many cells away a boundary may move.
 
     Returns:
-        (Hf, Wf) int32 labels.
+        (k h, k w) int32 labels.
     """
-    fine_h, fine_w = fine_rgb.shape[:2]
-    h, w = cells.shape
-    # INTER_NEAREST_EXACT samples the same cell as _cell_index.
+    (fine_h, fine_w), (h, w) = fine_rgb.shape[:2], cells.shape
+    k = fine_h // h
+    if fine_h != k * h or fine_w != k * w:
+        raise SuperpixelError(f"refine_labels needs the fine image ({fine_w}x{fine_h}) an exact multiple of "
+                              f"the {w}x{h} grid; pad the image (slic_fast does)")
     labels = cv2.resize(cells, (fine_w, fine_h), interpolation=cv2.INTER_NEAREST_EXACT)
-    band_index = np.flatnonzero(band_cells(cells, reach))
-    if band_index.size == 0:
+    low, high = window_extremes(cells, reach)
+    index = np.flatnonzero(low != high)
+    if index.size == 0:
         return labels
-    ys, xs, cell = _band_pixels(band_index, (h, w), (fine_h, fine_w))
-    flat = ys * fine_w + xs
-    # Candidates and planes only for band cells; `cell` indexes them.
-    candidates = cell_candidates(cells, band_index, reach)
-    scale = np.array([1.0 / compactness] * 3 + [1.0 / step] * 2, dtype=np.float32)
-    planes = _pair_planes(centres, candidates, scale)
-
-    feats = np.empty((6, flat.size), dtype=np.float32)
-    feats[:3] = cv2.cvtColor(_gather_pixels(fine_rgb, flat), cv2.COLOR_RGB2Lab)[0].T
-    # Fine pixel centres in full-resolution coordinates, the frame of the centroids.
-    row_scale, col_scale = full_size[0] / fine_h, full_size[1] / fine_w
-    feats[3] = (ys + 0.5) * row_scale - 0.5
-    feats[4] = (xs + 0.5) * col_scale - 0.5
-    feats[5] = -1.0
-    # Feature-major layout: the 6-term dot products reduce over a short leading axis of long rows.
-    products = np.take(planes, cell, axis=1).reshape(2, 6, -1)
-    products *= feats
-    gain = products.sum(axis=1)  # (2, N): D_own - D_k for the two other candidates
-    choice = np.where(gain[1] > gain[0], 2, 1)
-    choice[np.maximum(gain[0], gain[1]) <= 0] = 0
-    labels.reshape(-1)[flat] = candidates[choice, cell]
+    own, first, second = _candidates(cells, index, low, high, reach).astype(np.int64)
+    table = pair_planes(centres, np.array([1.0 / compactness] * 3 + [1.0 / step] * 2))
+    scale = (full_size[0] / fine_h, full_size[1] / fine_w)
+    # Most band cells see a single other label: they need one plane, not two.
+    single = first == second
+    for group, others in ((single, first[None]), (~single, np.stack([first, second]))):
+        pick = np.flatnonzero(group)
+        if pick.size:
+            flat, new = _moves(fine_rgb, index[pick], w, own[pick], others[:, pick], table, scale)
+            labels.reshape(-1)[flat] = new
     return labels
+
+
+def _candidates(cells: np.ndarray, index: np.ndarray, low: np.ndarray, high: np.ndarray, reach: int) -> np.ndarray:
+    """(3, c) own label and two others per band cell: `cell_candidates` for reach > 1; for reach 1
+    (four neighbours) the cheaper smallest and largest label of the window other than the own one,
+    the same two unless three labels meet there and the own one is the smallest or largest (then
+    the middle one is left out; measured: no change in the benchmarks' quality figures)."""
+    if reach > 1:
+        return cell_candidates(cells, index, reach)
+    own = cells.ravel()[index]
+    low, high = low.ravel()[index].astype(np.int32), high.ravel()[index].astype(np.int32)
+    return np.stack([own, np.where(low == own, high, low), np.where(high == own, low, high)])
+
+
+def _moves(
+    fine_rgb: np.ndarray, index: np.ndarray, w: int, own: np.ndarray, others: np.ndarray,
+    table: np.ndarray, scale: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """(flat fine pixel indices, new labels) of the pixels that move, for band cells at flat grid
+    `index` with their own label and s other candidates `others` (s, c); `scale` = full-resolution
+    pixels per fine pixel (rows, cols)."""
+    fine_w = fine_rgb.shape[1]
+    k = fine_w // w
+    rows, cols = np.divmod(index, w)
+    n = int(round(math.sqrt(table.shape[1])))
+    pairs = own * n + others
+    planes = np.stack([row.take(pairs) for row in table])  # (6, s, c)
+    origin = np.stack([rows * (k * scale[0]), cols * (k * scale[1])]).astype(np.float32)
+    dy, dx = np.divmod(np.arange(k * k), k)
+    offsets = np.stack([(dy + 0.5) * scale[0] - 0.5, (dx + 0.5) * scale[1] - 0.5]).astype(np.float32)
+    gains = _block_gains(_cell_pixels_lab(fine_rgb, k, rows, cols), planes, origin, offsets)  # (s, k k, c)
+    # The larger positive gain wins; where none is positive the pixel keeps its label.
+    if others.shape[0] == 1:
+        pixel, cell = np.nonzero(gains[0] > 0)
+        new = others[0, cell]
+    else:
+        second = gains[1] > gains[0]
+        pixel, cell = np.nonzero(np.where(second, gains[1], gains[0]) > 0)
+        new = np.where(second[pixel, cell], others[1, cell], others[0, cell])
+    flat = (rows[cell] * k + dy[pixel]) * fine_w + cols[cell] * k + dx[pixel]
+    return flat, new.astype(np.int32)

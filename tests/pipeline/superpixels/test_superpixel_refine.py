@@ -8,12 +8,13 @@ import pytest
 from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.settings import FastSlicConfig
 from superflow.pipeline.superpixels.slic_refine import (
-    _band_pixels,
-    _band_pixels_by_search,
+    _LAB8_OFFSET,
+    _LAB8_SCALE,
     band_cells,
     cell_candidates,
     cluster_centres,
     lab_from_rgb8,
+    pair_planes,
     refine_labels,
 )
 
@@ -25,7 +26,8 @@ def test_band_and_candidates_follow_the_reach() -> None:
     # Row 0 sees label 2 (at row 2) only with reach 2.
     np.testing.assert_array_equal(band_cells(cells, 1)[0], [False, False, True, True, False, False])
     np.testing.assert_array_equal(band_cells(cells, 2)[0], [False, True, True, True, True, True])
-    np.testing.assert_array_equal(band_cells(cells, 1)[1], [False, False, True, True, True, True])
+    # Reach 1 is the four neighbours: cell (1, 4) touches label 2 only at a corner, (1, 5) above it.
+    np.testing.assert_array_equal(band_cells(cells, 1)[1], [False, False, True, True, False, True])
     index = np.array([0, 2, 3])  # cells (0, 0), (0, 2), (0, 3) of row 0
     candidates = cell_candidates(cells, index, 1)
     np.testing.assert_array_equal(candidates[:, 0], [0, 0, 0])  # nothing else nearby
@@ -74,9 +76,22 @@ def test_reach_must_be_positive() -> None:
         FastSlicConfig(refine_reach=0)
 
 
-def test_block_shortcut_lists_the_same_band_pixels_as_the_search() -> None:
-    band_index = np.array([0, 5, 7, 11])  # cells of a 3x4 grid, each a 2x2 block of a 6x8 image
-    fast = sorted(zip(*(a.tolist() for a in _band_pixels(band_index, (3, 4), (6, 8)))))
-    searched = sorted(zip(*(a.tolist() for a in _band_pixels_by_search(band_index, (3, 4), (6, 8)))))
-    assert fast == searched and len(fast) == 16
-    assert (3, 3, 1) in fast  # cell 5 = (1, 1) covers rows 2-3 and columns 2-3
+def test_pair_planes_give_the_slic_distance_difference() -> None:
+    # For any pixel, plane(o, k) . [L8, a8, b8, row, col, 1] = D_o - D_k, D computed directly.
+    rng = np.random.default_rng(0)
+    centres = np.column_stack([rng.uniform(0, 100, 4), rng.uniform(-60, 60, (4, 2)), rng.uniform(0, 900, (4, 2))])
+    scale = np.array([1 / 6.0] * 3 + [1 / 98.0] * 2)
+    planes = pair_planes(centres.astype(np.float32), scale)
+    assert planes.shape == (6, 16)
+    raw = np.array([120.0, 140.0, 100.0, 400.0, 700.0, 1.0])  # OpenCV 8-bit Lab and a position
+    feature = np.concatenate([raw[:3] * _LAB8_SCALE + _LAB8_OFFSET, raw[3:5]])
+    distance = (((feature - centres) * scale) ** 2).sum(axis=1)
+    for o in range(4):
+        for k in range(4):
+            assert planes[:, o * 4 + k] @ raw == pytest.approx(distance[o] - distance[k], rel=1e-4, abs=1e-4)
+
+
+def test_refinement_needs_a_whole_number_of_cells() -> None:
+    image, cells, centres = _edge_case(18)
+    with pytest.raises(SuperpixelError, match="exact multiple"):
+        refine_labels(image[:15], cells, centres, full_size=(16, 64), step=32.0, compactness=6.0, reach=1)

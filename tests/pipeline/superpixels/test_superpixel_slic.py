@@ -80,7 +80,7 @@ def test_refinement_moves_blocky_boundaries_onto_the_true_edge() -> None:
 def test_small_images_fall_back_to_full_resolution() -> None:
     config = FastSlicConfig(slic=SlicConfig(n_segments=30))
     assert effective_downscale(40, 60, config) == 1  # 8.9 px step: no room to shrink
-    assert effective_downscale(900, 1600, FastSlicConfig()) == 8
+    assert effective_downscale(900, 1600, FastSlicConfig()) == 10
     image, truth = _blocks(40, 60, 3)
     # Full-resolution SLIC, with the connectivity step that cannot collapse instead of skimage's.
     fast, reference = slic_fast(image, config), slic_reference(image, config.slic)
