@@ -57,10 +57,11 @@ class TeacherMaps:
         return int(self.maps.shape[1])
 
 
-def _narrow(segments: np.ndarray) -> np.ndarray:
+def _narrow(segments: np.ndarray, n_segments: int) -> np.ndarray:
     # Superpixel maps dominate the stage outputs (read again by unify, sweeps and features); SLIC's ~150
-    # ids per image fit 8 bits.
-    top = int(segments.max(initial=0))
+    # ids per image fit 8 bits. A result's ids are 0..n-1 (checked when it was built), so the largest
+    # is known without a pass over the map.
+    top = n_segments - 1
     return segments.astype(np.uint8) if top < 256 else segments.astype(np.uint16) if top < 65536 else segments
 
 
@@ -72,7 +73,7 @@ def segment_sample(images: CameraImages, segmenter: Segmenter, teacher: Teacher)
         maps = teacher(torch.stack([teacher.preprocess(image) for image in images.rgb])).cpu().numpy()
     maps = maps.astype(np.float32, copy=False)
     # The teacher ran first, so a backend built on its features (feature_clusters) reuses its maps.
-    results = tuple(SuperpixelResult.trusted(_narrow(r.segments), r.instance_area, class_map=r.class_map,
+    results = tuple(SuperpixelResult.trusted(_narrow(r.segments, r.n_segments), r.instance_area, class_map=r.class_map,
                                              segment_class=r.segment_class) for r in segmenter.segment(images, maps))
     superpixels = SampleSuperpixels(results, bool(segmenter.semantic), int(segmenter.num_classes))
     return superpixels, TeacherMaps(maps=maps, teacher=teacher.name)

@@ -123,7 +123,7 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
     coarse = _coarse_labels(small, config.slic, config.slic.sigma / factor)
     if not config.refine:
         labels = cv2.resize(coarse, (full[1], full[0]), interpolation=cv2.INTER_NEAREST_EXACT)
-        return result_from_labels(labels[:height, :width])
+        return result_from_labels(np.ascontiguousarray(labels[:height, :width]))
     refine = partial(
         refine_labels,
         centres=cluster_centres(small, coarse, full),
@@ -139,7 +139,8 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
         labels = refine(smooth(image, config.refine_sigma), labels, reach=1)
     else:
         labels = refine(smooth(image, config.refine_sigma), labels, reach=config.refine_reach)
-    return result_from_labels(labels[:height, :width])
+    # The padding goes; a contiguous copy makes the checks and the stage's narrowing single passes.
+    return result_from_labels(np.ascontiguousarray(labels[:height, :width]))
 
 
 @dataclass(frozen=True)

@@ -81,10 +81,21 @@ def read_lidarseg(path: Path | str, n_points: int) -> np.ndarray:
 
 
 def _ends_with_eoi(data: np.ndarray) -> bool:
-    """Whether the bytes end with a JPEG end-of-image marker, trailing zero padding aside."""
-    nonzero = np.flatnonzero(data)
-    end = int(nonzero[-1]) + 1 if nonzero.size else 0
+    """Whether the bytes end with a JPEG end-of-image marker, trailing zero padding aside.
+
+    The last non-zero byte is looked for in the last 4 KiB first (a file's whole length only when
+    that tail is all zeros): listing every non-zero byte of a camera JPEG cost ~1 ms."""
+    tail = data[-4096:]
+    nonzero = np.flatnonzero(tail)
+    if nonzero.size:
+        end = data.size - tail.size + int(nonzero[-1]) + 1
+    else:
+        nonzero = np.flatnonzero(data)
+        end = int(nonzero[-1]) + 1 if nonzero.size else 0
     return end >= 2 and data[end - 2:end].tobytes() == b"\xff\xd9"
+
+
+_IMREAD_RGB: int | None = getattr(cv2, "IMREAD_COLOR_RGB", None)
 
 
 def _read_image_bytes(path: Path, width: int | None, height: int | None) -> np.ndarray:
@@ -105,19 +116,22 @@ def read_image(path: Path | str, *, width: int | None = None, height: int | None
         width, height: when given, the size the image must have (from the sample_data row).
 
     Returns:
-        (H, W, 3) uint8 image in RGB channel order (cv2's BGR is converted here, once).
+        (H, W, 3) uint8 image in RGB channel order.
 
     Raises:
         DataFileError: the file is missing, empty, truncated, undecodable or of the wrong size.
     """
     path = Path(path)
-    image = cv2.imdecode(_read_image_bytes(path, width, height), cv2.IMREAD_COLOR)
+    data = _read_image_bytes(path, width, height)
+    # OpenCV >= 4.10 decodes straight into RGB order (the same pixels as BGR then cvtColor, one pass
+    # less); older ones (the project allows 4.9) decode BGR and convert.
+    image = cv2.imdecode(data, _IMREAD_RGB if _IMREAD_RGB is not None else cv2.IMREAD_COLOR)
     if image is None:
         raise DataFileError(f"image {path} cannot be decoded; it is corrupt, re-extract it")
     h, w = image.shape[:2]
     if (width is not None and w != width) or (height is not None and h != height):
         raise DataFileError(f"image {path} is {w}x{h} but its table row says {width}x{height}")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image if _IMREAD_RGB is not None else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def check_image(path: Path | str, *, width: int | None = None, height: int | None = None) -> tuple[int, int]:
