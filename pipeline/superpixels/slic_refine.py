@@ -210,7 +210,9 @@ def refine_labels(
     for group, others in ((single, first[None]), (~single, np.stack([first, second]))):
         pick = np.flatnonzero(group)
         if pick.size:
-            flat, new = _moves(fine_rgb, index[pick], w, own[pick], others[:, pick], table, scale)
+            candidates = others[:, pick]
+            pairs = own[pick] * centres.shape[0] + candidates
+            flat, new = _moves(fine_rgb, index[pick], w, pairs, candidates, table, scale)
             labels.reshape(-1)[flat] = new
     return labels
 
@@ -228,17 +230,15 @@ def _candidates(cells: np.ndarray, index: np.ndarray, low: np.ndarray, high: np.
 
 
 def _moves(
-    fine_rgb: np.ndarray, index: np.ndarray, w: int, own: np.ndarray, others: np.ndarray,
+    fine_rgb: np.ndarray, index: np.ndarray, w: int, pairs: np.ndarray, others: np.ndarray,
     table: np.ndarray, scale: tuple[float, float],
 ) -> tuple[np.ndarray, np.ndarray]:
     """(flat fine pixel indices, new labels) of the pixels that move, for band cells at flat grid
-    `index` with their own label and s other candidates `others` (s, c); `scale` = full-resolution
-    pixels per fine pixel (rows, cols)."""
+    `index` (grid width w) with s other candidates `others` (s, c) and their columns `pairs` (s, c)
+    in the `pair_planes` table; `scale` = full-resolution pixels per fine pixel (rows, cols)."""
     fine_w = fine_rgb.shape[1]
     k = fine_w // w
     rows, cols = np.divmod(index, w)
-    n = int(round(math.sqrt(table.shape[1])))
-    pairs = own * n + others
     planes = np.stack([row.take(pairs) for row in table])  # (6, s, c)
     origin = np.stack([rows * (k * scale[0]), cols * (k * scale[1])]).astype(np.float32)
     dy, dx = np.divmod(np.arange(k * k), k)
