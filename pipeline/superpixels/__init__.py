@@ -2,8 +2,9 @@
 
 Backends, chosen by name in `SuperpixelConfig.backend` (`settings.py`; built by `backends.make_segmenter`):
     "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference, `slic.py`);
-    "slic_fast": coarse-to-fine SLIC, same parameters, ~25x faster on one core at higher boundary
-        recall and ASA (`slic.py`, `slic_refine.py`, `slic_connect.py`; benchmarks/bench_superpixels.py);
+    "slic_fast": coarse-to-fine SLIC, same parameters, 35-44x faster on one core at higher boundary
+        recall, ASA and explained variation (`slic.py`, `slic_refine.py`, `slic_connect.py`;
+        benchmarks/bench_superpixels.py);
     "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in `onnx_backend.py`);
     "feature_clusters": label-free semantic superpixels, the clusters of the teacher's patch features
         (k-means fitted once per dataset by the run's `clusters` step; `clusters.py`, `kmeans.py`);

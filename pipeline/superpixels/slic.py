@@ -11,7 +11,7 @@ number of coarse cells, so every grid nests exactly in the next:
      the scene, but with the connectivity step of `slic_connect` instead of skimage's: on a coarse
      image a superpixel is a dozen pixels wide, texture or noise leaves its label in small pieces,
      and skimage's chained merges then collapse the whole image into one segment (1600x900 JPEG
-     noise: 1 segment against the reference's ~79; now ~80);
+     noise: 1 segment against the reference's 79; now 73);
   2. upsample the labels (nearest neighbour): each boundary now sits on the coarse grid, often a cell
      or two from where full-resolution SLIC would put it;
   3. refine (`slic_refine`): every pixel of a cell with another label within `refine_reach` cells
@@ -20,9 +20,10 @@ number of coarse cells, so every grid nests exactly in the next:
      on the coarse image. The long moves are decided on the half-size image, then a pass over the
      cells at the half-size labels' boundaries settles the last pixels at full resolution. Only
      band pixels are touched, cell by cell.
-On 1600x900 photographs and street scenes this is ~40x faster than the reference on one core (about
-40 ms an image) at higher explained variation, boundary recall and ASA, with segment counts near
-the reference's (`benchmarks/bench_superpixels.py`).
+On 1600x900 photographs, street renders and blocky scenes this is 35-44x faster than the reference
+on one core (CPU time; ~1.9x main's previous fast path) at higher explained variation, boundary
+recall and ASA than the reference, with segment counts near its own (`benchmarks/bench_superpixels.py`,
+figures in benchmarks/README.md).
 """
 
 from __future__ import annotations
