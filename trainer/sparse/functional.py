@@ -17,6 +17,7 @@ from torch.autograd.function import once_differentiable
 
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.sparse import kernel_map as km
+from superflow.trainer.sparse.scatter import uses_scatter_matrix
 from superflow.trainer.sparse.tensor import SparseTensor
 
 
@@ -33,6 +34,8 @@ class _KernelMapConv(torch.autograd.Function):
     def forward(ctx: Any, features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
         ctx.kmap = kmap
         ctx.save_for_backward(features, weight)
+        if uses_scatter_matrix(features) and not torch.is_autocast_enabled("cpu"):
+            return _forward_summed(features, weight, kmap)
         # Under autocast the matmuls return fp16/bf16; the sum over up to k**3 offsets is accumulated
         # in float32 (a bf16 running sum keeps 8 bits) and returned in the products' dtype.
         out = features @ weight[kmap.identity] if kmap.identity is not None else None
@@ -49,6 +52,8 @@ class _KernelMapConv(torch.autograd.Function):
     def backward(ctx: Any, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:
         features, weight = ctx.saved_tensors
         kmap: km.KernelMap = ctx.kmap
+        if uses_scatter_matrix(grad_out) and grad_out.dtype == features.dtype == weight.dtype:
+            return _backward_summed(ctx, grad_out, features, weight, kmap)
         # Compute in the output's dtype (fp16/bf16 under AMP); accumulate the input gradient in float32
         # when the inputs are 16-bit, and return it in their dtype.
         w = weight.to(grad_out.dtype)
@@ -69,6 +74,55 @@ class _KernelMapConv(torch.autograd.Function):
         if grad_features is not None:
             grad_features = grad_features.to(features.dtype)
         return grad_features, grad_weight, None
+
+
+def _per_pair(rows: Tensor, weight: Tensor, kmap: km.KernelMap, transpose: bool = False) -> Tensor:
+    """(P, C) ``rows[p] @ W[k(p)]`` (``W[k]^T`` when ``transpose``) for the pairs of every offset.
+
+    Each offset's product is written straight into its rows of the result (no concatenation copy).
+    """
+    width = weight.shape[1] if transpose else weight.shape[2]
+    out = rows.new_empty((rows.shape[0], width))
+    for k, piece, target in zip(kmap.kernel_ids, torch.split(rows, kmap.counts), torch.split(out, kmap.counts)):
+        torch.mm(piece, weight[k].T if transpose else weight[k], out=target)
+    return out
+
+
+def _forward_summed(features: Tensor, weight: Tensor, kmap: km.KernelMap) -> Tensor:
+    """The forward with all pairs' products summed into their output rows by one sparse product."""
+    if not kmap.counts:
+        return features @ weight[kmap.identity] if kmap.identity is not None else (
+            features.new_zeros((kmap.num_out, weight.shape[2])))
+    products = _per_pair(features.index_select(0, kmap.in_idx), weight, kmap)
+    summed = kmap.scatter("out", kmap.num_out, products.dtype)
+    if kmap.identity is None:
+        return summed @ products
+    return torch.addmm(features @ weight[kmap.identity], summed, products)
+
+
+def _backward_summed(
+    ctx: Any, grad_out: Tensor, features: Tensor, weight: Tensor, kmap: km.KernelMap
+) -> tuple[Tensor | None, Tensor | None, None]:
+    """The backward of `_forward_summed`: per-pair gradients gathered once, input gradients summed sparsely."""
+    grad_features = grad_out @ weight[kmap.identity].T if kmap.identity is not None else None
+    grad_weight = torch.zeros_like(weight) if ctx.needs_input_grad[1] else None
+    if grad_weight is not None and kmap.identity is not None:
+        grad_weight[kmap.identity] = features.T @ grad_out
+    if not kmap.counts:
+        if grad_features is None and ctx.needs_input_grad[0]:
+            grad_features = torch.zeros_like(features)
+        return grad_features if ctx.needs_input_grad[0] else None, grad_weight, None
+    pair_grads = grad_out.index_select(0, kmap.out_idx)
+    if grad_weight is not None:
+        inputs = torch.split(features.index_select(0, kmap.in_idx), kmap.counts)
+        for k, x, g in zip(kmap.kernel_ids, inputs, torch.split(pair_grads, kmap.counts)):
+            grad_weight[k] = x.T @ g
+    if not ctx.needs_input_grad[0]:
+        return None, grad_weight, None
+    summed = kmap.scatter("in", features.shape[0], features.dtype)
+    per_pair = _per_pair(pair_grads, weight, kmap, transpose=True)
+    grad_features = summed @ per_pair if grad_features is None else torch.addmm(grad_features, summed, per_pair)
+    return grad_features, grad_weight, None
 
 
 def _accumulator(dtype: torch.dtype) -> torch.dtype:

@@ -87,6 +87,64 @@ def kernel_offsets(kernel_size: int, device: torch.device | None = None) -> Tens
     return torch.tensor(grid, dtype=torch.int64, device=device) - shift
 
 
+def sorted_table(keys: Tensor) -> tuple[Tensor, Tensor | None]:
+    """The keys in increasing order and the permutation that sorts them (None when already sorted).
+
+    Coordinates from `voxelize` and from a downsampling are sorted already; then no sort is paid.
+
+    Raises:
+        TrainerError: two rows share a key (a convolution would silently double-count them).
+    """
+    if keys.numel() < 2:
+        return keys, None
+    if bool((keys[1:] > keys[:-1]).all()):
+        return keys, None
+    sorted_keys, perm = torch.sort(keys)
+    if bool((sorted_keys[1:] == sorted_keys[:-1]).any()):
+        raise TrainerError(
+            "SparseTensor coordinates contain duplicate rows; voxelise (superflow.trainer.sparse."
+            "voxelize) so each (batch, x, y, z) appears once"
+        )
+    return sorted_keys, perm
+
+
+def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
+    """Row of every input neighbour of every row, for an odd cubic kernel centred on each row.
+
+    One binary search per kernel column (dx, dy) finds where the column's lowest query
+    ``(x + dx, y + dy, z - k // 2)`` would sit among the sorted keys; the column's ``k`` queries are
+    consecutive keys, so the (at most ``k``) table entries from there on hold all of them. That is
+    ``k**2`` searches instead of ``k**3``, and the same pairs a search per offset finds.
+
+    Args:
+        keys: (N,) int64 unique keys (`encode`), any order.
+        kernel_size: odd edge length ``k``.
+    Returns:
+        (k**3, N) int64: entry ``[j, o]`` is the row at ``coords[o] + kernel_offsets(k)[j]``, or -1
+        where that site is not active.
+    """
+    sorted_keys, perm = sorted_table(keys)
+    n, side = keys.numel(), kernel_size
+    table = torch.full((side**3, n), -1, dtype=torch.int64, device=keys.device)
+    if n == 0:
+        return table
+    steps = torch.arange(side, device=keys.device)
+    columns = kernel_offsets(side, device=keys.device)[::side]  # (k**2, 3): every (dx, dy) at dz = -(k // 2)
+    flat_table = table.view(-1)
+    # Flat index ops throughout: CPU advanced indexing on 2-D tensors costs several times more.
+    for column, low in enumerate(encode_offsets(columns).tolist()):
+        first = keys + low  # (N,) lowest query of this column per row
+        slots = (torch.searchsorted(sorted_keys, first).unsqueeze(1) + steps).view(-1)  # (N * k,) candidates
+        inside = slots < n
+        slots.clamp_(max=n - 1)
+        dz = sorted_keys.index_select(0, slots) - first.repeat_interleave(side)  # 0..k-1: a key of this column
+        hit = ((dz >= 0) & (dz < side) & inside).nonzero().squeeze(1)
+        found = slots.index_select(0, hit)
+        target = (column * side + dz.index_select(0, hit)) * n + torch.div(hit, side, rounding_mode="floor")
+        flat_table.index_copy_(0, target, found if perm is None else perm.index_select(0, found))
+    return table
+
+
 def lookup(table_keys: Tensor, query_keys: Tensor) -> tuple[Tensor, Tensor]:
     """Find each query in a key table.
 

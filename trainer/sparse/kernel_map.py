@@ -9,13 +9,14 @@ sort, searchsorted), never with a Python loop over voxels, and cached on the coo
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.sparse import hashing
+from superflow.trainer.sparse.scatter import scatter_matrix
 from superflow.trainer.sparse.tensor import KernelMapCache
 
 
@@ -31,6 +32,8 @@ class KernelMap:
         num_out: number of output rows.
         identity: kernel index whose map is the identity (the centre of a submanifold kernel), kept
             out of the groups because it is a plain matmul; None when there is none.
+        _scatter: the map's `scatter` matrices, built on first use (shared with its `swapped` map).
+        _swapped: True for a `swapped` map (its in and out rows are its original's out and in).
     """
 
     kernel_ids: tuple[int, ...]
@@ -39,6 +42,25 @@ class KernelMap:
     out_idx: Tensor
     num_out: int
     identity: int | None = None
+    _scatter: dict[tuple[str, int, torch.dtype], Tensor] = field(default_factory=dict, repr=False)
+    _swapped: bool = False
+
+    def scatter(self, side: str, num_rows: int, dtype: torch.dtype) -> Tensor:
+        """`scatter_matrix` of the pairs onto their ``"out"`` or ``"in"`` rows, built once per map.
+
+        Args:
+            side: ``"out"`` (the forward's sum into output rows) or ``"in"`` (the backward's sum of
+                input gradients).
+            num_rows: rows on that side (``num_out``, or the input's row count).
+            dtype: dtype of the summed values.
+        """
+        if side not in ("out", "in"):
+            raise TrainerError(f"a kernel map scatters onto 'out' or 'in' rows, not {side!r}")
+        # A swapped map shares its original's matrices: its "out" rows are the original's "in" rows.
+        key = (side if not self._swapped else {"out": "in", "in": "out"}[side], num_rows, dtype)
+        if key not in self._scatter:
+            self._scatter[key] = scatter_matrix(self.out_idx if side == "out" else self.in_idx, num_rows, dtype)
+        return self._scatter[key]
 
     @property
     def pairs(self) -> tuple[tuple[int, Tensor, Tensor], ...]:
@@ -48,7 +70,8 @@ class KernelMap:
 
     def swapped(self, num_out: int) -> KernelMap:
         """The transposed map (inputs and outputs exchanged), with ``num_out`` output rows."""
-        return KernelMap(self.kernel_ids, self.counts, self.out_idx, self.in_idx, num_out, self.identity)
+        return KernelMap(self.kernel_ids, self.counts, self.out_idx, self.in_idx, num_out, self.identity,
+                         self._scatter, not self._swapped)
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,13 +84,16 @@ class Downsampled:
 
 
 def _grouped(
-    kernel_index: Tensor, in_idx: Tensor, out_idx: Tensor, volume: int, num_out: int, identity: int | None = None
+    kernel_index: Tensor, in_idx: Tensor, out_idx: Tensor, volume: int, num_out: int, identity: int | None = None,
+    presorted: bool = False,
 ) -> KernelMap:
-    """Sort pairs by kernel index into a `KernelMap`."""
-    order = torch.argsort(kernel_index, stable=True)
+    """Sort pairs by kernel index into a `KernelMap` (``presorted``: they already are, stably)."""
     counts = torch.bincount(kernel_index, minlength=volume).tolist()
     ids = tuple(k for k in range(volume) if counts[k] > 0)
-    return KernelMap(ids, tuple(counts[k] for k in ids), in_idx[order], out_idx[order], num_out, identity)
+    if not presorted:
+        order = torch.argsort(kernel_index, stable=True)
+        in_idx, out_idx = in_idx[order], out_idx[order]
+    return KernelMap(ids, tuple(counts[k] for k in ids), in_idx, out_idx, num_out, identity)
 
 
 def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> KernelMap:
@@ -86,17 +112,15 @@ def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> 
     if cached is not None:
         return cached
     hashing.check_coords(coords)
-    keys = hashing.encode(coords)
-    _check_unique(keys)
-    offsets = hashing.kernel_offsets(kernel_size, device=coords.device)
-    centre = offsets.shape[0] // 2
-    others = torch.cat([torch.arange(centre), torch.arange(centre + 1, offsets.shape[0])]).to(coords.device)
-    # (K-1, N) queries: all neighbour keys at once, one searchsorted for the whole kernel.
-    queries = keys.unsqueeze(0) + hashing.encode_offsets(offsets[others]).unsqueeze(1)
-    rows, found = hashing.lookup(keys, queries)
-    k_pos, out_idx = found.nonzero(as_tuple=True)
-    in_idx = rows[k_pos, out_idx]
-    kmap = _grouped(others[k_pos], in_idx, out_idx, offsets.shape[0], coords.shape[0], identity=centre)
+    table = hashing.neighbour_table(hashing.encode(coords), kernel_size)
+    centre = table.shape[0] // 2
+    table[centre] = -1  # the centre tap is the identity, applied as one plain matmul
+    flat = table.view(-1)
+    pairs = (flat >= 0).nonzero().squeeze(1)  # offset-major, rows increasing within an offset
+    k_pos = torch.div(pairs, coords.shape[0], rounding_mode="floor")
+    out_idx = pairs - k_pos * coords.shape[0]
+    kmap = _grouped(k_pos, flat.index_select(0, pairs), out_idx, table.shape[0], coords.shape[0],
+                    identity=centre, presorted=True)
     return cache.put(("sub", kernel_size), kmap)
 
 
@@ -148,21 +172,9 @@ def upsample_map(coarse: Tensor, fine: Tensor, fine_cache: KernelMapCache) -> Ke
     parent_xyz = torch.div(fine[:, 1:], 2, rounding_mode="floor")
     parent = torch.cat([fine[:, :1], parent_xyz], dim=1)
     coarse_keys = hashing.encode(coarse)
-    _check_unique(coarse_keys)
+    hashing.sorted_table(coarse_keys)  # raises on duplicate rows
     rows, found = hashing.lookup(coarse_keys, hashing.encode(parent))
     parity = fine[:, 1:] - 2 * parent_xyz
     kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
     out_idx = found.nonzero(as_tuple=True)[0]
     return _grouped(kernel_index[out_idx], rows[out_idx], out_idx, 8, fine.shape[0])
-
-
-def _check_unique(keys: Tensor) -> None:
-    """Raise when two rows share a coordinate (the conv would silently double-count them)."""
-    if keys.numel() < 2:
-        return
-    sorted_keys = torch.sort(keys).values
-    if bool((sorted_keys[1:] == sorted_keys[:-1]).any()):
-        raise TrainerError(
-            "SparseTensor coordinates contain duplicate rows; voxelise (superflow.trainer.sparse."
-            "voxelize) so each (batch, x, y, z) appears once"
-        )
