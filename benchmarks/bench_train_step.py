@@ -27,6 +27,10 @@ Usage::
     python benchmarks/bench_train_step.py memory [--sweeps 1 2 5 7]
     python benchmarks/bench_train_step.py data --data DIR [--samples 48 --points 34000]
     python benchmarks/bench_train_step.py step --device cuda --amp auto --data DIR --json step.json
+    python benchmarks/bench_train_step.py step --preset demo --data data/demo/shards --threads 2 --steps 6
+
+``maps`` is the kernel-map building inside the backbone's forward (timed as a no-grad forward on fresh
+coordinates minus one on the same coordinates), ``forward`` the rest of the forward with the maps built.
 """
 
 from __future__ import annotations
@@ -48,12 +52,26 @@ from superflow.schemas.config import resolve_config
 from superflow.synth.semantic_shards import write_semantic_output
 from superflow.trainer.data.loader import build_loader
 from superflow.trainer.data.summary import describe_data
-from superflow.trainer.pretrain.build import Amp, amp_setup, build_model, build_optimizer, build_scheduler
+from superflow.trainer.demo import PRETRAIN as DEMO_PRETRAIN
+from superflow.trainer.pretrain.build import (
+    Amp, amp_setup, build_model, build_optimizer, build_scheduler, resolve_for_data,
+)
 from superflow.trainer.pretrain.step import backward, step_objectives, update
 from superflow.trainer.settings import PretrainConfig
+from superflow.trainer.sparse.tensor import SparseTensor
+
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+_CLOCK = ["wall"]
+
+
+def clock() -> float:
+    """The chosen clock (``--clock``): wall seconds, or this process's CPU seconds (at --threads 1 the
+    figure a loaded machine disturbs least)."""
+    return CLOCKS[_CLOCK[0]]()
+
 
 PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}
-PHASES = ("data_wait", "voxelise", "forward", "losses", "backward", "optimizer")
+PHASES = ("data_wait", "voxelise", "maps", "forward", "losses", "backward", "optimizer")
 
 
 def synthetic_data(root: Path, samples: int, points: int) -> Path:
@@ -64,6 +82,9 @@ def synthetic_data(root: Path, samples: int, points: int) -> Path:
 
 
 def make_config(args: argparse.Namespace, sweeps: int, batch: int, workers: int) -> PretrainConfig:
+    if args.preset == "demo":  # the demo's pretraining exactly (its batch, loader and objectives)
+        config = resolve_config(PretrainConfig, None, (*DEMO_PRETRAIN, f"run.device={args.device}"))
+        return resolve_for_data(config, describe_data(args.data))
     return resolve_config(PretrainConfig, None, [
         f"model.backbone={args.backbone}", f"model.width_scale={args.width_scale}", f"data.batch_size={batch}",
         f"data.num_workers={workers}", f"data.max_dense_sweeps={sweeps}", "data.shuffle_buffer=0",
@@ -95,7 +116,7 @@ def timed_steps(
     times: dict[str, list[float]] = defaultdict(list)
     batches, epoch = iter(loader), 0
     for i in range(warmup + steps):
-        marks = [time.perf_counter()]
+        marks = [clock()]
         try:
             batch = next(batches)
         except StopIteration:
@@ -105,31 +126,53 @@ def timed_steps(
             batch = next(batches)
         batch = batch.to(device)
         sync(device)
-        marks.append(time.perf_counter())
+        marks.append(clock())
         with amp.autocast():
             clouds = model.clouds(batch)
             vox = model.voxelize(clouds)
         sync(device)
-        marks.append(time.perf_counter())
-        with amp.autocast():
-            embeddings = model.embed(batch, clouds, model.point_features(vox))
+        marks.append(clock())
+        sparse = vox.to_sparse()
+        marks.append(marks[-1] + map_seconds(model, sparse, device, amp))
+        start = clock()
+        with amp.autocast():  # the training forward, on the maps built above
+            embeddings = model.embed(batch, clouds, model.backbone.point_features(sparse, vox.inverse))
         sync(device)
-        marks.append(time.perf_counter())
+        marks.append(marks[-1] + clock() - start)
+        start = clock()
         terms = step_objectives(embeddings, batch, config.loss)
         sync(device)
-        marks.append(time.perf_counter())
+        marks.append(marks[-1] + clock() - start)
+        start = clock()
         backward(terms.total, optimizer, amp)
         sync(device)
-        marks.append(time.perf_counter())
+        marks.append(marks[-1] + clock() - start)
+        start = clock()
         update(model, optimizer, scheduler, amp, grad_clip_norm=config.optim.grad_clip_norm, step=i + 1, terms=terms)
         sync(device)
-        marks.append(time.perf_counter())
+        marks.append(marks[-1] + clock() - start)
         if i >= warmup:
             for name, start, stop in zip(PHASES, marks, marks[1:]):
                 times[name].append(stop - start)
             times["voxels"].append(float(vox.coords.shape[0]))
             times["points"].append(float(sum(int(c.xyz.shape[0]) for c in clouds)))
     return times
+
+
+def map_seconds(model: torch.nn.Module, sparse: SparseTensor, device: torch.device, amp: Amp) -> float:
+    """Seconds the backbone spends building the kernel maps of ``sparse`` (which then stay cached on it).
+
+    Maps are built inside the first forward on a coordinate set: a no-grad forward on fresh coordinates
+    (maps and arithmetic) minus a second one on the same coordinates (arithmetic alone).
+    """
+    passes = []
+    for _ in range(2):
+        start = clock()
+        with torch.no_grad(), amp.autocast():
+            model.backbone(sparse)
+        sync(device)
+        passes.append(clock() - start)
+    return max(passes[0] - passes[1], 0.0)
 
 
 def loader_rate(config: PretrainConfig, data: Path, batches: int) -> float:
@@ -156,7 +199,7 @@ def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) ->
     step_s = sum(total) / len(total)
     print(f"\nstep breakdown: {args.backbone} x{args.width_scale}, batch {args.batch}, {args.dense_sweeps} sweeps dense, "
           f"{args.workers} loader workers, {device}, amp {amp_name(amp)}, {torch.get_num_threads()} torch thread(s), "
-          f"{args.steps} timed steps")
+          f"{args.steps} timed steps, {args.clock} clock")
     print(f"  points per step {sum(times['points']) / args.steps:,.0f}, voxels {sum(times['voxels']) / args.steps:,.0f}")
     for phase in PHASES:
         mean = sum(times[phase]) / args.steps
@@ -252,6 +295,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("mode", choices=("step", "memory", "data"))
     parser.add_argument("--data", type=Path, default=None, help="pipeline output folder (default: synthetic shards)")
+    parser.add_argument("--preset", choices=("none", "demo"), default="none",
+                        help="demo: `make demo`'s pretraining config (needs --data, e.g. data/demo/shards); "
+                             "--backbone, --batch, --workers and --dense-sweeps are then the demo's")
+    parser.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
+                        help="phase times in wall seconds, or in CPU seconds of this process (a CPU run at "
+                             "--threads 1 on a shared machine)")
     parser.add_argument("--backbone", default="minkunet34")
     parser.add_argument("--width-scale", type=float, default=1.0)
     parser.add_argument("--device", default="auto")
@@ -269,7 +318,14 @@ def main() -> None:
     parser.add_argument("--child-timeout", type=float, default=300.0, help="seconds per sweep count in `memory`")
     parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # child of `memory`
     args = parser.parse_args()
+    if args.preset == "demo":
+        if args.data is None or args.mode != "step":
+            parser.error("--preset demo times `step` on the demo's shards: pass --data DEMO_DIR/shards")
+        demo = resolve_config(PretrainConfig, None, DEMO_PRETRAIN)
+        args.backbone, args.width_scale = demo.model.backbone, demo.model.width_scale
+        args.batch, args.workers, args.dense_sweeps = demo.data.batch_size, demo.data.num_workers, demo.data.max_dense_sweeps
     torch.set_num_threads(args.threads)
+    _CLOCK[0] = args.clock
     cuda = args.device.startswith("cuda") or (args.device == "auto" and torch.cuda.is_available())
     device = torch.device("cuda" if cuda else "cpu")
     args.batch = args.batch or (4 if cuda else 1)

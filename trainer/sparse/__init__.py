@@ -22,6 +22,7 @@ coordinates must lie in ``[-2**15 + 64, 2**15 - 64)`` and the batch index in ``[
 are packed into one int64 key of 15 + 3 x 16 bits (see `hashing`).
 
 Modules: `tensor` (`SparseTensor`, `KernelMapCache`, offsets <-> batch index), `voxelize` (`VoxelSpec`,
-`voxelize`), `hashing` (the packed keys), `kernel_map`, `functional` (the convolutions as functions),
+`voxelize`), `hashing` (the packed keys and the neighbour search), `kernel_map`, `scatter` (the CSR sums of a
+map's pairs on a CPU), `functional` (the convolutions as functions),
 `nn` (their modules). Import a name from the module that defines it.
 """

@@ -120,12 +120,13 @@ def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
         keys: (N,) int64 unique keys (`encode`), any order.
         kernel_size: odd edge length ``k``.
     Returns:
-        (k**3, N) int64: entry ``[j, o]`` is the row at ``coords[o] + kernel_offsets(k)[j]``, or -1
-        where that site is not active.
+        (k**3, N) int32 (int64 from 2**31 rows on): entry ``[j, o]`` is the row at ``coords[o] +
+        kernel_offsets(k)[j]``, or -1 where that site is not active.
     """
     sorted_keys, perm = sorted_table(keys)
     n, side = keys.numel(), kernel_size
-    table = torch.full((side**3, n), -1, dtype=torch.int64, device=keys.device)
+    index_dtype = torch.int32 if n < 2**31 - 1 else torch.int64  # half the bytes to fill and scan
+    table = torch.full((side**3, n), -1, dtype=index_dtype, device=keys.device)
     if n == 0:
         return table
     steps = torch.arange(side, device=keys.device)
@@ -141,7 +142,8 @@ def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
         hit = ((dz >= 0) & (dz < side) & inside).nonzero().squeeze(1)
         found = slots.index_select(0, hit)
         target = (column * side + dz.index_select(0, hit)) * n + torch.div(hit, side, rounding_mode="floor")
-        flat_table.index_copy_(0, target, found if perm is None else perm.index_select(0, found))
+        rows = found if perm is None else perm.index_select(0, found)
+        flat_table.index_copy_(0, target, rows.to(index_dtype))
     return table
 
 

@@ -119,7 +119,7 @@ def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> 
     pairs = (flat >= 0).nonzero().squeeze(1)  # offset-major, rows increasing within an offset
     k_pos = torch.div(pairs, coords.shape[0], rounding_mode="floor")
     out_idx = pairs - k_pos * coords.shape[0]
-    kmap = _grouped(k_pos, flat.index_select(0, pairs), out_idx, table.shape[0], coords.shape[0],
+    kmap = _grouped(k_pos, flat.index_select(0, pairs).long(), out_idx, table.shape[0], coords.shape[0],
                     identity=centre, presorted=True)
     return cache.put(("sub", kernel_size), kmap)
 
