@@ -112,6 +112,13 @@ def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> 
     if cached is not None:
         return cached
     hashing.check_coords(coords)
+    if kernel_size == 1:  # the centre tap alone: nothing to search
+        hashing.sorted_table(hashing.encode(coords))  # raises on duplicate rows
+        return cache.put(("sub", 1), KernelMap((), (), coords.new_zeros(0), coords.new_zeros(0), coords.shape[0], 0))
+    for larger in range(kernel_size + 2, 2 * hashing.MARGIN, 2):  # the stem's k = 5 map holds the k = 3 one
+        wider = cache.get(("sub", larger))
+        if wider is not None:
+            return cache.put(("sub", kernel_size), inner_map(wider, larger, kernel_size))
     table = hashing.neighbour_table(hashing.encode(coords), kernel_size)
     centre = table.shape[0] // 2
     table[centre] = -1  # the centre tap is the identity, applied as one plain matmul
@@ -122,6 +129,26 @@ def submanifold_map(coords: Tensor, kernel_size: int, cache: KernelMapCache) -> 
     kmap = _grouped(k_pos, flat.index_select(0, pairs).long(), out_idx, table.shape[0], coords.shape[0],
                     identity=centre, presorted=True)
     return cache.put(("sub", kernel_size), kmap)
+
+
+def inner_map(kmap: KernelMap, kernel_size: int, inner: int) -> KernelMap:
+    """The submanifold map of the smaller odd kernel ``inner`` taken out of ``kmap`` (kernel ``kernel_size``).
+
+    Offsets within ``inner // 2`` of the centre keep their pairs (in the same order) under their index in
+    the smaller kernel, which is the map a search with ``inner`` builds.
+    """
+    shift = (kernel_size - inner) // 2
+    ids, counts, ins, outs = [], [], [], []
+    for k, in_idx, out_idx in kmap.pairs:
+        i, j, l = k // kernel_size**2, (k // kernel_size) % kernel_size, k % kernel_size
+        if all(shift <= v < shift + inner for v in (i, j, l)):
+            ids.append(((i - shift) * inner + (j - shift)) * inner + (l - shift))
+            counts.append(int(in_idx.numel()))
+            ins.append(in_idx)
+            outs.append(out_idx)
+    empty = kmap.in_idx.new_zeros(0)
+    return KernelMap(tuple(ids), tuple(counts), torch.cat(ins) if ins else empty, torch.cat(outs) if outs else empty,
+                     kmap.num_out, inner**3 // 2)
 
 
 def downsample(coords: Tensor, cache: KernelMapCache) -> Downsampled:

@@ -82,3 +82,22 @@ def test_a_swapped_map_reuses_the_matrices_of_its_original() -> None:
     assert up.scatter("out", coords.shape[0], torch.float32) is built
     with pytest.raises(TrainerError, match="'out' or 'in'"):
         up.scatter("sideways", 3, torch.float32)
+
+
+def test_a_smaller_kernel_map_taken_from_a_larger_one_equals_its_own_search() -> None:
+    coords = (torch.rand((2, 7, 6, 8), generator=torch.Generator().manual_seed(4)) < 0.4).nonzero()
+    searched = submanifold_map(coords, 3, KernelMapCache())
+    cache = KernelMapCache()
+    submanifold_map(coords, 5, cache)
+    derived = submanifold_map(coords, 3, cache)
+    assert derived.kernel_ids == searched.kernel_ids and derived.counts == searched.counts
+    assert torch.equal(derived.in_idx, searched.in_idx) and torch.equal(derived.out_idx, searched.out_idx)
+    assert derived.identity == searched.identity == 13
+
+
+def test_a_one_voxel_kernel_is_the_identity_alone_and_still_refuses_duplicates() -> None:
+    coords = torch.tensor([[0, 0, 0, 0], [0, 0, 0, 1]])
+    kmap = submanifold_map(coords, 1, KernelMapCache())
+    assert kmap.kernel_ids == () and kmap.identity == 0 and kmap.num_out == 2
+    with pytest.raises(TrainerError, match="duplicate rows"):
+        submanifold_map(torch.tensor([[0, 0, 0, 0], [0, 0, 0, 0]]), 1, KernelMapCache())
