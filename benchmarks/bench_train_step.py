@@ -43,6 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from collections import defaultdict
 from pathlib import Path
 
@@ -60,14 +61,9 @@ from superflow.trainer.pretrain.step import backward, step_objectives, update
 from superflow.trainer.settings import PretrainConfig
 from superflow.trainer.sparse.tensor import SparseTensor
 
-CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
-_CLOCK = ["wall"]
-
-
-def clock() -> float:
-    """The chosen clock (``--clock``): wall seconds, or this process's CPU seconds (at --threads 1 the
-    figure a loaded machine disturbs least)."""
-    return CLOCKS[_CLOCK[0]]()
+# --clock: wall seconds, or this process's CPU seconds (at --threads 1 the figure a loaded machine
+# disturbs least).
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 PAPER_GB = {1: 5.7, 2: 5.9, 5: 6.3, 7: 7.0}
@@ -102,7 +98,8 @@ def amp_name(amp: Amp) -> str:
 
 
 def timed_steps(
-    config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int, amp: Amp
+    config: PretrainConfig, data: Path, device: torch.device, steps: int, warmup: int, amp: Amp,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, list[float]]:
     """Per-phase seconds of ``steps`` training steps after ``warmup`` untimed ones.
 
@@ -133,7 +130,7 @@ def timed_steps(
         sync(device)
         marks.append(clock())
         sparse = vox.to_sparse()
-        marks.append(marks[-1] + map_seconds(model, sparse, device, amp))
+        marks.append(marks[-1] + map_seconds(model, sparse, device, amp, clock))
         start = clock()
         with amp.autocast():  # the training forward, on the maps built above
             embeddings = model.embed(batch, clouds, model.backbone.point_features(sparse, vox.inverse))
@@ -159,7 +156,8 @@ def timed_steps(
     return times
 
 
-def map_seconds(model: torch.nn.Module, sparse: SparseTensor, device: torch.device, amp: Amp) -> float:
+def map_seconds(model: torch.nn.Module, sparse: SparseTensor, device: torch.device, amp: Amp,
+                clock: Callable[[], float] = time.perf_counter) -> float:
     """Seconds the backbone spends building the kernel maps of ``sparse`` (which then stay cached on it).
 
     Maps are built inside the first forward on a coordinate set: a no-grad forward on fresh coordinates
@@ -194,7 +192,7 @@ def run_step_mode(args: argparse.Namespace, data: Path, device: torch.device) ->
     amp = amp_setup(args.amp, device)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    times = timed_steps(config, data, device, args.steps, args.warmup, amp)
+    times = timed_steps(config, data, device, args.steps, args.warmup, amp, CLOCKS[args.clock])
     total = [sum(times[p][i] for p in PHASES) for i in range(args.steps)]
     step_s = sum(total) / len(total)
     print(f"\nstep breakdown: {args.backbone} x{args.width_scale}, batch {args.batch}, {args.dense_sweeps} sweeps dense, "
@@ -325,7 +323,6 @@ def main() -> None:
         args.backbone, args.width_scale = demo.model.backbone, demo.model.width_scale
         args.batch, args.workers, args.dense_sweeps = demo.data.batch_size, demo.data.num_workers, demo.data.max_dense_sweeps
     torch.set_num_threads(args.threads)
-    _CLOCK[0] = args.clock
     cuda = args.device.startswith("cuda") or (args.device == "auto" and torch.cuda.is_available())
     device = torch.device("cuda" if cuda else "cpu")
     args.batch = args.batch or (4 if cuda else 1)

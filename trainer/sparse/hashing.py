@@ -151,16 +151,18 @@ def lookup(table_keys: Tensor, query_keys: Tensor) -> tuple[Tensor, Tensor]:
     """Find each query in a key table.
 
     Args:
-        table_keys: (M,) int64 unique keys, any order.
+        table_keys: (M,) int64 unique keys, any order (sorted ones are not sorted again).
         query_keys: (...,) int64.
     Returns:
         ``(index, found)``: ``index`` (...,) int64 row of the table holding the query (meaningless
         where not found), ``found`` (...,) bool.
+    Raises:
+        TrainerError: two table keys are equal (`sorted_table`).
     """
     if table_keys.numel() == 0:
         empty = torch.zeros_like(query_keys)
         return empty, torch.zeros_like(query_keys, dtype=torch.bool)
-    sorted_keys, perm = torch.sort(table_keys)
+    sorted_keys, perm = sorted_table(table_keys)
     pos = torch.searchsorted(sorted_keys, query_keys).clamp_(max=sorted_keys.numel() - 1)
     found = sorted_keys[pos] == query_keys
-    return perm[pos], found
+    return (pos if perm is None else perm[pos]), found

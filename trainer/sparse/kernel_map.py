@@ -199,8 +199,7 @@ def upsample_map(coarse: Tensor, fine: Tensor, fine_cache: KernelMapCache) -> Ke
     parent_xyz = torch.div(fine[:, 1:], 2, rounding_mode="floor")
     parent = torch.cat([fine[:, :1], parent_xyz], dim=1)
     coarse_keys = hashing.encode(coarse)
-    hashing.sorted_table(coarse_keys)  # raises on duplicate rows
-    rows, found = hashing.lookup(coarse_keys, hashing.encode(parent))
+    rows, found = hashing.lookup(coarse_keys, hashing.encode(parent))  # raises on duplicate rows
     parity = fine[:, 1:] - 2 * parent_xyz
     kernel_index = (parity[:, 0] * 2 + parity[:, 1]) * 2 + parity[:, 2]
     out_idx = found.nonzero(as_tuple=True)[0]
