@@ -3,7 +3,9 @@
 Layout on disk: one group, one sub-group per `SubgroupSpec`, one array per `ArraySpec`. Each array is
 Zstd-compressed in chunks of about `CHUNK_BYTES` rows and stored with zarr v3 sharding as a single shard
 file, so a training shard is a few dozen files rather than thousands of chunk files; the pipeline caps
-shard sizes, which keeps one shard file per array small enough to write in one go.
+shard sizes, which keeps one shard file per array small enough to write in one go. The files are
+written by `zarr_files` (the bytes zarr writes for this layout, without its per-array machinery) and
+read by zarr.
 
 Integrity: every chunk carries a CRC-32C of its compressed bytes (zarr v3's `crc32c` codec; the shard
 index has its own), so a flipped byte fails the read instead of decoding to garbage. Empty chunks are
@@ -23,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import zarr
-import zarr.codecs
 import zarr.errors
 
 from superflow.schemas.atomic import atomic_path
@@ -36,6 +37,7 @@ from superflow.schemas.group_checks import (
     check_values,
     resolve_dims,
 )
+from superflow.schemas.zarr_files import write_group_json, write_sharded_array
 from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, ArraySpec, GroupSpec, check_identity
 
 logger = logging.getLogger(__name__)
@@ -196,33 +198,22 @@ def chunk_layout(shape: tuple[int, ...], itemsize: int) -> tuple[tuple[int, ...]
 def _write_tree(
     root_path: Path, spec: GroupSpec, arrays: Mapping[str, np.ndarray], attrs: dict[str, Any]
 ) -> None:
-    root = zarr.open_group(root_path, mode="w", zarr_format=3, attributes=attrs)
+    write_group_json(root_path, attrs)
     for sub in spec.subgroups:
-        group = root.create_group(sub.name, attributes={"description": sub.description})
+        write_group_json(root_path / sub.name, {"description": sub.description})
         for arr in sub.arrays:
-            _write_array(group, arr, arrays[f"{sub.name}/{arr.name}"])
+            _write_array(root_path / sub.name / arr.name, arr, arrays[f"{sub.name}/{arr.name}"])
 
 
-def _write_array(group: zarr.Group, arr: ArraySpec, data: np.ndarray) -> None:
+def _write_array(path: Path, arr: ArraySpec, data: np.ndarray) -> None:
     chunks, shards = chunk_layout(data.shape, data.itemsize)
     # Each array describes itself, so a bare zarr reader sees meaning, unit and frame too.
     attributes = {
         "description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets
     }
-    target = group.create_array(
-        arr.name,
-        shape=data.shape,
-        dtype=data.dtype,
-        chunks=chunks,
-        shards=shards,
-        # The checksum covers the compressed bytes, so it is checked before Zstd sees them.
-        compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
-        config={"write_empty_chunks": True},
-        dimension_names=tuple(d if isinstance(d, str) else None for d in arr.shape),
-        attributes=attributes,
-    )
-    if data.size:
-        target[...] = data
+    # The checksum covers the compressed bytes, so it is checked before Zstd sees them.
+    write_sharded_array(path, data, chunks=chunks, shards=shards, zstd_level=ZSTD_LEVEL, attributes=attributes,
+                        dimension_names=tuple(d if isinstance(d, str) else None for d in arr.shape))
 
 
 def _jsonable(attrs: Mapping[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,123 @@
+"""The files of a Zarr v3 group in this project's one layout, written straight to disk.
+
+zarr's own writer spends more time in its per-array machinery (metadata objects, an event loop, a codec
+pipeline per chunk) than in compression: ~4 ms to create an array and about as long again as Zstd itself
+to write one, which made `write` the costliest geometry stage of a run. The layout here is fixed
+(`groups.chunk_layout`): one shard file per array holding its chunks along axis 0, each chunk
+little-endian bytes -> Zstd -> CRC-32C, the shard index (offset, size) at the end with its own CRC-32C,
+every chunk written. For that layout this module writes the same bytes zarr writes (metadata JSON
+included; `tests/schemas/test_zarr_files.py` compares the two writers file by file), with one Zstd call
+and one checksum per chunk and nothing else. Reading stays with zarr.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import google_crc32c
+import numpy as np
+from numcodecs import Zstd
+
+from superflow.schemas.errors import SchemaError
+
+ZARR_JSON = "zarr.json"
+JSON_INDENT = 2  # zarr's default `json_indent`
+
+
+def write_group_json(path: Path, attributes: Mapping[str, Any]) -> None:
+    """A group's folder and its zarr.json."""
+    path.mkdir(parents=True, exist_ok=True)
+    _write_json(path / ZARR_JSON, {"attributes": dict(attributes), "zarr_format": 3, "node_type": "group"})
+
+
+def write_sharded_array(path: Path, data: np.ndarray, *, chunks: tuple[int, ...], shards: tuple[int, ...],
+                        zstd_level: int, attributes: Mapping[str, Any],
+                        dimension_names: Sequence[str | None]) -> None:
+    """An array's folder: its zarr.json and (for a non-empty array) its one shard file ``c/0/.../0``.
+
+    Args:
+        path: the array's folder (created).
+        data: the values (at least one dimension).
+        chunks: the inner chunk shape; it spans every axis but the first.
+        shards: the shard shape, a whole number of chunks along axis 0 and the array's extent (at least
+            1) along the others, so one shard holds the whole array.
+        zstd_level: the Zstd compression level of every chunk.
+        attributes: the array's attributes.
+        dimension_names: one name (or None) per axis.
+    """
+    if data.ndim == 0 or len(chunks) != data.ndim or len(shards) != data.ndim or len(dimension_names) != data.ndim:
+        raise SchemaError(f"{path}: an array of shape {data.shape} needs one chunk, shard and name entry per axis")
+    if tuple(chunks[1:]) != tuple(shards[1:]) or shards[0] % chunks[0] or shards[0] < data.shape[0]:
+        raise SchemaError(f"{path}: chunks {chunks} and shards {shards} are not one shard of whole chunks along axis 0")
+    if any(s != max(1, d) for s, d in zip(shards[1:], data.shape[1:])):
+        raise SchemaError(f"{path}: shards {shards} do not span the trailing axes of shape {data.shape}")
+    _data_type(data.dtype)  # refuse a type zarr would store otherwise before anything is written
+    path.mkdir(parents=True, exist_ok=True)
+    _write_json(path / ZARR_JSON, _array_metadata(data, chunks, shards, zstd_level, attributes, dimension_names))
+    if data.size == 0:
+        return  # zarr stores no shard for an empty array: every read of it is empty
+    shard = path.joinpath("c", *("0",) * data.ndim)
+    shard.parent.mkdir(parents=True, exist_ok=True)
+    shard.write_bytes(_shard_bytes(data, chunks[0], shards[0], zstd_level))
+
+
+def _shard_bytes(data: np.ndarray, rows: int, shard_rows: int, zstd_level: int) -> bytes:
+    """The chunks one after the other, then the index of (offset, size) pairs and its checksum."""
+    codec = Zstd(level=zstd_level, checksum=False)
+    values = np.ascontiguousarray(data, dtype=data.dtype.newbyteorder("<"))
+    pieces: list[bytes] = []
+    index: list[int] = []
+    offset = 0
+    for start in range(0, shard_rows, rows):
+        chunk = values[start:start + rows]
+        if chunk.shape[0] < rows:  # the last chunk is padded with the fill value (0) to the chunk shape
+            padded = np.zeros((rows, *values.shape[1:]), dtype=values.dtype)
+            padded[:chunk.shape[0]] = chunk
+            chunk = padded
+        encoded = bytes(codec.encode(chunk))
+        encoded += struct.pack("<I", google_crc32c.value(encoded))
+        pieces.append(encoded)
+        index += (offset, len(encoded))
+        offset += len(encoded)
+    table = struct.pack(f"<{len(index)}Q", *index)
+    return b"".join(pieces) + table + struct.pack("<I", google_crc32c.value(table))
+
+
+def _array_metadata(data: np.ndarray, chunks: tuple[int, ...], shards: tuple[int, ...], zstd_level: int,
+                    attributes: Mapping[str, Any], dimension_names: Sequence[str | None]) -> dict[str, Any]:
+    """zarr.json of a sharded array, key for key as zarr writes it."""
+    endian = {"name": "bytes"} if data.dtype.itemsize == 1 else {"name": "bytes", "configuration": {"endian": "little"}}
+    return {
+        "shape": list(data.shape),
+        "data_type": _data_type(data.dtype),
+        "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": list(shards)}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "fill_value": 0.0 if data.dtype.kind == "f" else (False if data.dtype.kind == "b" else 0),
+        "codecs": [{"name": "sharding_indexed", "configuration": {
+            "chunk_shape": list(chunks),
+            "codecs": [endian, {"name": "zstd", "configuration": {"level": zstd_level, "checksum": False}},
+                       {"name": "crc32c"}],
+            "index_codecs": [{"name": "bytes", "configuration": {"endian": "little"}}, {"name": "crc32c"}],
+            "index_location": "end",
+        }}],
+        "attributes": dict(attributes),
+        "dimension_names": list(dimension_names),
+        "zarr_format": 3,
+        "node_type": "array",
+        "storage_transformers": [],
+    }
+
+
+def _data_type(dtype: np.dtype) -> str:
+    if dtype.kind not in "biuf" or (dtype.kind == "f" and dtype.itemsize not in (2, 4, 8)):
+        raise SchemaError(f"dtype {dtype} is not one of the numeric types a shard stores")
+    return "bool" if dtype.kind == "b" else dtype.name
+
+
+def _write_json(path: Path, document: Mapping[str, Any]) -> None:
+    path.write_bytes(json.dumps(document, allow_nan=True, indent=JSON_INDENT).encode())
+

@@ -1,0 +1,114 @@
+"""schemas.zarr_files writes, file for file and byte for byte, what zarr's own writer writes for the
+project's layout, and zarr reads it back; the group writer uses it for every spec."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zarr
+import zarr.codecs
+
+from superflow.schemas import ALL_SPECS, GroupSpec, write_group
+from superflow.schemas.errors import SchemaError
+from superflow.schemas.groups import ZSTD_LEVEL, chunk_layout
+from superflow.schemas.zarr_files import write_group_json, write_sharded_array
+from superflow.synth.random_shards import random_group_data
+
+ATTRS = {"description": "d", "unit": "m", "frame": "lidar", "offsets": "points/offsets"}
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _zarr_array(group: zarr.Group, name: str, data: np.ndarray, chunks: tuple[int, ...], shards: tuple[int, ...],
+                names: tuple[str | None, ...]) -> None:
+    """The oracle: zarr's own writer with the layout's settings."""
+    target = group.create_array(
+        name, shape=data.shape, dtype=data.dtype, chunks=chunks, shards=shards,
+        compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
+        config={"write_empty_chunks": True}, dimension_names=names, attributes=ATTRS,
+    )
+    if data.size:
+        target[...] = data
+
+
+def _cases(rng: np.random.Generator) -> list[tuple[np.ndarray, tuple[int, ...] | None]]:
+    """(data, chunk rows to force or None for `chunk_layout`'s) covering every stored dtype and the edges."""
+    return [
+        (rng.normal(size=(7, 3)).astype(np.float32), (3, 3)),  # three chunks, the last one padded
+        (rng.normal(size=(6,)).astype(np.float64), (2,)),  # whole chunks
+        (rng.normal(size=(5, 2)).astype(np.float16), None),
+        (rng.integers(-5, 5, size=(9,)).astype(np.int16), (4,)),
+        (rng.integers(-(2**31), 2**31 - 1, size=(11,)).astype(np.int32), (5,)),
+        (rng.integers(-(2**40), 2**40, size=(4, 4, 4)).astype(np.int64), (3, 4, 4)),
+        (rng.integers(0, 255, size=(13,)).astype(np.uint8), (6,)),  # one byte: no endian in its metadata
+        (np.zeros((0, 3), dtype=np.float32), None),  # empty: metadata only
+        (np.zeros((4,), dtype=np.int32), (2,)),  # all fill value: still written
+        (rng.normal(size=(300_000, 2)).astype(np.float32), None),  # over CHUNK_BYTES: chunk_layout's own split
+    ]
+
+
+def test_each_array_is_the_bytes_zarr_writes(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    oracle = zarr.open_group(tmp_path / "zarr", mode="w", zarr_format=3)
+    for i, (data, forced) in enumerate(_cases(rng)):
+        chunks, shards = chunk_layout(data.shape, data.itemsize)
+        if forced is not None:
+            chunks = forced
+            shards = (-(-max(1, data.shape[0]) // forced[0]) * forced[0], *chunks[1:])
+        names = ("N", *([None] * (data.ndim - 1)))
+        _zarr_array(oracle, f"a{i}", data, chunks, shards, names)
+        write_sharded_array(tmp_path / "ours" / f"a{i}", data, chunks=chunks, shards=shards, zstd_level=ZSTD_LEVEL,
+                            attributes=ATTRS, dimension_names=names)
+        theirs, ours = _files(tmp_path / "zarr" / f"a{i}"), _files(tmp_path / "ours" / f"a{i}")
+        assert sorted(ours) == sorted(theirs), (data.dtype, data.shape)
+        for name in theirs:
+            assert ours[name] == theirs[name], (data.dtype, data.shape, name)
+        read = zarr.open_array(tmp_path / "ours" / f"a{i}", mode="r")
+        np.testing.assert_array_equal(read[...], data)
+        assert read.dtype == data.dtype
+
+
+def test_group_metadata_is_the_bytes_zarr_writes(tmp_path: Path) -> None:
+    attrs: dict[str, Any] = {"schema_id": "x", "tokens": ["a", "b"], "n": 3, "f": 0.5, "none": None}
+    zarr.open_group(tmp_path / "zarr", mode="w", zarr_format=3, attributes=attrs)
+    write_group_json(tmp_path / "ours", attrs)
+    assert _files(tmp_path / "ours") == _files(tmp_path / "zarr")
+
+
+@pytest.mark.parametrize("spec", [s for s in ALL_SPECS if isinstance(s, GroupSpec)], ids=lambda s: s.id)
+def test_write_group_matches_zarrs_writer_for_every_spec(spec: GroupSpec, tmp_path: Path) -> None:
+    arrays, attrs = random_group_data(spec, np.random.default_rng(5), samples=3)
+    path = write_group(tmp_path / "ours", spec, arrays, attrs)
+    stored = zarr.open_group(path, mode="r")
+    root = zarr.open_group(tmp_path / "zarr", mode="w", zarr_format=3, attributes=stored.attrs.asdict())
+    for sub in spec.subgroups:
+        group = root.create_group(sub.name, attributes={"description": sub.description})
+        for arr in sub.arrays:
+            data = arrays[f"{sub.name}/{arr.name}"]
+            chunks, shards = chunk_layout(data.shape, data.itemsize)
+            names = tuple(d if isinstance(d, str) else None for d in arr.shape)
+            target = group.create_array(
+                arr.name, shape=data.shape, dtype=data.dtype, chunks=chunks, shards=shards,
+                compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
+                config={"write_empty_chunks": True}, dimension_names=names,
+                attributes={"description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets},
+            )
+            if data.size:
+                target[...] = data
+    assert _files(path) == _files(tmp_path / "zarr")
+
+
+def test_a_layout_that_is_not_one_shard_of_whole_chunks_is_refused(tmp_path: Path) -> None:
+    data = np.zeros((10, 3), dtype=np.float32)
+    for chunks, shards in (((4, 3), (10, 3)), ((4, 2), (12, 2)), ((4, 3), (8, 3))):
+        with pytest.raises(SchemaError, match="shards"):
+            write_sharded_array(tmp_path / "a", data, chunks=chunks, shards=shards, zstd_level=3, attributes={},
+                                dimension_names=("N", None))
+    with pytest.raises(SchemaError, match="numeric"):
+        write_sharded_array(tmp_path / "b", np.array(["x"]), chunks=(1,), shards=(1,), zstd_level=3, attributes={},
+                            dimension_names=("N",))
