@@ -11,9 +11,11 @@ where an array is declared, a tuple of arrays where one is), so a tampered file 
 `DataFileError` rather than reaching a stage as a value of the wrong kind.
 
 The archive holds `__tree__.npy` (the tree as UTF-8 JSON in a uint8 array, with each array replaced by
-a reference) and one `<n>.npy` member per array, so `numpy.load(path)` can open it too. Members carry a
-fixed timestamp, so equal outputs give byte-identical files: a resumed run can be compared with an
-uninterrupted one byte for byte. Object arrays are refused because reading them needs pickle.
+a reference) and one member per array: `<n>.blosc` (Blosc-compressed, the default) or `<n>.npy` (raw,
+with `compress=False`, for empty arrays, and in every archive written before compression: those read
+as ever), see `members.py`; `numpy.load(path)` can open an uncompressed one. Members carry a fixed
+timestamp and Blosc is deterministic, so equal outputs give byte-identical files: a resumed run can be
+compared with an uninterrupted one byte for byte. Object arrays are refused because reading them needs pickle.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ import json
 import types as pytypes
 import typing
 import zipfile
-import zlib
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError, StageError
+from superflow.pipeline.dag.members import member_name, read_member, stored_name, write_member
 
 TREE_MEMBER = "__tree__.npy"
 _ARRAY_TAG = "__ndarray__"
@@ -41,8 +43,6 @@ _DATACLASS_TAG = "__dataclass__"
 _FIELDS = "fields"
 _TAGS = frozenset({_ARRAY_TAG, _SCALAR_TAG, _TUPLE_TAG, _DATACLASS_TAG})
 MAX_DEPTH = 64  # nesting a stage's outputs never comes near (a stored tree is ~6 levels deep)
-MAP_MIN_BYTES = 1 << 20  # members at least this large are memory-mapped when read
-_FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip can hold; any constant would do
 
 
 class TreeError(ValueError):
@@ -221,18 +221,14 @@ def _hint_text(hint: Any) -> str:
     return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
-def write_tree(handle: Any, tree: Any, *, compress: bool = False, types: Collection[type] = ()) -> None:
-    """Write `tree` as an npz archive to the open binary file `handle` (its dataclasses of `types` only)."""
+def write_tree(handle: Any, tree: Any, *, compress: bool = True, types: Collection[type] = ()) -> None:
+    """Write `tree` as an npz archive to the open binary file `handle` (its dataclasses of `types` only);
+    its arrays Blosc-compressed when `compress`, raw otherwise (`members.py`)."""
     skeleton, arrays = encode_tree(tree, types)
-    members = [(TREE_MEMBER, np.frombuffer(skeleton, dtype=np.uint8))]
-    members += [(f"{i}.npy", a) for i, a in enumerate(arrays)]
-    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    with zipfile.ZipFile(handle, mode="w", compression=method, allowZip64=True) as archive:
-        for name, array in members:
-            info = zipfile.ZipInfo(name, date_time=_FIXED_TIME)
-            info.compress_type = method
-            with archive.open(info, mode="w", force_zip64=True) as member:
-                np.lib.format.write_array(member, array, allow_pickle=False)
+    with zipfile.ZipFile(handle, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        write_member(archive, TREE_MEMBER, np.frombuffer(skeleton, dtype=np.uint8))
+        for i, array in enumerate(arrays):
+            write_member(archive, member_name(i, array, compress), array)
 
 
 def read_tree(path: Path, keys: Collection[str] | None = None, *, types: Collection[type] = ()) -> Any:
@@ -240,20 +236,20 @@ def read_tree(path: Path, keys: Collection[str] | None = None, *, types: Collect
     the other members are not read), rebuilding dataclasses of `types` only. Raises DataFileError when
     it is truncated, corrupt, or holds a tree `write_tree` cannot have written (one line, no traceback).
 
-    A large uncompressed member is mapped copy-on-write rather than copied (its pages come from the
-    page cache when touched, and writing to the array changes only this process's copy); its zip CRC-32
-    is checked all the same, so a damaged file never decodes to wrong values.
+    A large raw member is mapped copy-on-write rather than copied (its pages come from the page cache
+    when touched, and writing to the array changes only this process's copy); a Blosc one is read whole
+    and decompressed. Either way its zip CRC-32 is checked, so a damaged file never decodes to wrong values.
     """
     try:
         with zipfile.ZipFile(path) as archive, open(path, "rb") as raw:
-            tree = _parse(_read_member(archive, raw, path, TREE_MEMBER).tobytes())
+            tree = _parse(read_member(archive, raw, path, TREE_MEMBER).tobytes())
             if keys is not None and isinstance(tree, dict):
                 missing = sorted(set(keys) - set(tree))
                 if missing:
                     raise KeyError(f"outputs {missing} not in the archive")
                 tree = {k: tree[k] for k in keys}
             wanted = sorted(set(_array_refs(tree, 0)))
-            arrays = {i: _read_member(archive, raw, path, f"{i}.npy") for i in wanted}
+            arrays = {i: read_member(archive, raw, path, stored_name(archive, i)) for i in wanted}
         return _decode(tree, arrays, type_table(types))
     except (OSError, zipfile.BadZipFile, KeyError, ValueError) as exc:  # TreeError is a ValueError
         raise DataFileError(f"stage output {path} is unreadable ({exc})") from None
@@ -274,34 +270,3 @@ def _array_refs(node: Any, depth: int) -> Iterator[int]:
     elif isinstance(node, list):
         for value in node:
             yield from _array_refs(value, depth + 1)
-
-
-def _read_member(archive: zipfile.ZipFile, raw: Any, path: Path, name: str) -> np.ndarray:
-    info = archive.getinfo(name)
-    if info.compress_type != zipfile.ZIP_STORED or info.file_size < MAP_MIN_BYTES:
-        with archive.open(info) as member:
-            return np.lib.format.read_array(member, allow_pickle=False)
-    raw.seek(info.header_offset)
-    local = raw.read(30)
-    if len(local) != 30 or local[:4] != b"PK\x03\x04":
-        raise zipfile.BadZipFile(f"member {name}: bad local header")
-    start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + int.from_bytes(local[28:30], "little")
-    raw.seek(start)
-    version = np.lib.format.read_magic(raw)
-    if version not in ((1, 0), (2, 0)):
-        with archive.open(info) as member:
-            return np.lib.format.read_array(member, allow_pickle=False)
-    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-    shape, fortran, dtype = reader(raw)
-    if dtype.hasobject:
-        raise ValueError(f"member {name} is an object array")
-    offset = raw.tell()
-    header_len = offset - start
-    raw.seek(start)
-    crc = zlib.crc32(raw.read(header_len))
-    if offset - start + dtype.itemsize * int(np.prod(shape, dtype=np.int64)) != info.file_size:
-        raise zipfile.BadZipFile(f"member {name}: its size does not match its header")
-    array = np.memmap(path, dtype=dtype, mode="c", offset=offset, shape=shape, order="F" if fortran else "C")
-    if zlib.crc32(array, crc) != info.CRC:
-        raise zipfile.BadZipFile(f"member {name}: CRC-32 mismatch (the file is damaged)")
-    return array

@@ -60,7 +60,7 @@ class RunOptions:
     force: bool = False  # recompute the selected stages even where up to date
     strict: bool = False  # stop at the first quarantined sample instead of recording it
     progress: bool = True  # a tqdm bar per stage
-    compress: bool = False  # deflate stored outputs
+    compress: bool = True  # Blosc-compress stored outputs (False: raw .npy members, memory-mapped when read)
     keep_intermediates: bool = False  # keep the graph's intermediates instead of releasing them once consumed
 
 

@@ -134,7 +134,7 @@ class ArtifactStore:
     """
 
     root: Path
-    compress: bool = False  # deflate the npz members: smaller, slower
+    compress: bool = True  # Blosc-compress the arrays (`members.py`); False: raw, memory-mapped when read
     types: tuple[type, ...] = ()
 
     def stage_dir(self, stage: str) -> Path:
