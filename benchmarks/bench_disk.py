@@ -3,9 +3,12 @@
 World: the `make demo` world by default (`superflow.synth` defaults: 2 scenes x 40 keyframes, six
 640x360 cameras, 1152 azimuth steps), generated once into `--world` and reused. The pipeline runs as the
 demo does (`--dataset synthetic`, `superpixels.backend=synthetic_gt`, the processes scheduler with
-`--workers` workers), into a fresh output folder, twice: with `keep_intermediates` (what every run did
-before intermediates were released) and with the default (each unit's intermediates released once every
-stage reading them is done).
+`--workers` workers), into a fresh output folder, once per mode: `release` is the default (each unit's
+intermediates released once every stage reading them is done, the work store's arrays Blosc-compressed),
+`keep` keeps the intermediates (`keep_intermediates`), and a `-raw` suffix writes raw `.npy` members
+(`RunOptions.compress=False`: what every run wrote before compression). With `--repeat N` the modes
+run N times, interleaved, and the medians are printed (the ratios to the first mode's wall time and
+summed task time are the figures to read on a loaded machine).
 
 While a run goes, a thread sums the sizes of the regular files under OUT/work every `--poll-s` seconds
 (hidden temporaries included: they take disk too); the peak is its largest sum, and the last poll after
@@ -16,7 +19,8 @@ folder, the shards (OUT/shards at the end), and the peak work folder over the sh
 
 Usage:
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_disk.py [--world /tmp/superflow_demo_world]
-        [--keyframes 40] [--scenes 2] [--unit-samples 40] [--workers 2] [--poll-s 0.2] [--modes keep,release]
+        [--keyframes 40] [--scenes 2] [--unit-samples 40] [--workers 2] [--poll-s 0.2]
+        [--modes keep-raw,release-raw,release] [--repeat 1]
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import shutil  # noqa: E402
+import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
@@ -87,7 +92,7 @@ def run_mode(world: SynthConfig, out: Path, *, keep: bool, compress: bool, unit_
         raise SystemExit(result.summary.format())
     samples = sum(s.samples_ok for s in result.summary.stages if s.stage == "write")
     return {"samples": samples, "peak": peak.peak, "final": peak.last, "shards": folder_bytes(out / "shards"),
-            "wall_s": time.perf_counter() - started}
+            "wall_s": time.perf_counter() - started, "task_s": sum(s.compute_s for s in result.summary.stages)}
 
 
 def main() -> None:
@@ -98,8 +103,14 @@ def main() -> None:
     parser.add_argument("--unit-samples", type=int, default=40)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--poll-s", type=float, default=0.2)
-    parser.add_argument("--modes", default="keep,release", help="keep | release | release-compress (deflated store)")
+    parser.add_argument("--modes", default="release-raw,release",
+                        help="comma-separated: keep | release, each optionally with -raw (uncompressed work store)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per mode, interleaved; medians printed")
     args = parser.parse_args()
+    modes = args.modes.split(",")
+    bad = [m for m in modes if m.removesuffix("-raw") not in ("keep", "release")]
+    if bad:
+        parser.error(f"unknown mode(s) {bad}")
     world = SynthConfig(out=args.world, scenes=args.scenes, keyframes=args.keyframes, skip_existing=True)
     generate_world(world)
     print(f"world {args.world}: {args.scenes} scenes x {args.keyframes} keyframes, {world.image_width}x"
@@ -107,15 +118,23 @@ def main() -> None:
           f"{os.cpu_count()} cores (shared)", flush=True)
     scratch = Path(tempfile.mkdtemp(prefix="bench_disk_"))
     try:
-        print(f"{'mode':8} {'samples':>7} {'peak work':>14} {'final work':>14} {'shards':>14} {'peak/shards':>11} {'wall':>7}")
-        for mode in args.modes.split(","):
-            f = run_mode(world, scratch / mode, keep=mode == "keep", compress=mode.endswith("compress"), unit_samples=args.unit_samples,
-                         workers=args.workers, poll_s=args.poll_s)
-            n = f["samples"]
-            print(f"{mode:8} {n:7d} {f['peak'] / n / MIB:8.2f} MiB/s {f['final'] / n / MIB:8.2f} MiB/s "
-                  f"{f['shards'] / n / MIB:8.2f} MiB/s {f['peak'] / f['shards']:11.2f} {f['wall_s']:6.0f}s", flush=True)
-            print(f"{'':8} {'':7} {f['peak'] / MIB:10.1f} MiB {f['final'] / MIB:10.1f} MiB {f['shards'] / MIB:10.1f} MiB "
-                  "(totals)", flush=True)
+        runs: dict[str, list[dict[str, float]]] = {m: [] for m in modes}
+        for _ in range(args.repeat):
+            for mode in modes:
+                runs[mode].append(run_mode(world, scratch / mode, keep=mode.startswith("keep"),
+                                           compress=not mode.endswith("-raw"), unit_samples=args.unit_samples,
+                                           workers=args.workers, poll_s=args.poll_s))
+        print(f"{'mode':11} {'samples':>7} {'peak work':>14} {'final work':>14} {'shards':>14} {'peak/shards':>11} "
+              f"{'wall':>7} {'wall/first':>10} {'tasks':>7} {'tasks/first':>11}")
+        first = {k: statistics.median(f[k] for f in runs[modes[0]]) for k in ("wall_s", "task_s")}
+        for mode in modes:
+            f = {k: statistics.median(r[k] for r in runs[mode]) for k in runs[mode][0]}
+            n, walls = f["samples"], ", ".join(f"{r['wall_s']:.1f}" for r in runs[mode])
+            print(f"{mode:11} {n:7.0f} {f['peak'] / n / MIB:8.2f} MiB/s {f['final'] / n / MIB:8.2f} MiB/s "
+                  f"{f['shards'] / n / MIB:8.2f} MiB/s {f['peak'] / f['shards']:11.2f} {f['wall_s']:6.1f}s "
+                  f"{f['wall_s'] / first['wall_s']:10.2f} {f['task_s']:6.1f}s {f['task_s'] / first['task_s']:11.2f}", flush=True)
+            print(f"{'':11} {'':7} {f['peak'] / MIB:10.1f} MiB {f['final'] / MIB:10.1f} MiB {f['shards'] / MIB:10.1f} MiB "
+                  f"(totals; walls {walls} s)", flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
