@@ -35,7 +35,7 @@ SMALLEST: dict[str, tuple[str, ...]] = {
     "bench_startup.py": ("--samples", "1", "--repeats", "1", "--schedulers", "sync", "--world", "{tmp}/world"),
     "bench_superpixels.py": ("--images", "1", "--height", "96", "--width", "160"),
     "bench_disk.py": ("--world", "{tmp}/world", "--scenes", "1", "--keyframes", "2", "--unit-samples", "1",
-                      "--workers", "1", "--modes", "keep,release"),
+                      "--workers", "1", "--modes", "keep-raw,release"),
     "bench_train_step.py": ("step", "--backbone", "minkunet18", "--width-scale", "0.125", "--batch", "1", "--steps",
                             "1", "--warmup", "0", "--workers", "0", "--points", "2000", "--samples", "2"),
     "bench_waymo.py": ("--frames", "2", "--top", "8x64", "--image-width", "48", "--projection", "--out", "{tmp}/waymo"),
