@@ -113,8 +113,10 @@ def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
 
     One binary search per kernel column (dx, dy) finds where the column's lowest query
     ``(x + dx, y + dy, z - k // 2)`` would sit among the sorted keys; the column's ``k`` queries are
-    consecutive keys, so the (at most ``k``) table entries from there on hold all of them. That is
-    ``k**2`` searches instead of ``k**3``, and the same pairs a search per offset finds.
+    consecutive keys, so the (at most ``k``) table entries from there on hold all of them. Being a
+    neighbour is symmetric (``o`` sees ``i`` at offset ``d`` exactly when ``i`` sees ``o`` at ``-d``), so
+    only the columns up to the centre one are searched and each hit also fills its mirror entry:
+    ``(k**2 + 1) / 2`` searches instead of ``k**3``, and the same pairs a search per offset finds.
 
     Args:
         keys: (N,) int64 unique keys (`encode`), any order.
@@ -131,9 +133,10 @@ def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
         return table
     steps = torch.arange(side, device=keys.device)
     columns = kernel_offsets(side, device=keys.device)[::side]  # (k**2, 3): every (dx, dy) at dz = -(k // 2)
+    centre = (side * side - 1) // 2  # (0, 0): its own mirror
     flat_table = table.view(-1)
     # Flat index ops throughout: CPU advanced indexing on 2-D tensors costs several times more.
-    for column, low in enumerate(encode_offsets(columns).tolist()):
+    for column, low in enumerate(encode_offsets(columns[:centre + 1]).tolist()):
         first = keys + low  # (N,) lowest query of this column per row
         slots = (torch.searchsorted(sorted_keys, first).unsqueeze(1) + steps).view(-1)  # (N * k,) candidates
         inside = slots < n
@@ -141,9 +144,13 @@ def neighbour_table(keys: Tensor, kernel_size: int) -> Tensor:
         dz = sorted_keys.index_select(0, slots) - first.repeat_interleave(side)  # 0..k-1: a key of this column
         hit = ((dz >= 0) & (dz < side) & inside).nonzero().squeeze(1)
         found = slots.index_select(0, hit)
-        target = (column * side + dz.index_select(0, hit)) * n + torch.div(hit, side, rounding_mode="floor")
+        dz_hit = dz.index_select(0, hit)
+        out_rows = torch.div(hit, side, rounding_mode="floor")
         rows = found if perm is None else perm.index_select(0, found)
-        flat_table.index_copy_(0, target, rows.to(index_dtype))
+        flat_table.index_copy_(0, (column * side + dz_hit) * n + out_rows, rows.to(index_dtype))
+        if column != centre:  # row `rows` sees row `out_rows` at the opposite offset
+            mirror = ((side * side - 1 - column) * side + (side - 1 - dz_hit)) * n + rows
+            flat_table.index_copy_(0, mirror, out_rows.to(index_dtype))
     return table
 
 
