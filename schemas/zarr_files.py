@@ -16,7 +16,7 @@ import json
 import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import google_crc32c
 import numpy as np
@@ -62,14 +62,18 @@ def write_sharded_array(path: Path, data: np.ndarray, *, chunks: tuple[int, ...]
         return  # zarr stores no shard for an empty array: every read of it is empty
     shard = path.joinpath("c", *("0",) * data.ndim)
     shard.parent.mkdir(parents=True, exist_ok=True)
-    shard.write_bytes(_shard_bytes(data, chunks[0], shards[0], zstd_level))
+    with open(shard, "wb") as handle:
+        _write_shard(handle, data, chunks[0], shards[0], zstd_level)
 
 
-def _shard_bytes(data: np.ndarray, rows: int, shard_rows: int, zstd_level: int) -> bytes:
-    """The chunks one after the other, then the index of (offset, size) pairs and its checksum."""
+def _write_shard(handle: BinaryIO, data: np.ndarray, rows: int, shard_rows: int, zstd_level: int) -> None:
+    """The chunks one after the other, then the index of (offset, size) pairs and its checksum.
+
+    Each chunk goes to the file as soon as it is compressed: holding them all for one write made every
+    chunk's output a fresh allocation, whose page faults cost as much as the compression here.
+    """
     codec = Zstd(level=zstd_level, checksum=False)
     values = np.ascontiguousarray(data, dtype=data.dtype.newbyteorder("<"))
-    pieces: list[bytes] = []
     index: list[int] = []
     offset = 0
     for start in range(0, shard_rows, rows):
@@ -78,13 +82,13 @@ def _shard_bytes(data: np.ndarray, rows: int, shard_rows: int, zstd_level: int) 
             padded = np.zeros((rows, *values.shape[1:]), dtype=values.dtype)
             padded[:chunk.shape[0]] = chunk
             chunk = padded
-        encoded = bytes(codec.encode(chunk))
-        encoded += struct.pack("<I", google_crc32c.value(encoded))
-        pieces.append(encoded)
-        index += (offset, len(encoded))
-        offset += len(encoded)
+        encoded = codec.encode(chunk)
+        handle.write(encoded)
+        handle.write(struct.pack("<I", google_crc32c.value(encoded)))
+        index += (offset, len(encoded) + 4)
+        offset += len(encoded) + 4
     table = struct.pack(f"<{len(index)}Q", *index)
-    return b"".join(pieces) + table + struct.pack("<I", google_crc32c.value(table))
+    handle.write(table + struct.pack("<I", google_crc32c.value(table)))
 
 
 def _array_metadata(data: np.ndarray, chunks: tuple[int, ...], shards: tuple[int, ...], zstd_level: int,
