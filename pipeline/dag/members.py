@@ -19,6 +19,7 @@ the stored values are the same either way, so no fingerprint changes and a resum
 from __future__ import annotations
 
 import io
+import re
 import zipfile
 import zlib
 from typing import IO, Any
@@ -33,6 +34,11 @@ MAP_MIN_BYTES = 1 << 20  # raw members at least this large are memory-mapped whe
 _BLOSC = Blosc(cname="lz4", clevel=5, shuffle=Blosc.SHUFFLE)  # measured in benchmarks/README.md (issue 22.5)
 _BLOSC_HEADER = 16  # version, versionlz, flags, typesize, then nbytes, blocksize, cbytes (uint32 LE)
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip can hold; any constant would do
+# The header numpy writes for a plain array, e.g. {'descr': '|u1', 'fortran_order': False, 'shape': (900, 1600), }.
+# numpy parses every header with `ast.literal_eval` (~0.25 ms, as long as decompressing a label map);
+# this exact form is read by the pattern, anything else by numpy.
+_PLAIN_HEADER = re.compile(r"\{'descr': '([<>|=][A-Za-z][0-9]*)', 'fortran_order': (True|False), "
+                           r"'shape': \(((?:[0-9]+, )*(?:[0-9]+,?)?)\), \} *\n")
 
 
 def member_name(index: int, array: np.ndarray, compress: bool) -> str:
@@ -80,20 +86,27 @@ def read_member(archive: zipfile.ZipFile, raw: IO[bytes], path: Any, name: str) 
     if name.endswith(BLOSC_SUFFIX):
         return _read_blosc(archive.read(info), name)  # ZipFile.read checks the CRC-32
     if info.compress_type != zipfile.ZIP_STORED or info.file_size < MAP_MIN_BYTES:
-        with archive.open(info) as member:
-            return np.lib.format.read_array(member, allow_pickle=False)
+        return _read_raw(archive.read(info), name)  # ZipFile.read checks the CRC-32
     return _map_member(archive, info, raw, path)
+
+
+def _read_raw(data: bytes, name: str) -> np.ndarray:
+    """A .npy member's array from its bytes (a copy: the bytes go)."""
+    stream = io.BytesIO(data)
+    shape, fortran, dtype = read_header(stream, name)
+    body = memoryview(data)[stream.tell():]
+    count = int(np.prod(shape, dtype=np.int64))
+    if dtype.itemsize == 0:  # nothing to count bytes by: numpy's reader
+        return np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)
+    if len(body) != dtype.itemsize * count:
+        raise ValueError(f"member {name}: {len(body)} bytes of data, its header says {count} x {dtype}")
+    return np.frombuffer(body, dtype=dtype, count=count).reshape(shape, order="F" if fortran else "C").copy(
+        order="F" if fortran else "C")
 
 
 def _read_blosc(data: bytes, name: str) -> np.ndarray:
     stream = io.BytesIO(data)
-    version = np.lib.format.read_magic(stream)
-    reader = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}.get(version)
-    if reader is None:
-        raise ValueError(f"member {name}: .npy header version {version}, not 1.0 or 2.0")
-    shape, fortran, dtype = reader(stream)
-    if dtype.hasobject:
-        raise ValueError(f"member {name} is an object array")
+    shape, fortran, dtype = read_header(stream, name)
     frame = memoryview(data)[stream.tell():]
     out = np.empty(shape[::-1] if fortran else shape, dtype=dtype)
     if len(frame) < _BLOSC_HEADER:
@@ -109,6 +122,29 @@ def _read_blosc(data: bytes, name: str) -> np.ndarray:
     return out.T if fortran else out
 
 
+def read_header(stream: IO[bytes], name: str) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """(shape, fortran_order, dtype) of the .npy header at the stream's position, which is left just
+    past it; ValueError for a header version other than 1.0 / 2.0 or an object dtype."""
+    start = stream.tell()
+    version = np.lib.format.read_magic(stream)
+    if version not in ((1, 0), (2, 0)):
+        raise ValueError(f"member {name}: .npy header version {version}, not 1.0 or 2.0")
+    width = 2 if version == (1, 0) else 4
+    length = int.from_bytes(stream.read(width), "little")
+    match = _PLAIN_HEADER.fullmatch(stream.read(length).decode("latin1"))
+    if match is None:  # another form numpy may write: numpy's own parser
+        stream.seek(start + 6 + 2)
+        reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = reader(stream)
+    else:
+        dtype = np.dtype(match.group(1))
+        fortran = match.group(2) == "True"
+        shape = tuple(int(v) for v in match.group(3).split(",") if v.strip())
+    if dtype.hasobject:
+        raise ValueError(f"member {name} is an object array")
+    return shape, fortran, dtype
+
+
 def _map_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, raw: IO[bytes], path: Any) -> np.ndarray:
     """A large raw member mapped copy-on-write, its CRC-32 checked over the mapping."""
     name = info.filename
@@ -118,14 +154,7 @@ def _map_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, raw: IO[bytes],
         raise zipfile.BadZipFile(f"member {name}: bad local header")
     start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + int.from_bytes(local[28:30], "little")
     raw.seek(start)
-    version = np.lib.format.read_magic(raw)
-    if version not in ((1, 0), (2, 0)):
-        with archive.open(info) as member:
-            return np.lib.format.read_array(member, allow_pickle=False)
-    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-    shape, fortran, dtype = reader(raw)
-    if dtype.hasobject:
-        raise ValueError(f"member {name} is an object array")
+    shape, fortran, dtype = read_header(raw, name)
     offset = raw.tell()
     raw.seek(start)
     crc = zlib.crc32(raw.read(offset - start))

@@ -184,3 +184,35 @@ def test_the_store_compresses_by_default_and_reads_a_unit_of_the_earlier_codec(t
     old.write_bytes(bytes(data))
     with pytest.raises(DataFileError, match=r"CRC-32.*recompute it: run the same command with --stage st --force"):
         store.read_outputs("st", "old-000")
+
+
+@pytest.mark.parametrize("name", sorted(ARRAYS))
+def test_the_fast_header_reader_agrees_with_numpys(name: str) -> None:
+    from superflow.pipeline.dag.members import read_header
+
+    stream = io.BytesIO()
+    np.lib.format.write_array(stream, ARRAYS[name], allow_pickle=False)
+    for at in (0, 5):  # at the start of a stream and after other bytes
+        data = b"x" * at + stream.getvalue()
+        ours, theirs = io.BytesIO(data), io.BytesIO(data)
+        ours.seek(at)
+        theirs.seek(at)
+        version = np.lib.format.read_magic(theirs)
+        numpy_reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        assert read_header(ours, name) == numpy_reader(theirs)
+        assert ours.tell() == theirs.tell()
+
+
+def test_a_header_in_another_form_goes_to_numpys_parser_and_an_object_dtype_is_refused() -> None:
+    from superflow.pipeline.dag.members import read_header
+
+    structured = np.zeros(3, dtype=[("a", "<i4"), ("b", "<f8")])
+    stream = io.BytesIO()
+    np.lib.format.write_array(stream, structured, allow_pickle=False)
+    stream.seek(0)
+    assert read_header(stream, "s") == ((3,), False, structured.dtype)
+    stream = io.BytesIO()
+    np.lib.format.write_array_header_1_0(stream, {"descr": "|O", "fortran_order": False, "shape": (2,)})
+    stream.seek(0)
+    with pytest.raises(ValueError, match="object array"):
+        read_header(stream, "o")
