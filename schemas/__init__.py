@@ -25,7 +25,7 @@ from superflow.schemas.errors import (
     SuperFlowError,
 )
 from superflow.schemas.frames import FrameRow, frames_columns
-from superflow.schemas.groups import group_dims, open_group, read_rows, sample_slice, verify_group, write_group
+from superflow.schemas.groups import group_dims, open_group, read_rows, row_source, sample_slice, verify_group, write_group
 from superflow.schemas.index_tables import FRAMES, MANIFEST, QUARANTINED_PREFIX, STATUS_OK
 from superflow.schemas.packing import pack_group, split_group
 from superflow.schemas.scans import SCANS, SCANS_DIR, scans_relpath
@@ -80,6 +80,7 @@ __all__ = [
     "open_group",
     "pack_group",
     "read_rows",
+    "row_source",
     "read_table",
     "read_tables",
     "sample_slice",

@@ -37,7 +37,7 @@ from superflow.schemas.group_checks import (
     check_values,
     resolve_dims,
 )
-from superflow.schemas.zarr_files import write_group_json, write_sharded_array
+from superflow.schemas.zarr_files import ShardedArrayReader, write_group_json, write_sharded_array
 from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR, ArraySpec, GroupSpec, check_identity
 
 logger = logging.getLogger(__name__)
@@ -138,7 +138,13 @@ def check_chunks_present(array: zarr.Array, key: str, spec: GroupSpec, where: st
         )
 
 
-def read_rows(array: zarr.Array, key: str, spec: GroupSpec, where: str, rows: slice = slice(None)) -> np.ndarray:
+def row_source(group: zarr.Group, path: Path, key: str) -> zarr.Array | ShardedArrayReader:
+    """Array `key` of a group opened from `path`, for `read_rows`: read straight from its files when it
+    has the layout `write_group` writes (~3 ms less a read than zarr's machinery), else zarr's array."""
+    return ShardedArrayReader.open(path / key) or group[key]
+
+
+def read_rows(array: zarr.Array | ShardedArrayReader, key: str, spec: GroupSpec, where: str, rows: slice = slice(None)) -> np.ndarray:
     """`array[rows]`, with a chunk that fails its checksum or does not decode reported as one
     `CorruptChunkError` naming the group (`where`) and the array (`key`)."""
     try:

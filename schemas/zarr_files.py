@@ -125,3 +125,87 @@ def _data_type(dtype: np.dtype) -> str:
 def _write_json(path: Path, document: Mapping[str, Any]) -> None:
     path.write_bytes(json.dumps(document, allow_nan=True, indent=JSON_INDENT).encode())
 
+
+
+class ShardedArrayReader:
+    """Rows of one array of this layout read straight from its shard file (zarr's machinery costs ~3 ms
+    a read, more than decoding the chunks a training sample needs).
+
+    `reader[rows]` (a slice with step 1) checks the shard index's and every chunk's CRC-32C and raises
+    ValueError naming the checksum, or the decode failure, when the bytes on disk are bad, as zarr does.
+    """
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype, chunk_rows: int, shard_rows: int) -> None:
+        self.path, self.shape, self.dtype = path, shape, dtype
+        self._chunk_rows, self._chunks = chunk_rows, shard_rows // chunk_rows
+        self._index: np.ndarray | None = None
+        self._codec = Zstd()
+
+    @classmethod
+    def open(cls, path: Path) -> ShardedArrayReader | None:
+        """The reader of the array folder `path`, or None when its zarr.json is not exactly this layout."""
+        try:
+            meta = json.loads((path / ZARR_JSON).read_bytes())
+            dtype = np.dtype(meta["data_type"])
+            shape, shards = tuple(meta["shape"]), tuple(meta["chunk_grid"]["configuration"]["chunk_shape"])
+            chunks = tuple(meta["codecs"][0]["configuration"]["chunk_shape"])
+            level = meta["codecs"][0]["configuration"]["codecs"][1]["configuration"]["level"]
+            expected = _array_metadata(np.empty((0, *shape[1:]), dtype), chunks, shards, level,
+                                       meta["attributes"], meta["dimension_names"])
+        except (OSError, ValueError, KeyError, IndexError, TypeError, SchemaError):
+            return None
+        expected["shape"] = list(shape)
+        if meta != expected or not shape or chunks[1:] != shards[1:] or shards[0] % chunks[0]:
+            return None
+        return cls(path, shape, dtype, chunks[0], shards[0])
+
+    def __getitem__(self, rows: slice) -> np.ndarray:
+        start, stop, step = rows.indices(self.shape[0])
+        if step != 1:
+            raise ValueError(f"{self.path}: rows are read as a slice with step 1, not {step}")
+        stop = max(start, stop)
+        out = np.empty((stop - start, *self.shape[1:]), dtype=self.dtype)
+        if stop == start:
+            return out
+        index = self._read_index()
+        first, last = start // self._chunk_rows, (stop - 1) // self._chunk_rows
+        chunk_shape = (self._chunk_rows, *self.shape[1:])
+        with open(self._shard, "rb") as handle:
+            for chunk in range(first, last + 1):
+                offset, size = (int(v) for v in index[chunk])
+                handle.seek(offset)
+                encoded = handle.read(size)
+                if len(encoded) != size or size < 4 or struct.unpack("<I", encoded[-4:])[0] != google_crc32c.value(encoded[:-4]):
+                    raise ValueError(f"{self._shard}: chunk {chunk}: stored and computed checksum do not match")
+                values = np.frombuffer(self._codec.decode(encoded[:-4]), dtype=self.dtype.newbyteorder("<"))
+                if values.size != np.prod(chunk_shape):
+                    raise ValueError(f"{self._shard}: chunk {chunk} decodes to {values.size} values, not {np.prod(chunk_shape)}")
+                lo = max(start, chunk * self._chunk_rows)
+                hi = min(stop, (chunk + 1) * self._chunk_rows)
+                base = chunk * self._chunk_rows
+                out[lo - start:hi - start] = values.reshape(chunk_shape)[lo - base:hi - base]
+        return out
+
+    @property
+    def _shard(self) -> Path:
+        return self.path.joinpath("c", *("0",) * len(self.shape))
+
+    def _read_index(self) -> np.ndarray:
+        """(chunks, 2) offset and size of every chunk, its checksum checked (read once)."""
+        if self._index is None:
+            width = 16 * self._chunks + 4
+            with open(self._shard, "rb") as handle:
+                handle.seek(0, 2)
+                end = handle.tell()
+                if end < width:
+                    raise ValueError(f"{self._shard}: {end} bytes, shorter than its shard index")
+                handle.seek(end - width)
+                table = handle.read(width)
+            if struct.unpack("<I", table[-4:])[0] != google_crc32c.value(table[:-4]):
+                raise ValueError(f"{self._shard}: shard index: stored and computed checksum do not match")
+            index = np.frombuffer(table[:-4], dtype="<u8").reshape(self._chunks, 2)
+            missing = index == np.iinfo(np.uint64).max  # zarr's mark of a chunk never written
+            if bool(missing.any()) or bool(((index[:, 0] + index[:, 1]) > end - width).any()):
+                raise ValueError(f"{self._shard}: a chunk is missing or lies outside the file")
+            self._index = index
+        return self._index

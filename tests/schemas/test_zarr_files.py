@@ -14,7 +14,7 @@ import zarr.codecs
 from superflow.schemas import ALL_SPECS, GroupSpec, write_group
 from superflow.schemas.errors import SchemaError
 from superflow.schemas.groups import ZSTD_LEVEL, chunk_layout
-from superflow.schemas.zarr_files import write_group_json, write_sharded_array
+from superflow.schemas.zarr_files import ShardedArrayReader, write_group_json, write_sharded_array
 from superflow.synth.random_shards import random_group_data
 
 ATTRS = {"description": "d", "unit": "m", "frame": "lidar", "offsets": "points/offsets"}
@@ -112,3 +112,60 @@ def test_a_layout_that_is_not_one_shard_of_whole_chunks_is_refused(tmp_path: Pat
     with pytest.raises(SchemaError, match="numeric"):
         write_sharded_array(tmp_path / "b", np.array(["x"]), chunks=(1,), shards=(1,), zstd_level=3, attributes={},
                             dimension_names=("N",))
+
+
+def _written(tmp_path: Path, data: np.ndarray, chunk_rows: int) -> Path:
+    chunks = (chunk_rows, *data.shape[1:])
+    shards = (-(-max(1, data.shape[0]) // chunk_rows) * chunk_rows, *data.shape[1:])
+    path = tmp_path / "a"
+    write_sharded_array(path, data, chunks=chunks, shards=shards, zstd_level=ZSTD_LEVEL, attributes=ATTRS,
+                        dimension_names=("N", *([None] * (data.ndim - 1))))
+    return path
+
+
+@pytest.mark.parametrize("shape,dtype,chunk_rows", [((23, 3), np.float32, 5), ((17,), np.int64, 4), ((9, 2, 2), np.uint8, 9),
+                                                    ((0, 3), np.float32, 1)])
+def test_the_reader_returns_what_zarr_reads_for_any_rows(tmp_path: Path, shape: tuple[int, ...], dtype: type,
+                                                         chunk_rows: int) -> None:
+    data = (np.random.default_rng(0).normal(size=shape) * 100).astype(dtype)
+    path = _written(tmp_path, data, chunk_rows)
+    reader = ShardedArrayReader.open(path)
+    assert reader is not None and reader.shape == data.shape and reader.dtype == data.dtype
+    theirs = zarr.open_array(path, mode="r")
+    n = shape[0]
+    for rows in (slice(None), slice(0, 0), slice(2, 3), slice(1, n - 1), slice(chunk_rows - 1, chunk_rows + 1),
+                 slice(n - 2, n + 5), slice(-3, None)):
+        np.testing.assert_array_equal(reader[rows], theirs[rows])
+
+
+def test_damage_is_a_corrupt_chunk_error_through_read_rows(tmp_path: Path) -> None:
+    from superflow.schemas import SHARD, read_rows
+    from superflow.schemas.errors import CorruptChunkError
+
+    data = np.arange(40, dtype=np.float32).reshape(20, 2)
+    path = _written(tmp_path, data, 5)
+    shard = path / "c" / "0" / "0"
+    original = shard.read_bytes()
+    for at, message in ((10, "checksum"), (len(original) - 10, "checksum")):  # a chunk, then the index
+        damaged = bytearray(original)
+        damaged[at] ^= 0xFF
+        shard.write_bytes(bytes(damaged))
+        with pytest.raises(CorruptChunkError, match=message):
+            read_rows(ShardedArrayReader.open(path), "points/xyz", SHARD, str(tmp_path), slice(0, 20))
+    shard.write_bytes(original[:30])  # truncated
+    with pytest.raises(CorruptChunkError):
+        read_rows(ShardedArrayReader.open(path), "points/xyz", SHARD, str(tmp_path), slice(0, 20))
+    shard.unlink()
+    with pytest.raises(CorruptChunkError):
+        read_rows(ShardedArrayReader.open(path), "points/xyz", SHARD, str(tmp_path), slice(0, 20))
+
+
+def test_an_array_of_another_layout_is_left_to_zarr(tmp_path: Path) -> None:
+    group = zarr.open_group(tmp_path / "g", mode="w", zarr_format=3)
+    group.create_array("plain", shape=(10,), dtype="int32", chunks=(5,))  # default codecs, no sharding
+    assert ShardedArrayReader.open(tmp_path / "g" / "plain") is None
+    assert ShardedArrayReader.open(tmp_path / "nothing") is None
+    path = _written(tmp_path, np.zeros((4,), np.int32), 2)
+    meta = (path / "zarr.json").read_text().replace('"index_location": "end"', '"index_location": "start"')
+    (path / "zarr.json").write_text(meta)
+    assert ShardedArrayReader.open(path) is None

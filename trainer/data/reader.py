@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from superflow.schemas import SHARD, open_group, read_rows
+from superflow.schemas import SHARD, open_group, read_rows, row_source
+from superflow.schemas.zarr_files import ShardedArrayReader
 from superflow.trainer.data.arrays import CloudArrays, FrameArrays, dense_sweep_mask, point_features
 from superflow.trainer.errors import TrainerError
 
@@ -70,7 +71,7 @@ class ShardReader:
         self._load_dense = load_dense
         self._max_dense_sweeps = max_dense_sweeps
         self._intensity_scale = intensity_scale
-        self._arrays: dict[str, zarr.Array] = {}
+        self._arrays: dict[str, zarr.Array | ShardedArrayReader] = {}
         self._offsets: dict[str, np.ndarray] = {}
         self._tokens: list[str] = []
 
@@ -174,7 +175,7 @@ class ShardReader:
                     f"{found} there; re-run `superflow-pipeline run --stage write --force`"
                 )
         keys = _SPARSE + _SUPERPIXELS + (_DENSE if self._load_dense else ())
-        self._arrays = {key: group[key] for key in keys}
+        self._arrays = {key: row_source(group, self.path, key) for key in keys}
         self._offsets = {key: read_rows(group[key], key, SHARD, str(self.path)) for key in _OFFSETS}
         self._tokens = tokens
         logger.debug("opened %s (%d samples, E=%d)", self.path, len(tokens), feature_dim)
