@@ -7,10 +7,10 @@ so nothing here imports `superflow.pipeline`. Sizes are tuned for a 2-core CPU (
 (augmentation off, so the frozen backbone runs once per scan). Both probes use the same architecture
 and voxels; only the weights differ. Validation is the world's last scene.
 
-Measured by ``make demo`` from a fresh clone on the quiet 2-core machine, 2026-12-20 (the default world:
-2 scenes x 40 keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 14 min 09 s in all,
-install included (12 min 03 s without); pretraining 200 steps in 440 s, each probe + evaluation ~55 s,
-each robustness block ~30 s; linear probing mIoU 33.12 pretrained vs 11.73 random init (33.07 / 12.17
+Measured by ``make demo`` from a fresh clone on the quiet 2-core machine, 2026-12-21 (the default world:
+2 scenes x 40 keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 12 min 49 s in all,
+install included (10 min 44 s without); pretraining 200 steps in 401 s, each probe + evaluation ~45-55 s,
+each robustness block ~22 s; linear probing mIoU 33.12 pretrained vs 11.73 random init (33.07 / 12.17
 with temporal voting at sigma 0.3 m).
 
 Robustness block: both probes are also scored on four nuScenes-C corruptions at the moderate severity
