@@ -30,6 +30,7 @@ SMALLEST: dict[str, tuple[str, ...]] = {
     "bench_pipeline.py": ("--samples", "1", "--image-size", "160x96", "--repeats", "1", "--cores", "2",
                           "--world", "{tmp}/world"),
     "bench_pooling.py": ("--repeats", "1", "--width", "160", "--height", "96"),
+    "bench_shard_io.py": ("--samples", "3", "--points", "50", "--repeats", "1"),
     "bench_sparse_conv.py": ("--voxels", "300", "--channels", "4", "--repeats", "1", "--azimuths", "256",
                              "--no-spconv"),
     "bench_startup.py": ("--samples", "1", "--repeats", "1", "--schedulers", "sync", "--world", "{tmp}/world"),
