@@ -37,7 +37,6 @@ import zarr.codecs  # noqa: E402
 
 from superflow.schemas import SHARD, open_group, read_rows, row_source, write_group  # noqa: E402
 from superflow.schemas.groups import ZSTD_LEVEL, _write_tree, chunk_layout  # noqa: E402
-from superflow.schemas.spec import ZARR_ID_ATTR, ZARR_VERSION_ATTR  # noqa: E402
 from superflow.synth.random_shards import random_group_data  # noqa: E402
 
 READ_KEYS = ("points/xyz", "points/intensity", "points/superpoint", "points/label", "dense/xyz", "dense/intensity",
@@ -86,7 +85,7 @@ def spans(path: Path, samples: int) -> list[tuple[str, slice]]:
             for i in range(1, samples - 1) for key in READ_KEYS]
 
 
-def median_cpu(passes: dict[str, list[float]], name: str, run: Callable[[], None]) -> None:
+def time_cpu(passes: dict[str, list[float]], name: str, run: Callable[[], None]) -> None:
     start = time.process_time()
     run()
     passes[name].append(time.process_time() - start)
@@ -103,21 +102,20 @@ def main() -> None:
     try:
         arrays, attrs, path = shard_arrays(args, scratch)
         samples = len(attrs["sample_tokens"])
-        plain = {k: v for k, v in attrs.items() if k not in (ZARR_ID_ATTR, ZARR_VERSION_ATTR)}
         reads = spans(path, samples)
         group = open_group(path, SHARD)
         theirs = {key: group[key] for key in READ_KEYS}
         ours = {key: row_source(group, path, key) for key in READ_KEYS}
         passes: dict[str, list[float]] = {"zarr write": [], "ours write": [], "zarr read": [], "ours read": []}
         for i in range(args.repeats):
-            median_cpu(passes, "zarr write", lambda: zarr_write(scratch / f"z{i}", arrays, attrs))
-            median_cpu(passes, "ours write", lambda: _write_tree(scratch / f"o{i}", SHARD, arrays, attrs))
-            median_cpu(passes, "zarr read", lambda: [read_rows(theirs[k], k, SHARD, str(path), r) for k, r in reads])
-            median_cpu(passes, "ours read", lambda: [read_rows(ours[k], k, SHARD, str(path), r) for k, r in reads])
+            time_cpu(passes, "zarr write", lambda: zarr_write(scratch / f"z{i}", arrays, attrs))
+            time_cpu(passes, "ours write", lambda: _write_tree(scratch / f"o{i}", SHARD, arrays, attrs))
+            time_cpu(passes, "zarr read", lambda: [read_rows(theirs[k], k, SHARD, str(path), r) for k, r in reads])
+            time_cpu(passes, "ours read", lambda: [read_rows(ours[k], k, SHARD, str(path), r) for k, r in reads])
             shutil.rmtree(scratch / f"z{i}")
             shutil.rmtree(scratch / f"o{i}")
         raw = sum(a.nbytes for a in arrays.values()) / 2**20
-        print(f"shard {path}: {samples} samples, {len(arrays)} arrays, {raw:.1f} MiB raw; plain attrs {len(plain)}; "
+        print(f"shard {path}: {samples} samples, {len(arrays)} arrays, {raw:.1f} MiB raw; "
               f"{args.repeats} alternating passes, CPU time, one thread")
         for kind, per in (("write", samples), ("read", max(1, samples - 2))):
             a, b = statistics.median(passes[f"zarr {kind}"]), statistics.median(passes[f"ours {kind}"])

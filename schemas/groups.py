@@ -5,7 +5,7 @@ Zstd-compressed in chunks of about `CHUNK_BYTES` rows and stored with zarr v3 sh
 file, so a training shard is a few dozen files rather than thousands of chunk files; the pipeline caps
 shard sizes, which keeps one shard file per array small enough to write in one go. The files are
 written by `zarr_files` (the bytes zarr writes for this layout, without its per-array machinery) and
-read by zarr.
+read by zarr, or by `zarr_files` where row reads must be cheap (`row_source`).
 
 Integrity: every chunk carries a CRC-32C of its compressed bytes (zarr v3's `crc32c` codec; the shard
 index has its own), so a flipped byte fails the read instead of decoding to garbage. Empty chunks are

@@ -7,7 +7,9 @@ to write one, which made `write` the costliest geometry stage of a run. The layo
 little-endian bytes -> Zstd -> CRC-32C, the shard index (offset, size) at the end with its own CRC-32C,
 every chunk written. For that layout this module writes the same bytes zarr writes (metadata JSON
 included; `tests/schemas/test_zarr_files.py` compares the two writers file by file), with one Zstd call
-and one checksum per chunk and nothing else. Reading stays with zarr.
+and one checksum per chunk and nothing else, and `ShardedArrayReader` reads rows back the same way
+(zarr's per-read machinery cost more than decoding a training sample's chunks). An array of any other
+layout is left to zarr.
 """
 
 from __future__ import annotations
@@ -49,12 +51,11 @@ def write_sharded_array(path: Path, data: np.ndarray, *, chunks: tuple[int, ...]
         attributes: the array's attributes.
         dimension_names: one name (or None) per axis.
     """
-    if data.ndim == 0 or len(chunks) != data.ndim or len(shards) != data.ndim or len(dimension_names) != data.ndim:
-        raise SchemaError(f"{path}: an array of shape {data.shape} needs one chunk, shard and name entry per axis")
-    if tuple(chunks[1:]) != tuple(shards[1:]) or shards[0] % chunks[0] or shards[0] < data.shape[0]:
-        raise SchemaError(f"{path}: chunks {chunks} and shards {shards} are not one shard of whole chunks along axis 0")
-    if any(s != max(1, d) for s, d in zip(shards[1:], data.shape[1:])):
-        raise SchemaError(f"{path}: shards {shards} do not span the trailing axes of shape {data.shape}")
+    problem = _layout_error(data.shape, chunks, shards)
+    if problem is None and len(dimension_names) != data.ndim:
+        problem = "needs one dimension name per axis"
+    if problem is not None:
+        raise SchemaError(f"{path}: chunks {chunks} and shards {shards} for shape {data.shape}: {problem}")
     _data_type(data.dtype)  # refuse a type zarr would store otherwise before anything is written
     path.mkdir(parents=True, exist_ok=True)
     _write_json(path / ZARR_JSON, _array_metadata(data, chunks, shards, zstd_level, attributes, dimension_names))
@@ -64,6 +65,18 @@ def write_sharded_array(path: Path, data: np.ndarray, *, chunks: tuple[int, ...]
     shard.parent.mkdir(parents=True, exist_ok=True)
     with open(shard, "wb") as handle:
         _write_shard(handle, data, chunks[0], shards[0], zstd_level)
+
+
+def _layout_error(shape: Sequence[int], chunks: Sequence[int], shards: Sequence[int]) -> str | None:
+    """What keeps (shape, chunks, shards) from being this layout (one shard of whole chunks along axis 0,
+    spanning the other axes), or None."""
+    if not shape or len(chunks) != len(shape) or len(shards) != len(shape):
+        return "an array needs at least one axis, and one chunk and shard entry per axis"
+    if tuple(chunks[1:]) != tuple(shards[1:]) or shards[0] % chunks[0] or shards[0] < shape[0]:
+        return "not one shard of whole chunks along axis 0"
+    if any(s != max(1, d) for s, d in zip(shards[1:], shape[1:])):
+        return "the shards do not span the trailing axes"
+    return None
 
 
 def _write_shard(handle: BinaryIO, data: np.ndarray, rows: int, shard_rows: int, zstd_level: int) -> None:
@@ -126,7 +139,6 @@ def _write_json(path: Path, document: Mapping[str, Any]) -> None:
     path.write_bytes(json.dumps(document, allow_nan=True, indent=JSON_INDENT).encode())
 
 
-
 class ShardedArrayReader:
     """Rows of one array of this layout read straight from its shard file (zarr's machinery costs ~3 ms
     a read, more than decoding the chunks a training sample needs).
@@ -155,7 +167,7 @@ class ShardedArrayReader:
         except (OSError, ValueError, KeyError, IndexError, TypeError, SchemaError):
             return None
         expected["shape"] = list(shape)
-        if meta != expected or not shape or chunks[1:] != shards[1:] or shards[0] % chunks[0]:
+        if meta != expected or _layout_error(shape, chunks, shards) is not None:
             return None
         return cls(path, shape, dtype, chunks[0], shards[0])
 

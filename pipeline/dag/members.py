@@ -133,7 +133,7 @@ def read_header(stream: IO[bytes], name: str) -> tuple[tuple[int, ...], bool, np
     length = int.from_bytes(stream.read(width), "little")
     match = _PLAIN_HEADER.fullmatch(stream.read(length).decode("latin1"))
     if match is None:  # another form numpy may write: numpy's own parser
-        stream.seek(start + 6 + 2)
+        stream.seek(start + np.lib.format.MAGIC_LEN)
         reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
         shape, fortran, dtype = reader(stream)
     else:

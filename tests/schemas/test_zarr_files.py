@@ -25,12 +25,12 @@ def _files(root: Path) -> dict[str, bytes]:
 
 
 def _zarr_array(group: zarr.Group, name: str, data: np.ndarray, chunks: tuple[int, ...], shards: tuple[int, ...],
-                names: tuple[str | None, ...]) -> None:
+                names: tuple[str | None, ...], attributes: dict[str, Any] = ATTRS) -> None:
     """The oracle: zarr's own writer with the layout's settings."""
     target = group.create_array(
         name, shape=data.shape, dtype=data.dtype, chunks=chunks, shards=shards,
         compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
-        config={"write_empty_chunks": True}, dimension_names=names, attributes=ATTRS,
+        config={"write_empty_chunks": True}, dimension_names=names, attributes=attributes,
     )
     if data.size:
         target[...] = data
@@ -91,15 +91,8 @@ def test_write_group_matches_zarrs_writer_for_every_spec(spec: GroupSpec, tmp_pa
         for arr in sub.arrays:
             data = arrays[f"{sub.name}/{arr.name}"]
             chunks, shards = chunk_layout(data.shape, data.itemsize)
-            names = tuple(d if isinstance(d, str) else None for d in arr.shape)
-            target = group.create_array(
-                arr.name, shape=data.shape, dtype=data.dtype, chunks=chunks, shards=shards,
-                compressors=(zarr.codecs.ZstdCodec(level=ZSTD_LEVEL), zarr.codecs.Crc32cCodec()),
-                config={"write_empty_chunks": True}, dimension_names=names,
-                attributes={"description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets},
-            )
-            if data.size:
-                target[...] = data
+            _zarr_array(group, arr.name, data, chunks, shards, tuple(d if isinstance(d, str) else None for d in arr.shape),
+                        {"description": arr.description, "unit": arr.unit, "frame": arr.frame, "offsets": arr.offsets})
     assert _files(path) == _files(tmp_path / "zarr")
 
 
@@ -164,6 +157,8 @@ def test_an_array_of_another_layout_is_left_to_zarr(tmp_path: Path) -> None:
     group = zarr.open_group(tmp_path / "g", mode="w", zarr_format=3)
     group.create_array("plain", shape=(10,), dtype="int32", chunks=(5,))  # default codecs, no sharding
     assert ShardedArrayReader.open(tmp_path / "g" / "plain") is None
+    _zarr_array(group, "two_shards", np.arange(10, dtype=np.int32), (2,), (6,), ("N",))  # our codecs, two shard files
+    assert ShardedArrayReader.open(tmp_path / "g" / "two_shards") is None
     assert ShardedArrayReader.open(tmp_path / "nothing") is None
     path = _written(tmp_path, np.zeros((4,), np.int32), 2)
     meta = (path / "zarr.json").read_text().replace('"index_location": "end"', '"index_location": "start"')
