@@ -1,13 +1,14 @@
-"""Benchmark: the `features` stage (pooling the teacher's maps per unified superpixel), before and after
-issue 22's pooling from pieces, side by side in one run, one thread.
+"""Benchmark: pooling the teacher's maps per unified superpixel, before and after issue 22's pooling
+from pieces, side by side in one run, one thread.
 
-"before" is main's pooling as it stood (frozen below): it scattered the four bilinear weights of every
-pixel into the (M, h*w) weight table, 4 x H x W index_add_ updates per image, then one dense (M, h*w) x
-(h*w, E) float64 product per view. "after" is the stage as it runs now (`pool_features`, which calls
-`superflow.pipeline.teachers.pooling`): the table is built from pieces (runs of one id along a row inside
-one column box, 50-75k per 1600 x 900 SLIC image instead of 1.44M pixels) and multiplied as a sparse
-matrix (docs/FEATURES.md, section 5). Both run the whole stage core: aligned results, id maps, pooling,
-the float16 cast.
+"before" is main's `features` stage as it stood (frozen below): it scattered the four bilinear weights
+of every pixel of the unified id maps into the (M, h*w) weight table, 4 x H x W index_add_ updates per
+image, then one dense (M, h*w) x (h*w, E) float64 product per view. "after" is the pooling as it runs
+now, in two halves: the superpixels stage sums the maps over each camera's raw superpixels
+(`segment_feature_sums`, which calls `superflow.pipeline.teachers.pooling`: the table is built from
+pieces, runs of one id along a row inside one column box, 50-75k per 1600 x 900 SLIC image instead of
+1.44M pixels, and multiplied as a sparse matrix, docs/FEATURES.md section 5), and the `features` stage
+adds the sums into the unified ids (`pool_features`). Both are timed from the maps to the float16 rows.
 
 The sample: six 1600 x 900 photographs (`photo_world.PHOTOS`, the benchmarks' photograph world), segmented
 by the pipeline's default `slic_fast` (per-camera ids, M ~ 900 a sample) and, as the semantic case, one
@@ -34,6 +35,7 @@ import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -43,8 +45,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # photo_world.py sits 
 from photo_world import PHOTOS, photograph  # noqa: E402
 
 from superflow.pipeline.base.records import CameraImages  # noqa: E402
-from superflow.pipeline.stages.features import FeatureSettings, SampleFeatures, pool_features  # noqa: E402
-from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps, segment_sample  # noqa: E402
+from superflow.pipeline.stages.features import SampleFeatures, pool_features  # noqa: E402
+from superflow.pipeline.stages.superpixels import (SampleSuperpixels, SuperpixelSettings, segment_feature_sums,  # noqa: E402
+                                                   segment_sample, teacher_maps)
 from superflow.pipeline.stages.unify import Superpoints, image_id_map, segment_superpixels, superpixel_table  # noqa: E402
 from superflow.pipeline.superpixels.backends import make_segmenter  # noqa: E402
 from superflow.pipeline.superpixels.result import SuperpixelResult  # noqa: E402
@@ -55,6 +58,25 @@ from superflow.pipeline.teachers.settings import TeacherConfig  # noqa: E402
 
 SEMANTIC_CLASSES = 17
 VIT_B = (768, (16, 32))
+
+
+@dataclass(frozen=True)
+class TeacherMaps:
+    """A sample's (V, E, h, w) float32 teacher maps, and the teacher's name."""
+
+    maps: np.ndarray
+    teacher: str
+
+    @property
+    def feature_dim(self) -> int:
+        return int(self.maps.shape[1])
+
+
+@dataclass(frozen=True)
+class FeatureSettings:
+    """align_corners: the 2D head's upsampling convention."""
+
+    align_corners: bool
 
 
 def before_weights(segments: np.ndarray, grid: tuple[int, int], num_segments: int,
@@ -106,11 +128,20 @@ def before_pool_features(superpixels: SampleSuperpixels, superpoints: Superpoint
 
 def after_pooled(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
                  settings: FeatureSettings) -> np.ndarray:
-    """The (M, E) float32 pooled vectors of the stage as it runs now (before its float16 cast)."""
+    """The (M, E) float32 pooled vectors of the pooling from pieces over the unified id maps."""
     id_maps = [image_id_map(result, ids) for result, ids in zip(superpixels.results, superpoints.segment_superpixel)]
     views = list(zip(torch.from_numpy(teacher_maps.maps), id_maps))
     pooled = pooled_features_views(views, len(superpoints.table), align_corners=settings.align_corners)
     return pooled.features.numpy()
+
+
+def after_pool_features(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
+                        settings: FeatureSettings) -> SampleFeatures:
+    """The pooling as the pipeline runs it now: sums over the raw superpixels (the superpixels stage's
+    share), then the features stage."""
+    sums = segment_feature_sums(teacher_maps.maps, superpixels.results, teacher_maps.teacher,
+                                align_corners=settings.align_corners)
+    return pool_features(superpoints, sums)
 
 
 def semantic_version(superpixels: SampleSuperpixels) -> SampleSuperpixels:
@@ -145,7 +176,9 @@ def timed(fn: Callable[[], SampleFeatures], repeats: int) -> tuple[float, float,
 def sample_inputs(width: int, height: int) -> tuple[SampleSuperpixels, TeacherMaps]:
     images = CameraImages(rgb=tuple(photograph(name, width, height) for name in PHOTOS))
     teacher = build_teacher(TeacherConfig(name="demo", input_size=(224, 448)))
-    return segment_sample(images, make_segmenter(SuperpixelConfig(backend="slic_fast")), teacher)
+    settings = SuperpixelSettings(cameras=None, superpixels=None, teacher=None, align_corners=False)
+    superpixels, _ = segment_sample(images, make_segmenter(SuperpixelConfig(backend="slic_fast")), teacher, settings)
+    return superpixels, TeacherMaps(teacher_maps(images, teacher), teacher.name)
 
 
 def rows(superpixels: SampleSuperpixels,
@@ -176,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         for align_corners in (False, True):
             settings = FeatureSettings(align_corners=align_corners)
             before = timed(lambda: before_pool_features(sample, superpoints, maps, settings), args.repeats)
-            after = timed(lambda: pool_features(sample, superpoints, maps, settings), args.repeats)
+            after = timed(lambda: after_pool_features(sample, superpoints, maps, settings), args.repeats)
             (cpu_b, wall_b, out_b), (cpu_a, wall_a, out_a) = before, after
             exact_b = before_pooled(sample, superpoints, maps, settings)
             exact_a = after_pooled(sample, superpoints, maps, settings)

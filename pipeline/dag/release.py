@@ -5,7 +5,7 @@ A graph names its intermediates (`build_graph(intermediates=...)`). An intermedi
 released once every stage reading it has consumed it: the reader's sidecar records this very output's
 fingerprint among its inputs, the reader's own data file is in place, and what its sinks wrote is still
 in place (`ExternalOutput.present`: for a shard, written and verified). The producer's data file is
-then rewritten without it (say, a sample's teacher maps once they are pooled, its superpixels kept for
+then rewritten without it (say, a sample's feature sums once they are pooled, its superpixels kept for
 another reader), or deleted with its last output. A rewritten file comes before its sidecar, so a kill
 in between leaves a file whose size the sidecar does not record: the stage is recomputed, never read
 wrong; the sidecar that releases the last output comes before the deletion, so a kill in between leaves

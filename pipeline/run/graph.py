@@ -48,11 +48,11 @@ from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.dag import Stage, StageGraph, build_graph, sample_stage, unit_stage
 from superflow.pipeline.run import clusters
 from superflow.pipeline.stages.calibrate import Calibration, calibrate_sample
-from superflow.pipeline.stages.features import SampleFeatures, pool_features
+from superflow.pipeline.stages.features import SampleFeatures, SegmentFeatures, pool_features
 from superflow.pipeline.stages.neighbours import Neighbours, find_neighbours
 from superflow.pipeline.stages.project import project_sample
 from superflow.pipeline.stages.scans import check_scan, write_scans
-from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps, segment_sample
+from superflow.pipeline.stages.superpixels import SampleSuperpixels, segment_sample
 from superflow.pipeline.stages.sweeps import DenseCloud, aggregate_sweeps
 from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, unify_sample
 from superflow.pipeline.stages.write import write_shard
@@ -67,26 +67,27 @@ WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow
 STAGES: tuple[Stage, ...] = (
     sample_stage("calibrate", 3, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
     unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
-    sample_stage("superpixels", 4, segment_sample, outputs=("superpixels", "teacher_maps"),
-                 config_keys=("dataset.cameras", "superpixels", "features.teacher"), unit_inputs=("segmenter", "teacher")),
+    sample_stage("superpixels", 5, segment_sample, outputs=("superpixels", "segment_features"),
+                 config_keys=("dataset.cameras", "superpixels", "features.teacher", "features.align_corners"),
+                 unit_inputs=("segmenter", "teacher")),
     sample_stage("project", 3, project_sample, outputs=("pairs",)),
     sample_stage("unify", 5, unify_sample, outputs=("superpoints",), config_keys=("unify.view_consistency",)),
     sample_stage("sweeps", 4, aggregate_sweeps, outputs=("dense",), config_keys=("sweeps.num_sweeps",)),
-    sample_stage("features", 4, pool_features, outputs=("features",), config_keys=("features.align_corners",)),
+    sample_stage("features", 5, pool_features, outputs=("features",)),
     unit_stage("write", 6, write_shard, outputs=("shard", "frames"), unit_inputs=("shard_path", "dataset_info"),
                config_keys=("dataset.cameras", "superpixels.backend")),
 )
 
 # Every dataclass type the stages above store, nested ones included: the work store writes and rebuilds
 # these and no other (`superflow.pipeline.dag.codec`). A stage that stores a new type adds it here.
-STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, TeacherMaps, PixelPairs,
+STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, SegmentFeatures, PixelPairs,
                                   Superpoints, SuperpixelTable, DenseCloud, SampleFeatures, FrameRow)
 
 # The stored outputs that only feed later stages: each unit's are deleted once every stage reading them is
-# done (teacher_maps and superpixels once features and sweeps pooled them; the rest once the unit's shard
+# done (segment_features and superpixels once features and sweeps read them; the rest once the unit's shard
 # is written and verified), unless the run keeps them (`--keep-intermediates`). `frames`, which the
 # dataset output reads on every run, stays. A stage whose stored outputs all are listed here is released.
-INTERMEDIATES: tuple[str, ...] = ("calibration", "neighbours", "superpixels", "teacher_maps", "pairs", "superpoints",
+INTERMEDIATES: tuple[str, ...] = ("calibration", "neighbours", "superpixels", "segment_features", "pairs", "superpoints",
                                   "dense", "features")
 
 SCAN_STAGES: tuple[Stage, ...] = (

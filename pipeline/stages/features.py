@@ -1,10 +1,15 @@
-"""Stage `features`: the teacher's feature maps pooled over each unified superpixel.
+"""Stage `features`: the teacher's features pooled over each unified superpixel.
 
 The paper's 2D head (a 1x1 convolution, then bilinear upsampling) is linear, so the mean of the head's
 output over a superpixel equals the head applied to the superpixel's mean of the *upsampled teacher
 features*. That mean is what we store (`docs/FEATURES.md` gives the math and the departures): the
 trainer's 2D side then is one (M, E) x (E, C) matmul, and no image or 2D network is touched in the loop.
-The teacher ran in the superpixels stage, on the images it decoded; this stage only pools.
+
+The pooling is split at its one sum. The superpixels stage, which ran the teacher on the images it
+decoded, sums the upsampled features over each camera's raw superpixels (`segment_feature_sums`
+there), so teacher maps are never stored; this stage adds the raw superpixels' sums into the unified
+ids of `unify` and divides by the pixel counts. A sum of sums is the sum: the result is the pooling over the
+unified id maps up to the order of float64 additions, far below the stored float16.
 """
 
 from __future__ import annotations
@@ -13,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from superflow.pipeline.stages.superpixels import SampleSuperpixels, TeacherMaps
-from superflow.pipeline.stages.unify import Superpoints, image_id_map
+from superflow.pipeline.base.errors import StageError
+from superflow.pipeline.stages.superpixels import SegmentFeatures
+from superflow.pipeline.stages.unify import Superpoints
 
 
 @dataclass(frozen=True)
@@ -30,22 +36,17 @@ class SampleFeatures:
         return int(self.pooled.shape[1])
 
 
-@dataclass(frozen=True)
-class FeatureSettings:
-    """align_corners: the bilinear-upsampling convention of the 2D head (`features.align_corners`)."""
-
-    align_corners: bool
-
-
-def pool_features(superpixels: SampleSuperpixels, superpoints: Superpoints, teacher_maps: TeacherMaps,
-                  settings: FeatureSettings) -> SampleFeatures:
-    """The sample's teacher features averaged over each of its unified superpixels."""
-    import torch  # here, not at the top: the driver imports this module only to build the graph
-
-    from superflow.pipeline.teachers.pooling import pooled_features_views
-
-    id_maps = [image_id_map(result, ids) for result, ids in zip(superpixels.results, superpoints.segment_superpixel)]
-    with torch.no_grad():
-        pooled = pooled_features_views(list(zip(torch.from_numpy(teacher_maps.maps), id_maps)), len(superpoints.table),
-                                       align_corners=settings.align_corners)
-    return SampleFeatures(pooled=pooled.features.cpu().numpy().astype(np.float16), teacher=teacher_maps.teacher)
+def pool_features(superpoints: Superpoints, segment_features: SegmentFeatures) -> SampleFeatures:
+    """The sample's teacher features averaged over each of its unified superpixels: the raw
+    superpixels' sums added into their unified ids (`Superpoints.segment_superpixel`; -1: none)."""
+    ids = np.concatenate([np.asarray(i, dtype=np.int64) for i in superpoints.segment_superpixel])
+    if ids.shape[0] != segment_features.sums.shape[0]:
+        raise StageError(f"unify mapped {ids.shape[0]} raw superpixels but the superpixels stage summed features "
+                         f"over {segment_features.sums.shape[0]}; re-run from the superpixels stage")
+    keep = ids >= 0
+    num_ids = len(superpoints.table)
+    sums = np.zeros((num_ids, segment_features.feature_dim), dtype=np.float64)
+    np.add.at(sums, ids[keep], segment_features.sums[keep])
+    counts = np.bincount(ids[keep], weights=segment_features.counts[keep], minlength=num_ids).astype(np.int64)
+    pooled = (sums / np.maximum(counts, 1)[:, None].astype(np.float64)).astype(np.float32)
+    return SampleFeatures(pooled=pooled.astype(np.float16), teacher=segment_features.teacher)

@@ -265,6 +265,54 @@ def _as_feature_map(feature_map: torch.Tensor | np.ndarray) -> torch.Tensor:
     return tensor
 
 
+@dataclass(frozen=True)
+class FeatureSums:
+    """Summed teacher features of one id space, before the mean: what pooling keeps when the ids are
+    merged later (a camera's raw superpixels, merged by `unify`), since sums of sums are exact.
+
+    Attributes:
+        sums: (M, E) float64, |S| A_S F for each superpixel S; zeros where `counts` is 0.
+        counts: (M,) int64, pixels of each superpixel summed over all views.
+    """
+
+    sums: torch.Tensor
+    counts: torch.Tensor
+
+    def mean(self) -> PooledFeatures:
+        """The pooled features A_S F (float32) of these sums."""
+        features = self.sums / self.counts.clamp(min=1).unsqueeze(1).double()
+        return PooledFeatures(features=features.float(), counts=self.counts)
+
+
+def summed_features_views(
+    views: Sequence[tuple[torch.Tensor | np.ndarray, SegmentMap]],
+    num_segments: int,
+    *,
+    chunk_rows: int = DEFAULT_CHUNK_ROWS,
+    align_corners: bool = False,
+) -> FeatureSums:
+    """The float64 sums of `pooled_features_views` (same arguments), before the division by the counts."""
+    if not views:
+        raise FeatureError("pooling needs at least one (feature_map, segments) view")
+    maps = [_as_feature_map(feature_map) for feature_map, _ in views]
+    dims = {m.shape[0] for m in maps}
+    if len(dims) != 1:
+        raise FeatureError(f"all views must have the same feature dim, got {sorted(dims)}")
+    device = maps[0].device
+    sums = torch.zeros(num_segments, maps[0].shape[0], dtype=torch.float64, device=device)
+    counts = torch.zeros(num_segments, dtype=torch.int64, device=device)
+    for feature_map, (_, segments) in zip(maps, views):
+        dim, rows, cols = feature_map.shape
+        view = _view_weights(segments, (rows, cols), num_segments, chunk_rows, align_corners)
+        span = slice(view.first, view.first + len(view.counts))
+        # (h*w, E) contiguous: sparse.mm is ~20x slower on a transposed view. float64: a superpixel's
+        # weights sum up to 10^6 pixel contributions; keep the mean exact to ~1e-12.
+        cells_by_dim = feature_map.to(device).reshape(dim, rows * cols).T.contiguous().double()
+        sums[span] += torch.sparse.mm(view.weights.to(device), cells_by_dim)
+        counts[span] += view.counts.to(device)
+    return FeatureSums(sums=sums, counts=counts)
+
+
 def pooled_features_views(
     views: Sequence[tuple[torch.Tensor | np.ndarray, SegmentMap]],
     num_segments: int,
@@ -288,26 +336,7 @@ def pooled_features_views(
     Returns:
         PooledFeatures with (M, E) float32 features and (M,) int64 counts, on that device.
     """
-    if not views:
-        raise FeatureError("pooled_features_views needs at least one (feature_map, segments) view")
-    maps = [_as_feature_map(feature_map) for feature_map, _ in views]
-    dims = {m.shape[0] for m in maps}
-    if len(dims) != 1:
-        raise FeatureError(f"all views must have the same feature dim, got {sorted(dims)}")
-    device = maps[0].device
-    sums = torch.zeros(num_segments, maps[0].shape[0], dtype=torch.float64, device=device)
-    counts = torch.zeros(num_segments, dtype=torch.int64, device=device)
-    for feature_map, (_, segments) in zip(maps, views):
-        dim, rows, cols = feature_map.shape
-        view = _view_weights(segments, (rows, cols), num_segments, chunk_rows, align_corners)
-        span = slice(view.first, view.first + len(view.counts))
-        # (h*w, E) contiguous: sparse.mm is ~20x slower on a transposed view. float64: a superpixel's
-        # weights sum up to 10^6 pixel contributions; keep the mean exact to ~1e-12.
-        cells_by_dim = feature_map.to(device).reshape(dim, rows * cols).T.contiguous().double()
-        sums[span] += torch.sparse.mm(view.weights.to(device), cells_by_dim)
-        counts[span] += view.counts.to(device)
-    features = sums / counts.clamp(min=1).unsqueeze(1).double()
-    return PooledFeatures(features=features.float(), counts=counts)
+    return summed_features_views(views, num_segments, chunk_rows=chunk_rows, align_corners=align_corners).mean()
 
 
 def pooled_features(

@@ -1,9 +1,11 @@
-"""benchmarks/bench_pooling.py on small photographs: its frozen per-pixel pooling (main's before issue 22)
-and the stage as it runs now give the same features, and the script prints one row per case."""
+"""benchmarks/bench_pooling.py on small photographs: its frozen per-pixel pooling (main's before issue 22),
+pooling from pieces over the unified maps and the two stages as they run now give the same features,
+and the script prints one row per case."""
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,7 @@ _BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_pooling.py"
 def bench():  # type: ignore[no-untyped-def]
     spec = importlib.util.spec_from_file_location("bench_pooling", _BENCH)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)
     return module
 
@@ -33,7 +36,7 @@ def test_before_and_after_pool_the_same_features(bench) -> None:  # type: ignore
             after = bench.after_pooled(sample, superpoints, maps, settings)
             assert before.shape == (len(superpoints.table), maps.feature_dim) and np.abs(before).max() > 0
             np.testing.assert_allclose(after, before, atol=1e-6, rtol=0)
-            stage = bench.pool_features(sample, superpoints, maps, settings).pooled
+            stage = bench.after_pool_features(sample, superpoints, maps, settings).pooled
             np.testing.assert_array_equal(stage, after.astype(np.float16))
 
 

@@ -1,5 +1,5 @@
 """OUT/work at dataset scale: a run keeps only what later stages and resume need. Every unit's
-intermediates are released once its shard is written and verified (teacher maps as soon as they are
+intermediates are released once its shard is written and verified (feature sums as soon as they are
 pooled), unless kept; resume, re-runs, rebuilt shards and --force work on a released folder; clean-work
 releases an existing one. (A real SIGKILL partway and its resume: test_run_resume.py, which runs with
 the default, releasing.)"""
@@ -47,19 +47,19 @@ def test_a_run_leaves_no_intermediates_and_the_shards_of_a_kept_run(baseline: Pa
     assert [f.split("/")[0] for f in stored_files(kept)] == sorted(STAGES)
     assert_same_output(baseline, kept)
     released = {stage: sidecar(baseline, stage)["released"] for stage in STAGES}
-    assert released["superpixels"] == ["superpixels", "teacher_maps"] and released["write"] == []
+    assert released["superpixels"] == ["superpixels", "segment_features"] and released["write"] == []
     assert sorted(n for names in released.values() for n in names) == sorted(INTERMEDIATES)
     assert validate_output(baseline).ok
 
 
-def test_teacher_maps_go_once_pooled_while_sweeps_still_needs_the_superpixels(kept: Path, tiny_world,
-                                                                              tmp_path: Path) -> None:
+def test_feature_sums_go_once_pooled_while_sweeps_still_needs_the_superpixels(kept: Path, tiny_world,
+                                                                               tmp_path: Path) -> None:
     out = copy_output(kept, tmp_path / "out")
     for stage in ("sweeps", "write"):  # as if the run were at the point where features has pooled the maps
         for path in (out / "work" / "stages" / stage).glob("*"):
             path.unlink()
     run_sync(tiny_world, out, to_stage="features")
-    assert sidecar(out, "superpixels")["released"] == ["teacher_maps"]
+    assert sidecar(out, "superpixels")["released"] == ["segment_features"]
     store = ArtifactStore(out / "work", types=STORED_TYPES)
     unit = next((out / "work" / "stages" / "superpixels").glob("*.json")).stem
     assert set(store.read_outputs("superpixels", unit)) == {"superpixels"}  # what sweeps still reads
@@ -87,7 +87,7 @@ def test_a_kill_while_releasing_leaves_a_folder_that_resumes_exactly(kept: Path,
     out = copy_output(kept, tmp_path / "out")
     store = ArtifactStore(out / "work", types=STORED_TYPES)
     unit = next((out / "work" / "stages" / "superpixels").glob("*.json")).stem
-    # Killed after the superpixels file was rewritten without the teacher maps, before its sidecar.
+    # Killed after the superpixels file was rewritten without the feature sums, before its sidecar.
     store.write_outputs("superpixels", unit, store.read_outputs("superpixels", unit, ["superpixels"]))
     result = run_sync(tiny_world, out)
     assert actions(result.summary)["superpixels"] == "run" and actions(result.summary)["write"] == "current"
