@@ -169,6 +169,19 @@ def _segments_and_area(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return segments, np.bincount(segments.ravel(), minlength=n).astype(np.int64)
 
 
+def result_from_ids(labels: np.ndarray, n: int) -> SuperpixelResult:
+    """A class-agnostic result from (H, W) int32 labels a backend made itself, all in 0..n-1 (refined
+    SLIC labels only take the coarse pass's labels): their counts are one bincount, and when every id
+    is used the result holds by construction, without `result_from_labels`' min / max passes and
+    checks (~2 ms a 1600 x 900 image). Ids left unused, or any other map, go through
+    `result_from_labels`."""
+    if labels.dtype == np.int32 and labels.ndim == 2 and labels.size:
+        area = np.bincount(labels.ravel(), minlength=n)
+        if area.shape[0] == n and area.all():
+            return SuperpixelResult.trusted(labels, area.astype(np.int64))
+    return result_from_labels(labels)
+
+
 def result_from_labels(labels: np.ndarray, class_map: np.ndarray | None = None) -> SuperpixelResult:
     """Build a `SuperpixelResult` from any integer label map (and optionally a class map).
 

@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 from skimage.segmentation import slic as _skimage_slic
 
-from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_labels
+from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_ids, result_from_labels
 from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig
 from superflow.pipeline.superpixels.slic_connect import enforce_connectivity
 from superflow.pipeline.superpixels.slic_refine import cluster_centres, refine_labels, smooth
@@ -122,9 +122,10 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
     small = cv2.resize(half, (half.shape[1] // scale, half.shape[0] // scale), interpolation=cv2.INTER_AREA)
     # The same blur in scene terms: sigma shrinks with the image.
     coarse = _coarse_labels(small, config.slic, config.slic.sigma / factor)
+    n = int(coarse.max()) + 1  # coarse ids are 0..n-1; upsampling and refinement only pick among them
     if not config.refine:
         labels = cv2.resize(coarse, (full[1], full[0]), interpolation=cv2.INTER_NEAREST_EXACT)
-        return result_from_labels(np.ascontiguousarray(labels[:height, :width]))
+        return result_from_ids(np.ascontiguousarray(labels[:height, :width]), n)
     refine = partial(
         refine_labels,
         centres=cluster_centres(small, coarse, full),
@@ -140,8 +141,8 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
         labels = refine(smooth(image, config.refine_sigma), labels, reach=1)
     else:
         labels = refine(smooth(image, config.refine_sigma), labels, reach=config.refine_reach)
-    # The padding goes; a contiguous copy makes the checks and the stage's narrowing single passes.
-    return result_from_labels(np.ascontiguousarray(labels[:height, :width]))
+    # The padding goes; a contiguous copy makes the counts and the stage's narrowing single passes.
+    return result_from_ids(np.ascontiguousarray(labels[:height, :width]), n)
 
 
 @dataclass(frozen=True)

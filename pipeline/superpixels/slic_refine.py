@@ -142,8 +142,10 @@ def _cell_pixels_lab(fine_rgb: np.ndarray, k: int, rows: np.ndarray, cols: np.nd
     strips = np.ascontiguousarray(fine_rgb).reshape(fine_h, fine_w // k, 3 * k).view(f"V{3 * k}")[:, :, 0]
     picked = strips[rows[None, :] * k + np.arange(k)[:, None], cols[None, :]]  # (k, c): dy, cell
     lab8 = cv2.cvtColor(picked.view(np.uint8).reshape(1, -1, 3), cv2.COLOR_RGB2Lab)
-    # (dy, cell, dx, channel) -> (channel, dy, dx, cell)
-    return lab8.reshape(k, rows.size, k, 3).transpose(3, 0, 2, 1).astype(np.float32).reshape(3, k * k, rows.size)
+    # (dy, cell, dx, channel) -> (channel, dy, dx, cell), written in that order by the one cast (order
+    # "K" would keep the source's order, and the reshape would then copy the floats again)
+    lab = lab8.reshape(k, rows.size, k, 3).transpose(3, 0, 2, 1).astype(np.float32, order="C")
+    return lab.reshape(3, k * k, rows.size)
 
 
 def _block_gains(lab: np.ndarray, planes: np.ndarray, origin: np.ndarray, offsets: np.ndarray) -> np.ndarray:

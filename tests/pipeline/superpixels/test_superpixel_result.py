@@ -7,7 +7,8 @@ import pytest
 
 from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
-from superflow.pipeline.superpixels.result import SuperpixelBackend, SuperpixelResult, result_from_labels
+from superflow.pipeline.superpixels.result import (SuperpixelBackend, SuperpixelResult, result_from_ids,
+                                                  result_from_labels)
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.slic import FastSlicBackend, SlicBackend
 from superflow.pipeline.superpixels.result import check_image, relabel_contiguous
@@ -35,6 +36,20 @@ def test_result_from_labels_counts_areas_and_classes() -> None:
     assert result.class_map.dtype == np.int16 and result.segment_class.dtype == np.int16
     np.testing.assert_array_equal(result.segment_class[result.segments], result.class_map)
     assert result.n_segments == 3 and result.semantic
+
+
+def test_result_from_ids_equals_result_from_labels_with_every_id_used_or_not() -> None:
+    rng = np.random.default_rng(4)
+    used = rng.integers(0, 6, (30, 40)).astype(np.int32)
+    used[0, :6] = np.arange(6)  # every id of 0..5 present
+    gaps = np.where(used == 2, 4, used).astype(np.int32)  # id 2 left unused: relabelled away
+    for labels in (used, gaps, used.astype(np.int64)):
+        fast, checked = result_from_ids(labels, 6), result_from_labels(labels)
+        assert fast.segments.dtype == np.int32 and fast.instance_area.dtype == np.int64
+        np.testing.assert_array_equal(fast.segments, checked.segments)
+        np.testing.assert_array_equal(fast.instance_area, checked.instance_area)
+    assert result_from_ids(gaps, 6).n_segments == 5
+    assert result_from_ids(used, 5).n_segments == 6  # an id beyond n: the checked path, same result
 
 
 def test_result_rejects_gaps_wrong_dtypes_and_half_semantics() -> None:
