@@ -39,6 +39,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import shutil  # noqa: E402
@@ -46,7 +47,9 @@ import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
+from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -65,6 +68,7 @@ from superflow.pipeline.base.geometry import rotation_from_quaternion  # noqa: E
 from superflow.pipeline.run.graph import STAGES, STORED_TYPES  # noqa: E402
 from superflow.pipeline.dag.stage import SampleLoader  # noqa: E402
 from superflow.pipeline.run.outputs import GroupSink  # noqa: E402
+from superflow.pipeline.stages import superpixels as superpixels_stage  # noqa: E402
 from superflow.pipeline.run.preprocess import (  # noqa: E402
     WORK_DIR, open_dataset, open_run_dataset, plan_units, run_externals, run_preprocess)
 from superflow.pipeline.run.settings import DatasetConfig, PipelineConfig, UnitsConfig  # noqa: E402
@@ -79,8 +83,9 @@ DEFAULT_UNIT_SAMPLES = UnitsConfig().max_samples
 VERSION = "v1.0-trainval"
 WORLD_MARKER = "bench_world.json"
 IMAGE_STAGES = ("superpixels",)
-# The superpixels stage also runs the teacher on the images it decoded; the harness times the teacher's
-# share separately ("teacher"), so "superpixels" is decoding + segmenting, the part SLidR also runs.
+# The superpixels stage also runs the teacher on the images it decoded and sums its maps over the
+# superpixels; the harness times that share separately ("teacher": the forward pass and the sums), so
+# "superpixels" is decoding + segmenting, the part SLidR also runs.
 TEACHER = "teacher"
 TEACHER_STAGES = (TEACHER, "features")
 # Every other stage (calibrate, project, unify, sweeps, write, ...): "projection + sweeps + write".
@@ -170,7 +175,8 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
             marks.append(_now())
             ctx = StageContext(unit=unit, samples=unit.samples, inputs=inputs,
                                config=config_slice(config, stage.config_keys, stage=stage.name))
-            result = normalize_result(stage, ctx, stage.run(ctx))
+            with _sums_timed_by(inputs.get(TEACHER)):
+                result = normalize_result(stage, ctx, stage.run(ctx))
             if result.quarantined:
                 raise SystemExit(f"stage {stage.name} quarantined samples: {dict(result.quarantined)}")
             marks.append(_now())
@@ -192,7 +198,8 @@ def time_stages(config: PipelineConfig, out: Path, limit: int) -> StageTimes:
 
 
 class TimedTeacher:
-    """A teacher that adds up the (wall, CPU) seconds spent in it (preprocess and forward pass)."""
+    """A teacher that adds up the (wall, CPU) seconds spent in it (preprocess and forward pass, and the
+    feature sums of the superpixels stage, `_sums_timed_by`)."""
 
     def __init__(self, teacher: Any) -> None:
         self.teacher = teacher
@@ -215,6 +222,20 @@ class TimedTeacher:
 
     def __call__(self, batch: Any) -> Any:
         return self._timed(self.teacher, batch)
+
+
+@contextlib.contextmanager
+def _sums_timed_by(teacher: Any) -> Iterator[None]:
+    """While the superpixels stage runs: its teacher-feature sums are timed as the teacher's share."""
+    if not isinstance(teacher, TimedTeacher):
+        yield
+        return
+    original = superpixels_stage.segment_feature_sums
+    superpixels_stage.segment_feature_sums = lambda *args, **kwargs: teacher._timed(partial(original, **kwargs), *args)
+    try:
+        yield
+    finally:
+        superpixels_stage.segment_feature_sums = original
 
 
 def median_times(runs: list[StageTimes]) -> StageTimes:
