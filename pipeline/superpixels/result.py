@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import cv2
 import numpy as np
 
 from superflow.pipeline.base.errors import SuperpixelError
@@ -170,16 +171,26 @@ def _segments_and_area(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def result_from_ids(labels: np.ndarray, n: int) -> SuperpixelResult:
-    """A class-agnostic result from (H, W) int32 labels a backend made itself, all in 0..n-1 (refined
-    SLIC labels only take the coarse pass's labels): their counts are one bincount, and when every id
-    is used the result holds by construction, without `result_from_labels`' min / max passes and
-    checks (~2 ms a 1600 x 900 image). Ids left unused, or any other map, go through
-    `result_from_labels`."""
+    """A class-agnostic result from (H, W) int32 labels a backend made itself, expected in 0..n-1
+    (refined SLIC labels only take the coarse pass's labels): when they span 0..n-1 and every id is
+    used, the result holds by construction and is built from one histogram, without
+    `result_from_labels`' relabelling pass and the constructor's checks (~3 ms a 1600 x 900 image).
+    Ids left unused, or any other map, go through `result_from_labels`."""
     if labels.dtype == np.int32 and labels.ndim == 2 and labels.size:
-        area = np.bincount(labels.ravel(), minlength=n)
-        if area.shape[0] == n and area.all():
-            return SuperpixelResult.trusted(labels, area.astype(np.int64))
+        if int(labels.min()) == 0 and int(labels.max()) == n - 1:
+            area = _id_counts(labels, n)
+            if area.all():
+                return SuperpixelResult.trusted(labels, area)
     return result_from_labels(labels)
+
+
+def _id_counts(labels: np.ndarray, n: int) -> np.ndarray:
+    """(n,) int64 counts of int32 ids in 0..n-1. Up to 256 ids in an image of fewer than 2^24 pixels
+    (so float32 counts stay exact): OpenCV's histogram of the ids as bytes, ~3x faster than
+    np.bincount, which first widens the map to int64."""
+    if n <= 256 and labels.size < 2**24:
+        return cv2.calcHist([labels.astype(np.uint8)], [0], None, [256], [0, 256]).ravel()[:n].astype(np.int64)
+    return np.bincount(labels.ravel(), minlength=n)
 
 
 def result_from_labels(labels: np.ndarray, class_map: np.ndarray | None = None) -> SuperpixelResult:

@@ -50,6 +50,12 @@ def test_result_from_ids_equals_result_from_labels_with_every_id_used_or_not() -
         np.testing.assert_array_equal(fast.instance_area, checked.instance_area)
     assert result_from_ids(gaps, 6).n_segments == 5
     assert result_from_ids(used, 5).n_segments == 6  # an id beyond n: the checked path, same result
+    many = (np.arange(60 * 50, dtype=np.int32).reshape(60, 50) % 700)  # above 256 ids: np.bincount's counts
+    negative = np.where(used == 0, -1, used).astype(np.int32)  # not ids: relabelled in sorted order
+    for labels, n in ((many, 700), (negative, 6)):
+        fast, checked = result_from_ids(labels, n), result_from_labels(labels)
+        np.testing.assert_array_equal(fast.segments, checked.segments)
+        np.testing.assert_array_equal(fast.instance_area, checked.instance_area)
 
 
 def test_result_rejects_gaps_wrong_dtypes_and_half_semantics() -> None:
