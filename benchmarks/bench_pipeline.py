@@ -435,6 +435,7 @@ def print_headline(cpu: Figures, wall: Figures, cameras: int) -> None:
         ("ratio baseline / ours", lambda f: f.baseline / f.ours(ours_stages)),
         (f"ratio at {DEFAULT_UNIT_SAMPLES}-sample units", lambda f: f.baseline / f.ours(ours_stages, True)),
         ("superpixels alone: ratio", lambda f: f.baseline_superpixels / f.stage["superpixels"]),
+        (f"superpixels an image ms (at {DEFAULT_UNIT_SAMPLES})", lambda f: 1e3 * f.ours(IMAGE_STAGES, True) / cameras),
         ("teacher + features s (demo teacher)", lambda f: f.ours(TEACHER_STAGES)),
         ("projection + sweeps + write ms", lambda f: 1e3 * f.ours(GEOMETRY_STAGES)),
         (f"  at {DEFAULT_UNIT_SAMPLES}-sample units ms", lambda f: 1e3 * f.ours(GEOMETRY_STAGES, True)),
@@ -444,9 +445,11 @@ def print_headline(cpu: Figures, wall: Figures, cameras: int) -> None:
         print(f"{name:36s} {value(cpu):9.3f} {value(wall):9.3f}")
     ratio = cpu.baseline / cpu.ours(ours_stages)
     geometry = 1e3 * cpu.ours(GEOMETRY_STAGES, True)
+    image = 1e3 * cpu.ours(IMAGE_STAGES, True) / cameras
     print(f"targets (CPU): ours >= 20x faster: {ratio:.1f}x -> {'met' if ratio >= 20 else 'MISSED'}; "
           f"projection + sweeps + write < 50 ms: {geometry:.1f} ms at {DEFAULT_UNIT_SAMPLES}-sample units -> "
-          f"{'met' if geometry < 50 else 'MISSED'}")
+          f"{'met' if geometry < 50 else 'MISSED'}; superpixels <= 45 ms an image (decoding incl.): {image:.1f} ms -> "
+          f"{'met' if image <= 45 else 'MISSED'}")
     print(f"(projection + sweeps + write = {' + '.join(GEOMETRY_STAGES)}; the features stage has no baseline "
           "counterpart: SLidR runs its teacher in the training loop)")
 
