@@ -19,6 +19,7 @@ import torch
 
 from superflow.pipeline.base.errors import CheckpointError, FeatureError
 from superflow.pipeline.teachers.base import TorchTeacher, check_images, imagenet_preprocess
+from superflow.schemas.atomic import atomic_path
 
 logger = logging.getLogger(__name__)
 
@@ -35,27 +36,30 @@ def export_onnx(teacher: TorchTeacher, path: str | Path, *, opset: int = 17) -> 
     path = Path(path)
     module = copy.deepcopy(teacher.module).cpu().eval()
     dummy = torch.zeros(1, 3, *teacher.input_size)
-    with warnings.catch_warnings():
-        # The TorchScript exporter (dynamo=False) is deprecated upstream but is the one that handles our
-        # plain conv/attention graphs without extra dependencies; its notice is not actionable here.
-        warnings.simplefilter("ignore", DeprecationWarning)
-        # Shapes become constants when traced: intended, the file is exported for one input size.
-        warnings.simplefilter("ignore", torch.jit.TracerWarning)
-        torch.onnx.export(
-            module,
-            (dummy,),
-            str(path),
-            input_names=[INPUT_NAME],
-            output_names=[OUTPUT_NAME],
-            dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
-            opset_version=opset,
-            dynamo=False,
-        )
-    model = onnx.load(str(path))
-    for key, value in ((META_NAME, teacher.name), (META_INPUT_SIZE, "{},{}".format(*teacher.input_size))):
-        entry = model.metadata_props.add()
-        entry.key, entry.value = key, value
-    onnx.save(model, str(path))
+    # Written under a hidden temporary name and renamed when complete: a kill or a failed export leaves
+    # no half-written file at `path` (an earlier file there stays as it was).
+    with atomic_path(path) as tmp:
+        with warnings.catch_warnings():
+            # The TorchScript exporter (dynamo=False) is deprecated upstream but is the one that handles our
+            # plain conv/attention graphs without extra dependencies; its notice is not actionable here.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            # Shapes become constants when traced: intended, the file is exported for one input size.
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            torch.onnx.export(
+                module,
+                (dummy,),
+                str(tmp),
+                input_names=[INPUT_NAME],
+                output_names=[OUTPUT_NAME],
+                dynamic_axes={INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
+                opset_version=opset,
+                dynamo=False,
+            )
+        model = onnx.load(str(tmp))
+        for key, value in ((META_NAME, teacher.name), (META_INPUT_SIZE, "{},{}".format(*teacher.input_size))):
+            entry = model.metadata_props.add()
+            entry.key, entry.value = key, value
+        onnx.save(model, str(tmp))
     logger.info("exported teacher %s to %s", teacher.name, path)
     return path
 

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from superflow.pipeline.base.errors import DataFileError
+from superflow.schemas.atomic import atomic_write_bytes
 
 logger = logging.getLogger(__name__)
 
@@ -118,11 +119,20 @@ def sample_mosaic(views: Sequence[CameraView], *, tile_width: int = 640, title: 
 
 
 def write_png(path: str | Path, image_bgr: np.ndarray) -> Path:
-    """Write a BGR image as PNG (parent folders created). Raises DataFileError if cv2 cannot."""
+    """Write a BGR image as PNG (parent folders created), atomically: encoded in memory, then written
+    under a hidden temporary name and renamed, so a kill leaves no half-written PNG. Raises
+    DataFileError if cv2 cannot encode it or the folder cannot be written."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image_bgr):
-        raise DataFileError(f"cannot write PNG {path}; check that the folder is writable")
+    try:
+        ok, encoded = cv2.imencode(".png", image_bgr)
+    except cv2.error:  # an empty image or one of a depth PNG cannot hold
+        ok = False
+    if not ok:
+        raise DataFileError(f"cannot encode PNG {path}: a {image_bgr.dtype} image of shape {image_bgr.shape}")
+    try:
+        atomic_write_bytes(path, encoded.tobytes())
+    except OSError as e:
+        raise DataFileError(f"cannot write PNG {path} ({e.strerror or e}); check that the folder is writable") from None
     logger.info("wrote %s (%dx%d)", path, image_bgr.shape[1], image_bgr.shape[0])
     return path
 

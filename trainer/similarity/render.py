@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from superflow.schemas.atomic import atomic_write_bytes
 from superflow.trainer.errors import TrainerError
 from superflow.trainer.similarity.maps import SimilarityMaps
 
@@ -100,8 +101,18 @@ def draw_similarity(maps: SimilarityMaps, path: str | os.PathLike[str], *, teach
     cv2.putText(header, f"{name}, {'sample ' + token + ', ' if token else ''}query point {maps.query} (white cross)",
                 (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(final), cv2.cvtColor(np.concatenate([header, panels], axis=0), cv2.COLOR_RGB2BGR)):
-        raise TrainerError(f"could not write {final}; check the folder is writable and the name ends in .png")
+    # Encoded in memory in the format its name asks for, then written under a hidden temporary name and
+    # renamed: a kill leaves no half-written image.
+    try:
+        ok, encoded = cv2.imencode(final.suffix or ".png", cv2.cvtColor(np.concatenate([header, panels], axis=0),
+                                                                      cv2.COLOR_RGB2BGR))
+    except cv2.error:
+        ok = False
+    if not ok:
+        raise TrainerError(f"could not encode {final}: name it with an image extension OpenCV writes (.png)")
+    try:
+        atomic_write_bytes(final, encoded.tobytes())
+    except OSError as e:
+        raise TrainerError(f"could not write {final} ({e.strerror or e}); check the folder is writable") from None
     logger.info("wrote similarity map %s (%s, %d points)", final, name, len(maps.point_index))
     return final

@@ -51,6 +51,25 @@ def test_onnx_export_of_demo_gives_the_same_features(tmp_path: Path) -> None:
     assert OnnxTeacher(path).input_size == (64, 96)  # read from the file's metadata
 
 
+def test_a_failed_onnx_export_leaves_the_earlier_file_and_no_temporary(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    demo = build_teacher(TeacherConfig(name="demo", input_size=(32, 48)))
+    path = export_onnx(demo, tmp_path / "demo.onnx")
+    before = path.read_bytes()
+
+    def killed(*args, **kwargs):  # type: ignore[no-untyped-def]
+        Path(args[2]).write_bytes(b"half an onnx file")  # what a kill mid-export leaves
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch.onnx, "export", killed)
+    with pytest.raises(KeyboardInterrupt):
+        export_onnx(demo, path)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["demo.onnx"]
+    with pytest.raises(KeyboardInterrupt):
+        export_onnx(demo, tmp_path / "new.onnx")
+    assert not (tmp_path / "new.onnx").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["demo.onnx"]
+
+
 def test_onnx_export_of_a_vit_keeps_the_resampled_position_embeddings(tmp_path: Path) -> None:
     module = randomise(DinoVisionTransformer(VitConfig(embed_dim=32, depth=1, num_heads=2)), seed=32)
     vit = TorchTeacher(name="vit-tiny", module=module, feature_dim=32, stride=14, input_size=(28, 70))

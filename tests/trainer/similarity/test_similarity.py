@@ -103,6 +103,9 @@ def test_figure_from_shards_and_a_backbone(shards: tuple[Fixture, Path], tmp_pat
     assert np.array_equal(again, picture)
     assert not np.array_equal(other[:TITLE_BAND_PX], picture[:TITLE_BAND_PX])
     assert np.array_equal(other[TITLE_BAND_PX:], picture[TITLE_BAND_PX:])
+    with pytest.raises(TrainerError, match="image extension"):  # nothing OpenCV writes: refused, nothing written
+        draw_similarity(maps, tmp_path / "sim.figure", teacher=sample.teacher)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == ["again.png", "other.png", "sim.png"]
 
 
 def test_cli_similarity(shards: tuple[Fixture, Path], tmp_path: Path) -> None:
