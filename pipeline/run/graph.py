@@ -48,11 +48,11 @@ from superflow.pipeline.base.records import LidarScan
 from superflow.pipeline.dag import Stage, StageGraph, build_graph, sample_stage, unit_stage
 from superflow.pipeline.run import clusters
 from superflow.pipeline.stages.calibrate import Calibration, calibrate_sample
-from superflow.pipeline.stages.features import SampleFeatures, SegmentFeatures, pool_features
+from superflow.pipeline.stages.features import SampleFeatures, pool_features
 from superflow.pipeline.stages.neighbours import Neighbours, find_neighbours
 from superflow.pipeline.stages.project import project_sample
 from superflow.pipeline.stages.scans import check_scan, write_scans
-from superflow.pipeline.stages.superpixels import SampleSuperpixels, segment_sample
+from superflow.pipeline.stages.superpixels import SampleSuperpixels, SegmentFeatures, segment_sample
 from superflow.pipeline.stages.sweeps import DenseCloud, aggregate_sweeps
 from superflow.pipeline.stages.unify import SuperpixelTable, Superpoints, unify_sample
 from superflow.pipeline.stages.write import write_shard
@@ -80,15 +80,15 @@ STAGES: tuple[Stage, ...] = (
 
 # Every dataclass type the stages above store, nested ones included: the work store writes and rebuilds
 # these and no other (`superflow.pipeline.dag.codec`). A stage that stores a new type adds it here.
-STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, SegmentFeatures, PixelPairs,
-                                  Superpoints, SuperpixelTable, DenseCloud, SampleFeatures, FrameRow)
+STORED_TYPES: tuple[type, ...] = (Calibration, Neighbours, SampleSuperpixels, SuperpixelResult, SegmentFeatures,
+                                  PixelPairs, Superpoints, SuperpixelTable, DenseCloud, SampleFeatures, FrameRow)
 
 # The stored outputs that only feed later stages: each unit's are deleted once every stage reading them is
 # done (segment_features and superpixels once features and sweeps read them; the rest once the unit's shard
 # is written and verified), unless the run keeps them (`--keep-intermediates`). `frames`, which the
 # dataset output reads on every run, stays. A stage whose stored outputs all are listed here is released.
-INTERMEDIATES: tuple[str, ...] = ("calibration", "neighbours", "superpixels", "segment_features", "pairs", "superpoints",
-                                  "dense", "features")
+INTERMEDIATES: tuple[str, ...] = ("calibration", "neighbours", "superpixels", "segment_features", "pairs",
+                                  "superpoints", "dense", "features")
 
 SCAN_STAGES: tuple[Stage, ...] = (
     sample_stage("points", 2, check_scan, outputs=("points",), unit_inputs=("dataset_info",)),

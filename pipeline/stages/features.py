@@ -8,8 +8,8 @@ trainer's 2D side then is one (M, E) x (E, C) matmul, and no image or 2D network
 The pooling is split at its one sum. The superpixels stage, which ran the teacher on the images it
 decoded, sums the upsampled features over each camera's raw superpixels (`segment_feature_sums`
 there), so teacher maps are never stored; this stage adds the raw superpixels' sums into the unified
-ids of `unify` and divides by the pixel counts. A sum of sums is the sum: the result is the pooling over the
-unified id maps up to the order of float64 additions, far below the stored float16.
+ids of `unify` and divides by the pixel counts. A sum of sums is the sum: the result is the pooling
+over the unified id maps up to the order of float64 additions, far below the stored float16.
 """
 
 from __future__ import annotations
