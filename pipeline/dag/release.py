@@ -61,6 +61,12 @@ def release(graph: StageGraph, store: ArtifactStore, sinks: Mapping[str, Externa
         return 0
     if sidecar is None or not sidecar.has_data or store.done(stage, unit.unit_id, sidecar.fingerprint) is None:
         return 0  # nothing stored, or its file is gone or replaced: the plan recomputes it where it is read
+    if sidecar.version != graph.stage(stage).version:
+        # Written by another version of the stage, whose outputs may not be this version's (a store from
+        # before an upgrade): stale, so never read again, and recomputed by the next run that needs it.
+        logger.debug("%s/%s: written by version %d of the stage (now %d); left for the next run to recompute",
+                     stage, unit.unit_id, sidecar.version, graph.stage(stage).version)
+        return 0
     stored = graph.stored_outputs(stage)
     consumed = [o for o in stored if o in graph.intermediates and o not in sidecar.released
                 and all((r, unit.unit_id) not in pending and _consumed(graph, store, sinks, stage, sidecar.fingerprint, r, unit)

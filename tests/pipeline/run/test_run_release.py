@@ -131,6 +131,32 @@ def test_clean_work_keeps_what_a_missing_shard_needs(kept: Path, tiny_world, tmp
     assert_same_output(out, kept)
 
 
+def test_clean_work_leaves_outputs_of_an_older_stage_version_for_the_next_run(kept: Path, tiny_world,
+                                                                              tmp_path: Path) -> None:
+    """A store kept before an upgrade: the superpixels file of an older stage version holds other
+    outputs than today's declaration (this one lacks segment_features). clean-work releases the rest
+    and leaves that file; the next run recomputes it and gives the same shards. (Only the superpixels
+    sidecar and its readers' records of it are made old here, so the readers stay current.)"""
+    out = copy_output(kept, tmp_path / "out")
+    store = ArtifactStore(out / "work", types=STORED_TYPES)
+    unit = next((out / "work" / "stages" / "superpixels").glob("*.json")).stem
+    size = store.write_outputs("superpixels", unit, store.read_outputs("superpixels", unit, ["superpixels"])).stat().st_size
+    side = out / "work" / "stages" / "superpixels" / f"{unit}.json"
+    record = json.loads(side.read_text())
+    old = "0" * len(record["fingerprint"])  # an older version's fingerprint, as its readers recorded it
+    side.write_text(json.dumps({**record, "version": record["version"] - 1, "fingerprint": old, "data_bytes": size}))
+    for reader in (out / "work" / "stages").glob(f"*/{unit}.json"):
+        entry = json.loads(reader.read_text())
+        entry["inputs"] = {k: old if v == record["fingerprint"] else v for k, v in entry["inputs"].items()}
+        reader.write_text(json.dumps(entry))
+    result = invoke(["clean-work", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert [f.split("/")[0] for f in stored_files(out)] == ["superpixels", "write"]
+    run = run_sync(tiny_world, out)
+    assert actions(run.summary)["superpixels"] == "run"
+    assert_same_output(out, kept)
+
+
 def test_clean_work_of_a_folder_without_a_work_store_is_one_line(tmp_path: Path) -> None:
     result = invoke(["clean-work", "--out", str(tmp_path)])
     assert result.exit_code != 0 and "has no work folder" in result.output
