@@ -100,19 +100,24 @@ def _claim(folder: Path, request: dict[str, Any]) -> None:
 
 
 def run_unit(unit: UnitSpec) -> UnitOutcome:
-    """Pretrain (if needed) and run every unfinished cell of ``unit``."""
+    """Pretrain (if needed) and run every unfinished cell of ``unit``, holding the unit folder's lock:
+    two ablate commands handed the same unit (overlapping ``--cell`` or ``--only`` on one --out) do not
+    both write it; the second fails that unit with an OutputLockedError naming the first."""
+    from superflow.schemas.lock import output_lock
+
     tic = time.perf_counter()
     torch.set_num_threads(unit.threads)
-    _claim(unit.folder, unit.request)
-    finished = [cell_finished(cell) for cell in unit.cells]
-    todo = [cell for cell, end in zip(unit.cells, finished) if not end]
-    done = tuple(cell.folder.name for cell, end in zip(unit.cells, finished) if end)
-    if not todo:
-        logger.info("%s: every cell finished before, nothing to do", unit.key)
-        return UnitOutcome(unit.key, (), done, time.perf_counter() - tic)
-    init, pretraining = ("random", {}) if unit.config is None else _pretrain(unit)
-    for cell in todo:
-        _run_cell(cell, init, pretraining)
+    with output_lock(unit.folder):
+        _claim(unit.folder, unit.request)
+        finished = [cell_finished(cell) for cell in unit.cells]
+        todo = [cell for cell, end in zip(unit.cells, finished) if not end]
+        done = tuple(cell.folder.name for cell, end in zip(unit.cells, finished) if end)
+        if not todo:
+            logger.info("%s: every cell finished before, nothing to do", unit.key)
+            return UnitOutcome(unit.key, (), done, time.perf_counter() - tic)
+        init, pretraining = ("random", {}) if unit.config is None else _pretrain(unit)
+        for cell in todo:
+            _run_cell(cell, init, pretraining)
     return UnitOutcome(unit.key, tuple(c.folder.name for c in todo), done, time.perf_counter() - tic)
 
 

@@ -124,6 +124,25 @@ def test_two_jobs_give_what_one_job_gives(finished: tuple[AblationSettings, Abla
     assert scores(single)[0] == scores(report)[0]
 
 
+def test_a_unit_another_command_is_running_is_left_to_it(finished: tuple[AblationSettings, AblationReport],
+                                                          tmp_path: Path) -> None:
+    """Two ablate commands handed one unit (overlapping --only or --cell on one --out): the second
+    fails that unit, naming the lock's owner, and writes nothing in it."""
+    from superflow.schemas.lock import output_lock
+
+    config, _ = finished
+    out = Path(shutil.copytree(config.out, tmp_path / "out"))
+    unit = out / "spatial" / "seed-1"
+    (unit / "lp" / "result.json").unlink()  # unfinished: this command would run it
+    with output_lock(unit):  # held by this live process, as by the other command
+        before = _stamps(unit)
+        report = run_ablation(AblationSettings(**{**config.__dict__, "out": out}), only=("spatial",), jobs=1)
+        assert _stamps(unit) == before
+    assert list(report.summary.failures) == ["spatial/seed-1"]
+    assert "OutputLockedError: another run is writing to" in report.summary.failures["spatial/seed-1"]
+    assert str(unit) in report.summary.failures["spatial/seed-1"]
+
+
 def test_a_folder_of_another_config_is_refused_and_noted(finished: tuple[AblationSettings, AblationReport],
                                                           tmp_path: Path) -> None:
     config, _ = finished
