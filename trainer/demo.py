@@ -8,9 +8,9 @@ so nothing here imports `superflow.pipeline`. Sizes are tuned for a 2-core CPU (
 and voxels; only the weights differ. Validation is the world's last scene.
 
 Measured by ``make demo`` from a fresh clone on the 2-core machine, 2026-12-21 (the default world: 2
-scenes x 40 keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 11 min 7 s in all,
-install included (9 min 31 s without; 13.5 min in the machine's slower phases); pretraining 200 steps
-in 315 s (402 s when slower), each probe + evaluation ~50-57 s, each robustness block ~25-28 s;
+scenes x 40 keyframes at half the LiDAR azimuth resolution, ~17k points a scan): 9 min 43 s in all,
+install included (8 min 25 s without; 11-13.5 min in the machine's slower phases); pretraining 200 steps
+in 314 s (402 s when slower), each probe + evaluation ~40-57 s, each robustness block ~17-28 s;
 linear probing mIoU 33.12 pretrained vs 11.73 random init (33.07 / 12.17 with temporal voting at
 sigma 0.3 m).
 
