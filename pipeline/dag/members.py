@@ -61,8 +61,8 @@ def write_member(archive: zipfile.ZipFile, name: str, array: np.ndarray) -> None
 def _write_blosc(member: IO[bytes], array: np.ndarray) -> None:
     header = np.lib.format.header_data_from_array_1_0(array)
     np.lib.format.write_array_header_2_0(member, header)
-    data = array.T if header["fortran_order"] else np.ascontiguousarray(array)
-    member.write(_BLOSC.encode(_shuffle_view(np.ascontiguousarray(data))))
+    data = np.ascontiguousarray(array.T if header["fortran_order"] else array)
+    member.write(_BLOSC.encode(_shuffle_view(data)))
 
 
 def _shuffle_view(array: np.ndarray) -> np.ndarray:
