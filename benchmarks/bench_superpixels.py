@@ -3,6 +3,8 @@
 Both run on the same images, one after the other, with one thread for OpenCV, OpenMP and BLAS.
 Times are medians over images of the best of `--repeat` runs, wall-clock and CPU; the pass/fail
 line uses CPU time, which other jobs on a shared machine barely disturb.
+Beside the default fast path: `slic_fast_full_res` (`full_resolution_pass`: boundaries settled at full
+resolution) and `slic_fast_no_refine` (the upsampled coarse labels).
 Quality is measured against ground-truth segment maps: boundary recall (r = 2 px), achievable
 segmentation accuracy, undersegmentation error, the number of segments, and the boundary density
 (fraction of pixels on a superpixel boundary: a noisy boundary would buy recall with density).
@@ -242,10 +244,12 @@ def main(argv: list[str] | None = None) -> int:
 
     slic = SlicConfig()
     fast = FastSlicConfig(slic=slic, downscale=args.downscale)
+    full = FastSlicConfig(slic=slic, downscale=args.downscale, full_resolution_pass=True)
     blocky = FastSlicConfig(slic=slic, downscale=args.downscale, refine=False)
     methods: dict[str, Method] = {
         "skimage_slic": lambda image: slic_reference(image, slic),
         "slic_fast": lambda image: slic_fast(image, fast),
+        "slic_fast_full_res": lambda image: slic_fast(image, full),
         "slic_fast_no_refine": lambda image: slic_fast(image, blocky),
     }
     source = {"blocky": blocky_images, "synth": synth_images, "photos": photo_images}[args.source]

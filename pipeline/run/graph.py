@@ -67,7 +67,7 @@ WORKER_IMPORTS = ("torch", "superflow.pipeline.superpixels.backends", "superflow
 STAGES: tuple[Stage, ...] = (
     sample_stage("calibrate", 3, calibrate_sample, outputs=("calibration",), config_keys=("dataset.cameras",)),
     unit_stage("neighbours", 3, find_neighbours, outputs=("neighbours",), config_keys=("calibrate.dt_s",)),
-    sample_stage("superpixels", 5, segment_sample, outputs=("superpixels", "segment_features"),
+    sample_stage("superpixels", 6, segment_sample, outputs=("superpixels", "segment_features"),
                  config_keys=("dataset.cameras", "superpixels", "features.teacher", "features.align_corners"),
                  unit_inputs=("segmenter", "teacher")),
     sample_stage("project", 3, project_sample, outputs=("pairs",)),

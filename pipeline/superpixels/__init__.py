@@ -2,7 +2,7 @@
 
 Backends, chosen by name in `SuperpixelConfig.backend` (`settings.py`; built by `backends.make_segmenter`):
     "slic": scikit-image SLIC on the full image with SLidR's parameters (the reference, `slic.py`);
-    "slic_fast": coarse-to-fine SLIC, same parameters, 35-44x faster on one core at higher boundary
+    "slic_fast": coarse-to-fine SLIC, same parameters, ~50x faster on one core at higher boundary
         recall, ASA and explained variation (`slic.py`, `slic_refine.py`, `slic_connect.py`;
         benchmarks/bench_superpixels.py);
     "onnx": a segmentation model exported to ONNX (semantic superpixels; contract in `onnx_backend.py`);

@@ -59,12 +59,17 @@ class FastSlicConfig:
         refine: whether step 3 runs (False leaves the blocky upsampled labels).
         refine_reach: how many coarse cells a boundary may move in step 3 (coarse SLIC often puts a
             boundary more than one cell from the edge full-resolution SLIC finds).
-        half_resolution_pass: make the long moves on a half-size image, then settle the last pixels
-            at full resolution (needs downscale >= 4); much cheaper than a wide full-resolution band.
-        refine_sigma: Gaussian smoothing (pixels) of the full image for the last refinement pass;
-            it keeps noise and texture from flipping single pixels along boundaries (at 0 the
-            boundary density doubles and inflates boundary recall; 1.5 keeps it at or below the
-            reference's density).
+        half_resolution_pass: refine on a half-size image (needs downscale >= 4), where the band
+            holds a quarter of the pixels; much cheaper than a wide full-resolution band.
+        full_resolution_pass: after the half-size pass, settle the last pixels at full resolution,
+            so boundaries are exact to the pixel instead of to two. Off, the half-size labels are
+            upsampled and the stage is ~35 % faster; on 1600x900 images the benchmarks' explained
+            variation is ~0.005-0.01 lower, ASA ~0.003 lower and boundary recall the same or
+            lower, all above the reference's (benchmarks/README.md). Ignored without the half pass.
+        refine_sigma: Gaussian smoothing (full-resolution pixels; halved on the half-size image) of
+            the image the last refinement pass reads; it keeps noise and texture from flipping
+            single pixels along boundaries (at 0 the boundary density doubles and inflates boundary
+            recall; 1.5 keeps it near the reference's density).
     """
 
     slic: SlicConfig = SlicConfig()
@@ -73,6 +78,7 @@ class FastSlicConfig:
     refine: bool = True
     refine_reach: int = 2
     half_resolution_pass: bool = True
+    full_resolution_pass: bool = False
     refine_sigma: float = 1.5
 
     def __post_init__(self) -> None:

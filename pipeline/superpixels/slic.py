@@ -17,13 +17,14 @@ number of coarse cells, so every grid nests exactly in the next:
   3. refine (`slic_refine`): every pixel of a cell with another label within `refine_reach` cells
      is reassigned, among the nearby labels, to the cluster of least SLIC distance
      D = |lab - lab_k|^2 / m^2 + |xy - xy_k|^2 / S^2, with cluster colours and centroids measured
-     on the coarse image. The long moves are decided on the half-size image, then a pass over the
-     cells at the half-size labels' boundaries settles the last pixels at full resolution. Only
-     band pixels are touched, cell by cell.
-On 1600x900 photographs, street renders and blocky scenes this is 35-44x faster than the reference
-on one core (CPU time; ~1.9x main's previous fast path) at higher explained variation, boundary
-recall and ASA than the reference, with segment counts near its own (`benchmarks/bench_superpixels.py`,
-figures in benchmarks/README.md).
+     on the coarse image. The moves are decided on the half-size image (lightly blurred) and its
+     labels upsampled, so boundaries sit to two full-resolution pixels; `full_resolution_pass`
+     adds a pass over the cells at the half-size labels' boundaries that settles the last pixels
+     at full resolution (~1.5x the time). Only band pixels are touched, cell by cell.
+On 1600x900 photographs, street renders and blocky scenes this is ~50x faster than the reference
+on one core (CPU time) at higher explained variation, boundary recall and ASA than the reference,
+with segment counts near its own (`benchmarks/bench_superpixels.py`, figures in
+benchmarks/README.md).
 """
 
 from __future__ import annotations
@@ -133,14 +134,18 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
         step=math.sqrt(height * width / config.slic.n_segments),
         compactness=config.slic.compactness,
     )
-    labels = coarse
-    if half_pass:
+    if half_pass and config.full_resolution_pass:
         # The long moves (reach cells of `factor` pixels) are decided on the half-size image, where
         # the band holds a quarter of the pixels; full resolution then only settles the last pixels.
-        labels = refine(half, labels, reach=config.refine_reach)
+        labels = refine(half, coarse, reach=config.refine_reach)
         labels = refine(smooth(image, config.refine_sigma), labels, reach=1)
+    elif half_pass:
+        # The last pass is the half-size one, on the same blur in scene terms; each of its labels
+        # then covers a 2 x 2 block of full-resolution pixels.
+        labels = refine(smooth(half, config.refine_sigma / 2), coarse, reach=config.refine_reach)
+        labels = cv2.resize(labels, (full[1], full[0]), interpolation=cv2.INTER_NEAREST_EXACT)
     else:
-        labels = refine(smooth(image, config.refine_sigma), labels, reach=config.refine_reach)
+        labels = refine(smooth(image, config.refine_sigma), coarse, reach=config.refine_reach)
     # The padding goes; a contiguous copy makes the counts and the stage's narrowing single passes.
     return result_from_ids(np.ascontiguousarray(labels[:height, :width]), n)
 

@@ -33,7 +33,7 @@ def test_benchmark_runs_and_writes_its_summary(bench, tmp_path: Path, capsys: py
     out = tmp_path / "summary.json"
     assert bench.main(["--images", "1", "--height", "180", "--width", "320", "--json", str(out)]) == 0
     summary = json.loads(out.read_text())
-    assert set(summary) == {"skimage_slic", "slic_fast", "slic_fast_no_refine"}
+    assert set(summary) == {"skimage_slic", "slic_fast", "slic_fast_full_res", "slic_fast_no_refine"}
     assert summary["skimage_slic"]["speedup"] == 1.0
     assert 0.0 < summary["slic_fast"]["asa"] <= 1.0
     assert "slic_fast vs skimage" in capsys.readouterr().out
