@@ -184,6 +184,31 @@ def result_from_ids(labels: np.ndarray, n: int) -> SuperpixelResult:
     return result_from_labels(labels)
 
 
+def result_from_doubled_ids(labels: np.ndarray, n: int, shape: tuple[int, int]) -> SuperpixelResult:
+    """`result_from_ids` of `labels` upsampled 2x (nearest neighbour) and cropped to `shape` (H, W),
+    counted on `labels` itself: each id's area is 4x its count there, less the pixels the crop
+    drops (the padding rows and columns of `slic_fast`). A quarter of the pixels to count: ~1.5 ms
+    less a 1600 x 900 image.
+
+    Args:
+        labels: (h, w) int32 ids in 0..n-1, with 2h >= H and 2w >= W.
+        n: the number of ids.
+        shape: (H, W) of the result.
+    """
+    height, width = shape
+    full = cv2.resize(labels, (2 * labels.shape[1], 2 * labels.shape[0]), interpolation=cv2.INTER_NEAREST_EXACT)
+    segments = np.ascontiguousarray(full[:height, :width])
+    if labels.dtype != np.int32 or labels.ndim != 2 or not labels.size or int(labels.max()) >= n or int(labels.min()) < 0:
+        return result_from_labels(segments)
+    area = 4 * _id_counts(labels, n)
+    for dropped in (full[height:], full[:height, width:]):
+        if dropped.size:
+            area -= np.bincount(dropped.ravel(), minlength=n)
+    if area.all():
+        return SuperpixelResult.trusted(segments, area)
+    return result_from_labels(segments)
+
+
 def _id_counts(labels: np.ndarray, n: int) -> np.ndarray:
     """(n,) int64 counts of int32 ids in 0..n-1. Up to 256 ids in an image of fewer than 2^24 pixels
     (so float32 counts stay exact): OpenCV's histogram of the ids as bytes, ~3x faster than

@@ -39,7 +39,13 @@ import cv2
 import numpy as np
 from skimage.segmentation import slic as _skimage_slic
 
-from superflow.pipeline.superpixels.result import SuperpixelResult, check_image, result_from_ids, result_from_labels
+from superflow.pipeline.superpixels.result import (
+    SuperpixelResult,
+    check_image,
+    result_from_doubled_ids,
+    result_from_ids,
+    result_from_labels,
+)
 from superflow.pipeline.superpixels.settings import FastSlicConfig, SlicConfig
 from superflow.pipeline.superpixels.slic_connect import enforce_connectivity
 from superflow.pipeline.superpixels.slic_refine import cluster_centres, refine_labels, smooth
@@ -143,7 +149,7 @@ def slic_fast(image_rgb: np.ndarray, config: FastSlicConfig = FastSlicConfig()) 
         # The last pass is the half-size one, on the same blur in scene terms; each of its labels
         # then covers a 2 x 2 block of full-resolution pixels.
         labels = refine(smooth(half, config.refine_sigma / 2), coarse, reach=config.refine_reach)
-        labels = cv2.resize(labels, (full[1], full[0]), interpolation=cv2.INTER_NEAREST_EXACT)
+        return result_from_doubled_ids(labels, n, (height, width))
     else:
         labels = refine(smooth(image, config.refine_sigma), coarse, reach=config.refine_reach)
     # The padding goes; a contiguous copy makes the counts and the stage's narrowing single passes.

@@ -7,8 +7,8 @@ import pytest
 
 from superflow.pipeline.base.errors import SuperpixelError
 from superflow.pipeline.superpixels.backends import BACKENDS, make_backend
-from superflow.pipeline.superpixels.result import (SuperpixelBackend, SuperpixelResult, result_from_ids,
-                                                  result_from_labels)
+from superflow.pipeline.superpixels.result import (SuperpixelBackend, SuperpixelResult, result_from_doubled_ids,
+                                                  result_from_ids, result_from_labels)
 from superflow.pipeline.superpixels.settings import SuperpixelConfig
 from superflow.pipeline.superpixels.slic import FastSlicBackend, SlicBackend
 from superflow.pipeline.superpixels.result import check_image, relabel_contiguous
@@ -56,6 +56,28 @@ def test_result_from_ids_equals_result_from_labels_with_every_id_used_or_not() -
         fast, checked = result_from_ids(labels, n), result_from_labels(labels)
         np.testing.assert_array_equal(fast.segments, checked.segments)
         np.testing.assert_array_equal(fast.instance_area, checked.instance_area)
+
+
+def test_result_from_doubled_ids_equals_counting_the_upsampled_crop() -> None:
+    rng = np.random.default_rng(5)
+    half = rng.integers(0, 6, (15, 20)).astype(np.int32)
+    half[0, :6] = np.arange(6)
+    only_dropped = half.copy()
+    only_dropped[half == 5] = 4
+    only_dropped[-1, 3] = 5  # id 5 lives only in the last half-row, which a crop to 29 rows halves
+    lost = only_dropped.copy()
+    lost[:, -1] = 5  # ... or only in the last half-column, which a crop to 39 columns halves
+    lost[only_dropped == 5] = 0
+    for labels in (half, only_dropped, lost):
+        for shape in ((30, 40), (29, 40), (30, 39), (29, 39), (28, 37)):
+            up = np.repeat(np.repeat(labels, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]
+            fast, checked = result_from_doubled_ids(labels, 6, shape), result_from_labels(up)
+            assert fast.segments.dtype == np.int32 and fast.segments.flags.c_contiguous
+            np.testing.assert_array_equal(fast.segments, checked.segments)
+            np.testing.assert_array_equal(fast.instance_area, checked.instance_area)
+    # (28, 37) drops every pixel of id 5 in `lost`: five ids remain, relabelled contiguous.
+    assert result_from_doubled_ids(lost, 6, (28, 37)).n_segments == 5
+    assert result_from_doubled_ids(half, 5, (30, 40)).n_segments == 6  # an id beyond n: the checked path
 
 
 def test_result_rejects_gaps_wrong_dtypes_and_half_semantics() -> None:
