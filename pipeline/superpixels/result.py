@@ -198,7 +198,7 @@ def result_from_doubled_ids(labels: np.ndarray, n: int, shape: tuple[int, int]) 
     height, width = shape
     full = cv2.resize(labels, (2 * labels.shape[1], 2 * labels.shape[0]), interpolation=cv2.INTER_NEAREST_EXACT)
     segments = np.ascontiguousarray(full[:height, :width])
-    if labels.dtype != np.int32 or labels.ndim != 2 or not labels.size or int(labels.max()) >= n or int(labels.min()) < 0:
+    if int(labels.min()) < 0 or int(labels.max()) >= n:  # not ids 0..n-1: the checked path
         return result_from_labels(segments)
     area = 4 * _id_counts(labels, n)
     for dropped in (full[height:], full[:height, width:]):

@@ -63,9 +63,10 @@ class FastSlicConfig:
             holds a quarter of the pixels; much cheaper than a wide full-resolution band.
         full_resolution_pass: after the half-size pass, settle the last pixels at full resolution,
             so boundaries are exact to the pixel instead of to two. Off, the half-size labels are
-            upsampled and the stage is ~35 % faster; on 1600x900 images the benchmarks' explained
-            variation is ~0.005-0.01 lower, ASA ~0.003 lower and boundary recall the same or
-            lower, all above the reference's (benchmarks/README.md). Ignored without the half pass.
+            upsampled: ~23 % fewer instructions, 14-39 % less time in the benchmarks; on 1600x900
+            images their explained variation is ~0.005-0.01 lower, ASA ~0.003 lower and boundary
+            recall ~0.03 lower, all above the reference's (benchmarks/README.md). Ignored without
+            the half pass.
         refine_sigma: Gaussian smoothing (full-resolution pixels; halved on the half-size image) of
             the image the last refinement pass reads; it keeps noise and texture from flipping
             single pixels along boundaries (at 0 the boundary density doubles and inflates boundary

@@ -20,7 +20,7 @@ number of coarse cells, so every grid nests exactly in the next:
      on the coarse image. The moves are decided on the half-size image (lightly blurred) and its
      labels upsampled, so boundaries sit to two full-resolution pixels; `full_resolution_pass`
      adds a pass over the cells at the half-size labels' boundaries that settles the last pixels
-     at full resolution (~1.5x the time). Only band pixels are touched, cell by cell.
+     at full resolution (1.2-1.6x the time). Only band pixels are touched, cell by cell.
 On 1600x900 photographs, street renders and blocky scenes this is ~50x faster than the reference
 on one core (CPU time) at higher explained variation, boundary recall and ASA than the reference,
 with segment counts near its own (`benchmarks/bench_superpixels.py`, figures in
